@@ -1,0 +1,74 @@
+data:
+  reader: rellis3d
+  ontology: null
+  keep_padding: false
+grid:
+  cell_size: 0.2
+  size: 40.0
+vehicle:
+  length: 1.52
+  width: 1.38
+  wheelbase: 1.1
+  track: 1.2
+  contacts: null
+  lidar_xyz:
+  - 0.0
+  - 0.0
+  - 1.4
+  lidar_rpy:
+  - 0.0
+  - 0.0
+  - 0.0
+  max_step: 0.25
+  max_push_height: 0.6
+  max_slope: 0.35
+terrain:
+  kind: full
+  keep_radius: 60.0
+  max_range: 40.0
+  m_bev_scans: 10
+  bgk_length_scale: 0.6
+  bgk_sigma0: 1.0
+  bilateral_sigma: 0.15
+  min_weight: 0.001
+  fill_value: 0.0
+labels:
+  past_frames: 300
+  future_frames: 300
+patch:
+  m: 11
+  w: 10
+model:
+  encoder: lw_transformer
+  dim: 32
+  depth: 8
+  heads: 4
+  mlp_ratio: 4.0
+  relative_position_bias: false
+  dropout: 0.0
+learning:
+  k: 4
+  queue: 81920
+  m_theta: 0.999
+  m_p: 0.99
+  m_l: 0.99
+  m_l_decay_start: 10
+  tau: 0.07
+  lam: 0.5
+  loss: sum
+  lr: 0.02
+  momentum: 0.9
+  weight_decay: 1.0e-05
+  lr_gamma: 0.95
+  epochs: 50
+  batch_size: 32
+  key_frames: 50
+  windows_per_frame: 8
+  seed: 0
+ground_truth:
+  past_frames: 20
+  future_frames: 20
+  stride: 1
+  traversable: null
+  risky: null
+  ignored: null

@@ -1,0 +1,52 @@
+"""Options and helpers shared by the commands."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+ConfigOption = Annotated[
+    Path | None,
+    typer.Option("--config", "-c", help="YAML file of configuration sections (see configs/)."),
+]
+SetOption = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--set",
+        help="Override one value, e.g. --set grid.cell_size=0.1 (repeatable; read as YAML).",
+    ),
+]
+ReaderOption = Annotated[
+    str | None,
+    typer.Option("--reader", help="Dataset layout: rellis3d or semantickitti (data.reader)."),
+]
+QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bars.")]
+
+
+def setup_logging(verbose: bool = False) -> None:
+    """Warnings (e.g. dropped NaN points) on stderr, one line each."""
+    from rich.console import Console
+    from rich.logging import RichHandler
+
+    handler = RichHandler(
+        console=Console(stderr=True), show_time=False, show_path=False, markup=False
+    )
+    logging.basicConfig(
+        level=logging.INFO if verbose else logging.WARNING,
+        format="%(message)s",
+        handlers=[handler],
+        force=True,
+    )
+
+
+def resolve_config(config: Path | None, overrides: list[str] | None, reader: str | None = None):
+    """The validated TerraConfig of a command's ``--config``, ``--set`` and ``--reader``."""
+    from terracld.config import load_config
+
+    extra = list(overrides or [])
+    if reader is not None:
+        extra.insert(0, f"data.reader={reader}")
+    return load_config(config, extra)

@@ -1,0 +1,347 @@
+"""Typed, nested configuration with the paper's values as defaults.
+
+One :class:`TerraConfig` holds every parameter of the pipeline. It is built from defaults, then
+a YAML file (``--config FILE``), then command-line overrides (``--set section.key=value``), and
+validated once; the resolved result is written into every output folder (``config.yaml``).
+
+Components never see this object: factories read it and pass plain keyword arguments.
+Units are in the field comments: metres (m), radians (rad), frames, seconds (s).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from terracld.errors import ConfigError
+from terracld.io import atomic_write_text
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+class DataConfig(_Section):
+    reader: Literal["rellis3d", "semantickitti"] = "rellis3d"  # dataset layout, see data/
+    ontology: str | None = None  # id -> name table; None: the reader's own
+    keep_padding: bool = False  # keep the (0, 0, 0) no-return rows of a scan
+
+
+class GridConfig(_Section):
+    """The local map F_t around the vehicle (gravity-aligned, axes along the world's x, y)."""
+
+    cell_size: float = 0.2  # m, side of a square cell
+    size: float = 40.0  # m, side of the square map centred on the vehicle
+
+    @field_validator("cell_size", "size")
+    @classmethod
+    def _positive(cls, value: float) -> float:
+        if not value > 0:
+            raise ValueError(f"must be positive, got {value}")
+        return value
+
+    @model_validator(mode="after")
+    def _whole_cells(self) -> GridConfig:
+        n = self.size / self.cell_size
+        if abs(n - round(n)) > 1e-6:
+            raise ValueError(
+                f"map size {self.size} m is not a whole number of {self.cell_size} m cells"
+            )
+        return self
+
+    @property
+    def n_cells(self) -> int:
+        """Cells along each side of the map (200 by default)."""
+        return round(self.size / self.cell_size)
+
+
+class VehicleConfig(_Section):
+    """The platform: wheel contacts in the body frame {B} and the LiDAR's mounting.
+
+    {B} has x forward, y left, z up, its origin on the ground between the four wheel contacts.
+    Defaults are close to a Clearpath Warthog, the RELLIS-3D platform.
+    """
+
+    length: float = 1.52  # m, body footprint along x
+    width: float = 1.38  # m, body footprint along y
+    wheelbase: float = 1.1  # m, front to rear axle
+    track: float = 1.2  # m, left to right wheel contact
+    # Four explicit contact points [[x, y], ...] in {B} (lf, rf, lr, rr); None: from
+    # wheelbase and track.
+    contacts: list[list[float]] | None = None
+    lidar_xyz: tuple[float, float, float] = (0.0, 0.0, 1.4)  # m, LiDAR origin in {B}
+    lidar_rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)  # rad, LiDAR orientation in {B}
+    max_step: float = 0.25  # m, the tallest rigid step the platform climbs
+    max_push_height: float = 0.6  # m, the tallest compliant vegetation it drives through
+    max_slope: float = 0.35  # rad, the steepest slope it drives
+
+    @field_validator("length", "width", "wheelbase", "track")
+    @classmethod
+    def _positive(cls, value: float) -> float:
+        if not value > 0:
+            raise ValueError(f"must be positive, got {value}")
+        return value
+
+    @field_validator("contacts")
+    @classmethod
+    def _four_points(cls, value: list[list[float]] | None) -> list[list[float]] | None:
+        if value is not None and (len(value) != 4 or any(len(p) != 2 for p in value)):
+            raise ValueError("contacts must be four [x, y] points (lf, rf, lr, rr)")
+        return value
+
+    def contact_points(self) -> list[tuple[float, float]]:
+        """Wheel contacts in {B}, ordered left-front, right-front, left-rear, right-rear."""
+        if self.contacts is not None:
+            return [(float(x), float(y)) for x, y in self.contacts]
+        hx, hy = self.wheelbase / 2, self.track / 2
+        return [(hx, hy), (hx, -hy), (-hx, hy), (-hx, -hy)]
+
+
+class TerrainConfig(_Section):
+    """Spatial-temporal terrain model (paper III-A)."""
+
+    kind: Literal["full", "s_bev", "m_bev"] = "full"  # F (fusion + BGK), S-BEV or M-BEV inputs
+    keep_radius: float = 60.0  # m, cells farther than this from the vehicle are evicted
+    max_range: float = 40.0  # m, points farther from the sensor are not fused
+    m_bev_scans: int = 10  # scans fused for M-BEV
+    bgk_length_scale: float = 0.6  # m, support of the sparse kernel of Melkumyan & Ramos
+    bgk_sigma0: float = 1.0  # kernel amplitude of the sparse kernel
+    bilateral_sigma: float = 0.15  # m, range term on elevation difference
+    min_weight: float = 1e-3  # kernel weight below which a cell has no prediction
+    fill_value: float = 0.0  # value of unobserved cells in F_t (with mask = 0)
+
+    @field_validator("keep_radius", "max_range", "bgk_length_scale", "bilateral_sigma")
+    @classmethod
+    def _positive(cls, value: float) -> float:
+        if not value > 0:
+            raise ValueError(f"must be positive, got {value}")
+        return value
+
+
+class LabelConfig(_Section):
+    """Automated labels from the wheels' tracks (paper III-B)."""
+
+    past_frames: int = 300  # frames before t whose wheel contacts label F_t (t_p = t - this)
+    future_frames: int = 300  # frames after t (t_f = t + this); offline labelling of a drive
+
+    @field_validator("past_frames", "future_frames")
+    @classmethod
+    def _non_negative(cls, value: int) -> int:
+        if value < 0:
+            raise ValueError(f"must be >= 0, got {value}")
+        return value
+
+
+class PatchConfig(_Section):
+    """Patches of M×M cells, windows of W×W patches (paper III-B, III-C)."""
+
+    m: int = 11  # cells along a patch side (odd: a patch has a centre cell)
+    w: int = 10  # patches along a window side
+
+    @field_validator("m")
+    @classmethod
+    def _odd(cls, value: int) -> int:
+        if value < 1 or value % 2 == 0:
+            raise ValueError(f"patch size M must be a positive odd number, got {value}")
+        return value
+
+    @field_validator("w")
+    @classmethod
+    def _at_least_one(cls, value: int) -> int:
+        if value < 1:
+            raise ValueError(f"window size W must be >= 1, got {value}")
+        return value
+
+
+class ModelConfig(_Section):
+    """The encoder f (paper III-C) and the ablation's CNNs."""
+
+    encoder: Literal["lw_transformer", "resnet18", "alexnet"] = "lw_transformer"
+    dim: int = 32  # D, embedding size
+    depth: int = 8  # transformer blocks
+    heads: int = 4  # attention heads (D must divide by it)
+    mlp_ratio: float = 4.0  # hidden size of the block MLP, as a multiple of D
+    relative_position_bias: bool = False
+    dropout: float = 0.0
+
+    @model_validator(mode="after")
+    def _heads_divide(self) -> ModelConfig:
+        if self.dim < 1 or self.heads < 1 or self.dim % self.heads:
+            raise ValueError(f"dim {self.dim} must be a positive multiple of heads {self.heads}")
+        return self
+
+
+class LearningConfig(_Section):
+    """Prototype-based contrastive label disambiguation (paper III-D, IV-C)."""
+
+    k: int = 4  # K, traversability classes / prototypes
+    queue: int = 81920  # Q, length of the embedding and predicted-label queues
+    m_theta: float = 0.999  # momentum of the key encoder
+    m_p: float = 0.99  # momentum of the prototypes
+    m_l: float = 0.99  # initial momentum of the pseudo labels
+    m_l_decay_start: int = 10  # epoch after which m_l decays polynomially
+    tau: float = 0.07  # temperature of L_cont
+    lam: float = 0.5  # λ, weight of L_cont in L_sum
+    loss: Literal["sum", "cont", "cls"] = "sum"  # L_sum, L_cont alone, L_cls alone
+    lr: float = 0.02
+    momentum: float = 0.9
+    weight_decay: float = 1e-5
+    lr_gamma: float = 0.95  # exponential decay of the learning rate per epoch
+    epochs: int = 50
+    batch_size: int = 32  # windows a step
+    key_frames: int = 50  # training frames spread along the training sequence
+    windows_per_frame: int = 8  # random-offset windows drawn from a key frame per epoch
+    seed: int = 0
+
+    @field_validator("k")
+    @classmethod
+    def _k(cls, value: int) -> int:
+        if value < 2:
+            raise ValueError(
+                f"K must be >= 2 (one class of driven terrain and others), got {value}"
+            )
+        return value
+
+    @field_validator("queue", "epochs", "batch_size", "key_frames", "windows_per_frame")
+    @classmethod
+    def _positive_int(cls, value: int) -> int:
+        if value < 1:
+            raise ValueError(f"must be >= 1, got {value}")
+        return value
+
+    @field_validator("m_theta", "m_p", "m_l")
+    @classmethod
+    def _momentum(cls, value: float) -> float:
+        if not 0.0 <= value <= 1.0:
+            raise ValueError(f"a momentum lies in [0, 1], got {value}")
+        return value
+
+    @field_validator("tau", "lr")
+    @classmethod
+    def _positive(cls, value: float) -> float:
+        if not value > 0:
+            raise ValueError(f"must be positive, got {value}")
+        return value
+
+
+class GroundTruthConfig(_Section):
+    """Ground-truth maps from annotated scans (paper IV-B, DESIGN.md §8)."""
+
+    past_frames: int = 20  # annotated scans merged before t
+    future_frames: int = 20  # and after t
+    stride: int = 1  # merge every stride-th scan of that window
+    # Class names per level (DESIGN.md §8); None: the reader's table (data/ontology.py).
+    traversable: list[str] | None = None
+    risky: list[str] | None = None
+    ignored: list[str] | None = None
+
+
+class TerraConfig(_Section):
+    """Every parameter of the pipeline; the defaults are the paper's."""
+
+    data: DataConfig = Field(default_factory=DataConfig)
+    grid: GridConfig = Field(default_factory=GridConfig)
+    vehicle: VehicleConfig = Field(default_factory=VehicleConfig)
+    terrain: TerrainConfig = Field(default_factory=TerrainConfig)
+    labels: LabelConfig = Field(default_factory=LabelConfig)
+    patch: PatchConfig = Field(default_factory=PatchConfig)
+    model: ModelConfig = Field(default_factory=ModelConfig)
+    learning: LearningConfig = Field(default_factory=LearningConfig)
+    ground_truth: GroundTruthConfig = Field(default_factory=GroundTruthConfig)
+
+    @model_validator(mode="after")
+    def _window_fits(self) -> TerraConfig:
+        window_cells = self.patch.m * self.patch.w
+        if window_cells > self.grid.n_cells:
+            raise ValueError(
+                f"a window of {self.patch.w}x{self.patch.w} patches of {self.patch.m} cells "
+                f"({window_cells} cells) is larger than the {self.grid.n_cells}-cell map"
+            )
+        return self
+
+
+def _merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in update.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def parse_override(text: str) -> dict[str, Any]:
+    """``"grid.cell_size=0.1"`` -> ``{"grid": {"cell_size": 0.1}}`` (the value read as YAML)."""
+    key, sep, raw = text.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError(f"override {text!r}: expected section.key=value")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"override {text!r}: value is not valid YAML ({exc})") from None
+    tree: dict[str, Any] = {}
+    node = tree
+    parts = key.strip().split(".")
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+    node[parts[-1]] = value
+    return tree
+
+
+def _describe(exc: ValidationError, source: str) -> str:
+    problems = []
+    for err in exc.errors():
+        where = ".".join(str(p) for p in err["loc"]) or "config"
+        msg = err["msg"].removeprefix("Value error, ")
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key"
+        problems.append(f"{where}: {msg}")
+    return f"{source}: invalid configuration: " + "; ".join(problems)
+
+
+def load_config(
+    path: str | Path | None = None,
+    overrides: Iterable[str] = (),
+    base: dict[str, Any] | None = None,
+) -> TerraConfig:
+    """Defaults, then ``base``, then the YAML file at ``path``, then ``overrides``; validated."""
+    overrides = list(overrides)
+    tree: dict[str, Any] = dict(base or {})
+    source = "configuration"
+    if path is not None:
+        path = Path(path)
+        source = str(path)
+        try:
+            loaded = yaml.safe_load(path.read_text())
+        except FileNotFoundError:
+            raise ConfigError(f"{path}: config file not found") from None
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{path}: not valid YAML ({exc})") from None
+        if loaded is not None and not isinstance(loaded, dict):
+            raise ConfigError(f"{path}: a config file holds a mapping of sections")
+        tree = _merge(tree, loaded or {})
+    for text in overrides:
+        tree = _merge(tree, parse_override(text))
+    if overrides and source == "configuration":
+        source = "--set"
+    elif overrides:
+        source = f"{source} with --set"
+    try:
+        return TerraConfig.model_validate(tree)
+    except ValidationError as exc:
+        raise ConfigError(_describe(exc, source)) from None
+
+
+def config_to_yaml(config: BaseModel) -> str:
+    return yaml.safe_dump(config.model_dump(mode="json"), sort_keys=False)
+
+
+def write_resolved_config(config: BaseModel, out_dir: str | Path) -> Path:
+    """Write the resolved configuration as ``OUT/config.yaml``; returns its path."""
+    path = Path(out_dir) / "config.yaml"
+    atomic_write_text(path, config_to_yaml(config))
+    return path

@@ -1,0 +1,234 @@
+"""The reader interface and its registry.
+
+A dataset is a folder of sequences; a sequence is a folder of scans, optional labels, optional
+poses. Readers stream: opening a sequence lists its files and reads its poses, and each frame is
+read from disk when asked for, so a whole sequence is never in memory at once.
+
+Every problem with the files is an :class:`~terracld.errors.InputError` naming the file.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from terracld.data.frame import Frame
+from terracld.data.ontology import LevelTable, Ontology
+from terracld.data.poses import read_poses
+from terracld.data.selection import parse_selection
+from terracld.errors import InputError, TerraError
+
+log = logging.getLogger("terracld.data")
+
+POINT_BYTES = 16  # x, y, z, intensity as float32
+_SCAN_NAME = re.compile(r"^(\d+)\.bin$")
+
+
+class SequenceReader(Protocol):
+    """One sequence of a dataset."""
+
+    name: str
+    path: Path
+    indices: list[int]  # frame numbers, sorted
+    poses: np.ndarray | None  # (S, 4, 4) sensor -> world, line k for frame k; None without
+
+    @property
+    def has_labels(self) -> bool: ...
+
+    def frame(self, index: int, keep_padding: bool | None = None) -> Frame: ...
+
+    def frames(
+        self, selection: str | Sequence[int] | None = None, keep_padding: bool | None = None
+    ) -> Iterator[Frame]: ...
+
+    def require_poses(self) -> np.ndarray: ...
+
+
+class DatasetReader(Protocol):
+    """A dataset root: its sequences and its ontology."""
+
+    root: Path
+    ontology: Ontology
+    levels: LevelTable
+
+    def sequences(self) -> list[str]: ...
+
+    def sequence(self, name: str) -> SequenceReader: ...
+
+
+def read_scan(path: Path) -> np.ndarray:
+    """The raw rows of a ``.bin`` scan, ``(N, 4)`` float32, after checking the file's size."""
+    try:
+        size = path.stat().st_size
+    except OSError:
+        raise InputError(path, "scan file not found") from None
+    if size % POINT_BYTES:
+        raise InputError(
+            path,
+            f"size {size} bytes is not a multiple of {POINT_BYTES} "
+            "(x, y, z, intensity as float32): truncated or not a scan",
+        )
+    return np.fromfile(path, dtype=np.float32).reshape(-1, 4)  # (N, 4)
+
+
+def read_label_file(path: Path, n_points: int) -> np.ndarray:
+    """Semantic ids ``(N,)`` uint16 from a ``.label`` file (uint32, id in the low 16 bits)."""
+    try:
+        size = path.stat().st_size
+    except OSError:
+        raise InputError(path, "label file not found (the sequence has a label folder)") from None
+    if size % 4:
+        raise InputError(path, f"size {size} bytes is not a multiple of 4 (uint32 labels)")
+    if size // 4 != n_points:
+        raise InputError(path, f"holds {size // 4} labels but its scan has {n_points} points")
+    raw = np.fromfile(path, dtype=np.uint32)
+    return (raw & 0xFFFF).astype(np.uint16)
+
+
+@dataclass
+class FolderSequence:
+    """A sequence stored as one ``NNNNNN.bin`` per scan and, optionally, ``NNNNNN.label``s.
+
+    RELLIS-3D and SemanticKITTI differ only in folder names and in their pose convention, so
+    both readers build this class.
+    """
+
+    name: str
+    path: Path
+    scan_dir: Path
+    label_dir: Path | None
+    indices: list[int]
+    paths: dict[int, Path]  # frame number -> scan file
+    poses: np.ndarray | None
+    poses_path: Path
+    keep_padding: bool = False
+
+    @classmethod
+    def open(
+        cls,
+        name: str,
+        path: Path,
+        scan_dir: Path,
+        label_dir: Path,
+        poses_path: Path,
+        keep_padding: bool = False,
+        pose_transform: Callable[[np.ndarray], np.ndarray] | None = None,
+    ) -> FolderSequence:
+        if not scan_dir.is_dir():
+            raise InputError(scan_dir, "scan folder not found")
+        paths: dict[int, Path] = {}
+        for entry in scan_dir.iterdir():
+            if entry.suffix != ".bin":
+                continue
+            m = _SCAN_NAME.match(entry.name)
+            if not m:
+                raise InputError(entry, "a scan's name must be its frame number, like 000001.bin")
+            if int(m[1]) in paths:
+                raise InputError(entry, f"frame {int(m[1])} has two scan files")
+            paths[int(m[1])] = entry
+        if not paths:
+            raise InputError(scan_dir, "empty sequence: no .bin scans")
+        indices = sorted(paths)
+        poses = None
+        if poses_path.exists():
+            poses = read_poses(poses_path)
+            if pose_transform is not None:
+                poses = pose_transform(poses)
+            if len(poses) <= indices[-1]:
+                raise InputError(
+                    poses_path,
+                    f"has {len(poses)} poses but the sequence has frame {indices[-1]} "
+                    f"(line {indices[-1] + 1} needed): poses.txt is short",
+                )
+        labels = label_dir if label_dir.is_dir() else None
+        return cls(name, path, scan_dir, labels, indices, paths, poses, poses_path, keep_padding)
+
+    @property
+    def has_labels(self) -> bool:
+        return self.label_dir is not None
+
+    def require_poses(self) -> np.ndarray:
+        if self.poses is None:
+            raise InputError(self.poses_path, "missing: this needs the sequence's poses")
+        return self.poses
+
+    def frame(self, index: int, keep_padding: bool | None = None) -> Frame:
+        """Frame ``index`` read from disk; ``keep_padding`` overrides the sequence's choice."""
+        path = self.paths.get(index)
+        if path is None:
+            raise TerraError(f"sequence {self.name} ({self.path}) has no frame {index}")
+        raw = read_scan(path)
+        labels = None
+        if self.label_dir is not None:
+            labels = read_label_file(self.label_dir / f"{path.stem}.label", len(raw))
+        finite = np.isfinite(raw[:, :3]).all(axis=1)
+        n_nonfinite = int(len(raw) - finite.sum())
+        if n_nonfinite:
+            log.warning("%s: dropped %d points with NaN or inf coordinates", path, n_nonfinite)
+        padding = finite & ~(raw[:, :3] != 0).any(axis=1)  # no-return rows are (0, 0, 0)
+        keep_padding = self.keep_padding if keep_padding is None else keep_padding
+        keep = finite if keep_padding else finite & ~padding
+        pose = self.poses[index] if self.poses is not None else None
+        return Frame(
+            index=index,
+            points=np.ascontiguousarray(raw[keep]),
+            labels=None if labels is None else labels[keep],
+            pose=pose,
+            path=path,
+            n_raw=len(raw),
+            n_padding=int(padding.sum()),
+            n_nonfinite=n_nonfinite,
+        )
+
+    def frames(
+        self, selection: str | Sequence[int] | None = None, keep_padding: bool | None = None
+    ) -> Iterator[Frame]:
+        """Frames one at a time, in order, for a selection spec or a list of frame numbers."""
+        if selection is None or isinstance(selection, str):
+            chosen = parse_selection(selection, self.indices)
+        else:
+            chosen = [int(i) for i in selection]
+        for index in chosen:
+            yield self.frame(index, keep_padding)
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+
+_READERS: dict[str, Callable[..., DatasetReader]] = {}
+
+
+def register_reader(
+    name: str,
+) -> Callable[[Callable[..., DatasetReader]], Callable[..., DatasetReader]]:
+    def wrap(factory: Callable[..., DatasetReader]) -> Callable[..., DatasetReader]:
+        _READERS[name] = factory
+        return factory
+
+    return wrap
+
+
+def reader_names() -> list[str]:
+    return sorted(_READERS)
+
+
+def open_dataset(root: str | Path, reader: str = "rellis3d", **options: object) -> DatasetReader:
+    """Open the dataset at ``root`` with the reader registered as ``reader``."""
+    try:
+        factory = _READERS[reader]
+    except KeyError:
+        raise TerraError(
+            f"unknown dataset reader {reader!r}; known: {', '.join(reader_names())}"
+        ) from None
+    root = Path(root)
+    if not root.exists():
+        raise InputError(root, "dataset folder not found")
+    if not root.is_dir():
+        raise InputError(root, "not a folder (a dataset is a folder of sequences)")
+    return factory(root, **options)

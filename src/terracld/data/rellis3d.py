@@ -1,0 +1,66 @@
+"""The RELLIS-3D layout (Jiang et al. 2021).
+
+``ROOT/SEQ/os1_cloud_node_kitti_bin/NNNNNN.bin``, ``ROOT/SEQ/os1_cloud_node_semantickitti_label_id/
+NNNNNN.label``, ``ROOT/SEQ/poses.txt`` (KITTI convention, LiDAR poses), ``ROOT/SEQ/calib.txt``.
+``ROOT`` may also be a single sequence folder.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from terracld.data.base import FolderSequence, register_reader
+from terracld.data.ontology import LEVEL_TABLES, LevelTable, Ontology, get_ontology
+from terracld.errors import InputError
+
+SCAN_DIR = "os1_cloud_node_kitti_bin"
+LABEL_DIR = "os1_cloud_node_semantickitti_label_id"
+POSES = "poses.txt"
+CALIB = "calib.txt"
+
+
+class Rellis3DDataset:
+    """A folder of RELLIS-3D sequences."""
+
+    def __init__(
+        self,
+        root: Path,
+        ontology: Ontology | None = None,
+        levels: LevelTable | None = None,
+        keep_padding: bool = False,
+    ) -> None:
+        self.root = root
+        self.ontology = ontology or get_ontology("rellis3d")
+        self.levels = levels or LEVEL_TABLES["rellis3d"]
+        self.keep_padding = keep_padding
+        if (root / SCAN_DIR).is_dir():  # ROOT is itself a sequence
+            self._dirs = {root.name: root}
+        else:
+            self._dirs = {
+                p.name: p for p in sorted(root.iterdir()) if p.is_dir() and (p / SCAN_DIR).is_dir()
+            }
+        if not self._dirs:
+            raise InputError(root, f"no RELLIS-3D sequence here (no SEQ/{SCAN_DIR} folder)")
+
+    def sequences(self) -> list[str]:
+        return list(self._dirs)
+
+    def sequence(self, name: str) -> FolderSequence:
+        path = self._dirs.get(name)
+        if path is None:
+            raise InputError(
+                self.root / name, f"no such sequence; this dataset has {', '.join(self._dirs)}"
+            )
+        return FolderSequence.open(
+            name,
+            path,
+            scan_dir=path / SCAN_DIR,
+            label_dir=path / LABEL_DIR,
+            poses_path=path / POSES,
+            keep_padding=self.keep_padding,
+        )
+
+
+@register_reader("rellis3d")
+def open_rellis3d(root: Path, **options: object) -> Rellis3DDataset:
+    return Rellis3DDataset(root, **options)  # type: ignore[arg-type]

@@ -1,0 +1,86 @@
+"""The SemanticKITTI layout (Behley et al. 2019).
+
+``ROOT/sequences/SS/velodyne/NNNNNN.bin``, ``ROOT/sequences/SS/labels/NNNNNN.label``,
+``ROOT/sequences/SS/poses.txt``, ``ROOT/sequences/SS/calib.txt``. Its poses are those of the
+left camera; with a ``Tr`` line in calib.txt (velodyne -> camera) they are turned into LiDAR
+poses, ``T_lidar = Tr^-1 · T_cam · Tr``, as SemanticKITTI's own tools do.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from terracld.data.base import FolderSequence, register_reader
+from terracld.data.ontology import LEVEL_TABLES, LevelTable, Ontology, get_ontology
+from terracld.errors import InputError
+
+
+def read_velo_to_cam(path: Path) -> np.ndarray | None:
+    """``Tr`` (4, 4) from a KITTI calib.txt, or None when the file or the line is absent."""
+    if not path.exists():
+        return None
+    for line in path.read_text().splitlines():
+        key, _, values = line.partition(":")
+        if key.strip() == "Tr":
+            numbers = values.split()
+            if len(numbers) != 12:
+                raise InputError(path, f"Tr has {len(numbers)} values, expected 12")
+            tr = np.eye(4)
+            tr[:3, :] = np.asarray(numbers, dtype=np.float64).reshape(3, 4)
+            return tr
+    return None
+
+
+class SemanticKittiDataset:
+    """``ROOT/sequences/SS`` folders (``ROOT`` may be the ``sequences`` folder itself)."""
+
+    def __init__(
+        self,
+        root: Path,
+        ontology: Ontology | None = None,
+        levels: LevelTable | None = None,
+        keep_padding: bool = False,
+    ) -> None:
+        self.root = root
+        self.ontology = ontology or get_ontology("semantickitti")
+        self.levels = levels or LEVEL_TABLES["semantickitti"]
+        self.keep_padding = keep_padding
+        base = root / "sequences" if (root / "sequences").is_dir() else root
+        self._dirs = {
+            p.name: p for p in sorted(base.iterdir()) if p.is_dir() and (p / "velodyne").is_dir()
+        }
+        if not self._dirs:
+            raise InputError(root, "no SemanticKITTI sequence here (no sequences/SS/velodyne)")
+
+    def sequences(self) -> list[str]:
+        return list(self._dirs)
+
+    def sequence(self, name: str) -> FolderSequence:
+        path = self._dirs.get(name)
+        if path is None:
+            raise InputError(
+                self.root / name, f"no such sequence; this dataset has {', '.join(self._dirs)}"
+            )
+        tr = read_velo_to_cam(path / "calib.txt")
+
+        def to_lidar(poses: np.ndarray) -> np.ndarray:
+            if tr is None:
+                return poses
+            return np.linalg.inv(tr) @ poses @ tr  # (S, 4, 4)
+
+        return FolderSequence.open(
+            name,
+            path,
+            scan_dir=path / "velodyne",
+            label_dir=path / "labels",
+            poses_path=path / "poses.txt",
+            keep_padding=self.keep_padding,
+            pose_transform=to_lidar,
+        )
+
+
+@register_reader("semantickitti")
+def open_semantickitti(root: Path, **options: object) -> SemanticKittiDataset:
+    return SemanticKittiDataset(root, **options)  # type: ignore[arg-type]

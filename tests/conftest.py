@@ -1,0 +1,55 @@
+"""Shared fixtures: datasets the tests write themselves, and the bundled real frames."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from terracld.data.poses import write_poses
+
+REAL_DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "rellis3d-examples"
+
+
+@pytest.fixture
+def real_data() -> Path:
+    if not (REAL_DATA / "00000" / "os1_cloud_node_kitti_bin").is_dir():
+        pytest.skip(f"the real RELLIS-3D example frames are not at {REAL_DATA}")
+    return REAL_DATA
+
+
+def straight_poses(n: int, step: float = 0.5) -> np.ndarray:
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    poses[:, 0, 3] = np.arange(n) * step
+    return poses
+
+
+def write_rellis_sequence(
+    root: Path,
+    name: str = "00000",
+    n_frames: int = 3,
+    n_points: int = 100,
+    labels: bool = True,
+    poses: np.ndarray | bool | None = True,
+    seed: int = 0,
+) -> Path:
+    """A small RELLIS-3D sequence: random points with every fourth row zero padding."""
+    rng = np.random.default_rng(seed)
+    seq = root / name
+    (seq / "os1_cloud_node_kitti_bin").mkdir(parents=True)
+    if labels:
+        (seq / "os1_cloud_node_semantickitti_label_id").mkdir()
+    for i in range(n_frames):
+        pts = rng.normal(size=(n_points, 4)).astype(np.float32)
+        pts[::4] = 0.0  # no-return rows
+        pts.tofile(seq / "os1_cloud_node_kitti_bin" / f"{i:06d}.bin")
+        if labels:
+            lab = np.where(np.arange(n_points) % 4 == 0, 0, 3).astype(np.uint32)
+            lab[1::4] = 4 | (7 << 16)  # tree, with an instance id in the high bits
+            lab.tofile(seq / "os1_cloud_node_semantickitti_label_id" / f"{i:06d}.label")
+    if poses is True:
+        write_poses(seq / "poses.txt", straight_poses(n_frames))
+    elif isinstance(poses, np.ndarray):
+        write_poses(seq / "poses.txt", poses)
+    return seq
