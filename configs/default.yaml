@@ -1,7 +1,15 @@
 data:
-  reader: rellis3d
+  reader: auto
   ontology: null
   keep_padding: false
+  ros:
+    scan_topic: null
+    pose_topic: null
+    pose_source: odometry
+    tf_parent: odom
+    tf_child: base_link
+    pose_frame: body
+    ros_distro: ros2_humble
 grid:
   cell_size: 0.2
   size: 40.0
@@ -38,6 +46,13 @@ labels:
 patch:
   m: 11
   w: 10
+  border_pad: 5
+  require_observed_centre: true
+  elevation_noise: 0.02
+  cell_dropout: 0.05
+  rotations: true
+  flips: true
+  dense_stride: 1
 model:
   encoder: lw_transformer
   dim: 32
@@ -46,6 +61,8 @@ model:
   mlp_ratio: 4.0
   relative_position_bias: false
   dropout: 0.0
+  cnn_width: 64
+  classifier_hidden: 64
 learning:
   k: 4
   queue: 81920
@@ -53,6 +70,8 @@ learning:
   m_p: 0.99
   m_l: 0.99
   m_l_decay_start: 10
+  m_l_end: 0.8
+  m_l_power: 2.0
   tau: 0.07
   lam: 0.5
   loss: sum

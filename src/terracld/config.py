@@ -14,6 +14,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
@@ -25,10 +26,24 @@ class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
 
 
+class RosConfig(_Section):
+    """Topics and frames of ROS 1 / ROS 2 bags and MCAP files (data/rosbag.py)."""
+
+    scan_topic: str | None = None  # sensor_msgs/PointCloud2; None: the only such topic
+    pose_topic: str | None = None  # nav_msgs/Odometry; None: the only such topic
+    pose_source: Literal["odometry", "tf"] = "odometry"
+    tf_parent: str = "odom"  # with pose_source tf: the transform tf_parent -> tf_child
+    tf_child: str = "base_link"
+    pose_frame: Literal["body", "lidar"] = "body"  # whose pose the messages give
+    ros_distro: str = "ros2_humble"  # message definitions for bags that carry none
+
+
 class DataConfig(_Section):
-    reader: Literal["rellis3d", "semantickitti"] = "rellis3d"  # dataset layout, see data/
+    # dataset layout (data/): auto detects rellis3d, semantickitti or rosbag from the path
+    reader: Literal["auto", "rellis3d", "semantickitti", "rosbag"] = "auto"
     ontology: str | None = None  # id -> name table; None: the reader's own
     keep_padding: bool = False  # keep the (0, 0, 0) no-return rows of a scan
+    ros: RosConfig = Field(default_factory=RosConfig)
 
 
 class GridConfig(_Section):
@@ -93,6 +108,15 @@ class VehicleConfig(_Section):
             raise ValueError("contacts must be four [x, y] points (lf, rf, lr, rr)")
         return value
 
+    def body_to_lidar(self) -> np.ndarray:
+        """T_BL ``(4, 4)``: the LiDAR's pose in {B} (rotation R = Rz(yaw) Ry(pitch) Rx(roll))."""
+        from scipy.spatial.transform import Rotation
+
+        pose = np.eye(4)
+        pose[:3, :3] = Rotation.from_euler("xyz", self.lidar_rpy).as_matrix()
+        pose[:3, 3] = self.lidar_xyz
+        return pose
+
     def contact_points(self) -> list[tuple[float, float]]:
         """Wheel contacts in {B}, ordered left-front, right-front, left-rear, right-rear."""
         if self.contacts is not None:
@@ -102,24 +126,53 @@ class VehicleConfig(_Section):
 
 
 class TerrainConfig(_Section):
-    """Spatial-temporal terrain model (paper III-A)."""
+    """Spatial-temporal terrain model (paper III-A); equations in terracld.mapping.bgk."""
 
     kind: Literal["full", "s_bev", "m_bev"] = "full"  # F (fusion + BGK), S-BEV or M-BEV inputs
-    keep_radius: float = 60.0  # m, cells farther than this from the vehicle are evicted
+    keep_radius: float = 60.0  # m, fused cells farther than this from the vehicle are evicted
+    min_range: float = 1.0  # m, points nearer the sensor (the vehicle itself) are not fused
     max_range: float = 40.0  # m, points farther from the sensor are not fused
-    m_bev_scans: int = 10  # scans fused for M-BEV
-    bgk_length_scale: float = 0.6  # m, support of the sparse kernel of Melkumyan & Ramos
-    bgk_sigma0: float = 1.0  # kernel amplitude of the sparse kernel
-    bilateral_sigma: float = 0.15  # m, range term on elevation difference
-    min_weight: float = 1e-3  # kernel weight below which a cell has no prediction
-    fill_value: float = 0.0  # value of unobserved cells in F_t (with mask = 0)
+    m_bev_scans: int = 10  # scans put together for M-BEV, the current one included
+    bgk_length_scale: float = 0.6  # m, support l of the sparse kernel of Melkumyan & Ramos
+    bgk_sigma0: float = 1.0  # amplitude σ0 of the sparse kernel (k(0) = σ0)
+    bilateral_sigma: float | None = 0.15  # m, σ_r of the range term; null: plain BGK
+    min_weight: float = 1e-3  # plain kernel weight Σk below which a cell has no prediction
+    fill_value: float = 0.0  # value of undefined cells in F_t (the observed mask says which)
+    store_float16: bool = False  # store F_t as float16 (half the size, ~3 digits)
 
-    @field_validator("keep_radius", "max_range", "bgk_length_scale", "bilateral_sigma")
+    @field_validator("keep_radius", "max_range", "bgk_length_scale", "bgk_sigma0")
     @classmethod
     def _positive(cls, value: float) -> float:
         if not value > 0:
             raise ValueError(f"must be positive, got {value}")
         return value
+
+    @field_validator("bilateral_sigma")
+    @classmethod
+    def _positive_or_none(cls, value: float | None) -> float | None:
+        if value is not None and not value > 0:
+            raise ValueError(f"must be positive (or null for plain BGK), got {value}")
+        return value
+
+    @field_validator("min_range", "min_weight")
+    @classmethod
+    def _non_negative(cls, value: float) -> float:
+        if value < 0:
+            raise ValueError(f"must be >= 0, got {value}")
+        return value
+
+    @field_validator("m_bev_scans")
+    @classmethod
+    def _at_least_one(cls, value: int) -> int:
+        if value < 1:
+            raise ValueError(f"must be >= 1, got {value}")
+        return value
+
+    @model_validator(mode="after")
+    def _ranges(self) -> TerrainConfig:
+        if self.min_range >= self.max_range:
+            raise ValueError(f"min_range {self.min_range} m must be below max_range")
+        return self
 
 
 class LabelConfig(_Section):
@@ -141,6 +194,13 @@ class PatchConfig(_Section):
 
     m: int = 11  # cells along a patch side (odd: a patch has a centre cell)
     w: int = 10  # patches along a window side
+    border_pad: int = 5  # cells a training window may reach past the map edge (zero-padded)
+    require_observed_centre: bool = True  # a token is valid only if its centre cell is observed
+    elevation_noise: float = 0.02  # m, std of the noise added to observed heights of a view
+    cell_dropout: float = 0.05  # probability that a non-centre cell of a view is dropped
+    rotations: bool = True  # views rotated by a random multiple of 90°
+    flips: bool = True  # views flipped at random
+    dense_stride: int = 1  # cells between the tiling shifts of dense inference (1: every cell)
 
     @field_validator("m")
     @classmethod
@@ -156,6 +216,26 @@ class PatchConfig(_Section):
             raise ValueError(f"window size W must be >= 1, got {value}")
         return value
 
+    @field_validator("border_pad", "elevation_noise")
+    @classmethod
+    def _patch_non_negative(cls, value: float) -> float:
+        if value < 0:
+            raise ValueError(f"must be >= 0, got {value}")
+        return value
+
+    @field_validator("cell_dropout")
+    @classmethod
+    def _probability(cls, value: float) -> float:
+        if not 0.0 <= value < 1.0:
+            raise ValueError(f"a dropout probability lies in [0, 1), got {value}")
+        return value
+
+    @model_validator(mode="after")
+    def _stride_fits(self) -> PatchConfig:
+        if not 1 <= self.dense_stride <= self.m:
+            raise ValueError(f"dense_stride must lie in [1, M={self.m}], got {self.dense_stride}")
+        return self
+
 
 class ModelConfig(_Section):
     """The encoder f (paper III-C) and the ablation's CNNs."""
@@ -165,8 +245,10 @@ class ModelConfig(_Section):
     depth: int = 8  # transformer blocks
     heads: int = 4  # attention heads (D must divide by it)
     mlp_ratio: float = 4.0  # hidden size of the block MLP, as a multiple of D
-    relative_position_bias: bool = False
+    relative_position_bias: bool = False  # Swin's learned bias over the W×W patch grid
     dropout: float = 0.0
+    cnn_width: int = 64  # channel scale of the ablation's CNN encoders (64: the originals)
+    classifier_hidden: int = 64  # hidden units of the MLP classifier f_c
 
     @model_validator(mode="after")
     def _heads_divide(self) -> ModelConfig:
@@ -184,6 +266,8 @@ class LearningConfig(_Section):
     m_p: float = 0.99  # momentum of the prototypes
     m_l: float = 0.99  # initial momentum of the pseudo labels
     m_l_decay_start: int = 10  # epoch after which m_l decays polynomially
+    m_l_end: float = 0.8  # m_l at the last epoch (PiCO's end value); see learning/schedule.py
+    m_l_power: float = 2.0  # exponent of the decay: m_l_end + (m_l − m_l_end)(1 − t)^power
     tau: float = 0.07  # temperature of L_cont
     lam: float = 0.5  # λ, weight of L_cont in L_sum
     loss: Literal["sum", "cont", "cls"] = "sum"  # L_sum, L_cont alone, L_cls alone
@@ -213,7 +297,7 @@ class LearningConfig(_Section):
             raise ValueError(f"must be >= 1, got {value}")
         return value
 
-    @field_validator("m_theta", "m_p", "m_l")
+    @field_validator("m_theta", "m_p", "m_l", "m_l_end")
     @classmethod
     def _momentum(cls, value: float) -> float:
         if not 0.0 <= value <= 1.0:

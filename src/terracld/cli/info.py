@@ -39,7 +39,7 @@ def info(
 
     setup_logging()
     cfg = resolve_config(config, set_, reader)
-    dataset = open_from_config(data, cfg.data, cfg.ground_truth)
+    dataset = open_from_config(data, cfg.data, cfg.ground_truth, cfg.vehicle.body_to_lidar())
     console = Console()
     names = seq or dataset.sequences()
     for name in names:

@@ -25,6 +25,7 @@ app = typer.Typer(
 COMMANDS: list[tuple[str, str, str]] = [
     ("info", "info", "info"),
     ("config", "config_cmd", "show_config"),
+    ("convert", "convert", "convert"),
     ("demo", "demo", "demo"),
 ]
 

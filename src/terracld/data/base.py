@@ -218,17 +218,32 @@ def reader_names() -> list[str]:
     return sorted(_READERS)
 
 
-def open_dataset(root: str | Path, reader: str = "rellis3d", **options: object) -> DatasetReader:
-    """Open the dataset at ``root`` with the reader registered as ``reader``."""
+def detect_reader(root: Path) -> str:
+    """The layout of ``root``: rosbag, semantickitti or (by default) rellis3d."""
+    from terracld.data.rosbag import is_recording
+
+    if is_recording(root) or (root.is_dir() and any(is_recording(p) for p in root.iterdir())):
+        return "rosbag"
+    if (root / "sequences").is_dir() or (root / "velodyne").is_dir():
+        return "semantickitti"
+    if root.is_dir() and any((p / "velodyne").is_dir() for p in root.iterdir() if p.is_dir()):
+        return "semantickitti"
+    return "rellis3d"
+
+
+def open_dataset(root: str | Path, reader: str = "auto", **options: object) -> DatasetReader:
+    """Open the dataset at ``root`` with the reader registered as ``reader`` (``auto``: detect)."""
+    root = Path(root)
+    if not root.exists():
+        raise InputError(root, "dataset folder not found")
+    if reader == "auto":
+        reader = detect_reader(root)
     try:
         factory = _READERS[reader]
     except KeyError:
         raise TerraError(
             f"unknown dataset reader {reader!r}; known: {', '.join(reader_names())}"
         ) from None
-    root = Path(root)
-    if not root.exists():
-        raise InputError(root, "dataset folder not found")
-    if not root.is_dir():
+    if not root.is_dir() and reader != "rosbag":
         raise InputError(root, "not a folder (a dataset is a folder of sequences)")
     return factory(root, **options)

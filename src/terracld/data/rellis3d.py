@@ -9,9 +9,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from terracld.data.base import FolderSequence, register_reader
 from terracld.data.ontology import LEVEL_TABLES, LevelTable, Ontology, get_ontology
 from terracld.errors import InputError
+from terracld.io import atomic_write_bytes
 
 SCAN_DIR = "os1_cloud_node_kitti_bin"
 LABEL_DIR = "os1_cloud_node_semantickitti_label_id"
@@ -64,3 +67,18 @@ class Rellis3DDataset:
 @register_reader("rellis3d")
 def open_rellis3d(root: Path, **options: object) -> Rellis3DDataset:
     return Rellis3DDataset(root, **options)  # type: ignore[arg-type]
+
+
+def write_frame(
+    seq_dir: Path, index: int, points: np.ndarray, labels: np.ndarray | None = None
+) -> None:
+    """Write one scan (``points: (N, 4)`` float32) and, if given, its labels, atomically."""
+    name = f"{index:06d}"
+    atomic_write_bytes(
+        seq_dir / SCAN_DIR / f"{name}.bin", np.ascontiguousarray(points, dtype="<f4").tobytes()
+    )
+    if labels is not None:
+        atomic_write_bytes(
+            seq_dir / LABEL_DIR / f"{name}.label",
+            np.ascontiguousarray(labels, dtype="<u4").tobytes(),
+        )

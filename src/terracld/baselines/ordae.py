@@ -1,0 +1,141 @@
+"""The ORDAE-Net-style baseline (Gao et al. 2019): a BEV CNN trained on self-made labels.
+
+What it follows from the cited work: off-road drivable area extraction as per-cell segmentation
+of a BEV grid by a fully convolutional network; positives from the vehicle's path; negatives
+from automatically detected obstacles; cells that are neither form a *grey* region the loss
+ignores; at inference the network's uncertain cells are the grey region.
+
+What was decided here (the paper gives no details, and the original's exact net is not public in
+a usable form):
+
+- Input: the same feature map as our method (any channel layout), each channel standardised by
+  the mean and standard deviation over observed training cells.
+- Obstacle negatives: observed cells whose height spread δz or height above the vehicle's ground
+  exceeds ``obstacle_height`` (m) and that are not driven.
+- Net: a small dilated fully convolutional net (receptive field ~ 4 m), sigmoid output p(drivable),
+  binary cross-entropy on positive and obstacle cells only, balanced between the two.
+- Levels: p ≥ ``hi`` traversable, p ≤ ``lo`` non-traversable, in between (grey) risky;
+  cells with no elevation get no level.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from terracld.baselines.rule import valid_cells
+from terracld.data.ontology import Level
+
+
+class OrdaeNet(nn.Module):
+    """A dilated FCN: ``(B, C, n, n)`` → logits of p(drivable) ``(B, n, n)``."""
+
+    def __init__(self, in_channels: int, width: int = 32) -> None:
+        super().__init__()
+        layers: list[nn.Module] = []
+        c = in_channels
+        for dilation in (1, 2, 4, 8):  # receptive field 31 cells ≈ 6 m at 0.2 m
+            layers += [
+                nn.Conv2d(c, width, 3, padding=dilation, dilation=dilation),
+                nn.BatchNorm2d(width),
+                nn.ReLU(inplace=True),
+            ]
+            c = width
+        layers.append(nn.Conv2d(width, 1, 1))
+        self.body = nn.Sequential(*layers)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.body(x)[:, 0]  # (B, n, n)
+
+
+def obstacle_cells(
+    features: np.ndarray, channels: tuple[str, ...], obstacle_height: float
+) -> np.ndarray:
+    """Automatically detected obstacles, ``(n, n)`` bool."""
+    layer = dict(zip(channels, features, strict=True))
+    observed = layer["observed"] > 0.5
+    tall = layer["dz"] > obstacle_height
+    if "mu_obs" in layer:
+        tall |= layer["mu_obs"] > obstacle_height
+    return observed & tall
+
+
+@dataclass
+class OrdaeModel:
+    net: OrdaeNet
+    mean: np.ndarray  # (C,) per-channel standardisation
+    std: np.ndarray  # (C,)
+    lo: float
+    hi: float
+
+    def probability(self, features: np.ndarray) -> np.ndarray:
+        x = (features - self.mean[:, None, None]) / self.std[:, None, None]
+        self.net.eval()
+        with torch.no_grad():
+            logits = self.net(torch.from_numpy(x.astype(np.float32))[None])  # (1, n, n)
+        return torch.sigmoid(logits)[0].numpy()
+
+    def predict(self, features: np.ndarray, channels: tuple[str, ...]) -> np.ndarray:
+        """Level map ``(n, n)`` uint8 (``Level`` codes)."""
+        p = self.probability(features)
+        level = np.full(p.shape, Level.RISKY, np.uint8)  # the grey region
+        level[p >= self.hi] = Level.TRAVERSABLE
+        level[p <= self.lo] = Level.NON_TRAVERSABLE
+        level[~valid_cells(features, channels)] = Level.UNKNOWN
+        return level
+
+
+def _standardisation(maps: list[np.ndarray], channels: tuple[str, ...]) -> tuple[np.ndarray, ...]:
+    obs = channels.index("observed")
+    cells = np.concatenate([m[:, m[obs] > 0.5] for m in maps], axis=1)  # (C, N)
+    mean, std = cells.mean(axis=1), cells.std(axis=1)
+    mean[obs], std[obs] = 0.0, 1.0  # the mask stays 0 / 1
+    return mean, np.where(std > 1e-6, std, 1.0)
+
+
+def fit_ordae(
+    maps: list[np.ndarray],
+    positives: list[np.ndarray],
+    channels: tuple[str, ...],
+    obstacle_height: float = 0.5,
+    epochs: int = 30,
+    lr: float = 1e-3,
+    width: int = 32,
+    lo: float = 0.3,
+    hi: float = 0.7,
+    seed: int = 0,
+) -> OrdaeModel:
+    """Train the net on the key frames' positive and obstacle cells (one map a step)."""
+    torch.manual_seed(seed)
+    mean, std = _standardisation(maps, channels)
+    x = torch.from_numpy(
+        np.stack([(m - mean[:, None, None]) / std[:, None, None] for m in maps]).astype(np.float32)
+    )  # (F, C, n, n)
+    target = torch.from_numpy(np.stack(positives).astype(np.float32))  # (F, n, n)
+    obstacles = np.stack(
+        [
+            obstacle_cells(m, channels, obstacle_height) & ~p
+            for m, p in zip(maps, positives, strict=True)
+        ]
+    )
+    pos_w = torch.from_numpy(np.stack(positives).astype(np.float32))
+    neg_w = torch.from_numpy(obstacles.astype(np.float32))
+    # Balance the two label sets so that the many obstacle cells do not swamp the path.
+    weight = pos_w / pos_w.sum().clamp(min=1) + neg_w / neg_w.sum().clamp(min=1)  # (F, n, n)
+    net = OrdaeNet(len(channels), width)
+    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    gen = torch.Generator().manual_seed(seed)
+    for _ in range(epochs):
+        net.train()
+        for f in torch.randperm(len(maps), generator=gen):
+            logits = net(x[f : f + 1])  # (1, n, n)
+            loss = nn.functional.binary_cross_entropy_with_logits(
+                logits, target[f : f + 1], weight=weight[f : f + 1], reduction="sum"
+            ) * len(maps)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    return OrdaeModel(net, mean, std, lo, hi)

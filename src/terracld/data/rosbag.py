@@ -1,0 +1,346 @@
+"""A robot's own recordings: ROS 1 bags, ROS 2 bags (sqlite3 or MCAP storage) and MCAP files.
+
+Read with the pure-Python ``rosbags`` library (no ROS installation needed).
+
+- Scans: ``sensor_msgs/PointCloud2`` on ``scan_topic`` (default: the bag's only PointCloud2
+  topic). Fields ``x, y, z`` (float32 or float64) and, when present, ``intensity``; points are in
+  the message's frame, taken to be the LiDAR's. NaN rows of organised clouds are no-return rows
+  and are counted as padding, like the (0, 0, 0) rows of RELLIS-3D.
+- Poses: ``nav_msgs/Odometry`` on ``pose_topic`` (default: the only Odometry topic) or the
+  transforms ``tf_parent → tf_child`` on ``/tf``; either gives the pose of the vehicle body
+  (``pose_frame="body"``, then the LiDAR pose is ``T_WB · T_BL`` with the LiDAR mounting of the
+  vehicle configuration) or of the LiDAR itself (``pose_frame="lidar"``). Poses are interpolated
+  to each scan's time (linear in translation, spherical in rotation); a scan outside the span of
+  the pose messages has no pose and is an error when poses are needed.
+- Frames are numbered 0, 1, … in the order of the scan messages' timestamps.
+
+A path that is a ``.bag`` file, an ``.mcap`` file or a ROS 2 bag folder (``metadata.yaml``) is
+one sequence, named after it; a folder of such recordings has one sequence each.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from terracld.data.base import register_reader
+from terracld.data.frame import Frame
+from terracld.data.ontology import LEVEL_TABLES, LevelTable, Ontology, get_ontology
+from terracld.data.selection import parse_selection
+from terracld.errors import InputError, TerraError
+
+log = logging.getLogger("terracld.data")
+
+POINTCLOUD2 = ("sensor_msgs/msg/PointCloud2", "sensor_msgs/PointCloud2")
+ODOMETRY = ("nav_msgs/msg/Odometry", "nav_msgs/Odometry")
+TF = ("tf2_msgs/msg/TFMessage", "tf2_msgs/TFMessage")
+
+# sensor_msgs/PointField datatypes -> numpy
+_FIELD_TYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
+
+
+def is_recording(path: Path) -> bool:
+    """True for a ``.bag`` file, an ``.mcap`` file or a ROS 2 bag folder."""
+    return (path.is_file() and path.suffix in (".bag", ".mcap")) or (
+        path.is_dir() and (path / "metadata.yaml").is_file()
+    )
+
+
+def cloud_to_points(msg: Any, source: Path) -> tuple[np.ndarray, int]:
+    """A PointCloud2 message -> ``(N, 4)`` float32 x, y, z, intensity and its NaN-row count."""
+    names = {f.name: f for f in msg.fields}
+    missing = [n for n in "xyz" if n not in names]
+    if missing:
+        raise InputError(source, f"PointCloud2 has no field {missing[0]!r}")
+    order = ">" if msg.is_bigendian else "<"
+    wanted = [n for n in ("x", "y", "z", "intensity") if n in names]
+    for n in wanted:
+        if names[n].datatype not in _FIELD_TYPES:
+            raise InputError(source, f"PointCloud2 field {n!r} has datatype {names[n].datatype}")
+    dtype = np.dtype(
+        {
+            "names": wanted,
+            "formats": [order + _FIELD_TYPES[names[n].datatype] for n in wanted],
+            "offsets": [names[n].offset for n in wanted],
+            "itemsize": msg.point_step,
+        }
+    )
+    n_points = msg.width * msg.height
+    data = np.asarray(msg.data, dtype=np.uint8)
+    if msg.row_step * msg.height != len(data) or msg.point_step * msg.width > msg.row_step:
+        raise InputError(source, "PointCloud2 data is shorter than its width × height")
+    rows = data.reshape(msg.height, msg.row_step)[:, : msg.point_step * msg.width]  # (H, W·step)
+    cloud = np.ascontiguousarray(rows).view(dtype).reshape(n_points)  # (N,) structured
+    out = np.zeros((n_points, 4), np.float32)
+    for c, n in enumerate(wanted):
+        out[:, c] = cloud[n]
+    nan = ~np.isfinite(out[:, :3]).all(axis=1)
+    out[nan] = 0.0  # no-return rows, as RELLIS-3D writes them
+    return out, int(nan.sum())
+
+
+def _pose_matrix(position: Any, orientation: Any) -> np.ndarray:
+    pose = np.eye(4)
+    pose[:3, :3] = Rotation.from_quat(
+        [orientation.x, orientation.y, orientation.z, orientation.w]
+    ).as_matrix()
+    pose[:3, 3] = [position.x, position.y, position.z]
+    return pose
+
+
+def interpolate_poses(
+    times: np.ndarray, poses: np.ndarray, query: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Poses ``(Q, 4, 4)`` at ``query`` times from samples ``(S,)``, ``(S, 4, 4)``; and a mask of
+    the query times within the samples' span (others get the nearest sample)."""
+    order = np.argsort(times, kind="stable")
+    times, poses = times[order], poses[order]
+    keep = np.concatenate([[True], np.diff(times) > 0])  # drop duplicate stamps
+    times, poses = times[keep], poses[keep]
+    inside = (query >= times[0]) & (query <= times[-1])
+    if len(times) == 1:
+        return np.repeat(poses, len(query), axis=0), inside & (query == times[0])
+    q = np.clip(query, times[0], times[-1])
+    out = np.tile(np.eye(4), (len(query), 1, 1))
+    out[:, :3, :3] = Slerp(times, Rotation.from_matrix(poses[:, :3, :3]))(q).as_matrix()
+    for axis in range(3):
+        out[:, axis, 3] = np.interp(q, times, poses[:, axis, 3])
+    return out, inside
+
+
+@dataclass
+class BagSequence:
+    """The scans of one recording, read one message at a time."""
+
+    name: str
+    path: Path
+    scan_topic: str
+    indices: list[int]
+    stamps: np.ndarray  # (S,) int64 ns, scan message timestamps in frame order
+    poses: np.ndarray | None  # (S, 4, 4) LiDAR -> world at each scan
+    pose_ok: np.ndarray | None  # (S,) bool, scan within the span of the pose messages
+    typestore: Any
+    keep_padding: bool = False
+
+    @property
+    def has_labels(self) -> bool:
+        return False
+
+    def require_poses(self) -> np.ndarray:
+        if self.poses is None:
+            raise InputError(self.path, "has no pose messages: this needs poses")
+        if not self.pose_ok.all():
+            first = int(np.flatnonzero(~self.pose_ok)[0])
+            raise InputError(self.path, f"scan {first} lies outside the pose messages' time span")
+        return self.poses
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def frame(self, index: int, keep_padding: bool | None = None) -> Frame:
+        return next(self.frames([index], keep_padding))
+
+    def frames(
+        self, selection: str | Sequence[int] | None = None, keep_padding: bool | None = None
+    ) -> Iterator[Frame]:
+        """Frames in order; one pass over the recording for the whole selection."""
+        from rosbags.highlevel import AnyReader
+
+        if selection is None or isinstance(selection, str):
+            chosen = parse_selection(selection, self.indices)
+        else:
+            chosen = [int(i) for i in selection]
+            bad = [i for i in chosen if not 0 <= i < len(self.indices)]
+            if bad:
+                raise TerraError(f"recording {self.path} has no frame {bad[0]}")
+        wanted = set(chosen)
+        keep = self.keep_padding if keep_padding is None else keep_padding
+        frames: dict[int, Frame] = {}
+        with AnyReader([self.path], default_typestore=self.typestore) as reader:
+            conns = [c for c in reader.connections if c.topic == self.scan_topic]
+            by_stamp = {int(t): i for i, t in enumerate(self.stamps)}
+            for conn, stamp, raw in reader.messages(connections=conns):
+                index = by_stamp.get(int(stamp))
+                if index is None or index not in wanted:
+                    continue
+                frames[index] = self._frame(index, reader.deserialize(raw, conn.msgtype), keep)
+                # Yield in selection order as soon as the next one is ready.
+                while chosen and chosen[0] in frames:
+                    yield frames.pop(chosen.pop(0))
+        if chosen:
+            raise InputError(self.path, f"scan {chosen[0]} could not be read back")
+
+    def _frame(self, index: int, msg: Any, keep_padding: bool) -> Frame:
+        points, _ = cloud_to_points(msg, self.path)
+        padding = ~(points[:, :3] != 0).any(axis=1)
+        rows = points if keep_padding else points[~padding]
+        pose = None
+        if self.poses is not None and self.pose_ok[index]:
+            pose = self.poses[index]
+        return Frame(
+            index,
+            np.ascontiguousarray(rows),
+            None,
+            pose,
+            self.path,
+            n_raw=len(points),
+            n_padding=int(padding.sum()),
+            n_nonfinite=0,
+        )
+
+
+@dataclass(frozen=True)
+class BagOptions:
+    scan_topic: str | None = None
+    pose_topic: str | None = None
+    pose_source: str = "odometry"  # odometry | tf
+    tf_parent: str = "odom"
+    tf_child: str = "base_link"
+    pose_frame: str = "body"  # body | lidar: which frame the pose messages give
+    body_to_lidar: np.ndarray = field(default_factory=lambda: np.eye(4))  # T_BL (4, 4)
+    ros_distro: str = "ros2_humble"  # message definitions for bags that carry none
+
+
+def _pick(
+    path: Path, topics: dict[str, str], types: tuple[str, ...], want: str | None, what: str
+) -> str:
+    if want is not None:
+        if want not in topics:
+            raise InputError(path, f"has no topic {want!r} (topics: {', '.join(sorted(topics))})")
+        if topics[want] not in types:
+            raise InputError(path, f"topic {want!r} is {topics[want]}, not a {what}")
+        return want
+    found = sorted(t for t, kind in topics.items() if kind in types)
+    if len(found) != 1:
+        listing = ", ".join(found) if found else "none"
+        raise InputError(path, f"cannot choose the {what} topic ({listing}): set it in the config")
+    return found[0]
+
+
+def open_bag_sequence(path: Path, options: BagOptions, keep_padding: bool = False) -> BagSequence:
+    """Index a recording: scan timestamps, and every pose message interpolated to them."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    try:
+        typestore = get_typestore(Stores(options.ros_distro))
+    except ValueError:
+        raise TerraError(f"unknown ROS distribution {options.ros_distro!r}") from None
+    try:
+        reader_cm = AnyReader([path], default_typestore=typestore)
+        reader = reader_cm.__enter__()
+    except Exception as exc:  # rosbags raises its own error types for unreadable files
+        raise InputError(path, f"not a readable ROS bag or MCAP file ({exc})") from None
+    try:
+        topics = {c.topic: c.msgtype for c in reader.connections}
+        scan_topic = _pick(path, topics, POINTCLOUD2, options.scan_topic, "PointCloud2")
+        scan_conns = [c for c in reader.connections if c.topic == scan_topic]
+        stamps = np.array([t for _, t, _ in reader.messages(connections=scan_conns)], np.int64)
+        if len(stamps) == 0:
+            raise InputError(path, f"topic {scan_topic} has no messages: empty sequence")
+        stamps.sort()
+        if np.any(np.diff(stamps) == 0):
+            raise InputError(path, f"two scans on {scan_topic} share a timestamp")
+        times, samples = _pose_samples(reader, path, topics, options)
+    finally:
+        reader_cm.__exit__(None, None, None)
+    poses = pose_ok = None
+    if len(times):
+        body, pose_ok = interpolate_poses(times.astype(np.float64), samples, stamps.astype(float))
+        poses = body @ options.body_to_lidar if options.pose_frame == "body" else body
+    name = path.stem if path.is_file() else path.name
+    return BagSequence(
+        name,
+        path,
+        scan_topic,
+        list(range(len(stamps))),
+        stamps,
+        poses,
+        pose_ok,
+        typestore,
+        keep_padding,
+    )
+
+
+def _pose_samples(
+    reader: Any, path: Path, topics: dict[str, str], options: BagOptions
+) -> tuple[np.ndarray, np.ndarray]:
+    """Timestamps ``(P,)`` ns and poses ``(P, 4, 4)`` of the pose source (may be empty)."""
+    times: list[int] = []
+    poses: list[np.ndarray] = []
+    if options.pose_source == "odometry":
+        odometry = [t for t, kind in topics.items() if kind in ODOMETRY]
+        if options.pose_topic is None and not odometry:
+            return np.zeros(0, np.int64), np.zeros((0, 4, 4))
+        topic = _pick(path, topics, ODOMETRY, options.pose_topic, "Odometry")
+        conns = [c for c in reader.connections if c.topic == topic]
+        for conn, _, raw in reader.messages(connections=conns):
+            msg = reader.deserialize(raw, conn.msgtype)
+            stamp = msg.header.stamp
+            times.append(stamp.sec * 1_000_000_000 + stamp.nanosec)
+            poses.append(_pose_matrix(msg.pose.pose.position, msg.pose.pose.orientation))
+    elif options.pose_source == "tf":
+        conns = [c for c in reader.connections if c.msgtype in TF and c.topic == "/tf"]
+        for conn, _, raw in reader.messages(connections=conns):
+            for tr in reader.deserialize(raw, conn.msgtype).transforms:
+                if tr.header.frame_id.lstrip("/") == options.tf_parent and (
+                    tr.child_frame_id.lstrip("/") == options.tf_child
+                ):
+                    stamp = tr.header.stamp
+                    times.append(stamp.sec * 1_000_000_000 + stamp.nanosec)
+                    poses.append(_pose_matrix(tr.transform.translation, tr.transform.rotation))
+        if not times:
+            raise InputError(path, f"no /tf transform {options.tf_parent} -> {options.tf_child}")
+    else:
+        raise TerraError(f"unknown pose source {options.pose_source!r} (odometry or tf)")
+    return np.asarray(times, np.int64), np.asarray(poses).reshape(-1, 4, 4)
+
+
+class BagDataset:
+    """One recording, or a folder of recordings, as a dataset of sequences."""
+
+    def __init__(
+        self,
+        root: Path,
+        ontology: Ontology | None = None,
+        levels: LevelTable | None = None,
+        keep_padding: bool = False,
+        options: BagOptions | None = None,
+    ) -> None:
+        self.root = root
+        self.ontology = ontology or get_ontology("rellis3d")
+        self.levels = levels or LEVEL_TABLES["rellis3d"]
+        self.keep_padding = keep_padding
+        self.options = options or BagOptions()
+        if is_recording(root):
+            self._paths = {root.stem if root.is_file() else root.name: root}
+        else:
+            self._paths = {
+                (p.stem if p.is_file() else p.name): p
+                for p in sorted(root.iterdir())
+                if is_recording(p)
+            }
+        if not self._paths:
+            raise InputError(root, "no ROS bag, ROS 2 bag folder or MCAP file here")
+
+    def sequences(self) -> list[str]:
+        return list(self._paths)
+
+    def sequence(self, name: str) -> BagSequence:
+        path = self._paths.get(name)
+        if path is None:
+            raise InputError(
+                self.root / name, f"no such recording; this dataset has {', '.join(self._paths)}"
+            )
+        return open_bag_sequence(path, self.options, self.keep_padding)
+
+
+@register_reader("rosbag")
+def open_rosbag(root: Path, **options: Any) -> BagDataset:
+    return BagDataset(root, **options)

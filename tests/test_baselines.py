@@ -1,0 +1,75 @@
+"""The rule-based and ORDAE-Net-style baselines on hand-made feature maps."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from terracld.baselines.ordae import fit_ordae, obstacle_cells
+from terracld.baselines.rule import fit_rule, step_height
+from terracld.data.ontology import Level
+
+CHANNELS = ("mu_obs", "var_obs", "mu", "var", "dz", "normal_angle", "concavity", "observed")
+N = 40
+
+
+def scene(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Flat noisy ground, a 1 m block (rows 25-34, cols 5-14), a rough patch, a driven band."""
+    rng = np.random.default_rng(seed)
+    layer = {name: np.zeros((N, N)) for name in CHANNELS}
+    mu = rng.normal(0, 0.01, (N, N))
+    mu[25:35, 5:15] += 1.0
+    rough = np.zeros((N, N), bool)
+    rough[25:35, 25:35] = True
+    layer["mu"] = layer["mu_obs"] = mu
+    layer["var_obs"] = np.where(rough, 0.2**2, 0.01**2)
+    layer["var"] = np.full((N, N), 1e-4)
+    layer["dz"] = np.where(rough, 0.6, 0.03)
+    layer["dz"][25:35, 5:15] = 0.05
+    layer["normal_angle"] = np.abs(rng.normal(0, 0.02, (N, N)))
+    layer["observed"] = np.ones((N, N))
+    layer["observed"][0, 0] = 0.0
+    layer["var"][0, 0] = 0.0  # no elevation at all in that cell
+    positive = np.zeros((N, N), bool)
+    positive[5:12, :] = True  # the vehicle drove along rows 5-11
+    return np.stack([layer[c] for c in CHANNELS]).astype(np.float32), positive
+
+
+def test_step_height_of_a_block():
+    mu = np.zeros((5, 5))
+    mu[2, 2] = 0.3
+    step = step_height(mu, np.ones((5, 5), bool))
+    assert step[2, 2] == pytest.approx(0.3) and step[1, 1] == pytest.approx(0.3)
+    assert step[0, 0] == 0.0
+
+
+def test_rule_thresholds_from_driven_cells():
+    features, positive = scene()
+    model = fit_rule([features], [positive], CHANNELS, quantile=0.95, risky_factor=3.0)
+    assert model.t_risky == pytest.approx(3 * model.t_traversable)
+    level = model.predict(features, CHANNELS)
+    assert level[0, 0] == Level.UNKNOWN
+    driven = level[positive & (level != Level.UNKNOWN)]
+    assert (driven == Level.TRAVERSABLE).mean() >= 0.9  # the quantile keeps 95 % of the path
+    assert (level[24:36, 4:16][[0, -1], :] == Level.NON_TRAVERSABLE).mean() > 0.8  # block edges
+    assert (level[26:34, 26:34] != Level.TRAVERSABLE).all()  # the rough patch
+    assert (level[15:22, 20:38] == Level.TRAVERSABLE).mean() > 0.8  # flat undriven ground
+
+
+def test_rule_needs_driven_cells():
+    features, positive = scene()
+    with pytest.raises(ValueError, match="no driven cell"):
+        fit_rule([features], [np.zeros_like(positive)], CHANNELS)
+
+
+def test_ordae_separates_path_from_obstacles():
+    features, positive = scene()
+    obstacles = obstacle_cells(features, CHANNELS, obstacle_height=0.5)
+    assert obstacles[26:34, 6:14].all() and obstacles[26:34, 26:34].all()
+    assert not obstacles[5:12].any()
+    model = fit_ordae([features], [positive], CHANNELS, obstacle_height=0.5, epochs=60, seed=0)
+    other, _ = scene(seed=1)
+    level = model.predict(other, CHANNELS)
+    assert (level[6:11, 2:38] == Level.TRAVERSABLE).mean() > 0.9
+    assert (level[27:33, 27:33] == Level.NON_TRAVERSABLE).mean() > 0.9
+    assert level[0, 0] == Level.UNKNOWN
