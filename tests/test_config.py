@@ -84,3 +84,21 @@ def test_vehicle_contacts():
 def test_shipped_default_yaml_is_the_defaults():
     path = Path(__file__).resolve().parents[1] / "configs" / "default.yaml"
     assert load_config(path) == TerraConfig()
+
+
+def test_atomic_output_has_the_usual_mode_and_no_leftovers(tmp_path: Path):
+    import os
+
+    from terracld.io import atomic_write_text
+
+    atomic_write_text(tmp_path / "a.txt", "x")
+    mask = os.umask(0)
+    os.umask(mask)
+    assert (tmp_path / "a.txt").stat().st_mode & 0o777 == 0o666 & ~mask
+    with pytest.raises(RuntimeError):
+        from terracld.io import atomic_path
+
+        with atomic_path(tmp_path / "b.txt") as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("killed")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt"]

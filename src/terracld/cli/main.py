@@ -24,6 +24,7 @@ app = typer.Typer(
 # (command name, module in terracld.cli, function name). Add a line to add a command.
 COMMANDS: list[tuple[str, str, str]] = [
     ("info", "info", "info"),
+    ("simulate", "simulate", "simulate"),
     ("config", "config_cmd", "show_config"),
     ("convert", "convert", "convert"),
     ("demo", "demo", "demo"),

@@ -1,0 +1,5 @@
+"""Synthetic off-road worlds and a LiDAR simulator that writes the RELLIS-3D layout.
+
+Entry point: :func:`terracld.sim.runner.simulate_dataset`; configuration in
+:mod:`terracld.sim.config`.
+"""

@@ -1,0 +1,246 @@
+"""The simulator's runner: config -> world, routes, scans on disk; owns I/O and progress.
+
+The factories here read :class:`SimConfig` and pass plain values to the pure parts (world,
+route, poses, lidar), which never see the config.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from terracld.config import VehicleConfig
+from terracld.errors import InputError
+from terracld.io import atomic_write_text
+from terracld.sim.config import LidarConfig, SimConfig
+from terracld.sim.lidar import SensorModel, beam_directions, build_scene, scan
+from terracld.sim.poses import add_pose_noise, body_poses, relative_to_first, rpy_matrix, transform
+from terracld.sim.render import render_scan, render_world
+from terracld.sim.route import Route, plan_route, planning_grid
+from terracld.sim.styles import resolve_style
+from terracld.sim.terrain import class_id, slope
+from terracld.sim.world import World, blocked, build_world, clearance
+from terracld.sim.writer import (
+    sequence_name,
+    write_scan,
+    write_sequence_poses,
+    write_sequence_truth,
+    write_world_truth,
+)
+
+
+def make_world(config: SimConfig) -> World:
+    style = resolve_style(config.world)
+    return build_world(
+        config.world.style,
+        style,
+        config.world.size,
+        config.world.cell,
+        config.seed,
+        config.lidar.extinction,
+        config.vehicle.max_step,
+        clear_height=config.vehicle.lidar_xyz[2] + 0.6,
+    )
+
+
+def make_sensor(lidar: LidarConfig, vehicle: VehicleConfig) -> SensorModel:
+    dropout, intensity = np.zeros(65536), np.full(65536, 0.003)
+    for name, p in lidar.dropout.items():
+        dropout[class_id(name)] = p
+    for name, value in lidar.intensity.items():
+        intensity[class_id(name)] = value
+    reflectivity = np.full(65536, 0.3)
+    for name, value in lidar.reflectivity.items():
+        reflectivity[class_id(name)] = value
+    m = lidar.body_margin
+    return SensorModel(
+        min_range=lidar.min_range,
+        max_range=lidar.max_range,
+        range_noise=lidar.range_noise,
+        dropout=dropout,
+        intensity=intensity,
+        intensity_spread=lidar.intensity_spread,
+        reflectivity=reflectivity,
+        detection_threshold=lidar.detection_threshold,
+        detection_spread=lidar.detection_spread,
+        body_min=np.array([-vehicle.length / 2 - m, -vehicle.width / 2 - m, -0.5]),
+        body_max=np.array([vehicle.length / 2 + m, vehicle.width / 2 + m, lidar.body_height + m]),
+    )
+
+
+def lidar_extrinsic(vehicle: VehicleConfig) -> np.ndarray:
+    """Body-from-LiDAR transform ``(4, 4)``."""
+    return transform(rpy_matrix(*vehicle.lidar_rpy), np.array(vehicle.lidar_xyz))
+
+
+def make_routes(config: SimConfig, world: World) -> list[Route]:
+    """One route per sequence, each in its own strip of the world along x."""
+    r, v = config.route, config.vehicle
+    ground = world.ground
+    block = blocked(world, v.max_slope)
+    clear = clearance(world, block)
+    proximity = 1.0 / np.maximum(clear, 0.5)  # drivers keep away from obstacles
+    cost = 1.0 + r.slope_cost * np.tan(slope(ground)) + r.grass_cost * ground.grass + proximity
+    required = float(np.hypot(v.length / 2, v.width / 2)) + r.margin
+    half = world.grid.n * world.grid.cell / 2
+    edge = min(20.0, 0.12 * 2 * half)
+    width = (2 * half - 2 * edge) / config.sequences
+
+    def clearance_at(xy: np.ndarray) -> np.ndarray:
+        i, j = world.grid.index(xy[:, 0], xy[:, 1])
+        return clear[i, j] - world.grid.cell / 2  # to the blocked cell's edge, not its centre
+
+    routes = []
+    for k in range(config.sequences):
+        lo = -half + edge + k * width
+        plan = planning_grid(world.grid, clear, cost, required, (lo, lo + width))
+        region = plan.allowed
+        rng = np.random.default_rng(np.random.SeedSequence([config.seed, 0x20, k]))
+        if k == 0 and ground.pad_centre is not None:
+            start = np.array(ground.pad_centre)
+        else:
+            start = np.array([lo + width / 2, rng.uniform(-half / 2, half / 2)])
+        routes.append(
+            plan_route(
+                rng,
+                plan,
+                region,
+                start,
+                clearance_at,
+                required,
+                config.frames,
+                config.lidar.rate,
+                r.speed,
+                r.min_speed,
+                r.turn_slowdown,
+                r.max_yaw_rate,
+                r.waypoint_spacing,
+                r.smoothing,
+            )
+        )
+    return routes
+
+
+@dataclass(frozen=True)
+class SequencePlan:
+    name: str
+    route: Route
+    body_world: np.ndarray  # (F, 4, 4) true world-from-body
+    lidar_world: np.ndarray  # (F, 4, 4) true world-from-LiDAR
+    reported: np.ndarray  # (F, 4, 4) world-from-LiDAR as the pose source reports it
+
+
+def plan_sequences(config: SimConfig, world: World) -> list[SequencePlan]:
+    contacts = np.array(config.vehicle.contact_points())  # (4, 2)
+    extrinsic = lidar_extrinsic(config.vehicle)
+    out = []
+    for k, route in enumerate(make_routes(config, world)):
+        body = body_poses(world.grid, world.ground.height, route.xy, route.yaw, contacts)
+        lidar = body @ extrinsic
+        reported = lidar
+        if config.pose_noise.enabled:
+            p = config.pose_noise
+            rng = np.random.default_rng(np.random.SeedSequence([config.seed, 0x90, k]))
+            reported = add_pose_noise(
+                rng, lidar, p.position_std, p.yaw_std, p.drift_per_metre, p.yaw_drift_per_metre
+            )
+        out.append(SequencePlan(sequence_name(k), route, body, lidar, reported))
+    return out
+
+
+def scan_seed(seed: int, sequence: int, frame: int) -> int:
+    return int(
+        np.random.SeedSequence([seed, 0x5C, sequence, frame]).generate_state(1, np.uint64)[0]
+    )
+
+
+def _check_out_dir(out_dir: Path) -> None:
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError(out_dir, "is a file; the simulator writes a folder here")
+
+
+def simulate_dataset(config: SimConfig, out_dir: str | Path, progress: bool = True) -> Path:
+    """Write a whole simulated RELLIS-3D dataset to ``out_dir``; returns it.
+
+    ``out_dir/00000`` is the training route, ``00001``... test routes on other ground;
+    ``out_dir/truth`` the world and true poses; ``world.png``, ``scan.png`` previews;
+    ``sim_config.yaml`` the resolved configuration.
+    """
+    from terracld.config import config_to_yaml
+
+    out_dir = Path(out_dir)
+    _check_out_dir(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out_dir / "sim_config.yaml", config_to_yaml(config))
+    world = make_world(config)
+    write_world_truth(out_dir, world, config.seed)
+    sequences = plan_sequences(config, world)
+    scene = build_scene(world.ground, world.objects, config.lidar.extinction.get("grass", 0.0))
+    sensor = make_sensor(config.lidar, config.vehicle)
+    lidar = config.lidar
+    dirs = beam_directions(
+        np.array(lidar.elevation_table()), lidar.columns, np.array(lidar.azimuth_offsets)
+    )
+    extrinsic = lidar_extrinsic(config.vehicle)
+    preview = config.preview_frame if config.preview_frame is not None else config.frames // 2
+    preview = min(max(preview, 0), config.frames - 1)
+    total = config.frames * len(sequences)
+    with _progress(progress, total) as advance:
+        for k, seq in enumerate(sequences):
+            seq_dir = out_dir / seq.name
+            write_sequence_poses(seq_dir, relative_to_first(seq.reported))
+            write_sequence_truth(
+                out_dir,
+                seq.name,
+                seq.route,
+                seq.lidar_world,
+                seq.body_world,
+                relative_to_first(seq.reported),
+                relative_to_first(seq.lidar_world),
+            )
+            for i in range(config.frames):
+                points, labels = scan(
+                    scene, sensor, dirs, seq.lidar_world[i], extrinsic, scan_seed(config.seed, k, i)
+                )
+                write_scan(seq_dir, i, points, labels)
+                if k == 0 and i == preview:
+                    render_scan(
+                        points,
+                        labels,
+                        lidar.beams,
+                        out_dir / "scan.png",
+                        f"sequence {seq.name}, frame {i:06d} (sensor frame, from above)",
+                    )
+                advance(seq.name)
+    render_world(
+        world, [s.route.xy for s in sequences], [s.name for s in sequences], out_dir / "world.png"
+    )
+    return out_dir
+
+
+class _progress:
+    """A rich progress bar over all frames, or nothing."""
+
+    def __init__(self, enabled: bool, total: int) -> None:
+        self.enabled, self.total = enabled, total
+
+    def __enter__(self):
+        if not self.enabled:
+            return lambda _name: None
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
+
+        self._bar = Progress(
+            "[progress.description]{task.description}",
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeRemainingColumn(),
+        )
+        self._bar.__enter__()
+        task = self._bar.add_task("simulating", total=self.total)
+        return lambda name: self._bar.update(task, advance=1, description=f"sequence {name}")
+
+    def __exit__(self, *exc: object) -> None:
+        if self.enabled:
+            self._bar.__exit__(*exc)

@@ -1,0 +1,166 @@
+"""The simulated dataset on disk: RELLIS-3D layout, read back, same seed same bytes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from terracld.data import open_dataset
+from terracld.data.poses import read_poses
+from terracld.errors import TerraError
+from terracld.sim.config import SimConfig, quick_config
+from terracld.sim.runner import simulate_dataset
+
+FRAMES = 3
+COLUMNS = 256
+BEAMS = 64
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return simulate_dataset(
+        quick_config(seed=7, frames=FRAMES), tmp_path_factory.mktemp("a"), progress=False
+    )
+
+
+def _data_files(root: Path) -> dict[str, bytes]:
+    """Every output file but the PNG previews, by relative path."""
+    return {
+        str(p.relative_to(root)): p.read_bytes()
+        for p in sorted(root.rglob("*"))
+        if p.is_file() and p.suffix != ".png"
+    }
+
+
+def test_layout_is_rellis3d(dataset: Path) -> None:
+    for seq in ("00000", "00001"):
+        bins = sorted((dataset / seq / "os1_cloud_node_kitti_bin").iterdir())
+        labels = sorted((dataset / seq / "os1_cloud_node_semantickitti_label_id").iterdir())
+        assert [p.name for p in bins] == [f"{i:06d}.bin" for i in range(FRAMES)]
+        assert [p.name for p in labels] == [f"{i:06d}.label" for i in range(FRAMES)]
+        assert all(p.stat().st_size == BEAMS * COLUMNS * 16 for p in bins)
+        assert all(p.stat().st_size == BEAMS * COLUMNS * 4 for p in labels)
+        assert len((dataset / seq / "poses.txt").read_text().splitlines()) == FRAMES
+        assert (dataset / seq / "calib.txt").read_text().startswith("P0:")
+    for name in (
+        "world.png",
+        "scan.png",
+        "sim_config.yaml",
+        "truth/world/height.npy",
+        "truth/world/classes.npy",
+        "truth/00000/route.npy",
+        "truth/00001/poses_true.txt",
+    ):
+        assert (dataset / name).is_file(), name
+    config = SimConfig.model_validate(yaml.safe_load((dataset / "sim_config.yaml").read_text()))
+    assert config == quick_config(seed=7, frames=FRAMES)
+
+
+def test_padding_rows_are_zero_and_void(dataset: Path) -> None:
+    seq = dataset / "00000"
+    points = np.fromfile(seq / "os1_cloud_node_kitti_bin" / "000000.bin", np.float32)
+    points = points.reshape(-1, 4)  # (R, 4)
+    labels = np.fromfile(seq / "os1_cloud_node_semantickitti_label_id" / "000000.label", np.uint32)
+    pad = np.all(points[:, :3] == 0, axis=1)
+    assert 0.2 < pad.mean() < 0.8  # sky above, returns below, as in the real frames
+    assert (points[pad] == 0).all() and (labels[pad] == 0).all()
+    assert (labels[~pad] & 0xFFFF).min() > 0  # every return carries a class
+
+
+def test_reader_reads_the_output_back(dataset: Path) -> None:
+    ds = open_dataset(dataset, reader="rellis3d")
+    assert ds.sequences() == ["00000", "00001"]
+    seq = ds.sequence("00000")
+    assert list(seq.indices) == list(range(FRAMES))
+    poses = read_poses(dataset / "00000" / "poses.txt")
+    np.testing.assert_allclose(poses[0], np.eye(4), atol=1e-9)
+    for i in seq.indices:
+        frame = seq.frame(i)
+        raw = np.fromfile(
+            dataset / "00000" / "os1_cloud_node_kitti_bin" / f"{i:06d}.bin", np.float32
+        ).reshape(-1, 4)
+        keep = np.any(raw[:, :3] != 0, axis=1)
+        assert frame.n_raw == BEAMS * COLUMNS
+        assert frame.n_padding == int((~keep).sum())
+        np.testing.assert_array_equal(frame.points, raw[keep])
+        assert frame.labels is not None and len(frame.labels) == len(frame.points)
+        np.testing.assert_allclose(frame.pose, poses[i], atol=1e-8)
+
+
+def test_same_seed_same_bytes_other_seed_other_bytes(dataset: Path, tmp_path: Path) -> None:
+    again = simulate_dataset(quick_config(seed=7, frames=FRAMES), tmp_path / "b", progress=False)
+    assert _data_files(again) == _data_files(dataset)
+    other = simulate_dataset(quick_config(seed=8, frames=1), tmp_path / "c", progress=False)
+    assert (
+        _data_files(other)["00000/os1_cloud_node_kitti_bin/000000.bin"]
+        != _data_files(dataset)["00000/os1_cloud_node_kitti_bin/000000.bin"]
+    )
+
+
+def test_pose_noise_changes_poses_txt_and_keeps_the_truth(dataset: Path, tmp_path: Path) -> None:
+    config = quick_config(seed=7, frames=FRAMES)
+    config.pose_noise.enabled = True
+    noisy = simulate_dataset(config, tmp_path / "n", progress=False)
+    reported = read_poses(noisy / "00000" / "poses.txt")
+    true = read_poses(noisy / "truth" / "00000" / "poses_true.txt")
+    np.testing.assert_allclose(true, read_poses(dataset / "00000" / "poses.txt"), atol=1e-8)
+    assert np.abs(reported[1:, :3, 3] - true[1:, :3, 3]).max() > 1e-4
+    # The scans are those of the true poses, noise or not.
+    name = "00000/os1_cloud_node_kitti_bin/000001.bin"
+    assert (noisy / name).read_bytes() == (dataset / name).read_bytes()
+
+
+def test_bad_output_folder_is_an_input_error(tmp_path: Path) -> None:
+    target = tmp_path / "file"
+    target.write_text("x")
+    with pytest.raises(TerraError, match="is a file"):
+        simulate_dataset(quick_config(frames=1), target, progress=False)
+
+
+def test_cli_simulate_writes_a_dataset_and_rejects_bad_options(
+    tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from terracld.cli.main import main
+    from terracld.config import config_to_yaml
+
+    config_file = tmp_path / "quick.yaml"
+    config_file.write_text(config_to_yaml(quick_config()))
+    out = tmp_path / "out"
+    argv = [
+        "terracld",
+        "simulate",
+        "--config",
+        str(config_file),
+        "--world",
+        "gobi",
+        "--seed",
+        "3",
+        "--frames",
+        "2",
+        "--sequences",
+        "1",
+        "--out",
+        str(out),
+        "--quiet",
+    ]
+    monkeypatch.setattr("sys.argv", argv)
+    with pytest.raises(SystemExit) as done:
+        main()
+    assert done.value.code == 0
+    written = yaml.safe_load((out / "sim_config.yaml").read_text())
+    assert written["world"]["style"] == "gobi" and written["seed"] == 3
+    assert written["lidar"]["columns"] == COLUMNS  # from the file, not overridden
+    assert sorted(p.name for p in (out / "00000" / "os1_cloud_node_kitti_bin").iterdir()) == [
+        "000000.bin",
+        "000001.bin",
+    ]
+    assert not (out / "00001").exists()
+    for bad in (["--frames", "0"], ["--world", "desert"]):
+        monkeypatch.setattr("sys.argv", [*argv[:-3], *bad, "--out", str(tmp_path / "x")])
+        with pytest.raises(SystemExit) as failed:
+            main()
+        assert failed.value.code == 2
+        assert "terracld: error:" in capsys.readouterr().err

@@ -1,0 +1,109 @@
+"""Routes keep off obstacles and water; poses are continuous rigid transforms on the terrain."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from terracld.data.poses import check_rigid
+from terracld.sim.config import quick_config
+from terracld.sim.objects import BOX
+from terracld.sim.poses import add_pose_noise, body_poses, relative_to_first
+from terracld.sim.runner import make_world, plan_sequences
+from terracld.sim.terrain import Grid, class_id
+
+
+@pytest.fixture(scope="module", params=["meadow", "gobi"])
+def planned(request: pytest.FixtureRequest):
+    config = quick_config(seed=4, style=request.param, frames=150)
+    world = make_world(config)
+    return config, world, plan_sequences(config, world)
+
+
+def _footprint_points(
+    xy: np.ndarray, yaw: np.ndarray, length: float, width: float, step: float = 0.1
+) -> np.ndarray:
+    """Points ``(F, K, 2)`` covering each frame's vehicle footprint rectangle."""
+    u, v = np.meshgrid(
+        np.arange(-length / 2, length / 2 + 1e-9, step),
+        np.arange(-width / 2, width / 2 + 1e-9, step),
+    )
+    u, v = u.ravel(), v.ravel()  # (K,)
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    return np.stack([xy[:, :1] + c * u - s * v, xy[:, 1:] + s * u + c * v], axis=-1)
+
+
+def test_route_never_crosses_a_non_traversable_object(planned) -> None:
+    config, world, sequences = planned
+    o = world.objects
+    obstacles = np.flatnonzero(o.obstacle)
+    assert len(obstacles) > 0
+    for seq in sequences:
+        pts = _footprint_points(
+            seq.route.xy, seq.route.yaw, config.vehicle.length, config.vehicle.width
+        ).reshape(-1, 2)  # (F * K, 2)
+        for k in obstacles:
+            d = pts - o.centre[k, :2]
+            if o.shape[k] == BOX:
+                c, s = np.cos(o.yaw[k]), np.sin(o.yaw[k])
+                inside = (np.abs(c * d[:, 0] + s * d[:, 1]) <= o.half[k, 0]) & (
+                    np.abs(-s * d[:, 0] + c * d[:, 1]) <= o.half[k, 1]
+                )
+            else:
+                inside = (d[:, 0] / o.half[k, 0]) ** 2 + (d[:, 1] / o.half[k, 1]) ** 2 <= 1
+            assert not inside.any(), f"sequence {seq.name} drives through object {k}"
+        i, j = world.grid.index(pts[:, 0], pts[:, 1])
+        assert not (world.ground.classes[i, j] == class_id("water")).any()
+
+
+def test_poses_are_continuous_rigid_transforms(planned) -> None:
+    config, _, sequences = planned
+    dt = 1.0 / config.lidar.rate
+    for seq in sequences:
+        poses = relative_to_first(seq.lidar_world)
+        np.testing.assert_allclose(poses[0], np.eye(4), atol=1e-9)
+        for pose in poses:
+            assert check_rigid(pose, tol=1e-9) is None
+        step = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1)
+        assert step.max() <= config.route.speed * dt * 1.1  # cruising speed, LiDAR rate
+        heading = np.diff(np.unwrap(np.arctan2(np.diff(poses[:, 1, 3]), np.diff(poses[:, 0, 3]))))
+        assert np.abs(heading).max() < np.pi / 2  # never reverses
+        rel = np.einsum("fji,fjk->fik", poses[:-1, :3, :3], poses[1:, :3, :3])  # R_k^T R_k+1
+        angle = np.degrees(np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+        limit = np.degrees(config.route.max_yaw_rate * dt) * 1.5 + 1.0  # + roll and pitch
+        assert angle.max() < limit  # degrees between consecutive scans
+
+
+def test_train_and_test_routes_cover_different_ground(planned) -> None:
+    _, _, sequences = planned
+    a, b = sequences[0].route.xy, sequences[1].route.xy
+    gap = np.min(np.linalg.norm(a[::5, None] - b[None, ::5], axis=-1))
+    assert gap > 2.0
+    assert a[:, 0].max() < b[:, 0].min()  # each keeps to its own strip of the world
+
+
+def test_roll_and_pitch_follow_the_wheel_contacts_on_a_known_slope() -> None:
+    grid = Grid.centred(40.0, 0.2)
+    x, y = grid.coords()
+    height = 0.1 * x + 0.05 * y  # a plane rising along x and y
+    contacts = np.array([[0.55, 0.6], [0.55, -0.6], [-0.55, 0.6], [-0.55, -0.6]])
+    poses = body_poses(
+        grid, height, np.array([[1.0, 2.0], [0.0, 0.0]]), np.array([0.0, 0.5]), contacts
+    )
+    normal = np.array([-0.1, -0.05, 1.0]) / np.linalg.norm([-0.1, -0.05, 1.0])
+    for pose in poses:
+        assert check_rigid(pose, tol=1e-9) is None
+        np.testing.assert_allclose(pose[:3, 2], normal, atol=1e-9)  # body z = plane normal
+        assert abs(pose[2, 3] - (0.1 * pose[0, 3] + 0.05 * pose[1, 3])) < 1e-9
+    # Heading 0: the x axis climbs the 0.1 slope along x (nose up).
+    np.testing.assert_allclose(poses[0][:3, 0], np.array([1.0, 0.0, 0.1]) / np.hypot(1, 0.1))
+
+
+def test_pose_noise_drifts_but_stays_rigid(planned) -> None:
+    _, _, sequences = planned
+    true = sequences[0].lidar_world
+    noisy = add_pose_noise(np.random.default_rng(0), true, 0.02, 0.002, 0.01, 0.001)
+    err = np.linalg.norm(noisy[:, :3, 3] - true[:, :3, 3], axis=1)
+    assert 0 < err.mean() < 1.0
+    for pose in noisy:
+        assert check_rigid(pose, tol=1e-9) is None
