@@ -33,6 +33,7 @@ vehicle:
 terrain:
   kind: full
   keep_radius: 60.0
+  min_range: 1.0
   max_range: 40.0
   m_bev_scans: 10
   bgk_length_scale: 0.6
@@ -40,6 +41,7 @@ terrain:
   bilateral_sigma: 0.15
   min_weight: 0.001
   fill_value: 0.0
+  store_float16: false
 labels:
   past_frames: 300
   future_frames: 300
@@ -72,6 +74,8 @@ learning:
   m_l_decay_start: 10
   m_l_end: 0.8
   m_l_power: 2.0
+  warmup_epochs: 5
+  prototype_seed_epoch: 2
   tau: 0.07
   lam: 0.5
   loss: sum
@@ -84,6 +88,10 @@ learning:
   key_frames: 50
   windows_per_frame: 8
   seed: 0
+  workers: 1
+  device: auto
+  predict_chunk: 128
+  predict_class_from: auto
 ground_truth:
   past_frames: 20
   future_frames: 20
@@ -91,3 +99,17 @@ ground_truth:
   traversable: null
   risky: null
   ignored: null
+baselines:
+  rule_quantile: 0.95
+  rule_risky_factor: 3.0
+  ordae_obstacle_height: 0.5
+  ordae_epochs: 30
+  ordae_lr: 0.001
+  ordae_grey:
+  - 0.3
+  - 0.7
+  supervised_max_cells: 200000
+levels:
+  mapping: null
+  rigid_penetration: 0.15
+  stats_frames: 10

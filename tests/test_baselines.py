@@ -73,3 +73,19 @@ def test_ordae_separates_path_from_obstacles():
     assert (level[6:11, 2:38] == Level.TRAVERSABLE).mean() > 0.9
     assert (level[27:33, 27:33] == Level.NON_TRAVERSABLE).mean() > 0.9
     assert level[0, 0] == Level.UNKNOWN
+
+
+def test_supervised_upper_bound_learns_the_levels():
+    from terracld.baselines.supervised import cell_descriptors, fit_supervised
+
+    features, _ = scene()
+    gt = np.full((N, N), Level.TRAVERSABLE, np.uint8)
+    gt[25:35, 5:15] = Level.NON_TRAVERSABLE
+    gt[25:35, 25:35] = Level.RISKY
+    gt[:3, :3] = Level.UNKNOWN
+    assert cell_descriptors(features).shape == (N * N, 3 * len(CHANNELS))
+    model = fit_supervised([features], [gt])
+    other, _ = scene(seed=1)
+    level = model.predict(other, CHANNELS)
+    known = (gt != Level.UNKNOWN) & (level != Level.UNKNOWN)
+    assert (level[known] == gt[known]).mean() > 0.95

@@ -268,6 +268,10 @@ class LearningConfig(_Section):
     m_l_decay_start: int = 10  # epoch after which m_l decays polynomially
     m_l_end: float = 0.8  # m_l at the last epoch (PiCO's end value); see learning/schedule.py
     m_l_power: float = 2.0  # exponent of the decay: m_l_end + (m_l − m_l_end)(1 − t)^power
+    # Warm-up (PiCO's prot_start; the paper is silent), see learning/step.py: epochs with the
+    # query's own key as its only L_cont positive and prototype-argmax labels.
+    warmup_epochs: int = 5
+    prototype_seed_epoch: int = 2  # prototypes seeded from the data (then updated) from here
     tau: float = 0.07  # temperature of L_cont
     lam: float = 0.5  # λ, weight of L_cont in L_sum
     loss: Literal["sum", "cont", "cls"] = "sum"  # L_sum, L_cont alone, L_cls alone
@@ -280,6 +284,10 @@ class LearningConfig(_Section):
     key_frames: int = 50  # training frames spread along the training sequence
     windows_per_frame: int = 8  # random-offset windows drawn from a key frame per epoch
     seed: int = 0
+    workers: int = 1  # DataLoader worker processes (0: windows made in the training process)
+    device: str = "auto"  # "auto" (CUDA if present), "cpu", "cuda", "cuda:1", ...
+    predict_chunk: int = 128  # windows a forward pass of dense prediction
+    predict_class_from: Literal["auto", "classifier", "prototypes"] = "auto"  # auto: by loss
 
     @field_validator("k")
     @classmethod
@@ -324,6 +332,44 @@ class GroundTruthConfig(_Section):
     ignored: list[str] | None = None
 
 
+class LevelsConfig(_Section):
+    """K classes -> traversability levels (DESIGN.md §7, rule in learning/levels.py).
+
+    The platform limits are ``vehicle.max_step``, ``max_push_height``, ``max_slope``.
+    """
+
+    # Explicit level per class (traversable | risky | non_traversable), K entries; None: the rule.
+    mapping: list[Literal["traversable", "risky", "non_traversable"]] | None = None
+    rigid_penetration: float = 0.15  # std(z)/δz below this: little LiDAR penetration, rigid
+    stats_frames: int = 10  # key frames (spread) whose predicted classes give the statistics
+
+
+class BaselineConfig(_Section):
+    """The comparison methods (terracld.baselines); thresholds from the drive, not hand-set."""
+
+    rule_quantile: float = 0.95  # quantile of the cost on driven cells: traversable threshold
+    rule_risky_factor: float = 3.0  # risky up to this multiple of the traversable threshold
+    ordae_obstacle_height: float = 0.5  # m, δz or height above ground of an obstacle negative
+    ordae_epochs: int = 30  # passes over the key frames
+    ordae_lr: float = 1e-3
+    ordae_grey: tuple[float, float] = (0.3, 0.7)  # p(drivable) below: obstacle; above: drivable
+    supervised_max_cells: int = 200_000  # training cells of the supervised upper bound
+
+    @field_validator("rule_quantile")
+    @classmethod
+    def _quantile(cls, value: float) -> float:
+        if not 0.0 < value < 1.0:
+            raise ValueError(f"a quantile lies in (0, 1), got {value}")
+        return value
+
+    @field_validator("ordae_grey")
+    @classmethod
+    def _grey(cls, value: tuple[float, float]) -> tuple[float, float]:
+        if not 0.0 <= value[0] <= value[1] <= 1.0:
+            raise ValueError(f"grey band must satisfy 0 <= lo <= hi <= 1, got {value}")
+        return value
+
+
 class TerraConfig(_Section):
     """Every parameter of the pipeline; the defaults are the paper's."""
 
@@ -336,6 +382,8 @@ class TerraConfig(_Section):
     model: ModelConfig = Field(default_factory=ModelConfig)
     learning: LearningConfig = Field(default_factory=LearningConfig)
     ground_truth: GroundTruthConfig = Field(default_factory=GroundTruthConfig)
+    baselines: BaselineConfig = Field(default_factory=BaselineConfig)
+    levels: LevelsConfig = Field(default_factory=LevelsConfig)
 
     @model_validator(mode="after")
     def _window_fits(self) -> TerraConfig:

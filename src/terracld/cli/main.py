@@ -28,6 +28,9 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("config", "config_cmd", "show_config"),
     ("convert", "convert", "convert"),
     ("demo", "demo", "demo"),
+    ("label", "label", "label"),
+    ("ground-truth", "ground_truth", "ground_truth"),
+    ("build-maps", "build_maps", "build_maps"),
 ]
 
 for _name, _module, _func in COMMANDS:

@@ -1,0 +1,83 @@
+"""``terracld build-maps``: feature maps F_t of a sequence's frames (paper III-A)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from terracld.cli.common import ConfigOption, QuietOption, ReaderOption, SetOption
+
+
+def build_maps(
+    data: Annotated[Path, typer.Argument(help="Dataset root (or one sequence folder).")],
+    seq: Annotated[str, typer.Option("--seq", "-s", help="Sequence to model.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")],
+    frames: Annotated[
+        str, typer.Option("--frames", "-f", help="Frames to write: all, 0-49, 0:2000:40, 1,5,9.")
+    ] = "all",
+    kind: Annotated[
+        str | None,
+        typer.Option("--kind", "-k", help="Terrain model: full, s_bev or m_bev (terrain.kind)."),
+    ] = None,
+    png: Annotated[bool, typer.Option("--png/--no-png", help="A PNG of the channels too.")] = True,
+    reader: ReaderOption = None,
+    config: ConfigOption = None,
+    set_: SetOption = None,
+    quiet: QuietOption = False,
+) -> None:
+    """Write F_t for the chosen frames: OUT/F_NNNNNN.npz (+ png/), config.yaml, summary.json.
+
+    F_t uses the scans up to t only. Read a map back with terracld.mapping.store.load_feature_map.
+    """
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeRemainingColumn,
+    )
+
+    from terracld.cli.common import resolve_config, setup_logging
+    from terracld.data import parse_selection
+    from terracld.data.factory import open_from_config
+    from terracld.errors import InputError
+    from terracld.mapping.runner import build_maps as run
+
+    setup_logging()
+    overrides = list(set_ or [])
+    if kind is not None:
+        overrides.append(f"terrain.kind={kind}")
+    cfg = resolve_config(config, overrides, reader)
+    if out.exists() and not out.is_dir():
+        raise InputError(out, "exists and is not a folder")
+    dataset = open_from_config(data, cfg.data, cfg.ground_truth, cfg.vehicle.body_to_lidar())
+    sequence = dataset.sequence(seq)
+    chosen = parse_selection(frames, sequence.indices)
+    console = Console(stderr=True)
+    with Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[written]} maps"),
+        TimeRemainingColumn(),
+        console=console,
+        disable=quiet,
+    ) as progress:
+        task = progress.add_task(f"{cfg.terrain.kind} {seq}", total=None, written=0)
+
+        def start(n_feed: int) -> None:
+            progress.update(task, total=n_feed)
+
+        def advance(_frame: int, written: bool) -> None:
+            n = progress.tasks[task].fields["written"] + int(written)
+            progress.update(task, advance=1, written=n)
+
+        summary = run(cfg, sequence, chosen, out, png=png, on_start=start, on_frame=advance)
+    per = summary.total_s / max(len(summary.frames_written), 1)
+    console.print(
+        f"wrote {len(summary.frames_written)} {cfg.terrain.kind} maps to {out} "
+        f"({summary.frames_fed} frames fed, {per * 1e3:.0f} ms a map written)"
+    )

@@ -1,0 +1,106 @@
+"""``terracld label``: the positive cells of a recorded drive (paper III-B), with pictures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from terracld.cli.common import ConfigOption, QuietOption, ReaderOption, SetOption
+
+SeqOption = Annotated[
+    str | None, typer.Option("--seq", "-s", help="Sequence to use; default the first one.")
+]
+FramesOption = Annotated[
+    str, typer.Option("--frames", "-f", help="Frames: all, 0-49, 0:2000:40, 1,5,9.")
+]
+OutOption = Annotated[Path, typer.Option("--out", "-o", help="Output folder.")]
+PngEveryOption = Annotated[
+    int, typer.Option("--png-every", help="A picture for every N-th selected frame (0: none).")
+]
+MapsOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--maps",
+        help="A build-maps folder: label the grid of its F_t and draw its predicted elevation.",
+    ),
+]
+
+
+def label_filename(frame: int) -> str:
+    return f"G_{frame:06d}.npz"
+
+
+def label(
+    data: Annotated[Path, typer.Argument(help="Dataset root (or one sequence folder).")],
+    out: OutOption,
+    seq: SeqOption = None,
+    frames: FramesOption = "all",
+    png_every: PngEveryOption = 1,
+    maps: MapsOption = None,
+    reader: ReaderOption = None,
+    config: ConfigOption = None,
+    set_: SetOption = None,
+    quiet: QuietOption = False,
+) -> None:
+    """Positive masks G_p (OUT/G_NNNNNN.npz) and Fig. 4-like pictures (OUT/png/G_NNNNNN.png).
+
+    Each npz holds ``positive`` (n, n) bool, ``frame`` and the grid (``x0``, ``y0``,
+    ``cell_size``, ``n``; terracld.labels.store).
+    """
+    import numpy as np
+    from rich.console import Console
+    from rich.progress import track
+
+    from terracld.cli.common import resolve_config, setup_logging
+    from terracld.config import write_resolved_config
+    from terracld.data.factory import open_from_config
+    from terracld.data.selection import parse_selection
+    from terracld.labels.render import render_positive_overlay
+    from terracld.labels.runner import label_frames
+    from terracld.labels.store import save_grid_map
+
+    setup_logging()
+    cfg = resolve_config(config, set_, reader)
+    dataset = open_from_config(data, cfg.data, cfg.ground_truth)
+    name = seq or dataset.sequences()[0]
+    sequence = dataset.sequence(name)
+    sequence.require_poses()
+    chosen = parse_selection(frames, sequence.indices)
+    out.mkdir(parents=True, exist_ok=True)
+    write_resolved_config(cfg, out)
+    v = cfg.vehicle
+    results = label_frames(
+        sequence,
+        chosen,
+        contacts=np.asarray(v.contact_points()),
+        t_body_lidar=v.body_to_lidar(),
+        cell_size=cfg.grid.cell_size,
+        n_cells=cfg.grid.n_cells,
+        past=cfg.labels.past_frames,
+        future=cfg.labels.future_frames,
+        maps_dir=maps,
+    )
+    if not quiet:
+        results = track(results, total=len(chosen), description=f"labelling {name}", transient=True)
+    counts = []
+    for k, lf in enumerate(results):
+        save_grid_map(out / label_filename(lf.index), lf.grid, positive=lf.positive, frame=lf.index)
+        if png_every and k % png_every == 0:
+            render_positive_overlay(
+                out / "png" / f"G_{lf.index:06d}.png",
+                lf.height,
+                lf.positive,
+                lf.grid,
+                title=f"{name} frame {lf.index}: wheel tracks, frames t−{cfg.labels.past_frames}"
+                f" … t+{cfg.labels.future_frames}",
+                vehicle_xy=(float(lf.ground_xyz[0]), float(lf.ground_xyz[1])),
+                background_label=lf.height_source,
+            )
+        counts.append(int(lf.positive.sum()))
+    share = 100 * np.mean(counts) / cfg.grid.n_cells**2
+    Console().print(
+        f"labelled {len(counts)} frames of {name} into {out}: "
+        f"{np.mean(counts):.0f} positive cells a frame ({share:.2f} % of the map)"
+    )

@@ -1,0 +1,133 @@
+"""Training windows at random offsets from key-frame feature maps (contract: labels/windows.py).
+
+The key frames' maps and positive masks are held in memory (50 frames of ``8 × 200 × 200``
+float32 are 64 MB). Every item draws its window offset and its two views from a generator
+seeded by ``(seed, epoch, index)``, so an epoch is reproducible in any number of DataLoader
+workers and differs from the next one (:meth:`WindowDataset.set_epoch`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from terracld.labels.windows import (
+    Augmentation,
+    augment_window,
+    candidate_labels,
+    centre_values,
+    crop_window,
+    height_channel_indices,
+    sample_origins,
+    window_centres,
+)
+
+
+class WindowDataset(Dataset):
+    """``windows_per_frame`` random windows of every key frame per epoch.
+
+    ``features[f]: (C, n, n)`` float32 (last channel: observed mask), ``positives[f]: (n, n)``
+    bool, the positive cells G_p of the same grid.
+    """
+
+    def __init__(
+        self,
+        features: Sequence[np.ndarray],
+        positives: Sequence[np.ndarray],
+        *,
+        m: int,
+        w: int,
+        k: int,
+        windows_per_frame: int,
+        augmentation: Augmentation,
+        border_pad: int = 0,
+        require_observed_centre: bool = True,
+        seed: int = 0,
+    ) -> None:
+        if len(features) != len(positives) or not features:
+            raise ValueError(f"{len(features)} feature maps but {len(positives)} positive masks")
+        for f, p in zip(features, positives, strict=True):
+            if f.ndim != 3 or f.shape[1:] != p.shape or f.shape[1] != f.shape[2]:
+                raise ValueError(f"feature map {f.shape} does not match its mask {p.shape}")
+        self.features = [np.asarray(f, np.float32) for f in features]
+        self.positives = [np.asarray(p, bool) for p in positives]
+        self.m, self.w, self.k = m, w, k
+        self.windows_per_frame = windows_per_frame
+        self.augmentation = augmentation
+        self.border_pad = border_pad
+        self.require_observed_centre = require_observed_centre
+        self.seed = seed
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        """Draw other offsets and views (call once per epoch, before iterating)."""
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return len(self.features) * self.windows_per_frame
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        if not 0 <= index < len(self):
+            raise IndexError(index)
+        rng = np.random.default_rng([self.seed, self.epoch, index])
+        frame = index // self.windows_per_frame
+        n = self.features[frame].shape[1]
+        i0, j0 = sample_origins(n, self.m, self.w, 1, rng, self.border_pad)[0]
+        return self.sample(frame, int(i0), int(j0), rng)
+
+    def sample(self, frame: int, i0: int, j0: int, rng: np.random.Generator) -> dict[str, Any]:
+        """The sample of the window with corner ``(i0, j0)`` of key frame ``frame``."""
+        features, positive = self.features[frame], self.positives[frame]
+        window = crop_window(features, i0, j0, self.w * self.m)  # (C, WM, WM)
+        centres = window_centres(i0, j0, self.m, self.w)  # (W·W, 2)
+        valid = centre_values(np.ones_like(positive), centres, fill=False)
+        if self.require_observed_centre:
+            valid &= centre_values(features[-1] > 0, centres, fill=False)
+        is_positive = centre_values(positive, centres, fill=False)
+        views, index = zip(
+            *(augment_window(window, self.m, self.w, self.augmentation, rng) for _ in range(2)),
+            strict=True,
+        )
+        return {
+            "views": torch.from_numpy(np.stack(views)),  # (2, C, WM, WM)
+            "token_index": torch.from_numpy(np.stack(index)),  # (2, W·W)
+            "candidates": torch.from_numpy(candidate_labels(is_positive, self.k)),  # (W·W, K)
+            "centres": torch.from_numpy(centres),  # (W·W, 2)
+            "valid": torch.from_numpy(valid),  # (W·W,)
+            "frame": frame,
+        }
+
+
+def make_window_dataset(
+    features: Sequence[np.ndarray],
+    positives: Sequence[np.ndarray],
+    channels: Sequence[str],
+    cfg: Any,
+) -> WindowDataset:
+    """A :class:`WindowDataset` with the ``patch``, ``learning`` and ``terrain`` sections of
+    a :class:`~terracld.config.TerraConfig`."""
+    patch = cfg.patch
+    aug = Augmentation(
+        height_channels=height_channel_indices(channels),
+        elevation_noise=patch.elevation_noise,
+        cell_dropout=patch.cell_dropout,
+        rotations=patch.rotations,
+        flips=patch.flips,
+        fill_value=cfg.terrain.fill_value,
+    )
+    return WindowDataset(
+        features,
+        positives,
+        m=patch.m,
+        w=patch.w,
+        k=cfg.learning.k,
+        windows_per_frame=cfg.learning.windows_per_frame,
+        augmentation=aug,
+        border_pad=patch.border_pad,
+        require_observed_centre=patch.require_observed_centre,
+        seed=cfg.learning.seed,
+    )

@@ -1,0 +1,190 @@
+r"""Predicted elevation by bilateral-filtering-aided Bayesian generalized kernel (BGK) inference.
+
+Input: the observed elevation of each cell, N(μ̂_j, Σ̂_j), and a mask of observed cells.
+Output: the predicted elevation N(μ_i, Σ_i) of every cell within the kernel's support of an
+observed cell, holes included.
+
+Sparse kernel (Melkumyan & Ramos 2009, as in Shan et al. 2018), d the distance between cell
+centres, l the length scale, σ0 the amplitude::
+
+    k(d) = σ0 [ (2 + cos(2π d / l)) / 3 · (1 − d / l) + sin(2π d / l) / (2π) ]   for d < l
+    k(d) = 0                                                                    for d ≥ l
+
+It is exactly zero beyond l, so the inference is a convolution over the small stencil
+{(di, dj) : s·√(di² + dj²) < l} (s the cell size; 25 cells for l = 0.6 m, s = 0.2 m).
+
+Bilateral range term. Plain BGK smears steps: a cell at the foot of a wall averages in the top.
+Each weight is therefore multiplied by a range term on the elevation difference::
+
+    w_ij = k(d_ij) · exp( −(μ̂_j − r_i)² / (2 σ_r²) )
+
+with the reference r_i = μ̂_i for an observed cell, and for an unobserved cell (a hole) the
+kernel-weighted median of its observed neighbours' μ̂_j (weights k(d_ij)). A median, not the
+plain-BGK mean: a hole at the foot of a step then takes the side that holds most of its kernel
+mass instead of a value halfway up. σ_r → ∞ gives plain BGK.
+
+Prediction. Each observed cell is one datum (the kernel is not weighted by point counts, so the
+dense cells near the sensor do not dominate)::
+
+    W_i = Σ_j w_ij
+    μ_i = Σ_j w_ij μ̂_j / W_i
+    Σ_i = Σ_j w_ij (Σ̂_j + (μ̂_j − μ_i)²) / W_i
+
+Σ_i is the variance of the kernel-weighted mixture of the neighbours' distributions: the
+observation noise plus the spread of the neighbours' means (large on steps and rough ground).
+
+Support. Cell i is predicted where the plain kernel weight W⁰_i = Σ_j k(d_ij) reaches
+``min_weight``: every observed cell (W⁰ ≥ k(0) = σ0) and every hole with an observed cell within
+l. μ_i and Σ_i do not change when all w_ij of a cell are scaled by one factor, so for a hole
+the range term is taken relative to its largest value (exp(−(u_ij − min_j u_ij)), u the
+exponent): no hole inside the support loses its prediction to underflow, however tall the step.
+
+Implementation (:mod:`~terracld.mapping.bgk_kernels`): sums are taken relative to r_i, stable
+at large altitudes; range terms below 2.4e-16 (exponent beyond 36) count as 0.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from terracld.mapping import bgk_kernels as K
+
+
+def sparse_kernel(d: np.ndarray, length_scale: float, sigma0: float) -> np.ndarray:
+    """k(d) of Melkumyan & Ramos, zero for d ≥ length_scale."""
+    r = np.asarray(d, np.float64) / length_scale
+    two_pi_r = 2.0 * np.pi * r
+    k = sigma0 * ((2.0 + np.cos(two_pi_r)) / 3.0 * (1.0 - r) + np.sin(two_pi_r) / (2.0 * np.pi))
+    return np.where(r < 1.0, k, 0.0)
+
+
+def kernel_stencil(
+    cell_size: float, length_scale: float, sigma0: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Offsets ``di, dj: (K,)`` int64 and weights ``k: (K,)`` of the cells with k(d) > 0."""
+    r = math.ceil(length_scale / cell_size)
+    di, dj = np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1), indexing="ij")
+    k = sparse_kernel(cell_size * np.hypot(di, dj), length_scale, sigma0)
+    keep = k > 0
+    return di[keep], dj[keep], k[keep]
+
+
+def stencil_radius(cell_size: float, length_scale: float) -> int:
+    """Cells of margin the input window needs around the output window."""
+    return math.ceil(length_scale / cell_size)
+
+
+def bgk_predict(
+    mu_obs: np.ndarray,
+    var_obs: np.ndarray,
+    observed: np.ndarray,
+    cell_size: float,  # m
+    length_scale: float,  # m, l
+    sigma0: float,  # kernel amplitude
+    bilateral_sigma: float | None,  # m, σ_r; None: plain BGK
+    min_weight: float,
+    margin: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Predicted ``mu, var`` and a mask of predicted cells, each ``(H − 2m, W − 2m)``.
+
+    The inputs ``(H, W)`` carry ``margin`` ≥ :func:`stencil_radius` cells around the output, so
+    border cells see their neighbours.
+    """
+    if margin < stencil_radius(cell_size, length_scale):
+        raise ValueError(f"margin {margin} is smaller than the kernel's radius")
+    di, dj, kw = kernel_stencil(cell_size, length_scale, sigma0)
+    inv = 0.0 if bilateral_sigma is None else 1.0 / (2.0 * bilateral_sigma**2)
+    mu_obs = np.ascontiguousarray(mu_obs, np.float64)
+    var_obs = np.ascontiguousarray(var_obs, np.float64)
+    observed = np.ascontiguousarray(observed, np.bool_)
+    h, w = mu_obs.shape
+    m = margin
+    inner = (slice(m, h - m), slice(m, w - m))
+    mu = np.zeros((h - 2 * m, w - 2 * m))
+    var = np.zeros_like(mu)
+
+    # Observed cells: dense sums over the full stencil, reference their own μ̂.
+    mu_obs = np.where(observed, mu_obs, 0.0)
+    s0, s1, s2 = K.observed_sums(mu_obs, var_obs, observed.astype(np.float64), di, dj, kw, inv, m)
+    obs_in = observed[inner]
+    mean_d = s1[obs_in] / s0[obs_in]
+    mu[obs_in] = mu_obs[inner][obs_in] + mean_d
+    var[obs_in] = np.maximum(s2[obs_in] / s0[obs_in] - mean_d**2, 0.0)
+
+    # Holes within the kernel's support: range term about the weighted median, full stencil.
+    hi, hj = np.nonzero(~obs_in)
+    hi, hj = hi + m, hj + m  # window coordinates
+    sw, ref = K.hole_references(mu_obs, observed, hi, hj, di, dj, kw)
+    sup = sw >= min_weight
+    hi, hj, ref = hi[sup], hj[sup], ref[sup]
+    e = K.exponents(mu_obs, observed, hi, hj, ref, di, dj, inv, True)
+    np.exp(e, out=e)  # (n_holes, K)
+    t0, t1, t2 = K.cell_sums(e, mu_obs, var_obs, hi, hj, ref, di, dj, kw)
+    mean_d = t1 / t0
+    mu[hi - m, hj - m] = ref + mean_d
+    var[hi - m, hj - m] = np.maximum(t2 / t0 - mean_d**2, 0.0)
+
+    ok = obs_in.copy()
+    ok[hi - m, hj - m] = True
+    return mu, var, ok
+
+
+def _weighted_median(mu0, observed, shifted, kw, sw) -> np.ndarray:
+    """Kernel-weighted median of the observed neighbours' μ̂ of every cell (NumPy)."""
+    vals = np.stack(
+        [np.where(shifted(observed, q), shifted(mu0, q), np.inf) for q in range(len(kw))]
+    )
+    wts = np.stack([kw[q] * shifted(observed, q) for q in range(len(kw))])  # (K, h, w)
+    order = np.argsort(vals, axis=0, kind="stable")
+    vals, wts = np.take_along_axis(vals, order, 0), np.take_along_axis(wts, order, 0)
+    first = np.argmax(np.cumsum(wts, axis=0) >= 0.5 * sw, axis=0)  # (h, w)
+    med = np.take_along_axis(vals, first[None], 0)[0]
+    return np.where(np.isfinite(med), med, 0.0)
+
+
+def bgk_predict_reference(
+    mu_obs: np.ndarray,
+    var_obs: np.ndarray,
+    observed: np.ndarray,
+    cell_size: float,
+    length_scale: float,
+    sigma0: float,
+    bilateral_sigma: float | None,
+    min_weight: float,
+    margin: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The same equations in plain NumPy (a loop over the stencil's offsets), for tests."""
+    di, dj, kw = kernel_stencil(cell_size, length_scale, sigma0)
+    h, w = mu_obs.shape
+    m = margin
+    inner = (slice(m, h - m), slice(m, w - m))
+
+    def shifted(a: np.ndarray, q: int) -> np.ndarray:  # (H − 2m, W − 2m) view at offset q
+        return a[m + di[q] : h - m + di[q], m + dj[q] : w - m + dj[q]]
+
+    obs = observed.astype(np.float64)
+    mu0 = np.where(observed, mu_obs, 0.0)
+    sw = sum(kw[q] * shifted(obs, q) for q in range(len(kw)))  # W⁰, plain kernel weight
+    hole = ~observed[inner]
+    ok = sw >= min_weight
+    ref = np.where(hole, _weighted_median(mu0, observed, shifted, kw, sw), mu0[inner])
+    inv = 0.0 if bilateral_sigma is None else 1.0 / (2.0 * bilateral_sigma**2)
+    u = np.stack([(shifted(mu0, q) - ref) ** 2 * inv for q in range(len(kw))])  # (K, h, w)
+    u = np.where(np.stack([shifted(observed, q) for q in range(len(kw))]), u, np.inf)
+    u_min = np.where(hole & ok, np.min(u, axis=0), 0.0)
+    s0 = np.zeros_like(ref)
+    s1 = np.zeros_like(ref)
+    s2 = np.zeros_like(ref)
+    for q in range(len(kw)):
+        d = shifted(mu0, q) - ref
+        wq = kw[q] * np.exp(-np.minimum(u[q] - u_min, 1e300))  # 0 where unobserved
+        s0 += wq
+        s1 += wq * d
+        s2 += wq * (shifted(var_obs, q) + d * d)
+    s0 = np.where(ok, s0, 1.0)
+    mean_d = s1 / s0
+    mu = np.where(ok, ref + mean_d, 0.0)
+    var = np.where(ok, np.maximum(s2 / s0 - mean_d**2, 0.0), 0.0)
+    return mu, var, ok

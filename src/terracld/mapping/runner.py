@@ -1,0 +1,165 @@
+"""``build-maps``: the feature maps F_t of chosen frames of a sequence, written to a folder.
+
+The runner owns the I/O: it streams the frames a model needs, in order, feeds them to the
+terrain model as the vehicle would have seen them, and writes F_t of the chosen frames (format
+in :mod:`terracld.mapping.store`), a PNG of each with ``png``, ``config.yaml`` (the resolved
+configuration) and ``summary.json`` (frames, channels, timings).
+
+Frames fed to the model: every frame of the sequence up to the last chosen one for ``full``
+(it fuses the whole drive); the ``m_bev_scans − 1`` frames before each chosen frame for
+``m_bev``; the chosen frames alone for ``s_bev``. A sequence without poses (like the two real
+RELLIS-3D example frames) has no common world frame: each frame is then modelled alone from
+its own scan, with the identity as its pose.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections import deque
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from terracld.config import TerraConfig, write_resolved_config
+from terracld.io import atomic_write_text
+from terracld.mapping.store import map_filename, save_feature_map
+from terracld.mapping.terrain import ground_point, make_terrain_model
+
+
+def terrain_kwargs(config: TerraConfig) -> dict[str, Any]:
+    """The plain keyword arguments of :func:`make_terrain_model` from the configuration."""
+    t, g = config.terrain, config.grid
+    return {
+        "cell_size": g.cell_size,
+        "n_cells": g.n_cells,
+        "keep_radius": t.keep_radius,
+        "min_range": t.min_range,
+        "max_range": t.max_range,
+        "length_scale": t.bgk_length_scale,
+        "sigma0": t.bgk_sigma0,
+        "bilateral_sigma": t.bilateral_sigma,
+        "min_weight": t.min_weight,
+        "fill_value": t.fill_value,
+        "scans": t.m_bev_scans,
+    }
+
+
+def frames_to_feed(
+    indices: list[int], chosen: list[int], history: int | None, has_poses: bool
+) -> list[int]:
+    """Frames the model must see, in order, to produce F_t for every chosen t."""
+    if not chosen:
+        return []
+    if not has_poses or history == 0:
+        return list(chosen)
+    position = {f: k for k, f in enumerate(indices)}
+    if history is None:
+        return indices[: position[max(chosen)] + 1]
+    need: set[int] = set()
+    for t in chosen:
+        k = position[t]
+        need.update(indices[max(0, k - history) : k + 1])
+    return sorted(need)
+
+
+@dataclass
+class BuildSummary:
+    kind: str
+    sequence: str
+    channels: list[str]
+    frames_written: list[int] = field(default_factory=list)
+    frames_fed: int = 0
+    update_ms: list[float] = field(default_factory=list)  # model.update, per frame fed
+    map_ms: list[float] = field(default_factory=list)  # model.feature_map, per frame written
+    total_s: float = 0.0  # s, the whole loop: reading, modelling, writing
+
+    def to_json(self) -> str:
+        d = asdict(self)
+        for key in ("update_ms", "map_ms"):
+            ms = np.asarray(d[key])
+            d[key] = {"median": float(np.median(ms)), "max": float(ms.max())} if ms.size else None
+        d["seconds_per_frame_written"] = self.total_s / max(len(self.frames_written), 1)
+        return json.dumps(d, indent=2)
+
+
+def build_maps(
+    config: TerraConfig,
+    sequence: Any,  # a terracld.data SequenceReader
+    chosen: list[int],
+    out_dir: Path,
+    png: bool = False,
+    on_start: Callable[[int], None] | None = None,  # (frames to feed) before the first
+    on_frame: Callable[[int, bool], None] | None = None,  # (frame, written) after each frame fed
+) -> BuildSummary:
+    """Feed the frames F_t of ``chosen`` needs to a fresh model; write F_t for each chosen t."""
+    kind = config.terrain.kind
+    model = make_terrain_model(kind, **terrain_kwargs(config))
+    has_poses = sequence.poses is not None
+    feed = frames_to_feed(list(sequence.indices), chosen, model.history, has_poses)
+    t_body_lidar = config.vehicle.body_to_lidar()
+    dtype = np.float16 if config.terrain.store_float16 else np.float32
+    wanted = set(chosen)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_resolved_config(config, out_dir)
+    summary = BuildSummary(kind, sequence.name, list(model.channels))
+    if on_start is not None:
+        on_start(len(feed))
+    start = time.perf_counter()
+    # Writing (zlib, which releases the GIL) overlaps the next frame's modelling; at most two
+    # maps wait, so memory stays bounded, and the first error stops the run.
+    pending: deque[Future] = deque()
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="build-maps-writer") as writer:
+        for frame in sequence.frames(feed):
+            _model_frame(frame, model, has_poses, summary)
+            written = frame.index in wanted
+            if written:
+                fmap = _timed_map(model, frame, t_body_lidar, summary)
+                pending.append(
+                    writer.submit(_write, out_dir, fmap, kind, frame, dtype, png, sequence.name)
+                )
+                summary.frames_written.append(frame.index)
+                while len(pending) > 2:
+                    pending.popleft().result()
+            if on_frame is not None:
+                on_frame(frame.index, written)
+        while pending:
+            pending.popleft().result()
+    summary.total_s = time.perf_counter() - start
+    atomic_write_text(out_dir / "summary.json", summary.to_json())
+    return summary
+
+
+def _pose(frame: Any) -> np.ndarray:
+    return frame.pose if frame.pose is not None else np.eye(4)
+
+
+def _model_frame(frame: Any, model: Any, has_poses: bool, summary: BuildSummary) -> None:
+    if not has_poses:
+        model.reset()  # no common world frame: each scan alone
+    tic = time.perf_counter()
+    model.update_sensor(frame.points, _pose(frame))
+    summary.update_ms.append((time.perf_counter() - tic) * 1e3)
+    summary.frames_fed += 1
+
+
+def _timed_map(model: Any, frame: Any, t_body_lidar: np.ndarray, summary: BuildSummary):
+    tic = time.perf_counter()
+    fmap = model.feature_map(ground_point(_pose(frame), t_body_lidar))
+    summary.map_ms.append((time.perf_counter() - tic) * 1e3)
+    return fmap
+
+
+def _write(out_dir: Path, fmap, kind: str, frame: Any, dtype, png: bool, seq_name: str) -> None:
+    save_feature_map(
+        out_dir / map_filename(frame.index), fmap, kind, frame.index, _pose(frame), dtype
+    )
+    if png:
+        from terracld.mapping.render import render_feature_map
+
+        title = f"{kind} · sequence {seq_name} · frame {frame.index}"
+        render_feature_map(out_dir / "png" / f"F_{frame.index:06d}.png", fmap, title)

@@ -1,0 +1,168 @@
+"""Terrain models behind one interface: scans in, the feature map F_t around the vehicle out.
+
+A model is fed the scans of a drive in order (``update``) and asked for the map at the current
+time (``feature_map``), so F_t depends on the scans up to t only, as on the vehicle.
+
+- ``full``: the paper's model (III-A): every scan fused into a memory-bounded global grid
+  (:mod:`~terracld.mapping.fusion`), elevation predicted by bilateral BGK
+  (:mod:`~terracld.mapping.bgk`), the 8 channels of :mod:`~terracld.mapping.features`.
+- ``s_bev`` / ``m_bev``: the BEV inputs of the paper's ablation (:mod:`~terracld.mapping.bev`).
+
+The local map is a :class:`~terracld.mapping.grid.LocalGrid` centred on the vehicle's ground
+point, axes along the world's x and y; heights are relative to the vehicle's ground height.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from terracld.mapping.bgk import bgk_predict, stencil_radius
+from terracld.mapping.features import CHANNELS, feature_channels
+from terracld.mapping.fusion import FusedGrid
+from terracld.mapping.grid import LocalGrid
+
+
+@dataclass(frozen=True)
+class FeatureMap:
+    """F_t on its grid: ``features[c, i, j]`` is channel ``channels[c]`` of cell ``(i, j)``."""
+
+    features: np.ndarray  # (C, n, n) float32
+    channels: tuple[str, ...]
+    grid: LocalGrid
+    z_ground: float  # m, world z that heights are relative to
+
+    def channel(self, name: str) -> np.ndarray:
+        """The ``(n, n)`` layer called ``name``."""
+        return self.features[self.channels.index(name)]
+
+
+class TerrainModel(Protocol):
+    """What every terrain model offers."""
+
+    channels: tuple[str, ...]
+    history: int | None  # scans before t that F_t uses (None: all of them)
+
+    def update(self, points_world: np.ndarray, sensor_pose: np.ndarray) -> None:
+        """Add one scan, ``points_world: (N, ≥3)`` in the world frame, seen from ``sensor_pose``."""
+        ...
+
+    def update_sensor(self, points: np.ndarray, sensor_pose: np.ndarray) -> None:
+        """The same scan with ``points: (N, ≥3)`` in the sensor frame (the fast path)."""
+        ...
+
+    def feature_map(self, ground_xyz: np.ndarray) -> FeatureMap:
+        """F_t around the vehicle's ground point ``ground_xyz: (3,)`` (world)."""
+        ...
+
+    def reset(self) -> None:
+        """Forget every scan (a new drive)."""
+        ...
+
+
+class FusedTerrainModel:
+    """The paper's spatial-temporal terrain model: fusion, bilateral BGK, 8 feature channels."""
+
+    channels = CHANNELS
+    history = None
+
+    def __init__(
+        self,
+        cell_size: float = 0.2,  # m
+        n_cells: int = 200,  # cells a side of F_t
+        keep_radius: float = 60.0,  # m, fused cells farther from the vehicle are evicted
+        min_range: float = 0.0,  # m, points nearer the sensor are dropped
+        max_range: float = 40.0,  # m, points farther from the sensor are dropped
+        length_scale: float = 0.6,  # m, support of the sparse kernel
+        sigma0: float = 1.0,  # kernel amplitude
+        bilateral_sigma: float | None = 0.15,  # m, range term; None: plain BGK
+        min_weight: float = 1e-3,  # kernel weight below which a cell has no prediction
+        fill_value: float = 0.0,  # value of undefined cells (the mask says which)
+        tile: int = 32,  # cells a side of a storage tile
+    ) -> None:
+        half_diagonal = n_cells * cell_size / math.sqrt(2.0) + length_scale
+        if keep_radius < half_diagonal:
+            raise ValueError(
+                f"keep_radius {keep_radius} m would evict cells of the {n_cells}-cell map "
+                f"(needs ≥ {half_diagonal:.1f} m)"
+            )
+        self.cell_size = cell_size
+        self.n_cells = n_cells
+        self.length_scale = length_scale
+        self.sigma0 = sigma0
+        self.bilateral_sigma = bilateral_sigma
+        self.min_weight = min_weight
+        self.fill_value = fill_value
+        self.fused = FusedGrid(cell_size, keep_radius, min_range, max_range, tile)
+        self._fused_args = (cell_size, keep_radius, min_range, max_range, tile)
+
+    def update(self, points_world: np.ndarray, sensor_pose: np.ndarray) -> None:
+        self.fused.fuse(points_world, sensor_pose)
+
+    def update_sensor(self, points: np.ndarray, sensor_pose: np.ndarray) -> None:
+        self.fused.fuse(points, sensor_pose, sensor_frame=True)  # transformed while fused
+
+    def reset(self) -> None:
+        self.fused = FusedGrid(*self._fused_args)
+
+    def feature_map(self, ground_xyz: np.ndarray) -> FeatureMap:
+        s, n = self.cell_size, self.n_cells
+        grid = LocalGrid.centred(float(ground_xyz[0]), float(ground_xyz[1]), s, n)
+        r = stencil_radius(s, self.length_scale)
+        m = r + 2  # BGK's stencil, plus 2 cells for the normals and the concavity of border cells
+        oi, oj = grid.origin_index
+        st = self.fused.window(oi - m, oj - m, n + 2 * m, n + 2 * m)  # (n + 2m, n + 2m) each
+        observed = st.observed
+        mu, var, predicted = bgk_predict(
+            st.mean,
+            st.var,
+            observed,
+            s,
+            self.length_scale,
+            self.sigma0,
+            self.bilateral_sigma,
+            self.min_weight,
+            margin=r,
+        )  # (n + 4, n + 4) each
+        inner = (slice(m, m + n), slice(m, m + n))
+        features = feature_channels(
+            st.mean[inner], st.var[inner], (st.zmax - st.zmin)[inner], observed[inner],
+            mu, var, predicted, s, float(ground_xyz[2]), self.fill_value,
+        )  # fmt: skip
+        return FeatureMap(features, self.channels, grid, float(ground_xyz[2]))
+
+
+def ground_point(lidar_pose: np.ndarray, t_body_lidar: np.ndarray) -> np.ndarray:
+    """World xyz ``(3,)`` of the body origin on the ground: the translation of T_WL · T_BL⁻¹.
+
+    ``t_body_lidar`` is T_BL, the LiDAR's pose in the body frame (``VehicleConfig.body_to_lidar``).
+    """
+    return (lidar_pose @ np.linalg.inv(t_body_lidar))[:3, 3]
+
+
+def to_world(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """Points ``(N, ≥3)`` of the sensor frame as world xyz ``(N, 3)`` float64."""
+    xyz = np.asarray(points[:, :3], np.float64)
+    return xyz @ pose[:3, :3].T + pose[:3, 3]
+
+
+def make_terrain_model(kind: str, **kwargs: Any) -> TerrainModel:
+    """The model called ``kind`` (``full``, ``s_bev``, ``m_bev``) built from plain arguments.
+
+    Arguments a kind does not use (``length_scale`` for a BEV, ``scans`` for ``full``) are
+    ignored, so one set of arguments serves all kinds.
+    """
+    from terracld.mapping.bev import MultiScanBev, SingleScanBev
+
+    common = ("cell_size", "n_cells", "min_range", "max_range", "fill_value")
+    full = (*common, "keep_radius", "length_scale", "sigma0", "bilateral_sigma", "min_weight")
+    if kind == "full":
+        return FusedTerrainModel(**{k: v for k, v in kwargs.items() if k in full})
+    if kind == "s_bev":
+        return SingleScanBev(**{k: v for k, v in kwargs.items() if k in common})
+    if kind == "m_bev":
+        return MultiScanBev(**{k: v for k, v in kwargs.items() if k in (*common, "scans")})
+    raise ValueError(f"unknown terrain model {kind!r} (full, s_bev, m_bev)")
