@@ -88,9 +88,11 @@ learning:
   key_frames: 50
   windows_per_frame: 8
   seed: 0
+  label_pool: 1
   workers: 1
   device: auto
   predict_chunk: 128
+  predict_compile: false
   predict_class_from: auto
 ground_truth:
   past_frames: 20

@@ -284,9 +284,11 @@ class LearningConfig(_Section):
     key_frames: int = 50  # training frames spread along the training sequence
     windows_per_frame: int = 8  # random-offset windows drawn from a key frame per epoch
     seed: int = 0
+    label_pool: int = 1  # y_n keyed per cell (1) or per block of this many cells a side
     workers: int = 1  # DataLoader worker processes (0: windows made in the training process)
     device: str = "auto"  # "auto" (CUDA if present), "cpu", "cuda", "cuda:1", ...
     predict_chunk: int = 128  # windows a forward pass of dense prediction
+    predict_compile: bool = False  # torch.compile the transformer blocks for prediction
     predict_class_from: Literal["auto", "classifier", "prototypes"] = "auto"  # auto: by loss
 
     @field_validator("k")

@@ -31,6 +31,8 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("label", "label", "label"),
     ("ground-truth", "ground_truth", "ground_truth"),
     ("build-maps", "build_maps", "build_maps"),
+    ("train", "train", "train"),
+    ("predict", "predict", "predict"),
 ]
 
 for _name, _module, _func in COMMANDS:

@@ -1,0 +1,73 @@
+"""``terracld predict``: per-cell class, level and confidence maps of chosen frames."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from terracld.cli.common import ConfigOption, QuietOption, ReaderOption, SetOption
+
+
+def predict(
+    data: Annotated[Path, typer.Argument(help="Dataset root (or one sequence folder).")],
+    model: Annotated[Path, typer.Option("--model", "-m", help="model.pt of a training run.")],
+    seq: Annotated[str | None, typer.Option("--seq", "-s", help="Sequence.")] = None,
+    frames: Annotated[
+        str, typer.Option("--frames", "-f", help="Frames: all, 0-49, 0:2000:40, 1,5,9.")
+    ] = "all",
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")] = Path("pred"),
+    maps: Annotated[
+        Path | None, typer.Option("--maps", help="A build-maps folder holding F_t of the frames.")
+    ] = None,
+    png: Annotated[bool, typer.Option("--png/--no-png", help="PNGs like Fig. 9b.")] = True,
+    reader: ReaderOption = None,
+    config: ConfigOption = None,
+    set_: SetOption = None,
+    quiet: QuietOption = False,
+) -> None:
+    """Write OUT/P_NNNNNN.npz (class, level, confidence, grid) and png/ for each frame."""
+    import numpy as np
+    from rich.console import Console
+    from rich.progress import track
+
+    from terracld.cli.common import resolve_config, setup_logging
+    from terracld.config import write_resolved_config
+    from terracld.data.selection import parse_selection
+    from terracld.errors import InputError
+    from terracld.io import atomic_write_with
+    from terracld.learning.checkpoint import load_model
+    from terracld.learning.inputs import frame_inputs, open_sequence
+    from terracld.learning.render import colour_classes, colour_levels, write_png
+    from terracld.learning.runner import levels_of, predict_frame, prediction_arrays
+
+    setup_logging()
+    cfg = resolve_config(config, set_, reader)
+    core, meta = load_model(model)
+    sequence = open_sequence(cfg, data, seq)
+    chosen = parse_selection(frames, sequence.indices)
+    console = Console(stderr=True, quiet=quiet)
+    with console.status("feature maps"):
+        inputs = frame_inputs(cfg, sequence, chosen, maps, out / "maps", with_labels=False)
+    if list(inputs.channels) != list(meta["channels"]):
+        raise InputError(
+            maps or out / "maps",
+            f"channels {inputs.channels} differ from the model's {meta['channels']}",
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    write_resolved_config(cfg, out)
+    levels = levels_of(meta, cfg)
+    items = zip(inputs.frames, inputs.features, inputs.grids, strict=True)
+    if not quiet:
+        items = track(items, total=len(chosen), description="predicting", console=console)
+    for frame, features, grid in items:
+        cls, conf = predict_frame(core, meta, features, cfg)
+        arrays = prediction_arrays(cls, conf, levels, grid, frame)
+        atomic_write_with(
+            out / f"P_{frame:06d}.npz", lambda t, a=arrays: np.savez_compressed(t, **a)
+        )
+        if png:
+            write_png(out / "png" / f"level_{frame:06d}.png", colour_levels(arrays["level"]))
+            write_png(out / "png" / f"class_{frame:06d}.png", colour_classes(cls))
+    console.print(f"predicted {len(chosen)} frames into {out}; class -> level {levels}")

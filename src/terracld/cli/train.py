@@ -1,0 +1,109 @@
+"""``terracld train``: the LW-Transformer and label disambiguation on key frames of a sequence."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from terracld.cli.common import ConfigOption, QuietOption, ReaderOption, SetOption
+
+
+def train(
+    data: Annotated[Path, typer.Argument(help="Dataset root (or one sequence folder).")],
+    seq: Annotated[str | None, typer.Option("--seq", "-s", help="Training sequence.")] = None,
+    out: Annotated[Path, typer.Option("--out", "-o", help="Run folder.")] = Path("run"),
+    frames: Annotated[
+        str | None,
+        typer.Option(
+            "--frames",
+            "-f",
+            help="Key frames (0-49, 0:2000:40, 1,5,9); default "
+            "learning.key_frames spread along the sequence.",
+        ),
+    ] = None,
+    maps: Annotated[
+        Path | None, typer.Option("--maps", help="A build-maps folder holding F_t of the frames.")
+    ] = None,
+    resume: Annotated[
+        bool, typer.Option("--resume", help="Continue OUT/checkpoint.pt of a stopped run.")
+    ] = False,
+    epochs: Annotated[int | None, typer.Option("--epochs", help="learning.epochs.")] = None,
+    reader: ReaderOption = None,
+    config: ConfigOption = None,
+    set_: SetOption = None,
+    quiet: QuietOption = False,
+) -> None:
+    """Train; writes OUT/config.yaml, log.csv, checkpoint.pt (each epoch) and model.pt.
+
+    Under ``torchrun --nproc_per_node=N`` it trains with DistributedDataParallel.
+    """
+    from rich.console import Console
+
+    from terracld.cli.common import resolve_config, setup_logging
+    from terracld.data.selection import parse_selection
+    from terracld.learning import distributed as dist
+    from terracld.learning.inputs import frame_inputs, open_sequence, spread_key_frames
+    from terracld.learning.runner import resolve_device, run_training
+
+    setup_logging()
+    overrides = list(set_ or [])
+    if epochs is not None:
+        overrides.append(f"learning.epochs={epochs}")
+    cfg = resolve_config(config, overrides, reader)
+    device = resolve_device(cfg.learning.device)
+    if device.type == "cuda" and device.index is None:
+        import os
+
+        device = __import__("torch").device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
+    dist.init_from_env(device)
+    console = Console(stderr=True, quiet=quiet or dist.rank() != 0)
+    try:
+        sequence = open_sequence(cfg, data, seq)
+        sequence.require_poses()
+        if frames is None:
+            chosen = spread_key_frames(sequence.indices, cfg.learning.key_frames)
+        else:
+            chosen = parse_selection(frames, sequence.indices)
+        console.print(f"key frames of {sequence.name}: {len(chosen)} ({chosen[0]} … {chosen[-1]})")
+        build_dir = out / "maps"
+        if maps is None and dist.rank() != 0:
+            dist.barrier()  # rank 0 builds the maps first
+            maps = build_dir
+        with console.status("feature maps and labels of the key frames"):
+            inputs = frame_inputs(cfg, sequence, chosen, maps, build_dir)
+        if maps is None:
+            dist.barrier()
+        progress, bar = _progress(console, cfg.learning.epochs)
+        with bar:
+            _, meta = run_training(cfg, inputs, out, device, resume=resume, progress=progress)
+        last = meta["log"][-1]
+        console.print(
+            f"trained {len(meta['log'])} epochs: loss {last['loss']:.4f}, "
+            f"{last['windows_per_s']:.1f} windows/s; levels per class {meta['levels']}; "
+            f"model {out / 'model.pt'}"
+        )
+    finally:
+        dist.shutdown()
+
+
+def _progress(console, epochs: int):
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    bar = Progress(
+        TextColumn("epoch {task.fields[epoch]}/{task.fields[epochs]}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[losses]}"),
+        TimeElapsedColumn(),
+        console=console,
+        transient=False,
+    )
+    task = bar.add_task("train", total=None, epoch=0, epochs=epochs, losses="")
+
+    def update(epoch: int, step: int, steps: int, stats: dict[str, float]) -> None:
+        losses = "  ".join(f"{k} {v:.4f}" for k, v in stats.items())
+        bar.update(task, completed=step, total=steps, epoch=epoch + 1, losses=losses)
+
+    return update, bar

@@ -1,0 +1,99 @@
+"""The training and prediction inputs of a sequence: F_t (issue 4) and G_p (issue 5).
+
+Runner-level glue (it reads files; the learner never does). Feature maps come from a
+``build-maps`` folder, or are built on the fly into ``OUT/maps`` with the same runner; the
+positive cells come from ``terracld.labels.runner.label_frames`` on the grid of each F_t.
+Training uses :func:`frame_inputs` only through plain arrays, so any other source of
+``(features (C, n, n), positive (n, n))`` pairs can replace it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from terracld.errors import InputError
+
+
+@dataclass
+class FrameInputs:
+    frames: list[int]
+    features: list[np.ndarray]  # each (C, n, n) float32, last channel the observed mask
+    positives: list[np.ndarray]  # each (n, n) bool
+    channels: tuple[str, ...]
+    grids: list[Any]  # terracld.mapping.grid.LocalGrid of each frame
+
+
+def spread_key_frames(indices: Sequence[int], count: int) -> list[int]:
+    """``count`` frames spread evenly along a sequence (all of them if it has fewer)."""
+    indices = list(indices)
+    if count >= len(indices):
+        return indices
+    picks = np.linspace(0, len(indices) - 1, count).round().astype(int)
+    return sorted({indices[i] for i in picks})
+
+
+def open_sequence(cfg: Any, data: Path, seq: str | None):
+    from terracld.data.factory import open_from_config
+
+    dataset = open_from_config(data, cfg.data, cfg.ground_truth, cfg.vehicle.body_to_lidar())
+    return dataset.sequence(seq or dataset.sequences()[0])
+
+
+def load_maps(
+    cfg: Any,
+    sequence: Any,
+    frames: list[int],
+    maps_dir: Path | None,
+    build_dir: Path,
+    on_frame: Callable[[int, bool], None] | None = None,
+) -> tuple[Path, list[Any]]:
+    """Stored feature maps of ``frames`` (built into ``build_dir`` when ``maps_dir`` is None)."""
+    from terracld.mapping.runner import build_maps
+    from terracld.mapping.store import load_feature_map, map_filename
+
+    if maps_dir is None:
+        build_maps(cfg, sequence, frames, build_dir, on_frame=on_frame)
+        maps_dir = build_dir
+    missing = [t for t in frames if not (maps_dir / map_filename(t)).exists()]
+    if missing:
+        raise InputError(maps_dir, f"has no feature map of frame(s) {missing[:5]} (build-maps)")
+    return maps_dir, [load_feature_map(maps_dir / map_filename(t)) for t in frames]
+
+
+def frame_inputs(
+    cfg: Any,
+    sequence: Any,
+    frames: list[int],
+    maps_dir: Path | None,
+    build_dir: Path,
+    with_labels: bool = True,
+    on_frame: Callable[[int, bool], None] | None = None,
+) -> FrameInputs:
+    """F_t and (with ``with_labels``) G_p of every frame of ``frames``."""
+    from terracld.labels.runner import label_frames
+
+    maps_dir, maps = load_maps(cfg, sequence, frames, maps_dir, build_dir, on_frame)
+    features = [m.features.astype(np.float32) for m in maps]
+    n = features[0].shape[-1]
+    positives = [np.zeros((n, n), bool) for _ in frames]
+    if with_labels:
+        v = cfg.vehicle
+        labelled = label_frames(
+            sequence,
+            frames,
+            contacts=np.asarray(v.contact_points()),
+            t_body_lidar=v.body_to_lidar(),
+            cell_size=cfg.grid.cell_size,
+            n_cells=cfg.grid.n_cells,
+            past=cfg.labels.past_frames,
+            future=cfg.labels.future_frames,
+            with_height=False,
+            maps_dir=maps_dir,
+        )
+        positives = [lf.positive for lf in labelled]
+    return FrameInputs(frames, features, positives, maps[0].channels, [m.grid for m in maps])

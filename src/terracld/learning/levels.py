@@ -1,0 +1,116 @@
+"""From the K learned classes to the three traversability levels (DESIGN.md §7).
+
+Class 0 is the class of the driven terrain: traversable. Every other class c is judged by the
+statistics of the cells it holds in the training frames, against the platform's limits
+(``vehicle.max_step``, ``max_push_height``, ``max_slope``):
+
+- h_c, the median over its observed cells of δz (max − min observed z in the cell, m): how
+  tall what stands in the cell is;
+- ρ_c, the median of √Σ̂ / δz (observed std of z over its extent): LiDAR penetration. Returns
+  spread through the height (vegetation: ρ ≈ 0.29 for points uniform over δz) mean a compliant
+  obstacle; returns bunched at a surface (ρ small) mean a rigid one;
+- θ_c, the median normal angle θ_n of the predicted surface (rad).
+
+    level(c) = non-traversable  if h_c > max_push_height          (too tall to push through)
+                                or ρ_c < rigid_penetration and h_c > max_step  (rigid step)
+                                or θ_c > max_slope                 (too steep)
+               risky            otherwise (not the driven terrain, but passable with care)
+
+A statistic whose channel the feature map lacks (e.g. θ_n in BEV inputs) is left out of the
+rule. ``mapping`` in the configuration overrides the rule with an explicit level per class.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from terracld.data.ontology import Level
+
+LEVEL_BY_NAME = {
+    "traversable": Level.TRAVERSABLE,
+    "risky": Level.RISKY,
+    "non_traversable": Level.NON_TRAVERSABLE,
+}
+
+
+@dataclass(frozen=True)
+class ClassStatistics:
+    cells: np.ndarray  # (K,) observed cells of each class
+    height: np.ndarray  # (K,) m, median δz; NaN for an empty class or without the channel
+    penetration: np.ndarray  # (K,) median √Σ̂ / δz
+    slope: np.ndarray  # (K,) rad, median θ_n
+
+    def as_dict(self) -> dict[str, list[float]]:
+        return {k: [float(v) for v in getattr(self, k)] for k in self.__dataclass_fields__}
+
+
+def class_statistics(
+    features: Sequence[np.ndarray],  # each (C, n, n), last channel the observed mask
+    classes: Sequence[np.ndarray],  # each (n, n) int, the predicted class per cell
+    channels: Sequence[str],
+    k: int,
+) -> ClassStatistics:
+    """Per-class medians over the observed cells of all the frames given."""
+    names = list(channels)
+    cls = np.concatenate([c.ravel() for c in classes])  # (P,)
+    obs = np.concatenate([f[-1].ravel() > 0 for f in features])  # (P,)
+
+    def channel(name: str) -> np.ndarray | None:
+        if name not in names:
+            return None
+        return np.concatenate([f[names.index(name)].ravel() for f in features])  # (P,)
+
+    dz, var, normal = channel("dz"), channel("var_obs"), channel("normal_angle")
+    pen = None
+    if dz is not None and var is not None:
+        pen = np.sqrt(np.maximum(var, 0.0)) / np.maximum(dz, 1e-3)
+    out = {name: np.full(k, np.nan) for name in ("height", "penetration", "slope")}
+    cells = np.zeros(k, np.int64)
+    for c in range(k):  # K is a handful: a loop over classes, not cells
+        sel = obs & (cls == c)
+        cells[c] = int(sel.sum())
+        if not cells[c]:
+            continue
+        for name, values in (("height", dz), ("penetration", pen), ("slope", normal)):
+            if values is not None:
+                out[name][c] = float(np.median(values[sel]))
+    return ClassStatistics(cells, out["height"], out["penetration"], out["slope"])
+
+
+def levels_from_statistics(
+    stats: ClassStatistics,
+    max_step: float,
+    max_push_height: float,
+    max_slope: float,
+    rigid_penetration: float,
+) -> list[Level]:
+    """The rule of the module docstring: a level per class, class 0 traversable."""
+    levels = [Level.TRAVERSABLE]
+    for c in range(1, len(stats.cells)):
+        h, rho, theta = stats.height[c], stats.penetration[c], stats.slope[c]
+        blocked = (
+            (h > max_push_height)
+            or (rho < rigid_penetration and h > max_step)
+            or (theta > max_slope)
+        )  # NaN compares False: a missing statistic never blocks
+        levels.append(Level.NON_TRAVERSABLE if blocked else Level.RISKY)
+    return levels
+
+
+def explicit_levels(mapping: Sequence[str], k: int) -> list[Level]:
+    """The user's level names, one per class."""
+    if len(mapping) != k:
+        raise ValueError(f"levels.mapping has {len(mapping)} entries for K = {k} classes")
+    return [LEVEL_BY_NAME[name] for name in mapping]
+
+
+def level_map(classes: np.ndarray, levels: Sequence[int], unknown: int = 255) -> np.ndarray:
+    """Per-cell level ``(n, n)`` uint8 from per-cell classes (``unknown`` stays unknown)."""
+    lut = np.full(256, Level.UNKNOWN, np.uint8)
+    lut[: len(levels)] = np.asarray(levels, np.uint8)
+    out = lut[np.clip(classes, 0, 255).astype(np.int64)]
+    out[classes == unknown] = Level.UNKNOWN
+    return out

@@ -1,0 +1,143 @@
+"""Prototype-based contrastive label disambiguation (paper III-D), built like MoCo's builder.
+
+State, all registered buffers with an explicit layout:
+
+- ``queue: (Q, D)`` key embeddings Q_e, ``queue_labels: (Q,)`` their masked predicted labels
+  Q_l (−1 while a slot is still empty), ``queue_ptr: (1,)`` the next slot, FIFO;
+- ``prototypes: (K, D)`` unit vectors ψ_c, seeded from the first batch (farthest point).
+
+The query path (``forward``) is the only one with gradients: query encoder f_q, then the MLP
+classifier f_c on z_q. The key encoder f_k is a momentum copy (eq. 4). Every update is a short
+``@torch.no_grad()`` method with its momentum passed in; the schedules live in the trainer.
+
+Prototype update, vectorised. Eq. (7) is written per query; applied sequentially to the n_c
+queries of class c in a step it gives ψ_c ← m_p^{n_c} ψ_c + (1 − m_p) Σ_i m_p^{n_c−1−i} z_i, whose
+weights depend on an arbitrary order. We use the order-free form with the same total weight
+on the old prototype, the batch mean z̄_c in place of the ordered sum:
+
+    ψ_c ← normalise( m_p^{n_c} · ψ_c + (1 − m_p^{n_c}) · z̄_c ),   classes with n_c = 0 unchanged,
+
+which equals eq. (7) exactly for n_c = 1, is one ``index_add_`` and needs only per-class sums
+and counts (all-reduced across ranks under DDP).
+"""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+class Classifier(nn.Module):
+    """f_c: a 2-layer MLP from an embedding to K class scores."""
+
+    def __init__(self, dim: int, k: int, hidden: int = 64) -> None:
+        super().__init__()
+        self.net = nn.Sequential(nn.Linear(dim, hidden), nn.ReLU(), nn.Linear(hidden, k))
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        return self.net(z)  # (..., K) logits
+
+
+def masked_argmax(scores: torch.Tensor, candidates: torch.Tensor) -> torch.Tensor:
+    """``argmax_j scores[:, j]`` over the candidate set only; ``(N, K), (N, K) -> (N,)``."""
+    return scores.masked_fill(candidates <= 0, float("-inf")).argmax(dim=1)
+
+
+class LabelDisambiguation(nn.Module):
+    """Query encoder + classifier, momentum key encoder, queues and prototypes."""
+
+    queue: torch.Tensor
+    queue_labels: torch.Tensor
+    queue_ptr: torch.Tensor
+    prototypes: torch.Tensor
+
+    def __init__(
+        self, encoder: nn.Module, dim: int, k: int, queue_size: int, classifier_hidden: int = 64
+    ) -> None:
+        super().__init__()
+        self.k = k
+        self.encoder_q = encoder
+        self.classifier = Classifier(dim, k, classifier_hidden)
+        self.encoder_k = copy.deepcopy(encoder)
+        for p in self.encoder_k.parameters():
+            p.requires_grad_(False)
+        self.register_buffer("queue", F.normalize(torch.randn(queue_size, dim), dim=1))
+        self.register_buffer("queue_labels", torch.full((queue_size,), -1, dtype=torch.long))
+        self.register_buffer("queue_ptr", torch.zeros(1, dtype=torch.long))
+        self.register_buffer("prototypes", F.normalize(torch.randn(k, dim), dim=1))
+        self.register_buffer("prototypes_seeded", torch.zeros((), dtype=torch.bool))
+
+    def forward(self, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Query path: ``(B, T, C*M*M) -> z_q (B, T, D), classifier logits (B, T, K)``."""
+        z = self.encoder_q(tokens)  # (B, T, D)
+        return z, self.classifier(z)
+
+    @torch.no_grad()
+    def encode_keys(self, tokens: torch.Tensor) -> torch.Tensor:
+        return self.encoder_k(tokens)  # (B, T, D)
+
+    @torch.no_grad()
+    def _momentum_update_key_encoder(self, m: float) -> None:
+        """θ_k ← m θ_k + (1 − m) θ_q (eq. 4); buffers (BatchNorm statistics) are copied."""
+        for pk, pq in zip(self.encoder_k.parameters(), self.encoder_q.parameters(), strict=True):
+            pk.mul_(m).add_(pq.detach(), alpha=1.0 - m)
+        for bk, bq in zip(self.encoder_k.buffers(), self.encoder_q.buffers(), strict=True):
+            bk.copy_(bq)
+
+    @torch.no_grad()
+    def _dequeue_and_enqueue(self, keys: torch.Tensor, labels: torch.Tensor) -> None:
+        """FIFO: write ``keys: (N, D)``, ``labels: (N,)`` over the oldest entries."""
+        q = self.queue.shape[0]
+        keys, labels = keys[-q:], labels[-q:]  # more than Q new keys: only the newest Q stay
+        ptr = int(self.queue_ptr)
+        slots = (ptr + torch.arange(len(keys), device=keys.device)) % q  # (N,)
+        self.queue[slots] = keys.to(self.queue.dtype)
+        self.queue_labels[slots] = labels
+        self.queue_ptr[0] = (ptr + len(keys)) % q
+
+    def queue_bank(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The filled part of the queue: ``(L, D)`` embeddings and ``(L,)`` labels."""
+        filled = self.queue_labels >= 0  # (Q,)
+        if bool(filled.all()):
+            return self.queue, self.queue_labels
+        return self.queue[filled], self.queue_labels[filled]
+
+    @torch.no_grad()
+    def _update_prototypes(self, z: torch.Tensor, labels: torch.Tensor, m_p: float) -> None:
+        """ψ_c ← normalise(m_p^{n_c} ψ_c + (1 − m_p^{n_c}) z̄_c); ``z: (N, D)``, ``labels: (N,)``."""
+        sums = torch.zeros_like(self.prototypes)  # (K, D)
+        sums.index_add_(0, labels, z.to(sums.dtype))
+        counts = torch.bincount(labels, minlength=self.k).to(sums.dtype)  # (K,)
+        keep = torch.pow(torch.full_like(counts, m_p), counts)  # (K,), m_p^{n_c}; 1 where n_c = 0
+        mean = sums / counts.clamp_min(1.0)[:, None]  # (K, D)
+        self.prototypes.copy_(
+            F.normalize(keep[:, None] * self.prototypes + (1.0 - keep[:, None]) * mean, dim=1)
+        )
+
+    @torch.no_grad()
+    def _seed_prototypes(self, z: torch.Tensor, candidates: torch.Tensor) -> None:
+        """First step only: ψ from the data, farthest-point (k-means++ without chance).
+
+        ψ_0 is the mean query of the positives (candidate set {0}), or the first query; ψ_c
+        for c ≥ 1 is the query least similar to the prototypes chosen so far. Random
+        prototypes against the narrow cone of an untrained encoder's embeddings let one
+        prototype win every sample, and the classes it leaves empty are never updated again.
+        """
+        if bool(self.prototypes_seeded) or len(z) == 0:
+            return
+        positive = candidates.sum(dim=1) == 1  # (N,)
+        first = z[positive].mean(dim=0) if bool(positive.any()) else z[0]
+        chosen = [F.normalize(first, dim=0)]
+        for _ in range(1, self.k):
+            sim = z @ torch.stack(chosen).T  # (N, c)
+            chosen.append(z[sim.max(dim=1).values.argmin()])
+        self.prototypes.copy_(torch.stack(chosen))  # (K, D)
+        self.prototypes_seeded.fill_(True)
+
+    @torch.no_grad()
+    def prototype_labels(self, z: torch.Tensor, candidates: torch.Tensor) -> torch.Tensor:
+        """ξ of eq. (8) as an index: ``argmax_c z·ψ_c`` within the candidate set, ``(N,)``."""
+        return masked_argmax(z @ self.prototypes.T, candidates)  # (N, K) -> (N,)

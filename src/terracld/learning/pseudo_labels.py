@@ -1,0 +1,69 @@
+"""The refined pseudo labels y_n of paper eqs. (7)–(8), one per training sample.
+
+PiCO keeps a confidence vector per training image. Here a sample is a cell of a key frame (the
+centre of a patch), and windows are redrawn at random offsets every epoch, so the same cell
+comes back inside different windows: the store is keyed by (key frame, centre cell),
+``labels: (F, n, n, K)``, initialised to the candidate set normalised, y / Σy.
+
+``pool`` > 1 keys it by blocks of pool × pool cells instead, ``(F, ⌈n/pool⌉, ⌈n/pool⌉, K)``:
+with random offsets a given cell is a patch centre in only ~1/M² of the windows that cover
+it (≈ 0.02 times an epoch at the paper's 8 windows of a 200 × 200 frame), so per-cell y_n
+barely moves in 50 epochs, while a block of M × M cells is visited a few times an epoch.
+
+Gathered y_n is always restricted to the token's own candidate set and renormalised, so a
+positive (candidates {0}) reads one-hot class 0 whatever its block holds, and only ambiguous
+tokens update the store (the caller filters them). Update (eq. 7):
+y_n ← m_l · y_n + (1 − m_l) · ξ, with ξ the one-hot of the prototype argmax within the
+candidate set. A key drawn more than once in a step (overlapping windows, several ranks, or
+one block) gets one update with the mean of its ξ: order-free, hence deterministic and equal
+on every rank.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+class PseudoLabelStore(nn.Module):
+    labels: torch.Tensor
+
+    def __init__(self, candidates: torch.Tensor, pool: int = 1) -> None:
+        """``candidates: (F, n, n, K)`` 0/1 candidate sets of every cell of every key frame."""
+        super().__init__()
+        self.pool = pool
+        cand = candidates.float()
+        if pool > 1:  # blocks hold the ambiguous cells' y_n: uniform to start with
+            f, n, _, k = cand.shape
+            nb = -(-n // pool)
+            cand = torch.ones(f, nb, nb, k)
+        self.register_buffer("labels", cand / cand.sum(-1, keepdim=True).clamp_min(1.0))
+
+    def _flat(self, rows: torch.Tensor, cells: torch.Tensor) -> torch.Tensor:
+        nb = self.labels.shape[1]
+        i, j = cells[:, 0] // self.pool, cells[:, 1] // self.pool
+        return (rows * nb + i) * nb + j  # (N,) index into (F*nb*nb,)
+
+    def gather(
+        self, rows: torch.Tensor, cells: torch.Tensor, candidates: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """``(N, K)`` y_n of cells ``cells: (N, 2)`` (i, j) of key-frame rows ``rows: (N,)``,
+        restricted to ``candidates: (N, K)`` when given."""
+        flat = self.labels.view(-1, self.labels.shape[-1])  # (F*nb*nb, K)
+        y = flat[self._flat(rows, cells)]  # (N, K)
+        if candidates is None:
+            return y
+        y = y * candidates
+        return y / y.sum(dim=1, keepdim=True).clamp_min(1e-12)
+
+    @torch.no_grad()
+    def update(self, rows: torch.Tensor, cells: torch.Tensor, xi: torch.Tensor, m_l: float):
+        """Eq. (7) for the cells named, ``xi: (N, K)`` one-hot (or any rows summing to 1)."""
+        if len(rows) == 0:
+            return
+        flat = self.labels.view(-1, self.labels.shape[-1])  # (F*nb*nb, K)
+        uniq, inverse = torch.unique(self._flat(rows, cells), return_inverse=True)  # (U,), (N,)
+        mean_xi = torch.zeros(len(uniq), xi.shape[1], dtype=flat.dtype, device=flat.device)
+        mean_xi.index_add_(0, inverse, xi.to(flat.dtype))  # (U, K)
+        mean_xi /= torch.bincount(inverse, minlength=len(uniq)).to(flat.dtype)[:, None]
+        flat[uniq] = m_l * flat[uniq] + (1.0 - m_l) * mean_xi

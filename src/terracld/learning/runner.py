@@ -1,0 +1,161 @@
+"""Training and prediction runs: config + inputs in, files in a folder out (kiss-icp's pipeline).
+
+``run_training`` writes ``OUT/config.yaml``, ``OUT/log.csv``, ``OUT/checkpoint.pt`` (each
+epoch, atomically) and ``OUT/model.pt`` (the learner, the class -> level table and the class
+statistics behind it). ``predict_frame`` turns one F_t into class, level and confidence maps.
+"""
+
+from __future__ import annotations
+
+import weakref
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from terracld.config import config_to_yaml, write_resolved_config
+from terracld.errors import TerraError
+from terracld.learning import distributed as dist
+from terracld.learning.build import learner_args, make_learner, make_store
+from terracld.learning.checkpoint import save_model
+from terracld.learning.inputs import FrameInputs, spread_key_frames
+from terracld.learning.levels import (
+    class_statistics,
+    explicit_levels,
+    level_map,
+    levels_from_statistics,
+)
+from terracld.learning.predict import classes_and_confidence, predict_probabilities
+from terracld.learning.trainer import Progress, Trainer, settings_from_config
+from terracld.model.transformer import LWTransformer
+
+_COMPILED: weakref.WeakKeyDictionary[torch.nn.Module, Any] = weakref.WeakKeyDictionary()
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def class_from(learning: Any) -> str:
+    if learning.predict_class_from != "auto":
+        return learning.predict_class_from
+    return "prototypes" if learning.loss == "cont" else "classifier"
+
+
+def run_training(
+    cfg: Any,
+    inputs: FrameInputs,
+    out_dir: Path,
+    device: torch.device,
+    resume: bool = False,
+    progress: Progress | None = None,
+) -> tuple[torch.nn.Module, dict[str, Any]]:
+    """Train on the key frames of ``inputs``; the learner and the metadata saved with it."""
+    from terracld.labels.dataset import make_window_dataset
+
+    if dist.rank() == 0:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        saved = out_dir / "config.yaml"
+        if resume and saved.exists() and saved.read_text() != config_to_yaml(cfg):
+            raise TerraError(f"{saved}: --resume with another configuration than the run's")
+        write_resolved_config(cfg, out_dir)
+    dataset = make_window_dataset(inputs.features, inputs.positives, inputs.channels, cfg)
+    torch.manual_seed(cfg.learning.seed)
+    args = learner_args(cfg, in_channels=inputs.features[0].shape[0])
+    core = make_learner(**args)
+    store = make_store(np.stack(inputs.positives), cfg.learning.k, cfg.learning.label_pool)
+    settings = settings_from_config(cfg.learning, cfg.patch)
+    trainer = Trainer(core, store, dataset, settings, device, out_dir, progress)
+    checkpoint = out_dir / "checkpoint.pt"
+    if resume and checkpoint.exists():
+        trainer.resume(checkpoint)
+    log = trainer.run()
+    meta: dict[str, Any] = {
+        "learner_args": args,
+        "channels": list(inputs.channels),
+        "patch": cfg.patch.m,
+        "window": cfg.patch.w,
+        "tau": cfg.learning.tau,
+        "class_from": class_from(cfg.learning),
+        "key_frames": inputs.frames,
+        "log": log,
+    }
+    levels, stats = fit_levels(core, meta, inputs, cfg)
+    meta.update(levels=[int(v) for v in levels], class_statistics=stats)
+    if dist.rank() == 0:
+        save_model(out_dir / "model.pt", core, meta)
+    return core, meta
+
+
+def fit_levels(
+    core: torch.nn.Module, meta: dict[str, Any], inputs: FrameInputs, cfg: Any
+) -> tuple[list[int], dict[str, list[float]]]:
+    """The K -> level table: the user's, or the rule on the classes of some key frames."""
+    k = cfg.learning.k
+    picks = spread_key_frames(range(len(inputs.frames)), cfg.levels.stats_frames)
+    feats = [inputs.features[i] for i in picks]
+    classes = [predict_frame(core, meta, f, cfg)[0] for f in feats]
+    stats = class_statistics(feats, classes, inputs.channels, k)
+    if cfg.levels.mapping is not None:
+        levels = explicit_levels(cfg.levels.mapping, k)
+    else:
+        v = cfg.vehicle
+        levels = levels_from_statistics(
+            stats, v.max_step, v.max_push_height, v.max_slope, cfg.levels.rigid_penetration
+        )
+    return [int(x) for x in levels], stats.as_dict()
+
+
+def predict_frame(
+    core: torch.nn.Module, meta: dict[str, Any], features: np.ndarray, cfg: Any
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(n, n)`` uint8 classes (255 unobserved) and float32 confidence of one F_t."""
+    x = torch.from_numpy(np.ascontiguousarray(features))
+    blocks = None
+    if cfg.learning.predict_compile and isinstance(core.encoder_q, LWTransformer):
+        if core not in _COMPILED:  # compiled once per model, on its first frame
+            _COMPILED[core] = torch.compile(core.encoder_q.forward_embedded)
+        blocks = _COMPILED[core]
+    probs = predict_probabilities(
+        core,
+        x,
+        meta["patch"],
+        meta["window"],
+        stride=cfg.patch.dense_stride,
+        chunk=cfg.learning.predict_chunk,
+        class_from=(
+            meta["class_from"]
+            if cfg.learning.predict_class_from == "auto"
+            else cfg.learning.predict_class_from
+        ),
+        tau=meta["tau"],
+        blocks=blocks,
+    )
+    return classes_and_confidence(probs, x[-1])
+
+
+def levels_of(meta: dict[str, Any], cfg: Any) -> list[int]:
+    """The model's class -> level table, unless the configuration gives one."""
+    if cfg.levels.mapping is not None:
+        return [int(v) for v in explicit_levels(cfg.levels.mapping, len(meta["levels"]))]
+    return list(meta["levels"])
+
+
+def prediction_arrays(
+    cls: np.ndarray, conf: np.ndarray, levels: list[int], grid: Any, frame: int
+) -> dict[str, np.ndarray]:
+    """The arrays of a prediction file (``class``, ``level``, ``confidence``, the grid)."""
+    return {
+        "class": cls,
+        "level": level_map(cls, levels),
+        "confidence": conf,
+        "x0": np.float64(grid.x0),
+        "y0": np.float64(grid.y0),
+        "cell_size": np.float64(grid.cell_size),
+        "n": np.int64(grid.n),
+        "frame": np.int64(frame),
+        "levels": np.asarray(levels, np.uint8),
+    }

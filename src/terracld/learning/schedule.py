@@ -1,0 +1,28 @@
+"""Schedules, evaluated per epoch e = 0 .. E−1 and passed into the step (MoCo style).
+
+Learning rate (paper IV-C, "exponentially decayed"): ``lr(e) = lr₀ · γ^e``.
+
+Pseudo-label momentum (paper IV-C: m_l = 0.99, "decays polynomially after the initial 10
+epochs"; the end value and exponent are ours, PiCO ends its range at 0.8):
+
+    m_l(e) = m_l₀                                         for e < e₀ (m_l_decay_start)
+    m_l(e) = m_end + (m_l₀ − m_end) · (1 − t)^p,  t = (e − e₀) / max(E − 1 − e₀, 1)
+
+so m_l(e₀) = m_l₀ and m_l(E − 1) = m_end; a lower momentum later lets y_n follow the
+prototypes faster once the embedding has settled.
+"""
+
+from __future__ import annotations
+
+
+def lr_at(epoch: int, lr0: float, gamma: float) -> float:
+    return lr0 * gamma**epoch
+
+
+def m_l_at(
+    epoch: int, m_l0: float, decay_start: int, epochs: int, m_end: float, power: float
+) -> float:
+    if epoch < decay_start:
+        return m_l0
+    t = min((epoch - decay_start) / max(epochs - 1 - decay_start, 1), 1.0)
+    return m_end + (m_l0 - m_end) * (1.0 - t) ** power

@@ -1,0 +1,125 @@
+"""One training step of the label disambiguation (paper III-D), on a batch of windows.
+
+Order within a step (paper III-D, PiCO where the paper is silent):
+
+1. query z_q and classifier logits from view 1; momentum update of f_k, then keys z_k from
+   view 2; both aligned to the original patch order by ``token_index``;
+2. masked predicted labels ỹ_q = argmax(softmax(f_c(z_q)) · y) (eq. 5) on the valid tokens;
+3. prototypes updated with the queries of each predicted label (eq. 7, all ranks' queries);
+4. pseudo labels y_n updated toward the prototype argmax within the candidate set (eqs. 8–9);
+5. L_cls against the updated y_n (eq. 10), L_cont of the queries against this rank's keys and
+   the queue (eq. 6), L_sum = L_cls + λ L_cont (eq. 11);
+6. the keys of all ranks and their predicted labels enqueued (FIFO).
+
+During the warm-up epochs (PiCO's ``prot_start``; the paper is silent) L_cont has only the
+query's own key as positive (MoCo's InfoNCE) and y_n is not updated: supervised contrast with
+an untrained classifier's labels collapses every embedding into class 0 at once, since the
+positives pull the classifier there first; instance discrimination spreads them first.
+
+With ``loss="cont"`` no classifier is trained, so the predicted labels of step 2 are the
+prototype argmax instead (and prediction uses the prototypes); ``loss="cls"`` skips L_cont.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+from terracld.learning.classification import classification_loss
+from terracld.learning.contrastive import contrastive_loss, instance_contrastive_loss
+from terracld.learning.pico import LabelDisambiguation, masked_argmax
+from terracld.learning.pseudo_labels import PseudoLabelStore
+from terracld.model.windows import patchify
+
+Gather = Callable[[torch.Tensor], torch.Tensor]
+
+
+@dataclass(frozen=True)
+class StepParams:
+    m_theta: float
+    m_p: float
+    m_l: float
+    tau: float
+    lam: float
+    loss: str  # "sum", "cont" or "cls"
+    patch: int  # M
+    warmup: bool = False  # PiCO's epochs before prot_start: instance positives
+    seeded: bool = True  # prototypes may be seeded / updated (False: early warm-up)
+
+
+def align(z: torch.Tensor, token_index: torch.Tensor) -> torch.Tensor:
+    """Reorder ``z: (B, T, D)`` of one view into the original patch order.
+
+    ``token_index: (B, T)``: the original patch held at each of the view's token positions.
+    """
+    inverse = token_index.argsort(dim=1)  # (B, T): view position of each original patch
+    return z.gather(1, inverse[..., None].expand(-1, -1, z.shape[-1]))  # (B, T, D)
+
+
+def train_step(
+    learner: torch.nn.Module,
+    core: LabelDisambiguation,
+    store: PseudoLabelStore,
+    batch: dict[str, torch.Tensor],
+    rows: torch.Tensor,
+    p: StepParams,
+    gather: Gather = lambda t: t,
+    tokenize: Callable[[torch.Tensor], torch.Tensor] | None = None,
+) -> tuple[torch.Tensor, dict[str, float]]:
+    """Loss of one batch (to back-propagate) and its parts for logging.
+
+    ``learner`` is ``core`` itself or its DistributedDataParallel wrapper (the query path must
+    run through it for gradients to be synchronised). ``rows: (B,)`` key-frame rows of the
+    store for the batch's windows. ``gather`` concatenates a tensor over ranks.
+    ``tokenize`` turns one view into tokens, by default ``patchify`` with M = ``p.patch``
+    (the toy test gives tokens directly).
+    """
+    if tokenize is None:
+        tokenize = lambda v: patchify(v, p.patch)  # noqa: E731
+    views = batch["views"]  # (B, 2, C, W*M, W*M)
+    token_index = batch["token_index"]  # (B, 2, T)
+    z_q, logits = learner(tokenize(views[:, 0]))  # (B, T, D), (B, T, K)
+    z_q, logits = align(z_q, token_index[:, 0]), align(logits, token_index[:, 0])
+    core._momentum_update_key_encoder(p.m_theta)
+    z_k = align(core.encode_keys(tokenize(views[:, 1])), token_index[:, 1])
+
+    valid = batch["valid"]  # (B, T)
+    q, lo, k = z_q[valid], logits[valid], z_k[valid]  # (N, D), (N, K), (N, D)
+    cand = batch["candidates"][valid]  # (N, K)
+    cells = batch["centres"][valid]  # (N, 2)
+    cell_rows = rows[:, None].expand_as(valid)[valid]  # (N,)
+
+    if p.seeded and not bool(core.prototypes_seeded):
+        core._seed_prototypes(gather(q.detach()), gather(cand))
+    if p.loss == "cont" or p.warmup:
+        pred = core.prototype_labels(q.detach(), cand)  # (N,)
+    else:
+        pred = masked_argmax(F.softmax(lo.detach(), dim=1) * cand, cand)  # (N,), eq. (5)
+    if p.seeded:
+        core._update_prototypes(gather(q.detach()), gather(pred), p.m_p)
+        xi = F.one_hot(core.prototype_labels(q.detach(), cand), core.k)  # (N, K), eq. (8)
+        amb = cand.sum(dim=1) > 1  # (N,) positives' y_n is fixed: one-hot class 0
+        store.update(gather(cell_rows[amb]), gather(cells[amb]), gather(xi[amb].float()), p.m_l)
+
+    stats: dict[str, float] = {}
+    loss = q.sum() * 0.0
+    if p.loss in ("sum", "cls") and len(lo):
+        l_cls = classification_loss(lo, store.gather(cell_rows, cells, cand))
+        loss = loss + l_cls
+        stats["l_cls"] = float(l_cls.detach())
+    if p.loss in ("sum", "cont") and len(q):
+        queue, queue_labels = core.queue_bank()
+        bank = torch.cat([k, queue])  # (N + L, D)
+        bank_labels = torch.cat([pred, queue_labels])  # (N + L,)
+        if p.warmup:
+            l_cont = instance_contrastive_loss(q, k, bank, p.tau)
+        else:
+            l_cont = contrastive_loss(q, pred, bank, bank_labels, p.tau, core.k)
+        loss = loss + (p.lam if p.loss == "sum" else 1.0) * l_cont
+        stats["l_cont"] = float(l_cont.detach())
+    core._dequeue_and_enqueue(gather(k), gather(pred))
+    stats["loss"] = float(loss.detach())
+    return loss, stats

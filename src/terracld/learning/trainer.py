@@ -1,0 +1,267 @@
+"""The training loop: epochs of window batches through :func:`terracld.learning.step.train_step`.
+
+The runner owns the loop's I/O (``log.csv`` and ``checkpoint.pt`` in its folder, rank 0 only)
+and reports progress through a callback; everything it needs comes in as plain arguments.
+
+Distributed: under torchrun the learner is wrapped in DistributedDataParallel (gradients
+all-reduced), each rank draws its share of the epoch's windows (DistributedSampler), and the
+keys, predicted labels, prototype updates and pseudo-label updates of every step are
+all-gathered, so queues, prototypes and the store stay identical on every rank. In one process
+the same code runs with identity collectives.
+
+Reproducibility: window offsets and views are drawn from ``(seed, epoch, index)`` by the
+dataset, the batch order from a generator seeded by ``(seed, epoch)``; with the RNG states and
+all state in the checkpoint, a resumed run ends with the same weights as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch.utils.data import DataLoader, Dataset, DistributedSampler, RandomSampler
+
+from terracld.io import atomic_write_text
+from terracld.learning import distributed as dist
+from terracld.learning.checkpoint import (
+    load_checkpoint,
+    rng_states,
+    save_checkpoint,
+    set_rng_states,
+)
+from terracld.learning.pico import LabelDisambiguation
+from terracld.learning.pseudo_labels import PseudoLabelStore
+from terracld.learning.schedule import lr_at, m_l_at
+from terracld.learning.step import StepParams, train_step
+
+LOG_FIELDS = (
+    "epoch",
+    "lr",
+    "m_l",
+    "loss",
+    "l_cls",
+    "l_cont",
+    "windows",
+    "seconds",
+    "windows_per_s",
+)
+
+Progress = Callable[[int, int, int, dict[str, float]], None]  # (epoch, step, steps, stats)
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    epochs: int
+    batch_size: int
+    lr: float
+    momentum: float
+    weight_decay: float
+    lr_gamma: float
+    m_theta: float
+    m_p: float
+    m_l: float
+    m_l_decay_start: int
+    m_l_end: float
+    m_l_power: float
+    warmup_epochs: int
+    prototype_seed_epoch: int
+    tau: float
+    lam: float
+    loss: str
+    patch: int
+    seed: int = 0
+    workers: int = 0
+
+
+def settings_from_config(learning: Any, patch: Any) -> TrainSettings:
+    """``TrainSettings`` from the ``learning`` and ``patch`` config sections."""
+    return TrainSettings(
+        epochs=learning.epochs,
+        batch_size=learning.batch_size,
+        lr=learning.lr,
+        momentum=learning.momentum,
+        weight_decay=learning.weight_decay,
+        lr_gamma=learning.lr_gamma,
+        m_theta=learning.m_theta,
+        m_p=learning.m_p,
+        m_l=learning.m_l,
+        m_l_decay_start=learning.m_l_decay_start,
+        m_l_end=learning.m_l_end,
+        m_l_power=learning.m_l_power,
+        warmup_epochs=learning.warmup_epochs,
+        prototype_seed_epoch=learning.prototype_seed_epoch,
+        tau=learning.tau,
+        lam=learning.lam,
+        loss=learning.loss,
+        patch=patch.m,
+        seed=learning.seed,
+        workers=learning.workers,
+    )
+
+
+class Trainer:
+    """Trains ``core`` (and ``store``) on ``dataset``, a map-style dataset of window samples
+    with ``set_epoch(epoch)`` (the contract of ``terracld.labels.dataset.WindowDataset``)."""
+
+    def __init__(
+        self,
+        core: LabelDisambiguation,
+        store: PseudoLabelStore,
+        dataset: Dataset,
+        settings: TrainSettings,
+        device: torch.device,
+        out_dir: Path | None = None,
+        progress: Progress | None = None,
+        on_epoch_end: Callable[[int], None] | None = None,
+    ) -> None:
+        self.core = core.to(device)
+        self.store = store.to(device)
+        self.dataset = dataset
+        self.s = settings
+        self.device = device
+        self.out_dir = out_dir
+        self.progress = progress
+        self.on_epoch_end = on_epoch_end
+        params = [p for p in core.parameters() if p.requires_grad]
+        self.optimizer = torch.optim.SGD(
+            params, lr=settings.lr, momentum=settings.momentum, weight_decay=settings.weight_decay
+        )
+        self.learner: torch.nn.Module = core
+        if dist.is_distributed():
+            self.learner = torch.nn.parallel.DistributedDataParallel(
+                core,
+                device_ids=[device.index] if device.type == "cuda" else None,
+                forward_sync_buffers=False,  # queues, prototypes: kept equal by all-gather
+                find_unused_parameters=settings.loss == "cont",  # f_c has no loss then
+            )
+        self.log: list[dict[str, float]] = []
+        self.start_epoch = 0
+
+    # -- checkpoints ----------------------------------------------------------------------------
+
+    @property
+    def checkpoint_path(self) -> Path | None:
+        return None if self.out_dir is None else self.out_dir / "checkpoint.pt"
+
+    def state(self, next_epoch: int) -> dict[str, Any]:
+        return {
+            "epoch": next_epoch,
+            "learner": self.core.state_dict(),
+            "store": self.store.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "rng": rng_states(),
+            "log": self.log,
+        }
+
+    def resume(self, path: Path) -> None:
+        """Continue from a checkpoint: the next epoch, all state and the log so far."""
+        state = load_checkpoint(path)
+        self.core.load_state_dict(state["learner"])
+        self.store.load_state_dict(state["store"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        set_rng_states(state["rng"])
+        self.log = list(state["log"])
+        self.start_epoch = int(state["epoch"])
+
+    # -- the loop -------------------------------------------------------------------------------
+
+    def _loader(self, epoch: int) -> DataLoader:
+        set_epoch = getattr(self.dataset, "set_epoch", None)
+        if set_epoch is not None:
+            set_epoch(epoch)
+        if dist.is_distributed():
+            sampler: Any = DistributedSampler(self.dataset, shuffle=True, seed=self.s.seed)
+            sampler.set_epoch(epoch)
+        else:
+            gen = torch.Generator().manual_seed(self.s.seed * 100_003 + epoch)
+            sampler = RandomSampler(self.dataset, generator=gen)
+        return DataLoader(
+            self.dataset,
+            batch_size=self.s.batch_size,
+            sampler=sampler,
+            num_workers=self.s.workers,
+            pin_memory=self.device.type == "cuda",
+        )
+
+    def step_params(self, epoch: int) -> StepParams:
+        s = self.s
+        return StepParams(
+            m_theta=s.m_theta,
+            m_p=s.m_p,
+            m_l=m_l_at(epoch, s.m_l, s.m_l_decay_start, s.epochs, s.m_l_end, s.m_l_power),
+            tau=s.tau,
+            lam=s.lam,
+            loss=s.loss,
+            patch=s.patch,
+            warmup=epoch < s.warmup_epochs,
+            seeded=epoch >= s.prototype_seed_epoch,
+        )
+
+    def run_epoch(self, epoch: int) -> dict[str, float]:
+        lr = lr_at(epoch, self.s.lr, self.s.lr_gamma)
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
+        params = self.step_params(epoch)
+        loader = self._loader(epoch)
+        self.learner.train()
+        sums: dict[str, float] = {}
+        steps, windows = 0, 0
+        tic = time.perf_counter()
+        for batch in loader:
+            batch = {k: v.to(self.device, non_blocking=True) for k, v in batch.items()}
+            loss, stats = train_step(
+                self.learner,
+                self.core,
+                self.store,
+                batch,
+                batch["frame"].long(),
+                params,
+                gather=dist.all_gather_cat,
+            )
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.optimizer.step()
+            steps += 1
+            windows += len(batch["views"])
+            for key, value in stats.items():
+                sums[key] = sums.get(key, 0.0) + value
+            if self.progress is not None:
+                self.progress(epoch, steps, len(loader), stats)
+        seconds = time.perf_counter() - tic
+        total_windows = dist.all_reduce_mean(float(windows), self.device) * dist.world_size()
+        row = {"epoch": epoch, "lr": lr, "m_l": params.m_l}
+        for key in ("loss", "l_cls", "l_cont"):
+            mean = sums[key] / max(steps, 1) if key in sums else float("nan")
+            row[key] = dist.all_reduce_mean(mean, self.device)
+        row.update(
+            windows=total_windows, seconds=seconds, windows_per_s=total_windows / max(seconds, 1e-9)
+        )
+        return row
+
+    def run(self) -> list[dict[str, float]]:
+        """Train from ``start_epoch`` to the last epoch; the log rows of every epoch."""
+        for epoch in range(self.start_epoch, self.s.epochs):
+            self.log.append(self.run_epoch(epoch))
+            if dist.rank() == 0 and self.out_dir is not None:
+                self.out_dir.mkdir(parents=True, exist_ok=True)
+                atomic_write_text(self.out_dir / "log.csv", log_csv(self.log))
+                save_checkpoint(self.out_dir / "checkpoint.pt", self.state(epoch + 1))
+            dist.barrier()
+            if self.on_epoch_end is not None:
+                self.on_epoch_end(epoch)
+        return self.log
+
+
+def log_csv(rows: list[dict[str, float]]) -> str:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=LOG_FIELDS, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: row.get(k, "") for k in LOG_FIELDS})
+    return buf.getvalue()

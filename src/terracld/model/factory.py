@@ -1,0 +1,65 @@
+"""Config -> encoder: the one place that reads ``ModelConfig``; components get plain kwargs."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from torch import nn
+
+from terracld.model.cnn import AlexNetEncoder, ResNet18Encoder
+from terracld.model.transformer import LWTransformer, LWTransformerConfig
+
+ENCODERS = ("lw_transformer", "resnet18", "alexnet")
+
+
+def make_encoder(
+    kind: str,
+    in_channels: int,
+    patch: int,
+    window: int,
+    dim: int = 32,
+    depth: int = 8,
+    heads: int = 4,
+    mlp_ratio: float = 4.0,
+    relative_position_bias: bool = False,
+    dropout: float = 0.0,
+    cnn_width: int = 64,
+) -> nn.Module:
+    """An encoder mapping tokens ``(B, W*W, C*M*M)`` to unit embeddings ``(B, W*W, D)``.
+
+    Every encoder has an ``out_dim`` attribute (D).
+    """
+    if kind == "lw_transformer":
+        cfg = LWTransformerConfig(
+            in_dim=in_channels * patch * patch,
+            window=window,
+            dim=dim,
+            depth=depth,
+            heads=heads,
+            mlp_ratio=mlp_ratio,
+            relative_position_bias=relative_position_bias,
+            dropout=dropout,
+        )
+        return LWTransformer(cfg)
+    if kind == "resnet18":
+        return ResNet18Encoder(in_channels, patch, dim, width=cnn_width)
+    if kind == "alexnet":
+        return AlexNetEncoder(in_channels, patch, dim, width=cnn_width)
+    raise ValueError(f"unknown encoder {kind!r}; known: {', '.join(ENCODERS)}")
+
+
+def encoder_kwargs(model_cfg: Any, patch_cfg: Any, in_channels: int) -> dict[str, Any]:
+    """``make_encoder`` keyword arguments from the ``model`` and ``patch`` config sections."""
+    return {
+        "kind": model_cfg.encoder,
+        "in_channels": in_channels,
+        "patch": patch_cfg.m,
+        "window": patch_cfg.w,
+        "dim": model_cfg.dim,
+        "depth": model_cfg.depth,
+        "heads": model_cfg.heads,
+        "mlp_ratio": model_cfg.mlp_ratio,
+        "relative_position_bias": model_cfg.relative_position_bias,
+        "dropout": model_cfg.dropout,
+        "cnn_width": model_cfg.cnn_width,
+    }

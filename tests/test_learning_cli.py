@@ -1,0 +1,109 @@
+"""``terracld train`` then ``terracld predict`` end to end on a tiny synthetic sequence."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from typer.testing import CliRunner
+
+from terracld.cli.main import app
+from terracld.data.poses import write_poses
+
+TINY = [
+    "grid.size=4.8",
+    "patch.m=3",
+    "patch.w=4",
+    "patch.border_pad=0",
+    "model.dim=8",
+    "model.depth=1",
+    "model.heads=2",
+    "model.classifier_hidden=8",
+    "learning.queue=128",
+    "learning.workers=0",
+    "learning.batch_size=4",
+    "learning.windows_per_frame=2",
+    "learning.key_frames=3",
+    "learning.warmup_epochs=1",
+    "learning.prototype_seed_epoch=1",
+    "levels.stats_frames=2",
+    "labels.past_frames=3",
+    "labels.future_frames=3",
+]
+
+
+def write_sequence(root: Path, frames: int = 6) -> Path:
+    """Flat ground with a 0.5 m box, seen from a LiDAR 1.4 m up driving along x."""
+    rng = np.random.default_rng(0)
+    seq = root / "00000"
+    (seq / "os1_cloud_node_kitti_bin").mkdir(parents=True)
+    poses = np.tile(np.eye(4), (frames, 1, 1))
+    poses[:, 0, 3] = np.arange(frames) * 0.3
+    poses[:, 2, 3] = 1.4
+    for t in range(frames):
+        xy = rng.uniform(-3.0, 3.0, size=(4000, 2))
+        z = np.where((np.abs(xy[:, 0] - 1.5) < 0.4) & (np.abs(xy[:, 1] + 1.0) < 0.4), 0.5, 0.0)
+        z = z + rng.normal(0.0, 0.01, size=len(z))
+        world = np.column_stack([xy[:, 0] + poses[t, 0, 3], xy[:, 1], z])
+        local = world - poses[t, :3, 3]
+        pts = np.column_stack([local, np.ones(len(local))]).astype(np.float32)
+        pts.tofile(seq / "os1_cloud_node_kitti_bin" / f"{t:06d}.bin")
+    write_poses(seq / "poses.txt", poses)
+    return seq
+
+
+def test_train_then_predict(tmp_path: Path) -> None:
+    write_sequence(tmp_path / "data")
+    sets = [a for s in TINY for a in ("--set", s)]
+    run = tmp_path / "run"
+    runner = CliRunner()
+    res = runner.invoke(
+        app,
+        [
+            "train",
+            str(tmp_path / "data"),
+            "--seq",
+            "00000",
+            "--out",
+            str(run),
+            "--epochs",
+            "2",
+            "-q",
+            *sets,
+        ],
+    )
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    for name in ("config.yaml", "log.csv", "checkpoint.pt", "model.pt"):
+        assert (run / name).exists(), name
+    assert len((run / "log.csv").read_text().strip().splitlines()) == 3
+    blob = torch.load(run / "model.pt", weights_only=False)
+    assert len(blob["levels"]) == 4 and blob["levels"][0] == 0
+
+    pred = tmp_path / "pred"
+    res = runner.invoke(
+        app,
+        [
+            "predict",
+            str(tmp_path / "data"),
+            "--seq",
+            "00000",
+            "--frames",
+            "2,5",
+            "--model",
+            str(run / "model.pt"),
+            "--out",
+            str(pred),
+            "--maps",
+            str(run / "maps"),
+            "-q",
+            *sets,
+        ],
+    )
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    with np.load(pred / "P_000002.npz") as z:
+        assert z["class"].shape == (24, 24) and z["class"].dtype == np.uint8
+        assert z["level"].dtype == np.uint8 and set(np.unique(z["level"])) <= {0, 1, 2, 255}
+        assert z["confidence"].dtype == np.float32
+        assert float(z["cell_size"]) == 0.2
+    assert (pred / "png" / "level_000005.png").exists()

@@ -1,0 +1,58 @@
+"""The K -> level rule on hand-made statistics."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from terracld.data.ontology import Level
+from terracld.learning.levels import (
+    class_statistics,
+    explicit_levels,
+    level_map,
+    levels_from_statistics,
+)
+
+CH = ("mu_obs", "var_obs", "dz", "normal_angle", "observed")
+
+
+def frame(dz: float, std: float, slope: float) -> np.ndarray:
+    f = np.zeros((5, 4, 4), np.float32)
+    f[1], f[2], f[3], f[4] = std**2, dz, slope, 1.0
+    return f
+
+
+def test_rule_on_four_classes() -> None:
+    # class 0 grass, 1 low bush (compliant, low), 2 tall bush, 3 tree trunk (rigid, tall)
+    feats = [
+        frame(0.05, 0.01, 0.05),
+        frame(0.4, 0.12, 0.1),
+        frame(0.9, 0.25, 0.1),
+        frame(0.5, 0.02, 0.1),
+    ]
+    classes = [np.full((4, 4), c) for c in range(4)]
+    stats = class_statistics(feats, classes, CH, k=4)
+    assert stats.cells.tolist() == [16, 16, 16, 16]
+    assert np.isclose(stats.height[2], 0.9)
+    levels = levels_from_statistics(
+        stats, max_step=0.25, max_push_height=0.6, max_slope=0.35, rigid_penetration=0.15
+    )
+    assert levels == [Level.TRAVERSABLE, Level.RISKY, Level.NON_TRAVERSABLE, Level.NON_TRAVERSABLE]
+    steep = class_statistics([frame(0.05, 0.01, 0.5)], [np.ones((4, 4), int)], CH, k=2)
+    assert levels_from_statistics(steep, 0.25, 0.6, 0.35, 0.15)[1] == Level.NON_TRAVERSABLE
+
+
+def test_empty_class_and_missing_channels_never_block() -> None:
+    f = np.ones((2, 3, 3), np.float32)
+    stats = class_statistics([f], [np.zeros((3, 3), int)], ("mu_obs", "observed"), k=3)
+    assert stats.cells.tolist() == [9, 0, 0]
+    assert levels_from_statistics(stats, 0.25, 0.6, 0.35, 0.15) == [
+        Level.TRAVERSABLE,
+        Level.RISKY,
+        Level.RISKY,
+    ]
+
+
+def test_explicit_mapping_and_level_map() -> None:
+    levels = explicit_levels(["traversable", "non_traversable", "risky"], 3)
+    classes = np.array([[0, 1], [2, 255]], np.uint8)
+    assert level_map(classes, levels).tolist() == [[0, 2], [1, 255]]

@@ -1,0 +1,89 @@
+"""A run killed after an epoch and resumed ends with the same weights as an uninterrupted one."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from terracld.config import load_config
+from terracld.labels.dataset import make_window_dataset
+from terracld.learning.build import learner_args, make_learner, make_store
+from terracld.learning.trainer import Trainer, settings_from_config
+
+TINY = [
+    "grid.size=4.8",  # 24 cells
+    "patch.m=3",
+    "patch.w=4",
+    "patch.border_pad=0",
+    "model.dim=8",
+    "model.depth=1",
+    "model.heads=2",
+    "model.classifier_hidden=8",
+    "learning.queue=96",
+    "learning.workers=0",
+    "learning.batch_size=3",
+    "learning.windows_per_frame=2",
+    "learning.epochs=3",
+    "learning.warmup_epochs=1",
+    "learning.prototype_seed_epoch=1",
+    "learning.m_l_decay_start=1",
+]
+
+
+def tiny_frames(n: int = 24, frames: int = 3, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    features, positives = [], []
+    for _ in range(frames):
+        f = rng.normal(size=(4, n, n)).astype(np.float32)
+        f[-1] = 1.0  # observed mask
+        p = np.zeros((n, n), bool)
+        p[n // 2 - 2 : n // 2 + 2] = True
+        features.append(f)
+        positives.append(p)
+    return features, positives
+
+
+def make_trainer(out: Path, stop_after: int | None = None) -> Trainer:
+    cfg = load_config(overrides=TINY)
+    features, positives = tiny_frames()
+    dataset = make_window_dataset(features, positives, ("a", "b", "c", "observed"), cfg)
+    torch.manual_seed(cfg.learning.seed)
+    core = make_learner(**learner_args(cfg, in_channels=4))
+    store = make_store(np.stack(positives), cfg.learning.k)
+
+    def stop(epoch: int) -> None:
+        if stop_after is not None and epoch == stop_after:
+            raise KeyboardInterrupt
+
+    return Trainer(
+        core,
+        store,
+        dataset,
+        settings_from_config(cfg.learning, cfg.patch),
+        torch.device("cpu"),
+        out,
+        on_epoch_end=stop,
+    )
+
+
+def test_resume_equals_uninterrupted(tmp_path: Path) -> None:
+    full = make_trainer(tmp_path / "full")
+    log = full.run()
+    assert [r["epoch"] for r in log] == [0, 1, 2]
+    assert (tmp_path / "full" / "log.csv").read_text().count("\n") == 4
+
+    killed = make_trainer(tmp_path / "killed", stop_after=0)
+    with pytest.raises(KeyboardInterrupt):
+        killed.run()
+    resumed = make_trainer(tmp_path / "killed")
+    resumed.resume(tmp_path / "killed" / "checkpoint.pt")
+    assert resumed.start_epoch == 1
+    resumed.run()
+    a, b = full.core.state_dict(), resumed.core.state_dict()
+    for key in a:
+        assert torch.equal(a[key], b[key]), key
+    assert torch.equal(full.store.labels, resumed.store.labels)
+    assert (tmp_path / "killed" / "log.csv").read_text().count("\n") == 4

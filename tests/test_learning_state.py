@@ -1,0 +1,119 @@
+"""Queue FIFO order, unit-norm prototypes, the pseudo-label store."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from terracld.learning.pico import LabelDisambiguation, masked_argmax
+from terracld.learning.pseudo_labels import PseudoLabelStore
+
+
+class Unit(nn.Module):
+    def __init__(self, d_in: int, d: int) -> None:
+        super().__init__()
+        self.lin = nn.Linear(d_in, d)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return F.normalize(self.lin(x), dim=-1)
+
+
+def learner(q: int = 5, k: int = 3, d: int = 4) -> LabelDisambiguation:
+    torch.manual_seed(0)
+    return LabelDisambiguation(Unit(6, d), dim=d, k=k, queue_size=q)
+
+
+def test_queue_is_fifo_with_wraparound() -> None:
+    m = learner(q=5)
+    assert m.queue_bank()[0].shape[0] == 0  # empty slots are not in the bank
+    keys = F.normalize(torch.randn(8, 4), dim=1)
+    labels = torch.arange(8)
+    m._dequeue_and_enqueue(keys[:3], labels[:3])
+    assert m.queue_labels.tolist() == [0, 1, 2, -1, -1] and int(m.queue_ptr) == 3
+    m._dequeue_and_enqueue(keys[3:7], labels[3:7])  # wraps: 3, 4 at the end, 5, 6 at the start
+    assert m.queue_labels.tolist() == [5, 6, 2, 3, 4] and int(m.queue_ptr) == 2
+    assert torch.equal(m.queue[0], keys[5])
+    m._dequeue_and_enqueue(keys, labels)  # more than Q: only the newest Q stay
+    assert sorted(m.queue_labels.tolist()) == [3, 4, 5, 6, 7]
+    bank, bank_labels = m.queue_bank()
+    assert bank.shape == (5, 4) and torch.equal(bank_labels, m.queue_labels)
+
+
+def test_prototypes_stay_unit_norm_and_match_eq7_for_one_sample() -> None:
+    m = learner()
+    for _ in range(20):
+        z = F.normalize(torch.randn(16, 4), dim=1)
+        m._update_prototypes(z, torch.randint(0, 3, (16,)), 0.9)
+        assert torch.allclose(m.prototypes.norm(dim=1), torch.ones(3), atol=1e-6)
+    before = m.prototypes.clone()
+    z = F.normalize(torch.randn(1, 4), dim=1)
+    m._update_prototypes(z, torch.tensor([2]), 0.9)
+    expect = F.normalize(0.9 * before[2] + 0.1 * z[0], dim=0)  # eq. (7), one query
+    assert torch.allclose(m.prototypes[2], expect, atol=1e-6)
+    assert torch.equal(m.prototypes[:2], before[:2])  # classes without queries are unchanged
+
+
+def test_momentum_update_of_key_encoder() -> None:
+    m = learner()
+    with torch.no_grad():
+        m.encoder_q.lin.weight.add_(1.0)
+    wk, wq = m.encoder_k.lin.weight.clone(), m.encoder_q.lin.weight.clone()
+    m._momentum_update_key_encoder(0.99)
+    assert torch.allclose(m.encoder_k.lin.weight, 0.99 * wk + 0.01 * wq)
+    assert not m.encoder_k.lin.weight.requires_grad
+
+
+def test_masked_argmax_stays_in_candidates() -> None:
+    scores = torch.tensor([[0.1, 0.9, 0.5], [0.1, 0.9, 0.5]])
+    cand = torch.tensor([[1.0, 0.0, 0.0], [1.0, 1.0, 1.0]])
+    assert masked_argmax(scores, cand).tolist() == [0, 1]
+
+
+def test_store_init_gather_update() -> None:
+    cand = torch.ones(2, 3, 3, 4)
+    cand[1, 0, 0] = torch.tensor([1.0, 0.0, 0.0, 0.0])
+    store = PseudoLabelStore(cand)
+    rows = torch.tensor([1, 0, 0])
+    cells = torch.tensor([[0, 0], [2, 1], [2, 1]])  # a cell twice: one update with mean ξ
+    assert torch.allclose(store.gather(rows, cells)[0], torch.tensor([1.0, 0, 0, 0]))
+    assert torch.allclose(store.gather(rows, cells)[1], torch.full((4,), 0.25))
+    xi = torch.tensor([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, 0]])
+    store.update(rows, cells, xi, 0.5)
+    assert torch.allclose(store.gather(rows, cells)[1], torch.tensor([0.125, 0.375, 0.375, 0.125]))
+    assert torch.allclose(store.gather(rows, cells)[0], torch.tensor([1.0, 0, 0, 0]))
+    assert torch.allclose(store.labels.sum(-1), torch.ones(2, 3, 3))
+
+
+def test_pooled_store_reads_candidates_and_shares_blocks() -> None:
+    cand = torch.ones(1, 4, 4, 3)
+    cand[0, 0, 0] = torch.tensor([1.0, 0.0, 0.0])  # a positive in block (0, 0)
+    store = PseudoLabelStore(cand, pool=2)
+    assert store.labels.shape == (1, 2, 2, 3)
+    rows = torch.zeros(2, dtype=torch.long)
+    cells = torch.tensor([[0, 0], [1, 1]])  # the same block
+    c = cand[0, cells[:, 0], cells[:, 1]]
+    store.update(rows[1:], cells[1:], torch.tensor([[0.0, 0.0, 1.0]]), 0.5)
+    y = store.gather(rows, cells, c)
+    assert torch.allclose(y[0], torch.tensor([1.0, 0.0, 0.0]))  # the positive stays class 0
+    assert torch.allclose(y[1], torch.tensor([1 / 6, 1 / 6, 2 / 3]))
+
+
+def test_step_with_no_valid_token_is_a_zero_loss() -> None:
+    from terracld.learning.step import StepParams, train_step
+
+    m = learner()
+    store = PseudoLabelStore(torch.ones(1, 4, 4, 3))
+    batch = {
+        "views": torch.randn(2, 2, 4, 6),
+        "token_index": torch.arange(4).expand(2, 2, 4),
+        "candidates": torch.ones(2, 4, 3),
+        "centres": torch.zeros(2, 4, 2, dtype=torch.long),
+        "valid": torch.zeros(2, 4, dtype=torch.bool),
+    }
+    p = StepParams(0.99, 0.99, 0.99, 0.1, 0.5, "sum", patch=1)
+    loss, _ = train_step(
+        m, m, store, batch, torch.zeros(2, dtype=torch.long), p, tokenize=lambda v: v
+    )
+    loss.backward()
+    assert float(loss.detach()) == 0.0 and not bool(m.prototypes_seeded)
