@@ -80,8 +80,31 @@ def test_help_lists_commands():
     assert result.returncode == 0 and "info" in result.stdout
 
 
-def test_demo_writes_resolved_config(tmp_path: Path, real_data: Path):
-    result = terracld("demo", "--out", tmp_path / "demo", "--real-data", real_data, "-q")
+def test_demo_runs_end_to_end_on_a_small_world(tmp_path: Path, real_data: Path):
+    from test_experiment import TINY
+
+    sets = [arg for s in TINY for arg in ("--set", s)]
+    args = [
+        "demo",
+        "--out",
+        tmp_path / "demo",
+        "--frames",
+        "40",
+        "--columns",
+        "256",
+        "--test-frames",
+        "0:40:20",
+        "--methods",
+        "rule,cld",
+        "--real-data",
+        real_data,
+    ]
+    result = terracld(*args, *sets, "-q")
     assert result.returncode == 0, result.stderr
-    assert (tmp_path / "demo" / "config.yaml").is_file()
-    assert "grass" in result.stdout
+    experiment = tmp_path / "demo" / "experiment"
+    assert (experiment / "report.md").is_file() and (experiment / "config.yaml").is_file()
+    for name in ("rule", "cld"):
+        assert (experiment / name / "metrics.json").is_file()
+    assert "grass" in result.stdout  # the real frames' summary
+    again = terracld(*args, *sets, "-q")  # the simulation is reused, not redone
+    assert again.returncode == 0 and "reusing the simulated meadow world" in again.stdout

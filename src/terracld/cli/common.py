@@ -21,7 +21,9 @@ SetOption = Annotated[
 ]
 ReaderOption = Annotated[
     str | None,
-    typer.Option("--reader", help="Dataset layout: auto, rellis3d, semantickitti or rosbag (data.reader)."),
+    typer.Option(
+        "--reader", help="Dataset layout: auto, rellis3d, semantickitti or rosbag (data.reader)."
+    ),
 ]
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bars.")]
 

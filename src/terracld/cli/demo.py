@@ -1,4 +1,12 @@
-"""``terracld demo``: the README's main job, end to end on what exists."""
+"""``terracld demo``: the README's main job, end to end on the built-in synthetic world.
+
+1. Simulate a meadow world with a training and a test route (reused when ``OUT/data`` already
+   holds the same simulation).
+2. Run the experiment for our method and the two baselines: terrain models, labels from the
+   training drive, training, prediction on the test route, ground truth, PA / mIoU.
+3. Write ``OUT/experiment/report.md`` (tables, maps, t-SNE, config) and summarise the bundled real
+   RELLIS-3D frames.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +15,7 @@ from typing import Annotated
 
 import typer
 
-from terracld.cli.common import QuietOption
+from terracld.cli.common import ConfigOption, QuietOption, SetOption
 
 
 def default_real_data() -> Path | None:
@@ -26,37 +34,93 @@ def default_real_data() -> Path | None:
     return None
 
 
+def simulate_once(out: Path, world: str, seed: int, frames: int, columns: int, quiet: bool) -> Path:
+    """Simulate into ``out`` unless it already holds exactly this simulation."""
+    from terracld.config import config_to_yaml
+    from terracld.sim.config import load_sim_config
+    from terracld.sim.runner import simulate_dataset
+
+    sim = load_sim_config(
+        seed=seed, frames=frames, sequences=2, world={"style": world}, lidar={"columns": columns}
+    )
+    saved = out / "sim_config.yaml"
+    complete = (out / "00001" / "poses.txt").exists()
+    if complete and saved.exists() and saved.read_text() == config_to_yaml(sim):
+        typer.echo(f"reusing the simulated {world} world in {out}")
+        return out
+    if out.exists():
+        import shutil
+
+        shutil.rmtree(out)  # an older or unfinished simulation of ours
+    return simulate_dataset(sim, out, progress=not quiet)
+
+
 def demo(
     out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")] = Path("runs/demo"),
+    world: Annotated[str, typer.Option(help="Simulated world: meadow or gobi.")] = "meadow",
+    seed: Annotated[int, typer.Option(help="Seed of the world, routes and scans.")] = 0,
+    frames: Annotated[int, typer.Option(help="Scans a route (10 Hz).")] = 300,
+    columns: Annotated[int, typer.Option(help="LiDAR columns (1024 or 2048).")] = 1024,
+    test_frames: Annotated[
+        str, typer.Option("--test-frames", help="Test frames scored.")
+    ] = "0:100000:2",
+    methods: Annotated[
+        str, typer.Option("--methods", help="Comma-separated methods.")
+    ] = "cld,rule,ordae",
     real_data: Annotated[
         Path | None,
         typer.Option(help="RELLIS-3D frames to summarise (default: the bundled examples)."),
     ] = None,
+    config: ConfigOption = None,
+    set_: SetOption = None,
     quiet: QuietOption = False,
 ) -> None:
-    """Run the pipeline end to end on the built-in data and write the results to OUT."""
+    """Simulate a meadow drive, run our method and both baselines on it, write the report."""
+    import time
+
     from rich.console import Console
 
-    from terracld.cli.common import setup_logging
+    from terracld.cli.common import resolve_config, setup_logging
+    from terracld.cli.experiment import rich_progress
     from terracld.cli.info import render_summary
-    from terracld.config import load_config, write_resolved_config
     from terracld.data import open_dataset
     from terracld.data.summary import summarise_sequence
     from terracld.errors import InputError
+    from terracld.experiment.pipeline import run_experiment_command
 
     setup_logging()
     console = Console()
     if out.exists() and not out.is_dir():
         raise InputError(out, "exists and is not a folder")
-    out.mkdir(parents=True, exist_ok=True)
-    write_resolved_config(load_config(), out)
+    cfg = resolve_config(config, set_)
+    start = time.perf_counter()
+    console.rule(f"1. simulating a {world} world: 2 routes of {frames} scans")
+    data = simulate_once(out / "data", world, seed, frames, columns, quiet)
+    console.rule("2. experiment: " + methods)
+    names = [m.strip() for m in methods.split(",") if m.strip()]
+    metrics = run_experiment_command(
+        cfg,
+        data,
+        "00000",
+        "00001",
+        names,
+        out / "experiment",
+        test_frames=test_frames,
+        progress=rich_progress(quiet),
+        title=f"terracld demo: simulated {world} world",
+    )
+    for name, m in metrics.items():
+        console.print(
+            f"{name:>10}: PA {m['pa']:.4f}  mIoU {m['miou']:.4f}  "
+            f"coverage {m['coverage']:.3f}  ({m['frames']} test frames)"
+        )
     source = real_data or default_real_data()
-    if source is None:
-        console.print("[yellow]no real RELLIS-3D frames found (set TERRACLD_REAL_DATA); skipped")
-    else:
-        console.rule(f"real RELLIS-3D frames: {source}")
+    if source is not None and source.is_dir():
+        console.rule(f"3. the real RELLIS-3D frames in {source}")
         dataset = open_dataset(source, reader="rellis3d")
         for name in dataset.sequences():
             summary = summarise_sequence(dataset, name, progress=not quiet)
             render_summary(console, summary, per_frame=len(summary.frames) <= 10)
-    console.print(f"demo outputs in {out}")
+    console.print(
+        f"report: {out / 'experiment' / 'report.md'}  ({time.perf_counter() - start:.0f} s)"
+    )

@@ -27,6 +27,8 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("simulate", "simulate", "simulate"),
     ("config", "config_cmd", "show_config"),
     ("convert", "convert", "convert"),
+    ("experiment", "experiment", "experiment"),
+    ("ablation", "experiment", "ablation"),
     ("demo", "demo", "demo"),
     ("label", "label", "label"),
     ("ground-truth", "ground_truth", "ground_truth"),

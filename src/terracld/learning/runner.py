@@ -110,9 +110,16 @@ def fit_levels(
 
 
 def predict_frame(
-    core: torch.nn.Module, meta: dict[str, Any], features: np.ndarray, cfg: Any
+    core: torch.nn.Module,
+    meta: dict[str, Any],
+    features: np.ndarray,
+    cfg: Any,
+    known: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``(n, n)`` uint8 classes (255 unobserved) and float32 confidence of one F_t."""
+    """``(n, n)`` uint8 classes (255 outside ``known``) and float32 confidence of one F_t.
+
+    ``known: (n, n)`` bool, the cells to classify; default the observed cells (last channel).
+    """
     x = torch.from_numpy(np.ascontiguousarray(features))
     blocks = None
     if cfg.learning.predict_compile and isinstance(core.encoder_q, LWTransformer):
@@ -134,7 +141,7 @@ def predict_frame(
         tau=meta["tau"],
         blocks=blocks,
     )
-    return classes_and_confidence(probs, x[-1])
+    return classes_and_confidence(probs, x[-1] if known is None else torch.from_numpy(known))
 
 
 def levels_of(meta: dict[str, Any], cfg: Any) -> list[int]:

@@ -1,0 +1,185 @@
+"""``terracld experiment`` and ``terracld ablation``: the paper's experiments on any dataset."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from terracld.cli.common import ConfigOption, QuietOption, ReaderOption, SetOption
+
+DataOption = Annotated[Path, typer.Option("--data", "-d", help="Dataset root (RELLIS-3D layout).")]
+TrainSeqOption = Annotated[str, typer.Option("--train-seq", help="Sequence the vehicle drove.")]
+TestSeqOption = Annotated[str, typer.Option("--test-seq", help="Labelled sequence to score on.")]
+TrainFramesOption = Annotated[
+    str | None,
+    typer.Option(
+        "--train-frames",
+        help="Key frames (0-49, 0:2000:40, ...); default learning.key_frames spread evenly.",
+    ),
+]
+TestFramesOption = Annotated[
+    str | None, typer.Option("--test-frames", help="Test frames; default all.")
+]
+EpochsOption = Annotated[int | None, typer.Option("--epochs", help="learning.epochs.")]
+OutOption = Annotated[Path, typer.Option("--out", "-o", help="Output folder.")]
+
+
+def rich_progress(quiet: bool):
+    """A ``(items, total, description) -> items`` wrapper showing a rich progress bar."""
+    from rich.progress import track
+
+    def wrap(items: Iterable, total: int, description: str) -> Iterable:
+        if quiet:
+            return items
+        return track(items, total=total, description=description, transient=True)
+
+    return wrap
+
+
+def _config(config, set_, reader, epochs):
+    from terracld.cli.common import resolve_config
+
+    overrides = list(set_ or [])
+    if epochs is not None:
+        overrides.append(f"learning.epochs={epochs}")
+    return resolve_config(config, overrides, reader)
+
+
+def experiment(
+    data: DataOption,
+    train_seq: TrainSeqOption,
+    test_seq: TestSeqOption,
+    out: OutOption,
+    train_frames: TrainFramesOption = None,
+    test_frames: TestFramesOption = None,
+    method: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--method", "-m", help="cld, rule, ordae or supervised (repeatable); default cld."
+        ),
+    ] = None,
+    upper_bound: Annotated[
+        bool, typer.Option("--upper-bound", help="Also the supervised upper bound.")
+    ] = False,
+    tsne: Annotated[bool, typer.Option("--tsne/--no-tsne", help="t-SNE of the embeddings.")] = True,
+    epochs: EpochsOption = None,
+    reader: ReaderOption = None,
+    config: ConfigOption = None,
+    set_: SetOption = None,
+    quiet: QuietOption = False,
+) -> None:
+    """Build the terrain models, label the training drive, train (or fit), predict, score.
+
+    Writes OUT/metrics.json (one method) or OUT/METHOD/metrics.json (several), OUT/maps/*.png,
+    OUT/report.md, OUT/results.json and OUT/config.yaml.
+    """
+    from terracld.cli.common import setup_logging
+    from terracld.errors import TerraError
+    from terracld.experiment.pipeline import run_experiment_command
+
+    setup_logging()
+    cfg = _config(config, set_, reader, epochs)
+    methods = list(dict.fromkeys(method or ["cld"]))
+    if upper_bound and "supervised" not in methods:
+        methods.append("supervised")
+    bad = [m for m in methods if m not in ("cld", "rule", "ordae", "supervised")]
+    if bad:
+        raise TerraError(f"unknown method {bad[0]!r} (cld, rule, ordae, supervised)")
+    metrics = run_experiment_command(
+        cfg,
+        data,
+        train_seq,
+        test_seq,
+        methods,
+        out,
+        train_frames,
+        test_frames,
+        progress=rich_progress(quiet),
+        tsne=tsne,
+    )
+    for name, m in metrics.items():
+        typer.echo(
+            f"{name:>10}: PA {m['pa']:.4f}  mIoU {m['miou']:.4f}  coverage {m['coverage']:.3f}"
+            f"  ({m['frames']} frames)"
+        )
+    typer.echo(f"report: {out / 'report.md'}")
+
+
+def ablation(
+    data: DataOption,
+    train_seq: TrainSeqOption,
+    test_seq: TestSeqOption,
+    out: OutOption,
+    train_frames: TrainFramesOption = None,
+    test_frames: TestFramesOption = None,
+    groups: Annotated[
+        str, typer.Option("--groups", help="Comma-separated: input, encoder, loss, k.")
+    ] = "input,encoder,loss,k",
+    epochs: EpochsOption = None,
+    reader: ReaderOption = None,
+    config: ConfigOption = None,
+    set_: SetOption = None,
+    quiet: QuietOption = False,
+) -> None:
+    """The paper's ablations in one run: input (S-BEV, M-BEV, F), encoder (ResNet-18, AlexNet,
+    LW-Transformer), loss (L_cont, L_cls, L_sum), K from 2 to 8.
+
+    Writes OUT/ablation.json, OUT/report.md (Table I and Fig. 5 laid out like the paper's, its
+    figures beside), OUT/k_plot.png, and each variant's run under OUT/runs/.
+    """
+    from terracld.cli.common import setup_logging
+    from terracld.config import config_to_yaml
+    from terracld.experiment.ablation import run_ablations
+    from terracld.experiment.report import render_k_plot, write_report
+    from terracld.experiment.runner import run_experiment, write_experiment
+
+    setup_logging()
+    base = _config(config, set_, reader, epochs)
+    chosen = [g.strip() for g in groups.split(",") if g.strip()]
+    progress = rich_progress(quiet)
+
+    def run_variant(cfg, folder: Path) -> dict:
+        result = run_experiment(
+            cfg,
+            data,
+            train_seq,
+            test_seq,
+            ["cld"],
+            train_frames,
+            test_frames,
+            n_figures=1,
+            progress=progress,
+            work_dir=folder / "runs",
+        )
+        m = write_experiment(result, cfg, folder, {"variant": folder.name})["cld"]
+        typer.echo(f"{folder.name:>40}: PA {m['pa']:.4f}  mIoU {m['miou']:.4f}")
+        return m
+
+    table = run_ablations(base, chosen, run_variant, out)
+    if "k" in table:
+        render_k_plot(out / "k_plot.png", table["k"])
+    default = {
+        "input": base.terrain.kind,
+        "encoder": base.model.encoder,
+        "loss": base.learning.loss,
+    }
+    meta = {
+        "data": str(data),
+        "training sequence": train_seq,
+        "test sequence": test_seq,
+        "groups": ", ".join(chosen),
+    }
+    write_report(
+        out / "report.md",
+        f"terracld ablations: {data.name}",
+        meta,
+        {},
+        [],
+        config_to_yaml(base),
+        ablation=table,
+        ablation_default=default,
+    )
+    typer.echo(f"report: {out / 'report.md'}")

@@ -1,0 +1,68 @@
+"""The paper's ablations as one run: input, encoder, loss (Table I) and K (Fig. 5).
+
+Every variant is the default configuration with one change, trained and scored by
+:func:`terracld.experiment.runner.run_experiment` exactly like the main method; the default
+itself (F, LW-Transformer, L_sum, K = 4) is run once and shared by all groups.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from terracld.config import TerraConfig, load_config
+from terracld.io import atomic_write_text
+
+# group -> [(variant name, overrides)]; the default variant has no override.
+GROUPS: dict[str, list[tuple[str, list[str]]]] = {
+    "input": [("s_bev", ["terrain.kind=s_bev"]), ("m_bev", ["terrain.kind=m_bev"]), ("full", [])],
+    "encoder": [
+        ("resnet18", ["model.encoder=resnet18"]),
+        ("alexnet", ["model.encoder=alexnet"]),
+        ("lw_transformer", []),
+    ],
+    "loss": [("cont", ["learning.loss=cont"]), ("cls", ["learning.loss=cls"]), ("sum", [])],
+    "k": [(f"k{k}", [f"learning.k={k}"]) for k in range(2, 9)],
+}
+
+
+def variant_config(base: TerraConfig, overrides: list[str]) -> TerraConfig:
+    """``base`` with ``overrides`` applied (validated like the command line's --set)."""
+    return load_config(base=base.model_dump(mode="json"), overrides=overrides)
+
+
+def default_key(config: TerraConfig) -> tuple[str, str, str, int]:
+    return (config.terrain.kind, config.model.encoder, config.learning.loss, config.learning.k)
+
+
+def run_ablations(
+    base: TerraConfig,
+    groups: list[str],
+    run_variant: Callable[[TerraConfig, Path], dict[str, Any]],
+    out_dir: Path,
+) -> dict[str, dict[str, dict[str, Any]]]:
+    """Run each variant of ``groups`` once (``run_variant(config, folder) -> metrics``).
+
+    Variants that equal one already run (the default appears in every group) are not rerun.
+    Returns ``{group: {variant: metrics}}`` and writes it to ``OUT/ablation.json``.
+    """
+    unknown = [g for g in groups if g not in GROUPS]
+    if unknown:
+        from terracld.errors import TerraError
+
+        raise TerraError(f"unknown ablation group {unknown[0]!r} (input, encoder, loss, k)")
+    done: dict[tuple[str, str, str, int], dict[str, Any]] = {}
+    table: dict[str, dict[str, dict[str, Any]]] = {}
+    for group in groups:
+        table[group] = {}
+        for name, overrides in GROUPS[group]:
+            config = variant_config(base, overrides)
+            key = default_key(config)
+            if key not in done:
+                folder = out_dir / "runs" / "_".join(str(k) for k in key)
+                done[key] = run_variant(config, folder)
+            table[group][name] = done[key]
+            atomic_write_text(out_dir / "ablation.json", json.dumps(table, indent=2) + "\n")
+    return table

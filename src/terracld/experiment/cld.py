@@ -1,0 +1,66 @@
+"""Our method inside an experiment: train the learner on the key frames, predict level maps."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from terracld.config import TerraConfig
+from terracld.experiment.inputs import FrameData
+
+
+class CldMethod:
+    """Contrastive label disambiguation (paper III): ``terracld train`` + ``predict`` in memory.
+
+    The training run (checkpoints, ``log.csv``, ``model.pt``) is written to ``work_dir``. The
+    K → level table comes from the model's own classes on the key frames and the platform
+    parameters (``learning/levels.py``), never from ground truth.
+    """
+
+    name = "cld"
+
+    def __init__(self, config: TerraConfig, work_dir: Path, progress: Any = None) -> None:
+        self.config = config
+        self.work_dir = work_dir
+        self.progress = progress
+        self.core = None
+        self.meta: dict[str, Any] = {}
+        self.levels: list[int] = []
+
+    def fit(self, frames: list[FrameData]) -> None:
+        from terracld.learning.inputs import FrameInputs
+        from terracld.learning.runner import levels_of, resolve_device, run_training
+
+        inputs = FrameInputs(
+            frames=[f.index for f in frames],
+            features=[f.features for f in frames],
+            positives=[f.positive for f in frames],
+            channels=frames[0].channels,
+            grids=[f.grid for f in frames],
+        )
+        device = resolve_device(self.config.learning.device)
+        self.core, self.meta = run_training(
+            self.config, inputs, self.work_dir, device, progress=self.progress
+        )
+        self.core.eval()
+        self.levels = levels_of(self.meta, self.config)
+
+    def classes(self, frame: FrameData) -> tuple[np.ndarray, np.ndarray]:
+        """Per-cell class ``(n, n)`` uint8 and confidence ``(n, n)``.
+
+        Every cell with an elevation (observed, or predicted by BGK) is classified, as the
+        baselines do; the others get class 255.
+        """
+        from terracld.baselines.rule import valid_cells
+        from terracld.learning.runner import predict_frame
+
+        known = valid_cells(frame.features, frame.channels)
+        return predict_frame(self.core, self.meta, frame.features, self.config, known)
+
+    def predict(self, frame: FrameData) -> np.ndarray:
+        from terracld.learning.levels import level_map
+
+        cls, _ = self.classes(frame)
+        return level_map(cls, self.levels)

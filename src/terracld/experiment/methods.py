@@ -1,0 +1,126 @@
+"""The methods an experiment compares, behind one small interface.
+
+A method is fitted on the training key frames (features and positive cells only: ground truth
+never reaches ``fit``, except for the supervised upper bound, which exists to use it) and then
+predicts a level map for each test frame.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from terracld.config import TerraConfig
+from terracld.experiment.inputs import FrameData
+
+
+class Method(Protocol):
+    name: str
+
+    def fit(self, frames: list[FrameData]) -> None: ...
+
+    def predict(self, frame: FrameData) -> np.ndarray:
+        """Level map ``(n, n)`` uint8 (``terracld.data.ontology.Level`` codes)."""
+        ...
+
+
+class RuleMethod:
+    name = "rule"
+
+    def __init__(self, quantile: float, risky_factor: float) -> None:
+        self.quantile, self.risky_factor = quantile, risky_factor
+        self.model = None
+
+    def fit(self, frames: list[FrameData]) -> None:
+        from terracld.baselines.rule import fit_rule
+
+        self.model = fit_rule(
+            [f.features for f in frames],
+            [f.positive for f in frames],
+            frames[0].channels,
+            self.quantile,
+            self.risky_factor,
+        )
+
+    def predict(self, frame: FrameData) -> np.ndarray:
+        return self.model.predict(frame.features, frame.channels)
+
+
+class OrdaeMethod:
+    name = "ordae"
+
+    def __init__(
+        self, obstacle_height: float, epochs: int, lr: float, grey: tuple[float, float], seed: int
+    ) -> None:
+        self.kwargs = {
+            "obstacle_height": obstacle_height,
+            "epochs": epochs,
+            "lr": lr,
+            "lo": grey[0],
+            "hi": grey[1],
+            "seed": seed,
+        }
+        self.model = None
+
+    def fit(self, frames: list[FrameData]) -> None:
+        from terracld.baselines.ordae import fit_ordae
+
+        self.model = fit_ordae(
+            [f.features for f in frames],
+            [f.positive for f in frames],
+            frames[0].channels,
+            **self.kwargs,
+        )
+
+    def predict(self, frame: FrameData) -> np.ndarray:
+        return self.model.predict(frame.features, frame.channels)
+
+
+class SupervisedMethod:
+    """The upper bound: fitted on the ground truth of the training frames (never the test's)."""
+
+    name = "supervised"
+
+    def __init__(self, max_cells: int, seed: int) -> None:
+        self.max_cells, self.seed = max_cells, seed
+        self.model = None
+
+    def fit(self, frames: list[FrameData]) -> None:
+        from terracld.baselines.supervised import fit_supervised
+
+        if any(f.levels is None for f in frames):
+            raise ValueError("the supervised upper bound needs the training frames' ground truth")
+        self.model = fit_supervised(
+            [f.features for f in frames],
+            [f.levels for f in frames],
+            max_cells=self.max_cells,
+            seed=self.seed,
+        )
+
+    def predict(self, frame: FrameData) -> np.ndarray:
+        return self.model.predict(frame.features, frame.channels)
+
+
+def make_method(name: str, config: TerraConfig, work_dir: Path | None = None) -> Method:
+    """The method called ``name`` with its parameters from the configuration.
+
+    ``work_dir`` is where a method that trains keeps its run (checkpoints, logs).
+    """
+    b = config.baselines
+    if name == "rule":
+        return RuleMethod(b.rule_quantile, b.rule_risky_factor)
+    if name == "ordae":
+        return OrdaeMethod(
+            b.ordae_obstacle_height, b.ordae_epochs, b.ordae_lr, b.ordae_grey, config.learning.seed
+        )
+    if name == "supervised":
+        return SupervisedMethod(b.supervised_max_cells, config.learning.seed)
+    if name == "cld":
+        from terracld.experiment.cld import CldMethod
+
+        if work_dir is None:
+            raise ValueError("the cld method needs a work_dir for its training run")
+        return CldMethod(config, work_dir)
+    raise ValueError(f"unknown method {name!r} (cld, rule, ordae, supervised)")

@@ -1,0 +1,161 @@
+"""The experiment runner, ablations and report on a tiny simulated world."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from terracld.config import load_config
+from terracld.experiment import methods as methods_module
+from terracld.experiment.ablation import GROUPS, run_ablations
+from terracld.experiment.report import ablation_table, methods_table
+from terracld.experiment.runner import run_experiment, write_experiment
+
+TINY = [
+    "learning.epochs=1",
+    "learning.key_frames=3",
+    "learning.queue=256",
+    "learning.batch_size=4",
+    "learning.windows_per_frame=2",
+    "learning.warmup_epochs=0",
+    "model.dim=8",
+    "model.depth=1",
+    "model.heads=2",
+    "patch.dense_stride=5",
+    "levels.stats_frames=2",
+    "baselines.ordae_epochs=1",
+]
+
+
+@pytest.fixture(scope="module")
+def tiny_world(tmp_path_factory) -> Path:
+    """Two 16-scan routes of a small meadow, scanned at 2 Hz so that the vehicle moves 1 m/scan."""
+    from terracld.sim.config import quick_config
+    from terracld.sim.runner import simulate_dataset
+
+    config = quick_config(seed=0, frames=16)
+    config.lidar.rate = 2.0
+    return simulate_dataset(config, tmp_path_factory.mktemp("world"), progress=False)
+
+
+def test_experiment_scores_every_method_and_writes_the_outputs(tiny_world: Path, tmp_path: Path):
+    config = load_config(overrides=TINY)
+    result = run_experiment(
+        config,
+        tiny_world,
+        "00000",
+        "00001",
+        ["rule", "cld"],
+        test_frames="0:16:4",
+        work_dir=tmp_path / "runs",
+    )
+    assert result.train_frames == [0, 8, 15] and result.test_frames == [0, 4, 8, 12]
+    metrics = write_experiment(result, config, tmp_path, {})
+    for name in ("rule", "cld"):
+        saved = json.loads((tmp_path / name / "metrics.json").read_text())
+        assert {"method", "pa", "miou", "iou", "coverage", "frames"} <= set(saved)
+        assert set(saved["iou"]) == {"traversable", "risky", "non_traversable"}
+        assert saved["frames"] == 4 and 0.0 <= saved["pa"] <= 1.0
+        assert saved == json.loads(json.dumps(metrics[name]))
+        confusion = np.asarray(saved["confusion"])
+        assert saved["pa"] == pytest.approx(np.trace(confusion[:, :3]) / confusion.sum())
+    assert (tmp_path / "runs" / "cld" / "model.pt").is_file()  # the training run
+    assert sorted(p.name for p in (tmp_path / "maps").iterdir())
+    assert (tmp_path / "config.yaml").is_file()
+
+
+def test_ground_truth_reaches_only_the_upper_bound(tiny_world: Path, tmp_path: Path, monkeypatch):
+    seen = {}
+
+    class Spy:
+        name = "spy"
+
+        def fit(self, frames):
+            seen["levels"] = [f.levels for f in frames]
+            seen["positive"] = [f.positive for f in frames]
+
+        def predict(self, frame):
+            return np.zeros_like(frame.levels)
+
+    real = methods_module.make_method
+    monkeypatch.setattr(
+        "terracld.experiment.runner.make_method",
+        lambda name, cfg, work_dir=None: Spy() if name == "spy" else real(name, cfg, work_dir),
+    )
+    config = load_config(overrides=TINY)
+    run_experiment(config, tiny_world, "00000", "00001", ["spy"], test_frames="0")
+    assert all(levels is None for levels in seen["levels"])
+    assert any(p.any() for p in seen["positive"])
+    run_experiment(config, tiny_world, "00000", "00001", ["spy", "supervised"], test_frames="0")
+    assert all(levels is None for levels in seen["levels"])  # even beside the upper bound
+
+
+def test_ablations_share_the_default_run(tmp_path: Path):
+    calls = []
+
+    def fake(cfg, folder):
+        calls.append((cfg.terrain.kind, cfg.model.encoder, cfg.learning.loss, cfg.learning.k))
+        return {"pa": 0.5, "miou": 0.25}
+
+    table = run_ablations(load_config(), ["input", "encoder", "loss", "k"], fake, tmp_path)
+    assert len(calls) == len(set(calls)) == 2 + 2 + 2 + 1 + 6  # the default once, K=4 shared
+    assert set(table) == {"input", "encoder", "loss", "k"}
+    assert list(table["k"]) == [name for name, _ in GROUPS["k"]]
+    assert json.loads((tmp_path / "ablation.json").read_text()) == table
+    text = ablation_table(table, {"input": "full", "encoder": "lw_transformer", "loss": "sum"})
+    assert "| S-BEV | LW-Transformer | L_sum | 0.5000 | 0.2500 | 0.6477 | 0.3816 |" in text
+    assert text.count("\n") == 1 + 7  # header, rule, 7 rows as in the paper's Table I
+
+
+def test_methods_table_has_the_papers_columns():
+    m = {
+        "pa": 0.9,
+        "miou": 0.6,
+        "coverage": 1.0,
+        "iou": {"traversable": 0.9, "risky": 0.3, "non_traversable": 0.6},
+    }
+    text = methods_table({"cld": m, "rule": m})
+    assert text.index("Rule-based") < text.index("Ours (CLD)")
+    assert "| 0.8951 | 0.6759 |" in text and "| 0.8239 | 0.5382 |" in text
+
+
+def test_cli_experiment_and_its_errors(tiny_world: Path, tmp_path: Path):
+    run = [
+        sys.executable,
+        "-m",
+        "terracld",
+        "experiment",
+        "--data",
+        str(tiny_world),
+        "--train-seq",
+        "00000",
+        "--test-seq",
+        "00001",
+        "--test-frames",
+        "0:16:8",
+        "-q",
+    ]
+    sets = [arg for s in TINY for arg in ("--set", s)]
+    ok = subprocess.run(
+        [*run, "--method", "rule", "--out", str(tmp_path / "a"), *sets],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert ok.returncode == 0, ok.stderr
+    saved = json.loads((tmp_path / "a" / "metrics.json").read_text())  # one method: OUT/
+    assert saved["method"] == "rule" and saved["frames"] == 2
+    assert (tmp_path / "a" / "report.md").read_text().count("Rule-based") == 1
+    bad = subprocess.run(
+        [*run, "--method", "magic", "--out", str(tmp_path / "b")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr
+    assert "unknown method 'magic'" in bad.stderr
