@@ -49,6 +49,7 @@ patch:
   m: 11
   w: 10
   border_pad: 5
+  window_offsets: lattice
   require_observed_centre: true
   elevation_noise: 0.02
   cell_dropout: 0.05
@@ -74,7 +75,7 @@ learning:
   m_l_decay_start: 10
   m_l_end: 0.8
   m_l_power: 2.0
-  warmup_epochs: 5
+  warmup_epochs: 14
   prototype_seed_epoch: 2
   tau: 0.07
   lam: 0.5
@@ -115,3 +116,4 @@ levels:
   mapping: null
   rigid_penetration: 0.15
   stats_frames: 10
+  driven_like: true

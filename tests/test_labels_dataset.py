@@ -97,6 +97,31 @@ def test_epochs_are_reproducible_and_differ():
     )
 
 
+def test_lattice_windows_keep_each_frames_patches_fixed():
+    ds = dataset(windows_per_frame=20)
+    for f in range(3):
+        a, b = ds.phase(f)
+        seen: list[set] = []
+        for epoch in range(3):
+            ds.set_epoch(epoch)
+            cells = set()
+            for i in range(f * 20, (f + 1) * 20):
+                c = ds[i]["centres"].numpy()
+                assert ((c[:, 0] - a - M // 2) % M == 0).all()  # one lattice per frame
+                assert ((c[:, 1] - b - M // 2) % M == 0).all()
+                cells |= {tuple(x) for x in c}
+            seen.append(cells)
+        assert len(seen[0] & seen[1] & seen[2]) >= W * W  # the same patches recur every epoch
+
+
+def test_random_offsets_move_the_patch_lattice():
+    ds = dataset(windows_per_frame=20, offsets="random")
+    residues = {tuple(ds[i]["centres"][0].numpy() % M) for i in range(20)}
+    assert len(residues) > 1
+    with pytest.raises(ValueError):
+        dataset(offsets="grid")
+
+
 def test_a_dataloader_batches_samples():
     batch = next(iter(DataLoader(dataset(), batch_size=4, shuffle=True)))
     assert batch["views"].shape == (4, 2, 3, SIZE, SIZE)

@@ -14,7 +14,9 @@ from terracld.labels.windows import (
     crop_window,
     dense_tiling,
     height_channel_indices,
+    lattice_origins,
     origin_range,
+    sample_lattice_origins,
     sample_origins,
     scatter_tokens,
     window_centres,
@@ -64,6 +66,15 @@ def test_window_origins_stay_in_range_and_cover_it():
     assert len({tuple(x) for x in o}) == 81  # every one of the 9 × 9 origins is drawn
     with pytest.raises(ValueError):
         origin_range(10, M, W, 0)
+
+
+def test_lattice_origins_are_the_corners_of_one_patch_lattice():
+    assert lattice_origins(20, M, W, phase=0).tolist() == [0, 3, 6]  # range [0, 8]
+    assert lattice_origins(20, M, W, phase=2).tolist() == [2, 5, 8]
+    assert lattice_origins(20, M, W, phase=4).tolist() == [1, 4, 7]  # phase mod M
+    assert lattice_origins(20, M, W, phase=1, border_pad=1).tolist() == [0, 3, 6, 9]
+    o = sample_lattice_origins(20, M, W, 2000, (1, 2), np.random.default_rng(0))
+    assert set(o[:, 0].tolist()) == {1, 4, 7} and set(o[:, 1].tolist()) == {2, 5, 8}
 
 
 def test_height_channels_by_name():

@@ -56,3 +56,20 @@ def test_explicit_mapping_and_level_map() -> None:
     levels = explicit_levels(["traversable", "non_traversable", "risky"], 3)
     classes = np.array([[0, 1], [2, 255]], np.uint8)
     assert level_map(classes, levels).tolist() == [[0, 2], [1, 255]]
+
+
+def test_a_class_no_taller_than_the_driven_one_is_traversable() -> None:
+    # class 0 the driven track, 1 flat grass the prototypes split off it, 2 low bush
+    feats = [frame(0.10, 0.02, 0.05), frame(0.03, 0.01, 0.03), frame(0.4, 0.12, 0.1)]
+    classes = [np.full((4, 4), c) for c in range(3)]
+    stats = class_statistics(feats, classes, CH, k=3)
+    assert levels_from_statistics(stats, 0.25, 0.6, 0.35, 0.15) == [
+        Level.TRAVERSABLE,
+        Level.TRAVERSABLE,
+        Level.RISKY,
+    ]
+    assert levels_from_statistics(stats, 0.25, 0.6, 0.35, 0.15, driven_like=False)[1] == (
+        Level.RISKY
+    )
+    steep = class_statistics([feats[0], frame(0.03, 0.01, 0.5)], classes[:2], CH, k=2)
+    assert levels_from_statistics(steep, 0.25, 0.6, 0.35, 0.15)[1] == Level.NON_TRAVERSABLE

@@ -74,6 +74,10 @@ def test_resume_equals_uninterrupted(tmp_path: Path) -> None:
     log = full.run()
     assert [r["epoch"] for r in log] == [0, 1, 2]
     assert (tmp_path / "full" / "log.csv").read_text().count("\n") == 4
+    header = (tmp_path / "full" / "log.csv").read_text().splitlines()[0].split(",")
+    assert {"positives", "pred0", "agree", "yn_max", "yn_updates"} <= set(header)
+    assert log[0]["yn_updates"] == 0.0  # no pseudo-label update before the seed epoch
+    assert log[2]["yn_updates"] >= 1.0 and log[2]["yn_max"] > 1 / 4  # y_n leaves uniform
 
     killed = make_trainer(tmp_path / "killed", stop_after=0)
     with pytest.raises(KeyboardInterrupt):

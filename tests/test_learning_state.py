@@ -6,7 +6,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from terracld.learning.pico import LabelDisambiguation, masked_argmax
+from terracld.learning.pico import Classifier, LabelDisambiguation, masked_argmax
 from terracld.learning.pseudo_labels import PseudoLabelStore
 
 
@@ -83,6 +83,37 @@ def test_store_init_gather_update() -> None:
     assert torch.allclose(store.gather(rows, cells)[1], torch.tensor([0.125, 0.375, 0.375, 0.125]))
     assert torch.allclose(store.gather(rows, cells)[0], torch.tensor([1.0, 0, 0, 0]))
     assert torch.allclose(store.labels.sum(-1), torch.ones(2, 3, 3))
+
+
+def test_store_counts_updates_per_key_outside_its_state() -> None:
+    store = PseudoLabelStore(torch.ones(1, 3, 3, 2))
+    assert "visits" not in store.state_dict()  # a log diagnostic, not checkpointed state
+    assert store.visit_rate() == 0.0
+    xi = torch.tensor([[1.0, 0.0]])
+    for cell in ([0, 0], [0, 0], [0, 0], [1, 2]):  # one key three times, another once
+        store.update(torch.zeros(1, dtype=torch.long), torch.tensor([cell]), xi, 0.9)
+    assert store.visit_rate() == 2.0
+    store.reset_visits()
+    assert store.visit_rate() == 0.0
+
+
+def test_classifier_fits_soft_labels_of_unit_embeddings_in_a_few_steps() -> None:
+    """f_c sees √D·z: on raw unit vectors it needed ~100 SGD steps at the paper's lr."""
+    torch.manual_seed(0)
+    d, k = 32, 4
+    centre = F.normalize(torch.randn(k, d), dim=1)
+    cls = torch.randint(0, k, (512,))
+    z = F.normalize(centre[cls] + 0.3 * torch.randn(512, d) / d**0.5, dim=1)  # (N, D) unit
+    y = torch.full((512, k), 0.6 / (k - 1))
+    y[torch.arange(512), cls] = 0.4  # soft targets, as y_n early in training
+    f_c = Classifier(d, k, hidden=64)
+    opt = torch.optim.SGD(f_c.parameters(), lr=0.02, momentum=0.9)
+    for _ in range(25):
+        loss = -(y * F.log_softmax(f_c(z), dim=1)).sum(dim=1).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert (f_c(z).argmax(dim=1) == cls).float().mean() > 0.9
 
 
 def test_pooled_store_reads_candidates_and_shares_blocks() -> None:

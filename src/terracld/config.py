@@ -195,6 +195,9 @@ class PatchConfig(_Section):
     m: int = 11  # cells along a patch side (odd: a patch has a centre cell)
     w: int = 10  # patches along a window side
     border_pad: int = 5  # cells a training window may reach past the map edge (zero-padded)
+    # Training-window corners: on a fixed per-frame patch lattice (the paper's partition into
+    # windows: the same patches recur, y_n is updated a few times an epoch) or anywhere.
+    window_offsets: Literal["lattice", "random"] = "lattice"
     require_observed_centre: bool = True  # a token is valid only if its centre cell is observed
     elevation_noise: float = 0.02  # m, std of the noise added to observed heights of a view
     cell_dropout: float = 0.05  # probability that a non-centre cell of a view is dropped
@@ -270,7 +273,7 @@ class LearningConfig(_Section):
     m_l_power: float = 2.0  # exponent of the decay: m_l_end + (m_l − m_l_end)(1 − t)^power
     # Warm-up (PiCO's prot_start; the paper is silent), see learning/step.py: epochs with the
     # query's own key as its only L_cont positive and prototype-argmax labels.
-    warmup_epochs: int = 5
+    warmup_epochs: int = 14  # past m_l_decay_start, until f_c has learned y_n (docs/learning.md)
     prototype_seed_epoch: int = 2  # prototypes seeded from the data (then updated) from here
     tau: float = 0.07  # temperature of L_cont
     lam: float = 0.5  # λ, weight of L_cont in L_sum
@@ -344,6 +347,8 @@ class LevelsConfig(_Section):
     mapping: list[Literal["traversable", "risky", "non_traversable"]] | None = None
     rigid_penetration: float = 0.15  # std(z)/δz below this: little LiDAR penetration, rigid
     stats_frames: int = 10  # key frames (spread) whose predicted classes give the statistics
+    # A class no taller (median δz) than class 0's cells and not blocked is traversable, not risky.
+    driven_like: bool = True
 
 
 class BaselineConfig(_Section):

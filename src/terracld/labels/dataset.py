@@ -1,9 +1,11 @@
-"""Training windows at random offsets from key-frame feature maps (contract: labels/windows.py).
+"""Training windows from key-frame feature maps (contract: labels/windows.py).
 
 The key frames' maps and positive masks are held in memory (50 frames of ``8 × 200 × 200``
 float32 are 64 MB). Every item draws its window offset and its two views from a generator
 seeded by ``(seed, epoch, index)``, so an epoch is reproducible in any number of DataLoader
-workers and differs from the next one (:meth:`WindowDataset.set_epoch`).
+workers and differs from the next one (:meth:`WindowDataset.set_epoch`). With
+``offsets="lattice"`` the offset is a point of the frame's fixed patch lattice, whose phase
+is drawn once per key frame from ``(seed, frame)``.
 """
 
 from __future__ import annotations
@@ -22,13 +24,14 @@ from terracld.labels.windows import (
     centre_values,
     crop_window,
     height_channel_indices,
+    sample_lattice_origins,
     sample_origins,
     window_centres,
 )
 
 
 class WindowDataset(Dataset):
-    """``windows_per_frame`` random windows of every key frame per epoch.
+    """``windows_per_frame`` windows of every key frame per epoch, at lattice or random offsets.
 
     ``features[f]: (C, n, n)`` float32 (last channel: observed mask), ``positives[f]: (n, n)``
     bool, the positive cells G_p of the same grid.
@@ -46,6 +49,7 @@ class WindowDataset(Dataset):
         augmentation: Augmentation,
         border_pad: int = 0,
         require_observed_centre: bool = True,
+        offsets: str = "lattice",
         seed: int = 0,
     ) -> None:
         if len(features) != len(positives) or not features:
@@ -60,8 +64,16 @@ class WindowDataset(Dataset):
         self.augmentation = augmentation
         self.border_pad = border_pad
         self.require_observed_centre = require_observed_centre
+        if offsets not in ("lattice", "random"):
+            raise ValueError(f"window offsets are 'lattice' or 'random', got {offsets!r}")
+        self.offsets = offsets
         self.seed = seed
         self.epoch = 0
+
+    def phase(self, frame: int) -> tuple[int, int]:
+        """The fixed lattice phase ``(a, b)`` in ``[0, M)²`` of key frame ``frame``."""
+        a, b = np.random.default_rng([self.seed, frame, 7919]).integers(self.m, size=2)
+        return int(a), int(b)
 
     def set_epoch(self, epoch: int) -> None:
         """Draw other offsets and views (call once per epoch, before iterating)."""
@@ -76,7 +88,13 @@ class WindowDataset(Dataset):
         rng = np.random.default_rng([self.seed, self.epoch, index])
         frame = index // self.windows_per_frame
         n = self.features[frame].shape[1]
-        i0, j0 = sample_origins(n, self.m, self.w, 1, rng, self.border_pad)[0]
+        if self.offsets == "lattice":
+            corner = sample_lattice_origins(
+                n, self.m, self.w, 1, self.phase(frame), rng, self.border_pad
+            )
+        else:
+            corner = sample_origins(n, self.m, self.w, 1, rng, self.border_pad)
+        i0, j0 = corner[0]
         return self.sample(frame, int(i0), int(j0), rng)
 
     def sample(self, frame: int, i0: int, j0: int, rng: np.random.Generator) -> dict[str, Any]:
@@ -129,5 +147,6 @@ def make_window_dataset(
         augmentation=aug,
         border_pad=patch.border_pad,
         require_observed_centre=patch.require_observed_centre,
+        offsets=patch.window_offsets,
         seed=cfg.learning.seed,
     )

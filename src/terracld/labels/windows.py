@@ -31,8 +31,14 @@ The contract the learner consumes
   patch's centre cell, so its label stays valid), then a 90°·k rotation and an optional flip of
   the whole window, which permutes the patches and rotates the cells inside each patch; M odd
   keeps every patch centre a patch centre.
-- **Random offsets** (:func:`sample_origins`): the window's corner cell uniform over all
-  positions that keep it inside the map extended by ``border_pad`` cells of zero padding.
+- **Window offsets** (``patch.window_offsets``). ``"lattice"`` (the default,
+  :func:`sample_lattice_origins`): the paper partitions F into windows of whole patches, so a
+  key frame has one fixed patch lattice (a phase per frame, drawn once from the seed) and a
+  window's corner is a lattice point, ``lo + phase + q·M``; the same patches recur epoch after
+  epoch and the pseudo label y_n of each is updated a few times an epoch. ``"random"``
+  (:func:`sample_origins`): the corner uniform over all positions, so a given cell is a patch
+  centre only ~1/M² as often. Either way the corner keeps the window inside the map extended
+  by ``border_pad`` cells of zero padding.
 - **Dense tiling** (:func:`dense_tiling`, :func:`scatter_tokens`): for every shift
   ``(a, b)``, ``a, b ∈ {0, s, 2s, …} < M``, the map is cut into patches starting at cell
   ``−a + q·M`` (so every map cell lies in exactly one patch of each shift), grouped into windows
@@ -107,6 +113,34 @@ def sample_origins(
     """``count`` window corners ``(count, 2)`` int64, uniform over :func:`origin_range`."""
     lo, hi = origin_range(n, m, w, border_pad)
     return rng.integers(lo, hi + 1, size=(count, 2))
+
+
+def lattice_origins(n: int, m: int, w: int, phase: int, border_pad: int = 0) -> np.ndarray:
+    """``(A,)`` int64 window corners along one axis on the patch lattice of ``phase``.
+
+    The corners ``lo + (phase mod M) + q·M`` inside :func:`origin_range`; every patch of every
+    such window starts at a lattice cell, so all windows of a frame share one set of patches.
+    """
+    lo, hi = origin_range(n, m, w, border_pad)
+    first = lo + phase % m
+    if first > hi:  # a map barely larger than a window: the lattice through lo
+        first = lo
+    return np.arange(first, hi + 1, m, dtype=np.int64)
+
+
+def sample_lattice_origins(
+    n: int,
+    m: int,
+    w: int,
+    count: int,
+    phase: tuple[int, int],
+    rng: np.random.Generator,
+    border_pad: int = 0,
+) -> np.ndarray:
+    """``count`` window corners ``(count, 2)`` int64, uniform over the lattice corners of
+    ``phase`` (one per axis, :func:`lattice_origins`)."""
+    axes = [lattice_origins(n, m, w, p, border_pad) for p in phase]
+    return np.stack([a[rng.integers(len(a), size=count)] for a in axes], axis=1)
 
 
 # -- augmentation -------------------------------------------------------------------------------

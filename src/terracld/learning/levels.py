@@ -14,6 +14,9 @@ statistics of the cells it holds in the training frames, against the platform's 
     level(c) = non-traversable  if h_c > max_push_height          (too tall to push through)
                                 or ρ_c < rigid_penetration and h_c > max_step  (rigid step)
                                 or θ_c > max_slope                 (too steep)
+               traversable      elif ``driven_like`` and h_c ≤ h_0 (no taller than the driven
+                                class 0's cells: more of the same ground, e.g. flat grass the
+                                prototypes split off the track)
                risky            otherwise (not the driven terrain, but passable with care)
 
 A statistic whose channel the feature map lacks (e.g. θ_n in BEV inputs) is left out of the
@@ -86,6 +89,7 @@ def levels_from_statistics(
     max_push_height: float,
     max_slope: float,
     rigid_penetration: float,
+    driven_like: bool = True,
 ) -> list[Level]:
     """The rule of the module docstring: a level per class, class 0 traversable."""
     levels = [Level.TRAVERSABLE]
@@ -96,7 +100,11 @@ def levels_from_statistics(
             or (rho < rigid_penetration and h > max_step)
             or (theta > max_slope)
         )  # NaN compares False: a missing statistic never blocks
-        levels.append(Level.NON_TRAVERSABLE if blocked else Level.RISKY)
+        like_driven = driven_like and bool(h <= stats.height[0])  # NaN: not like it
+        if blocked:
+            levels.append(Level.NON_TRAVERSABLE)
+        else:
+            levels.append(Level.TRAVERSABLE if like_driven else Level.RISKY)
     return levels
 
 

@@ -31,14 +31,20 @@ from torch import nn
 
 
 class Classifier(nn.Module):
-    """f_c: a 2-layer MLP from an embedding to K class scores."""
+    """f_c: a 2-layer MLP from an embedding to K class scores.
+
+    Its input is the unit embedding times √D, so each component has unit scale as the layers'
+    default initialisation assumes: on the raw unit vector (components ~1/√D) f_c took ~100
+    SGD steps to fit the refined labels y_n, longer than the warm-up lasts (docs/learning.md).
+    """
 
     def __init__(self, dim: int, k: int, hidden: int = 64) -> None:
         super().__init__()
+        self.scale = dim**0.5
         self.net = nn.Sequential(nn.Linear(dim, hidden), nn.ReLU(), nn.Linear(hidden, k))
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
-        return self.net(z)  # (..., K) logits
+        return self.net(z * self.scale)  # (..., K) logits
 
 
 def masked_argmax(scores: torch.Tensor, candidates: torch.Tensor) -> torch.Tensor:

@@ -1,14 +1,13 @@
 """The refined pseudo labels y_n of paper eqs. (7)–(8), one per training sample.
 
 PiCO keeps a confidence vector per training image. Here a sample is a cell of a key frame (the
-centre of a patch), and windows are redrawn at random offsets every epoch, so the same cell
-comes back inside different windows: the store is keyed by (key frame, centre cell),
-``labels: (F, n, n, K)``, initialised to the candidate set normalised, y / Σy.
+centre of a patch), and windows are redrawn every epoch, so the same cell comes back inside
+different windows: the store is keyed by (key frame, centre cell), ``labels: (F, n, n, K)``,
+initialised to the candidate set normalised, y / Σy. With windows on each frame's fixed patch
+lattice (``patch.window_offsets: lattice``) a patch centre is updated ~2.4 times an epoch at
+8 windows of a 200 × 200 frame; with random offsets only ~0.02 times.
 
-``pool`` > 1 keys it by blocks of pool × pool cells instead, ``(F, ⌈n/pool⌉, ⌈n/pool⌉, K)``:
-with random offsets a given cell is a patch centre in only ~1/M² of the windows that cover
-it (≈ 0.02 times an epoch at the paper's 8 windows of a 200 × 200 frame), so per-cell y_n
-barely moves in 50 epochs, while a block of M × M cells is visited a few times an epoch.
+``pool`` > 1 keys it by blocks of pool × pool cells instead, ``(F, ⌈n/pool⌉, ⌈n/pool⌉, K)``.
 
 Gathered y_n is always restricted to the token's own candidate set and renormalised, so a
 positive (candidates {0}) reads one-hot class 0 whatever its block holds, and only ambiguous
@@ -27,6 +26,7 @@ from torch import nn
 
 class PseudoLabelStore(nn.Module):
     labels: torch.Tensor
+    visits: torch.Tensor
 
     def __init__(self, candidates: torch.Tensor, pool: int = 1) -> None:
         """``candidates: (F, n, n, K)`` 0/1 candidate sets of every cell of every key frame."""
@@ -38,6 +38,17 @@ class PseudoLabelStore(nn.Module):
             nb = -(-n // pool)
             cand = torch.ones(f, nb, nb, k)
         self.register_buffer("labels", cand / cand.sum(-1, keepdim=True).clamp_min(1.0))
+        # (F, nb, nb) updates of each key since the last reset_visits(); a diagnostic for the
+        # log, not state (not in the state dict, so checkpoints do not depend on it).
+        self.register_buffer("visits", torch.zeros(cand.shape[:-1]), persistent=False)
+
+    def reset_visits(self) -> None:
+        self.visits.zero_()
+
+    def visit_rate(self) -> float:
+        """Mean updates per updated key since the last :meth:`reset_visits` (0 if none)."""
+        touched = self.visits > 0
+        return float(self.visits[touched].mean()) if bool(touched.any()) else 0.0
 
     def _flat(self, rows: torch.Tensor, cells: torch.Tensor) -> torch.Tensor:
         nb = self.labels.shape[1]
@@ -67,3 +78,4 @@ class PseudoLabelStore(nn.Module):
         mean_xi.index_add_(0, inverse, xi.to(flat.dtype))  # (U, K)
         mean_xi /= torch.bincount(inverse, minlength=len(uniq)).to(flat.dtype)[:, None]
         flat[uniq] = m_l * flat[uniq] + (1.0 - m_l) * mean_xi
+        self.visits.view(-1)[uniq] += 1.0

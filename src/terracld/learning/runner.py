@@ -104,7 +104,12 @@ def fit_levels(
     else:
         v = cfg.vehicle
         levels = levels_from_statistics(
-            stats, v.max_step, v.max_push_height, v.max_slope, cfg.levels.rigid_penetration
+            stats,
+            v.max_step,
+            v.max_push_height,
+            v.max_slope,
+            cfg.levels.rigid_penetration,
+            cfg.levels.driven_like,
         )
     return [int(x) for x in levels], stats.as_dict()
 

@@ -94,10 +94,9 @@ def train_step(
 
     if p.seeded and not bool(core.prototypes_seeded):
         core._seed_prototypes(gather(q.detach()), gather(cand))
-    if p.loss == "cont" or p.warmup:
-        pred = core.prototype_labels(q.detach(), cand)  # (N,)
-    else:
-        pred = masked_argmax(F.softmax(lo.detach(), dim=1) * cand, cand)  # (N,), eq. (5)
+    by_classifier = masked_argmax(F.softmax(lo.detach(), dim=1) * cand, cand)  # (N,), eq. (5)
+    by_prototypes = core.prototype_labels(q.detach(), cand)  # (N,)
+    pred = by_prototypes if p.loss == "cont" or p.warmup else by_classifier
     if p.seeded:
         core._update_prototypes(gather(q.detach()), gather(pred), p.m_p)
         xi = F.one_hot(core.prototype_labels(q.detach(), cand), core.k)  # (N, K), eq. (8)
@@ -105,9 +104,17 @@ def train_step(
         store.update(gather(cell_rows[amb]), gather(cells[amb]), gather(xi[amb].float()), p.m_l)
 
     stats: dict[str, float] = {}
+    if len(cand):
+        stats["positives"] = float((cand.sum(dim=1) == 1).float().mean())
     loss = q.sum() * 0.0
+    y_n = store.gather(cell_rows, cells, cand)  # (N, K)
+    amb = cand.sum(dim=1) > 1  # (N,)
+    if bool(amb.any()):  # how far the ambiguous tokens' y_n has left uniform (1/K)
+        stats["yn_max"] = float(y_n[amb].max(dim=1).values.mean())
+        stats["pred0"] = float((pred[amb] == 0).float().mean())
+        stats["agree"] = float((by_classifier[amb] == by_prototypes[amb]).float().mean())
     if p.loss in ("sum", "cls") and len(lo):
-        l_cls = classification_loss(lo, store.gather(cell_rows, cells, cand))
+        l_cls = classification_loss(lo, y_n)
         loss = loss + l_cls
         stats["l_cls"] = float(l_cls.detach())
     if p.loss in ("sum", "cont") and len(q):

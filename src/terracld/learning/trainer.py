@@ -47,10 +47,21 @@ LOG_FIELDS = (
     "loss",
     "l_cls",
     "l_cont",
+    "positives",
+    "pred0",
+    "agree",
+    "yn_max",
+    "yn_updates",
     "windows",
     "seconds",
     "windows_per_s",
 )
+
+# positives: share of valid tokens with a positive centre; pred0: share of the ambiguous ones
+# whose predicted label ỹ is class 0; agree: the share of those whose classifier label (eq. 5)
+# equals their prototype label (eq. 8); yn_max: their mean max_c y_n (1/K = still uniform);
+# yn_updates: mean updates an epoch of each pseudo label updated that epoch.
+STEP_MEANS = ("loss", "l_cls", "l_cont", "positives", "pred0", "agree", "yn_max")
 
 Progress = Callable[[int, int, int, dict[str, float]], None]  # (epoch, step, steps, stats)
 
@@ -211,7 +222,9 @@ class Trainer:
         loader = self._loader(epoch)
         self.learner.train()
         sums: dict[str, float] = {}
+        counts: dict[str, int] = {}
         steps, windows = 0, 0
+        self.store.reset_visits()
         tic = time.perf_counter()
         for batch in loader:
             batch = {k: v.to(self.device, non_blocking=True) for k, v in batch.items()}
@@ -231,14 +244,16 @@ class Trainer:
             windows += len(batch["views"])
             for key, value in stats.items():
                 sums[key] = sums.get(key, 0.0) + value
+                counts[key] = counts.get(key, 0) + 1
             if self.progress is not None:
                 self.progress(epoch, steps, len(loader), stats)
         seconds = time.perf_counter() - tic
         total_windows = dist.all_reduce_mean(float(windows), self.device) * dist.world_size()
         row = {"epoch": epoch, "lr": lr, "m_l": params.m_l}
-        for key in ("loss", "l_cls", "l_cont"):
-            mean = sums[key] / max(steps, 1) if key in sums else float("nan")
+        for key in STEP_MEANS:
+            mean = sums[key] / counts[key] if key in sums else float("nan")
             row[key] = dist.all_reduce_mean(mean, self.device)
+        row["yn_updates"] = self.store.visit_rate()  # the same on every rank
         row.update(
             windows=total_windows, seconds=seconds, windows_per_s=total_windows / max(seconds, 1e-9)
         )
