@@ -106,7 +106,7 @@ baselines:
   rule_quantile: 0.95
   rule_risky_factor: 3.0
   ordae_obstacle_height: 0.5
-  ordae_epochs: 30
+  ordae_epochs: 10
   ordae_lr: 0.001
   ordae_grey:
   - 0.3
@@ -117,3 +117,10 @@ levels:
   rigid_penetration: 0.15
   stats_frames: 10
   driven_like: true
+stream:
+  rate: 10.0
+  dense_stride: 6
+  cells: elevation
+  threads: 1
+  frame_id: world
+  global_radius: 500.0

@@ -357,7 +357,7 @@ class BaselineConfig(_Section):
     rule_quantile: float = 0.95  # quantile of the cost on driven cells: traversable threshold
     rule_risky_factor: float = 3.0  # risky up to this multiple of the traversable threshold
     ordae_obstacle_height: float = 0.5  # m, δz or height above ground of an obstacle negative
-    ordae_epochs: int = 30  # passes over the key frames
+    ordae_epochs: int = 10  # passes over the key frames
     ordae_lr: float = 1e-3
     ordae_grey: tuple[float, float] = (0.3, 0.7)  # p(drivable) below: obstacle; above: drivable
     supervised_max_cells: int = 200_000  # training cells of the supervised upper bound
@@ -377,6 +377,22 @@ class BaselineConfig(_Section):
         return value
 
 
+class StreamConfig(_Section):
+    """``terracld stream``: prediction frame by frame at LiDAR rate, and its map export."""
+
+    rate: float = Field(10.0, gt=0)  # Hz, LiDAR rate the stream must keep up with
+    # Tiling stride of dense prediction while streaming; None: patch.dense_stride. Stride 6
+    # (4 shifts, not 121) kept up with 10 Hz on a shared 2-core CPU; the levels of 1.4% of
+    # the cells differ from stride 1's (benchmarks/stream_speed.py, docs/stream.md).
+    dense_stride: int | None = Field(6, ge=1)
+    cells: Literal["elevation", "observed"] = "elevation"  # cells classified (as cld / predict)
+    # torch intra-op threads while streaming; 0: torch's default. One thread: on a CPU shared
+    # with other processes, two spin-waiting threads made prediction ~10x slower (docs/stream.md).
+    threads: int = Field(1, ge=0)
+    frame_id: str = "world"  # name of the world frame of the poses, written into the export
+    global_radius: float = Field(500.0, gt=0)  # m, the global map keeps cells this near the path
+
+
 class TerraConfig(_Section):
     """Every parameter of the pipeline; the defaults are the paper's."""
 
@@ -391,6 +407,7 @@ class TerraConfig(_Section):
     ground_truth: GroundTruthConfig = Field(default_factory=GroundTruthConfig)
     baselines: BaselineConfig = Field(default_factory=BaselineConfig)
     levels: LevelsConfig = Field(default_factory=LevelsConfig)
+    stream: StreamConfig = Field(default_factory=StreamConfig)
 
     @model_validator(mode="after")
     def _window_fits(self) -> TerraConfig:

@@ -63,7 +63,7 @@ def demo(
     columns: Annotated[int, typer.Option(help="LiDAR columns (1024 or 2048).")] = 1024,
     test_frames: Annotated[
         str, typer.Option("--test-frames", help="Test frames scored.")
-    ] = "0:100000:2",
+    ] = "0:100000:3",
     methods: Annotated[
         str, typer.Option("--methods", help="Comma-separated methods.")
     ] = "cld,rule,ordae",

@@ -35,6 +35,7 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("build-maps", "build_maps", "build_maps"),
     ("train", "train", "train"),
     ("predict", "predict", "predict"),
+    ("stream", "stream", "stream"),
 ]
 
 for _name, _module, _func in COMMANDS:

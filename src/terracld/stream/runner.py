@@ -1,0 +1,160 @@
+"""Streaming prediction, as on the vehicle: one scan in, one traversability map out.
+
+:class:`StreamPredictor` holds the terrain model and the trained learner. Each
+:meth:`~StreamPredictor.step` fuses a scan with its pose, builds F_t around the vehicle's
+ground point and classifies it with :func:`~terracld.learning.runner.predict_frame` — the very
+calls ``terracld build-maps`` + ``terracld predict`` make, in the same order, so a stream over
+the frames of a sequence gives the batch maps (``tests/test_stream.py``). No file I/O here:
+the command (``terracld.cli.stream``) reads the frames and writes the export, and adds the
+``read`` and ``write`` stages to the timings.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from terracld.errors import ConfigError, InputError
+from terracld.mapping.grid import LocalGrid
+from terracld.mapping.terrain import TerrainModel, ground_point
+
+STAGES = ("read", "fuse", "features", "predict", "write")  # in the order a frame passes them
+
+
+@dataclass
+class StreamResult:
+    """The map of one frame, on the local grid of its F_t."""
+
+    frame: int
+    grid: LocalGrid
+    cls: np.ndarray  # (n, n) uint8, 255 unknown
+    level: np.ndarray  # (n, n) uint8 Level codes, 255 unknown
+    confidence: np.ndarray  # (n, n) float32 in [0, 1], 0 unknown
+    pose: np.ndarray  # (4, 4) float64 LiDAR pose, sensor -> world
+    timings: dict[str, float] = field(default_factory=dict)  # ms per stage
+
+
+def _ms(tic: float) -> float:
+    return (time.perf_counter() - tic) * 1e3
+
+
+class StreamPredictor:
+    """Terrain model + learner; ``step(frame)`` per scan, in the order of the drive."""
+
+    def __init__(
+        self,
+        terrain: TerrainModel,
+        core: torch.nn.Module,
+        meta: dict[str, Any],
+        levels: list[int],
+        predict_config: Any,  # what predict_frame reads: patch.dense_stride, learning.predict_*
+        t_body_lidar: np.ndarray,  # (4, 4) T_BL, the LiDAR's pose in the body frame
+        cells: str = "elevation",  # "elevation": every cell with an elevation; "observed"
+        has_poses: bool = True,
+    ) -> None:
+        self.terrain = terrain
+        self.core = core
+        self.meta = meta
+        self.levels = levels
+        self.predict_config = predict_config
+        self.t_body_lidar = t_body_lidar
+        self.cells = cells
+        self.has_poses = has_poses
+
+    def fuse(self, frame: Any) -> tuple[np.ndarray, float]:
+        """Add the scan of ``frame`` to the terrain model; its pose and the time taken (ms)."""
+        pose = frame.pose if frame.pose is not None else np.eye(4)
+        tic = time.perf_counter()
+        if not self.has_poses:
+            self.terrain.reset()  # no common world frame: each scan alone (as build-maps)
+        self.terrain.update_sensor(frame.points, pose)
+        return pose, _ms(tic)
+
+    def step(self, frame: Any) -> StreamResult:
+        """Fuse ``frame``'s scan, build F_t, predict: the map of this frame."""
+        from terracld.baselines.rule import valid_cells
+        from terracld.learning.levels import level_map
+        from terracld.learning.runner import predict_frame
+
+        pose, fuse_ms = self.fuse(frame)
+        tic = time.perf_counter()
+        fmap = self.terrain.feature_map(ground_point(pose, self.t_body_lidar))
+        features = fmap.features.astype(np.float32, copy=False)  # (C, n, n)
+        features_ms = _ms(tic)
+        tic = time.perf_counter()
+        known = None  # the observed cells, as `terracld predict`
+        if self.cells == "elevation":  # every cell with a measured or BGK elevation, as cld
+            known = valid_cells(features, fmap.channels)
+        cls, conf = predict_frame(self.core, self.meta, features, self.predict_config, known)
+        predict_ms = _ms(tic)
+        return StreamResult(
+            frame=frame.index,
+            grid=fmap.grid,
+            cls=cls,
+            level=level_map(cls, self.levels),
+            confidence=conf,
+            pose=pose,
+            timings={"fuse": fuse_ms, "features": features_ms, "predict": predict_ms},
+        )
+
+
+def trained_terrain_kind(model_path: Path) -> str | None:
+    """The terrain kind of the run that wrote ``model_path`` (its ``config.yaml``), if known."""
+    import yaml
+
+    saved = model_path.parent / "config.yaml"
+    if not saved.is_file():
+        return None
+    tree = yaml.safe_load(saved.read_text()) or {}
+    return (tree.get("terrain") or {}).get("kind")
+
+
+def make_stream(cfg: Any, model_path: Path, has_poses: bool = True) -> StreamPredictor:
+    """The predictor of ``cfg`` with the learner of ``model_path`` (a ``model.pt``).
+
+    The stream's tiling stride is ``stream.dense_stride`` (``patch.dense_stride`` when null).
+    Raises :class:`InputError` when the terrain model is not the one the learner was trained
+    on, or its channels differ.
+    """
+    from terracld.learning.checkpoint import load_model
+    from terracld.learning.runner import levels_of
+    from terracld.mapping.runner import terrain_kwargs
+    from terracld.mapping.terrain import make_terrain_model
+
+    core, meta = load_model(model_path)
+    kind = cfg.terrain.kind
+    trained = trained_terrain_kind(model_path)
+    if trained is not None and trained != kind:
+        raise InputError(
+            model_path, f"was trained on terrain.kind={trained}, the stream uses {kind}"
+        )
+    terrain = make_terrain_model(kind, **terrain_kwargs(cfg))
+    if list(terrain.channels) != list(meta["channels"]):
+        raise InputError(
+            model_path,
+            f"channels {list(meta['channels'])} differ from terrain.kind={kind}'s "
+            f"{list(terrain.channels)}",
+        )
+    predict_config = cfg.model_copy(deep=True)
+    stride = cfg.stream.dense_stride
+    if stride is not None:
+        if not 1 <= stride <= meta["patch"]:
+            raise ConfigError(
+                f"stream.dense_stride must lie in [1, M={meta['patch']}], got {stride}"
+            )
+        predict_config.patch.dense_stride = stride
+    return StreamPredictor(
+        terrain,
+        core,
+        meta,
+        levels_of(meta, cfg),
+        predict_config,
+        cfg.vehicle.body_to_lidar(),
+        cfg.stream.cells,
+        has_poses,
+    )

@@ -1,0 +1,124 @@
+"""The I/O around :class:`~terracld.stream.runner.StreamPredictor`: frames in, export files out.
+
+``run_stream`` reads the frames of a sequence one at a time, in order, steps the predictor on
+each chosen frame (the frames between chosen ones are fused only, as ``build-maps`` does),
+writes ``OUT/P_NNNNNN.npz`` for every chosen frame and the map-server PNGs of every
+``png_every``-th, keeps the global mosaic with ``global_map``, and times every stage.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from terracld.io import atomic_write_text
+from terracld.mapping.runner import frames_to_feed
+from terracld.stream.export import export_arrays, export_filename, write_export, write_map_images
+from terracld.stream.latency import LatencyLog
+from terracld.stream.mosaic import LevelMosaic
+from terracld.stream.runner import StreamPredictor, StreamResult
+
+
+def scan_stamps(sequence: Any) -> dict[int, float]:
+    """Frame number -> timestamp (s) of a recording's scans; empty for a folder layout."""
+    stamps = getattr(sequence, "stamps", None)
+    if stamps is None:
+        return {}
+    return {i: float(t) * 1e-9 for i, t in zip(sequence.indices, stamps, strict=True)}
+
+
+def run_stream(
+    sequence: Any,  # a terracld.data SequenceReader
+    predictor: StreamPredictor,
+    chosen: list[int],
+    out_dir: Path,
+    rate: float,  # Hz, the LiDAR rate to compare with
+    frame_id: str = "world",
+    png_every: int = 0,  # PNGs of every png_every-th chosen frame; 0: none
+    mosaic: LevelMosaic | None = None,
+    on_frame: Callable[[StreamResult, LatencyLog], None] | None = None,
+) -> LatencyLog:
+    """Stream ``chosen`` frames of ``sequence`` into ``out_dir``; the latency of each stage."""
+    has_poses = sequence.poses is not None
+    feed = frames_to_feed(list(sequence.indices), chosen, predictor.terrain.history, has_poses)
+    wanted = set(chosen)
+    stamps = scan_stamps(sequence)
+    log = LatencyLog(rate)
+    frames = iter(sequence.frames(feed))
+    start = time.perf_counter()
+    while True:
+        tic = time.perf_counter()
+        frame = next(frames, None)
+        read_ms = (time.perf_counter() - tic) * 1e3
+        if frame is None:
+            break
+        if frame.index not in wanted:
+            predictor.fuse(frame)
+            continue
+        result = predictor.step(frame)
+        tic = time.perf_counter()
+        _write(result, predictor, out_dir, stamps, frame_id, png_every, log.frames, mosaic)
+        result.timings.update(read=read_ms, write=(time.perf_counter() - tic) * 1e3)
+        log.add(result.timings)
+        log.wall_s = time.perf_counter() - start
+        if on_frame is not None:
+            on_frame(result, log)
+    log.wall_s = time.perf_counter() - start
+    if mosaic is not None:
+        write_global_map(out_dir, mosaic, predictor.levels, frame_id)
+    atomic_write_text(out_dir / "latency.json", json.dumps(log.summary(), indent=2))
+    return log
+
+
+def _write(
+    result: StreamResult,
+    predictor: StreamPredictor,
+    out_dir: Path,
+    stamps: dict[int, float],
+    frame_id: str,
+    png_every: int,
+    count: int,  # chosen frames written before this one
+    mosaic: LevelMosaic | None,
+) -> None:
+    grid = result.grid
+    arrays = export_arrays(
+        result.cls,
+        result.level,
+        result.confidence,
+        grid,
+        result.frame,
+        predictor.levels,
+        result.pose,
+        stamps.get(result.frame, float("nan")),
+        frame_id,
+    )
+    write_export(out_dir / export_filename(result.frame), arrays)
+    if png_every and count % png_every == 0:
+        stem = f"map_{result.frame:06d}"
+        write_map_images(out_dir / "png", stem, result.level, grid.cell_size, grid.x0, grid.y0)
+    if mosaic is not None:
+        mosaic.add(result.level, grid)
+        centre = grid.x0 + grid.n * grid.cell_size / 2, grid.y0 + grid.n * grid.cell_size / 2
+        mosaic.evict(*centre)
+
+
+def write_global_map(out_dir: Path, mosaic: LevelMosaic, levels: list[int], frame_id: str) -> None:
+    """``global_map.npz`` (``level``, ``x0``, ``y0``, ``resolution``, ``frame_id``) and images."""
+    level, x0, y0 = mosaic.mosaic()  # (nx, ny)
+    arrays = {
+        "version": np.int64(1),
+        "level": level,
+        "x0": np.float64(x0),
+        "y0": np.float64(y0),
+        "resolution": np.float64(mosaic.cell_size),
+        "frame_id": np.asarray(frame_id),
+        "levels": np.asarray(levels, np.uint8),
+    }
+    write_export(out_dir / "global_map.npz", arrays)
+    if level.size:
+        write_map_images(out_dir, "global_map", level, mosaic.cell_size, x0, y0)

@@ -1,0 +1,177 @@
+"""``terracld stream``: the same maps as ``terracld predict``, an export that round-trips."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from PIL import Image
+from typer.testing import CliRunner
+
+from terracld.cli.main import app
+from terracld.config import load_config
+from terracld.data.ontology import Level
+from terracld.mapping.grid import LocalGrid
+from terracld.mapping.terrain import ground_point
+from terracld.stream.export import cost_image, level_colours, load_export, north_up
+from terracld.stream.mosaic import LevelMosaic
+
+TINY = [
+    "grid.size=20.0",  # 100 x 100 cells
+    "patch.w=5",
+    "model.dim=8",
+    "model.depth=1",
+    "model.heads=2",
+    "model.classifier_hidden=8",
+    "learning.queue=256",
+    "learning.workers=0",
+    "learning.batch_size=4",
+    "learning.windows_per_frame=2",
+    "learning.key_frames=3",
+    "learning.warmup_epochs=0",
+    "levels.stats_frames=2",
+    "labels.past_frames=4",
+    "labels.future_frames=4",
+]
+SETS = [a for s in TINY for a in ("--set", s)]
+FRAMES = "2:16:3"  # 2, 5, 8, 11, 14
+
+
+def invoke(*args: str) -> str:
+    res = CliRunner().invoke(app, [*args, "-q", *SETS])
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    return res.output
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory) -> Path:
+    """A 16-scan meadow route scanned at 2 Hz, so that the vehicle moves about 1 m a scan."""
+    from terracld.sim.config import quick_config
+    from terracld.sim.runner import simulate_dataset
+
+    config = quick_config(seed=0, frames=16)
+    config.lidar.rate = 2.0
+    return simulate_dataset(config, tmp_path_factory.mktemp("world"), progress=False)
+
+
+@pytest.fixture(scope="module")
+def model(world: Path, tmp_path_factory) -> Path:
+    run = tmp_path_factory.mktemp("run")
+    invoke("train", str(world), "--seq", "00000", "--out", str(run), "--epochs", "1")
+    return run / "model.pt"
+
+
+@pytest.fixture(scope="module")
+def batch(world: Path, model: Path, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("batch")
+    invoke(
+        "predict", str(world), "--seq", "00000", "--frames", FRAMES, "--model", str(model),
+        "--out", str(out), "--no-png", "--set", "patch.dense_stride=5",
+    )  # fmt: skip
+    return out
+
+
+def stream(world: Path, model: Path, out: Path, *extra: str) -> str:
+    return invoke(
+        "stream", str(world), "--seq", "00000", "--frames", FRAMES, "--model", str(model),
+        "--out", str(out), "--set", "stream.dense_stride=5", *extra,
+    )  # fmt: skip
+
+
+def test_streaming_gives_the_batch_maps(world: Path, model: Path, batch: Path, tmp_path: Path):
+    output = stream(world, model, tmp_path, "--set", "stream.cells=observed", "--png-every", "2")
+    assert "median ms" in output and "p95 ms" in output and "Hz" in output
+    for frame in (2, 5, 8, 11, 14):
+        with np.load(batch / f"P_{frame:06d}.npz") as b:
+            s = load_export(tmp_path / f"P_{frame:06d}.npz").arrays
+            np.testing.assert_array_equal(s["class"], b["class"])
+            np.testing.assert_array_equal(s["level"], b["level"])
+            np.testing.assert_allclose(s["confidence"], b["confidence"], rtol=1e-6, atol=1e-7)
+            assert (float(s["x0"]), float(s["y0"])) == (float(b["x0"]), float(b["y0"]))
+            assert (s["class"] != 255).any()
+    summary = json.loads((tmp_path / "latency.json").read_text())
+    assert summary["frames"] == 5 and summary["lidar_rate_hz"] == 10.0
+    assert set(summary["stages"]) == {"read", "fuse", "features", "predict", "write", "total"}
+    assert sorted(p.name for p in (tmp_path / "png").iterdir()) == [
+        f"map_{f:06d}{ext}" for f in (2, 8, 14) for ext in (".png", ".yaml", "_cost.png")
+    ]
+
+
+def test_elevation_cells_add_to_the_observed_ones(world: Path, model: Path, batch: Path, tmp_path):
+    stream(world, model, tmp_path)  # stream.cells=elevation, the default
+    with np.load(batch / "P_000014.npz") as b:
+        s = load_export(tmp_path / "P_000014.npz").arrays
+        observed = b["class"] != 255
+        np.testing.assert_array_equal(s["class"][observed], b["class"][observed])
+        assert (s["class"] != 255).sum() > observed.sum()  # BGK fills holes
+
+
+def test_the_export_is_georeferenced(world: Path, model: Path, tmp_path: Path):
+    stream(world, model, tmp_path, "--frames", "0-15", "--png-every", "1", "--global-map")
+    cfg = load_config(overrides=TINY)
+    m = load_export(tmp_path / "P_000009.npz")
+    assert m.resolution == 0.2 and m.frame_id == "world" and m.level.shape == (100, 100)
+    grid = LocalGrid(m.x0, m.y0, m.resolution, int(m.arrays["n"]))
+    for got, want in zip(m.centres(), grid.centres(), strict=True):
+        np.testing.assert_allclose(got, want)
+    ground = ground_point(m.arrays["pose"], cfg.vehicle.body_to_lidar())
+    i, j, inside = grid.cell_of(ground[None, :2])
+    assert inside[0] and (i[0], j[0]) == (50, 50)  # the vehicle is at the centre cell
+    # map_server's picture: row 0 is the largest y, column 0 the smallest x; origin = corner
+    side = yaml.safe_load((tmp_path / "png" / "map_000009.yaml").read_text())
+    assert side["origin"] == [m.x0, m.y0, 0.0] and side["resolution"] == m.resolution
+    assert side["image"] == "map_000009_cost.png" and side["mode"] == "scale"
+    cost = np.asarray(Image.open(tmp_path / "png" / side["image"]))  # (ny, nx, 2)
+    np.testing.assert_array_equal(cost, north_up(cost_image(m.level)))
+    assert (cost[-1, 0, 1] == 0) == (m.level[0, 0] == Level.UNKNOWN)
+    rgb = np.asarray(Image.open(tmp_path / "png" / "map_000009.png"))
+    np.testing.assert_array_equal(rgb[-1, 0], level_colours(m.level[0, 0]))
+    # the global map holds the latest known level of every cell of the last map
+    g = load_export(tmp_path / "global_map.npz")
+    last = load_export(tmp_path / "P_000015.npz")
+    known = last.level != Level.UNKNOWN
+    gi = np.round((last.x0 - g.x0) / g.resolution).astype(int)
+    gj = np.round((last.y0 - g.y0) / g.resolution).astype(int)
+    window = g.level[gi : gi + 100, gj : gj + 100]
+    np.testing.assert_array_equal(window[known], last.level[known])
+    assert (tmp_path / "global_map.yaml").is_file() and (tmp_path / "global_map.png").is_file()
+
+
+def test_the_mosaic_forgets_far_tiles():
+    mosaic = LevelMosaic(cell_size=1.0, radius=100.0, tile=8)
+    level = np.zeros((10, 10), np.uint8)
+    mosaic.add(level, LocalGrid(0.0, 0.0, 1.0, 10))
+    mosaic.add(level + 2, LocalGrid(1000.0, 0.0, 1.0, 10))
+    mosaic.evict(1000.0, 0.0)
+    out, x0, y0 = mosaic.mosaic()
+    assert (x0, y0) == (1000.0, 0.0) and out.shape == (16, 16)
+    assert (out[:10, :10] == 2).all() and (out[10:] == Level.UNKNOWN).all()
+
+
+def test_a_bag_streams_like_its_rellis_twin(model: Path, tmp_path: Path):
+    from terracld.config import VehicleConfig
+    from test_data_rosbag import write_bag, write_rellis_twin
+
+    bag = write_bag(tmp_path / "drive", "ros2-mcap")
+    rellis = write_rellis_twin(tmp_path / "rellis", VehicleConfig())
+    for src, out in ((bag, tmp_path / "a"), (rellis, tmp_path / "b")):
+        invoke("stream", str(src), "--model", str(model), "--out", str(out), "--png-every", "0")
+    for frame in range(4):
+        a, b = (load_export(d / f"P_{frame:06d}.npz") for d in (tmp_path / "a", tmp_path / "b"))
+        np.testing.assert_array_equal(a.level, b.level)
+        assert np.isfinite(a.arrays["stamp"]) and np.isnan(b.arrays["stamp"])
+
+
+def test_a_bad_model_path_is_one_line(world: Path, tmp_path: Path):
+    res = subprocess.run(
+        [sys.executable, "-m", "terracld", "stream", str(world), "--model",
+         str(tmp_path / "nope.pt"), "--out", str(tmp_path / "o")],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert res.returncode == 2
+    assert res.stderr.strip().count("\n") == 0 and "model file not found" in res.stderr
