@@ -159,3 +159,15 @@ def test_cli_experiment_and_its_errors(tiny_world: Path, tmp_path: Path):
     )
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
     assert "unknown method 'magic'" in bad.stderr
+
+
+def test_cell_majority_class_ignores_void_and_marks_empty_cells():
+    from terracld.experiment.tsne import cell_majority_class
+    from terracld.mapping.grid import LocalGrid
+
+    grid = LocalGrid(0.0, 0.0, 1.0, 3)
+    xy = np.array([[0.5, 0.5], [0.5, 0.5], [0.6, 0.5], [1.5, 1.5], [2.5, 2.5]])
+    labels = np.array([3, 4, 4, 0, 19], np.uint16)  # grass, tree, tree, void, bush
+    expected = np.full((3, 3), -1)
+    expected[0, 0], expected[2, 2] = 4, 19
+    np.testing.assert_array_equal(cell_majority_class(xy, labels, grid, ignore=(0,)), expected)

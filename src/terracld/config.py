@@ -20,6 +20,12 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from terracld.errors import ConfigError
 from terracld.io import atomic_write_text
+from terracld.validators import (
+    CountInt,
+    NonNegativeFloat,
+    NonNegativeInt,
+    PositiveFloat,
+)
 
 
 class _Section(BaseModel):
@@ -49,15 +55,8 @@ class DataConfig(_Section):
 class GridConfig(_Section):
     """The local map F_t around the vehicle (gravity-aligned, axes along the world's x, y)."""
 
-    cell_size: float = 0.2  # m, side of a square cell
-    size: float = 40.0  # m, side of the square map centred on the vehicle
-
-    @field_validator("cell_size", "size")
-    @classmethod
-    def _positive(cls, value: float) -> float:
-        if not value > 0:
-            raise ValueError(f"must be positive, got {value}")
-        return value
+    cell_size: PositiveFloat = 0.2  # m, side of a square cell
+    size: PositiveFloat = 40.0  # m, side of the square map centred on the vehicle
 
     @model_validator(mode="after")
     def _whole_cells(self) -> GridConfig:
@@ -81,10 +80,10 @@ class VehicleConfig(_Section):
     Defaults are close to a Clearpath Warthog, the RELLIS-3D platform.
     """
 
-    length: float = 1.52  # m, body footprint along x
-    width: float = 1.38  # m, body footprint along y
-    wheelbase: float = 1.1  # m, front to rear axle
-    track: float = 1.2  # m, left to right wheel contact
+    length: PositiveFloat = 1.52  # m, body footprint along x
+    width: PositiveFloat = 1.38  # m, body footprint along y
+    wheelbase: PositiveFloat = 1.1  # m, front to rear axle
+    track: PositiveFloat = 1.2  # m, left to right wheel contact
     # Four explicit contact points [[x, y], ...] in {B} (lf, rf, lr, rr); None: from
     # wheelbase and track.
     contacts: list[list[float]] | None = None
@@ -93,13 +92,6 @@ class VehicleConfig(_Section):
     max_step: float = 0.25  # m, the tallest rigid step the platform climbs
     max_push_height: float = 0.6  # m, the tallest compliant vegetation it drives through
     max_slope: float = 0.35  # rad, the steepest slope it drives
-
-    @field_validator("length", "width", "wheelbase", "track")
-    @classmethod
-    def _positive(cls, value: float) -> float:
-        if not value > 0:
-            raise ValueError(f"must be positive, got {value}")
-        return value
 
     @field_validator("contacts")
     @classmethod
@@ -129,43 +121,22 @@ class TerrainConfig(_Section):
     """Spatial-temporal terrain model (paper III-A); equations in terracld.mapping.bgk."""
 
     kind: Literal["full", "s_bev", "m_bev"] = "full"  # F (fusion + BGK), S-BEV or M-BEV inputs
-    keep_radius: float = 60.0  # m, fused cells farther than this from the vehicle are evicted
-    min_range: float = 1.0  # m, points nearer the sensor (the vehicle itself) are not fused
-    max_range: float = 40.0  # m, points farther from the sensor are not fused
-    m_bev_scans: int = 10  # scans put together for M-BEV, the current one included
-    bgk_length_scale: float = 0.6  # m, support l of the sparse kernel of Melkumyan & Ramos
-    bgk_sigma0: float = 1.0  # amplitude σ0 of the sparse kernel (k(0) = σ0)
+    keep_radius: PositiveFloat = 60.0  # m, fused cells farther from the vehicle are evicted
+    min_range: NonNegativeFloat = 1.0  # m, nearer points (the vehicle itself) are not fused
+    max_range: PositiveFloat = 40.0  # m, points farther from the sensor are not fused
+    m_bev_scans: CountInt = 10  # scans put together for M-BEV, the current one included
+    bgk_length_scale: PositiveFloat = 0.6  # m, support l of the sparse kernel of Melkumyan & Ramos
+    bgk_sigma0: PositiveFloat = 1.0  # amplitude σ0 of the sparse kernel (k(0) = σ0)
     bilateral_sigma: float | None = 0.15  # m, σ_r of the range term; null: plain BGK
-    min_weight: float = 1e-3  # plain kernel weight Σk below which a cell has no prediction
+    min_weight: NonNegativeFloat = 1e-3  # kernel weight Σk below which a cell has no prediction
     fill_value: float = 0.0  # value of undefined cells in F_t (the observed mask says which)
     store_float16: bool = False  # store F_t as float16 (half the size, ~3 digits)
-
-    @field_validator("keep_radius", "max_range", "bgk_length_scale", "bgk_sigma0")
-    @classmethod
-    def _positive(cls, value: float) -> float:
-        if not value > 0:
-            raise ValueError(f"must be positive, got {value}")
-        return value
 
     @field_validator("bilateral_sigma")
     @classmethod
     def _positive_or_none(cls, value: float | None) -> float | None:
         if value is not None and not value > 0:
             raise ValueError(f"must be positive (or null for plain BGK), got {value}")
-        return value
-
-    @field_validator("min_range", "min_weight")
-    @classmethod
-    def _non_negative(cls, value: float) -> float:
-        if value < 0:
-            raise ValueError(f"must be >= 0, got {value}")
-        return value
-
-    @field_validator("m_bev_scans")
-    @classmethod
-    def _at_least_one(cls, value: int) -> int:
-        if value < 1:
-            raise ValueError(f"must be >= 1, got {value}")
         return value
 
     @model_validator(mode="after")
@@ -178,15 +149,8 @@ class TerrainConfig(_Section):
 class LabelConfig(_Section):
     """Automated labels from the wheels' tracks (paper III-B)."""
 
-    past_frames: int = 300  # frames before t whose wheel contacts label F_t (t_p = t - this)
-    future_frames: int = 300  # frames after t (t_f = t + this); offline labelling of a drive
-
-    @field_validator("past_frames", "future_frames")
-    @classmethod
-    def _non_negative(cls, value: int) -> int:
-        if value < 0:
-            raise ValueError(f"must be >= 0, got {value}")
-        return value
+    past_frames: NonNegativeInt = 300  # frames before t whose contacts label F_t (t_p = t - this)
+    future_frames: NonNegativeInt = 300  # frames after t (t_f = t + this); offline labelling
 
 
 class PatchConfig(_Section):
@@ -194,12 +158,12 @@ class PatchConfig(_Section):
 
     m: int = 11  # cells along a patch side (odd: a patch has a centre cell)
     w: int = 10  # patches along a window side
-    border_pad: int = 5  # cells a training window may reach past the map edge (zero-padded)
+    border_pad: NonNegativeInt = 5  # cells a window may reach past the map edge (zero-padded)
     # Training-window corners: on a fixed per-frame patch lattice (the paper's partition into
     # windows: the same patches recur, y_n is updated a few times an epoch) or anywhere.
     window_offsets: Literal["lattice", "random"] = "lattice"
     require_observed_centre: bool = True  # a token is valid only if its centre cell is observed
-    elevation_noise: float = 0.02  # m, std of the noise added to observed heights of a view
+    elevation_noise: NonNegativeFloat = 0.02  # m, std of the noise on a view's observed heights
     cell_dropout: float = 0.05  # probability that a non-centre cell of a view is dropped
     rotations: bool = True  # views rotated by a random multiple of 90°
     flips: bool = True  # views flipped at random
@@ -217,13 +181,6 @@ class PatchConfig(_Section):
     def _at_least_one(cls, value: int) -> int:
         if value < 1:
             raise ValueError(f"window size W must be >= 1, got {value}")
-        return value
-
-    @field_validator("border_pad", "elevation_noise")
-    @classmethod
-    def _patch_non_negative(cls, value: float) -> float:
-        if value < 0:
-            raise ValueError(f"must be >= 0, got {value}")
         return value
 
     @field_validator("cell_dropout")
@@ -264,7 +221,7 @@ class LearningConfig(_Section):
     """Prototype-based contrastive label disambiguation (paper III-D, IV-C)."""
 
     k: int = 4  # K, traversability classes / prototypes
-    queue: int = 81920  # Q, length of the embedding and predicted-label queues
+    queue: CountInt = 81920  # Q, length of the embedding and predicted-label queues
     m_theta: float = 0.999  # momentum of the key encoder
     m_p: float = 0.99  # momentum of the prototypes
     m_l: float = 0.99  # initial momentum of the pseudo labels
@@ -275,17 +232,17 @@ class LearningConfig(_Section):
     # query's own key as its only L_cont positive and prototype-argmax labels.
     warmup_epochs: int = 14  # past m_l_decay_start, until f_c has learned y_n (docs/learning.md)
     prototype_seed_epoch: int = 2  # prototypes seeded from the data (then updated) from here
-    tau: float = 0.07  # temperature of L_cont
+    tau: PositiveFloat = 0.07  # temperature of L_cont
     lam: float = 0.5  # λ, weight of L_cont in L_sum
     loss: Literal["sum", "cont", "cls"] = "sum"  # L_sum, L_cont alone, L_cls alone
-    lr: float = 0.02
+    lr: PositiveFloat = 0.02
     momentum: float = 0.9
     weight_decay: float = 1e-5
     lr_gamma: float = 0.95  # exponential decay of the learning rate per epoch
-    epochs: int = 50
-    batch_size: int = 32  # windows a step
-    key_frames: int = 50  # training frames spread along the training sequence
-    windows_per_frame: int = 8  # random-offset windows drawn from a key frame per epoch
+    epochs: CountInt = 50
+    batch_size: CountInt = 32  # windows a step
+    key_frames: CountInt = 50  # training frames spread along the training sequence
+    windows_per_frame: CountInt = 8  # random-offset windows drawn from a key frame per epoch
     seed: int = 0
     label_pool: int = 1  # y_n keyed per cell (1) or per block of this many cells a side
     workers: int = 1  # DataLoader worker processes (0: windows made in the training process)
@@ -303,25 +260,11 @@ class LearningConfig(_Section):
             )
         return value
 
-    @field_validator("queue", "epochs", "batch_size", "key_frames", "windows_per_frame")
-    @classmethod
-    def _positive_int(cls, value: int) -> int:
-        if value < 1:
-            raise ValueError(f"must be >= 1, got {value}")
-        return value
-
     @field_validator("m_theta", "m_p", "m_l", "m_l_end")
     @classmethod
     def _momentum(cls, value: float) -> float:
         if not 0.0 <= value <= 1.0:
             raise ValueError(f"a momentum lies in [0, 1], got {value}")
-        return value
-
-    @field_validator("tau", "lr")
-    @classmethod
-    def _positive(cls, value: float) -> float:
-        if not value > 0:
-            raise ValueError(f"must be positive, got {value}")
         return value
 
 

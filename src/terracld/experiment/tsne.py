@@ -70,7 +70,7 @@ def cell_majority_class(
     i, j, inside = grid.cell_of(xy)  # type: ignore[attr-defined]
     keep = inside & ~np.isin(labels, ignore)
     n = grid.n  # type: ignore[attr-defined]
-    ids, inverse = np.unique(labels[keep], return_inverse=True)
+    ids, inverse = np.unique(labels[keep].astype(np.int64), return_inverse=True)
     counts = np.zeros((n * n, max(len(ids), 1)), np.int64)
     np.add.at(counts, ((i[keep] * n + j[keep]), inverse), 1)
     best = np.where(counts.sum(axis=1) > 0, counts.argmax(axis=1), -1)

@@ -13,10 +13,11 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from terracld.config import VehicleConfig
 from terracld.errors import ConfigError
+from terracld.validators import CountInt, NonNegativeFloat, PositiveFloat
 
 WorldStyle = Literal["meadow", "gobi"]
 
@@ -29,28 +30,14 @@ class WorldConfig(_Section):
     """A square procedural world centred on the origin; the style picks terrain and objects."""
 
     style: WorldStyle = "meadow"
-    size: float = 160.0  # m, side of the square world
-    cell: float = 0.2  # m, heightfield and class raster resolution
+    size: PositiveFloat = 160.0  # m, side of the square world
+    cell: PositiveFloat = 0.2  # m, heightfield and class raster resolution
     relief: float | None = None  # m, std of the rolling terrain height; None: the style's
     relief_wavelength: float | None = None  # m, typical hill size; None: the style's
-    density: float = 1.0  # multiplier of every object density of the style
-    size_scale: float = 1.0  # multiplier of every object size of the style
+    density: NonNegativeFloat = 1.0  # multiplier of every object density of the style
+    size_scale: PositiveFloat = 1.0  # multiplier of every object size of the style
     # Per-kind density overrides, objects per hectare (kinds: see objects.KINDS).
     densities: dict[str, float] = Field(default_factory=dict)
-
-    @field_validator("size", "cell", "size_scale")
-    @classmethod
-    def _positive(cls, value: float) -> float:
-        if not value > 0:
-            raise ValueError(f"must be positive, got {value}")
-        return value
-
-    @field_validator("density")
-    @classmethod
-    def _non_negative(cls, value: float) -> float:
-        if value < 0:
-            raise ValueError(f"must be >= 0, got {value}")
-        return value
 
 
 class LidarConfig(_Section):
@@ -61,16 +48,16 @@ class LidarConfig(_Section):
     columns turn clockwise seen from above, as in the real frames.
     """
 
-    beams: int = 64
-    columns: int = 2048  # RELLIS-3D records 2048; 1024 is the sensor's other mode
+    beams: CountInt = 64
+    columns: CountInt = 2048  # RELLIS-3D records 2048; 1024 is the sensor's other mode
     elevation_max: float = 17.0  # deg, the top beam (measured on the real frames)
     elevation_min: float = -16.4  # deg, the bottom beam
     elevations: list[float] | None = None  # deg, explicit beam table (top first); overrides
     # deg, per-beam azimuth offsets, repeated over the beams (the OS1's staggered columns)
     azimuth_offsets: list[float] = Field(default_factory=lambda: [-2.08, -0.86, 0.42, 2.52])
-    rate: float = 10.0  # Hz, scans a second
+    rate: PositiveFloat = 10.0  # Hz, scans a second
     min_range: float = 0.8  # m, nearer returns are dropped
-    max_range: float = 120.0  # m, farther returns are dropped
+    max_range: PositiveFloat = 120.0  # m, farther returns are dropped
     range_noise: float = 0.02  # m, std of the Gaussian range noise
     # 1/m, extinction of vegetation volumes: a ray crossing a chord of length d passes with
     # probability exp(-sigma * d), else returns at an exponentially distributed depth inside.
@@ -122,20 +109,6 @@ class LidarConfig(_Section):
     body_margin: float = 0.1  # m, returns inside the vehicle's box grown by this are removed
     body_height: float = 1.2  # m, top of the vehicle's box above {B}
 
-    @field_validator("beams", "columns")
-    @classmethod
-    def _positive_int(cls, value: int) -> int:
-        if value < 1:
-            raise ValueError(f"must be >= 1, got {value}")
-        return value
-
-    @field_validator("rate", "max_range")
-    @classmethod
-    def _positive(cls, value: float) -> float:
-        if not value > 0:
-            raise ValueError(f"must be positive, got {value}")
-        return value
-
     def elevation_table(self) -> list[float]:
         """Beam elevations in degrees, top beam first."""
         if self.elevations is not None:
@@ -153,22 +126,15 @@ class LidarConfig(_Section):
 class RouteConfig(_Section):
     """Human-like routes: smooth, at driving speed, on ground a driver would choose."""
 
-    speed: float = 2.0  # m/s, cruising speed on straight ground
-    min_speed: float = 0.5  # m/s, speed in the tightest turns
+    speed: PositiveFloat = 2.0  # m/s, cruising speed on straight ground
+    min_speed: PositiveFloat = 0.5  # m/s, speed in the tightest turns
     turn_slowdown: float = 4.0  # m, speed = cruise / (1 + this * curvature), curvature in 1/m
     max_yaw_rate: float = 0.6  # rad/s, slower still where the heading would turn faster
     margin: float = 0.4  # m, clearance beyond half the vehicle width to any obstacle
-    waypoint_spacing: float = 18.0  # m, mean distance between the driver's waypoints
+    waypoint_spacing: PositiveFloat = 18.0  # m, mean distance between the driver's waypoints
     smoothing: float = 2.0  # m, std of the Gaussian that smooths the planned path
     slope_cost: float = 4.0  # cost per unit of terrain slope, added to 1 per metre driven
     grass_cost: float = 1.0  # cost per metre of grass height, added to 1 per metre driven
-
-    @field_validator("speed", "min_speed", "waypoint_spacing")
-    @classmethod
-    def _positive(cls, value: float) -> float:
-        if not value > 0:
-            raise ValueError(f"must be positive, got {value}")
-        return value
 
 
 class PoseNoiseConfig(_Section):
@@ -185,21 +151,14 @@ class SimConfig(_Section):
     """A whole simulated dataset: one world, ``sequences`` routes over it, ``frames`` each."""
 
     seed: int = 0
-    frames: int = 600  # scans a sequence
-    sequences: int = 2  # routes; sequence 00000 trains, the others test on other ground
+    frames: CountInt = 600  # scans a sequence
+    sequences: CountInt = 2  # routes; sequence 00000 trains, the others test on other ground
     world: WorldConfig = Field(default_factory=WorldConfig)
     lidar: LidarConfig = Field(default_factory=LidarConfig)
     route: RouteConfig = Field(default_factory=RouteConfig)
     vehicle: VehicleConfig = Field(default_factory=VehicleConfig)
     pose_noise: PoseNoiseConfig = Field(default_factory=PoseNoiseConfig)
     preview_frame: int | None = None  # frame of sequence 00000 drawn as scan.png; None: middle
-
-    @field_validator("frames", "sequences")
-    @classmethod
-    def _positive_int(cls, value: int) -> int:
-        if value < 1:
-            raise ValueError(f"must be >= 1, got {value}")
-        return value
 
 
 def quick_config(seed: int = 0, style: WorldStyle = "meadow", frames: int = 4) -> SimConfig:
