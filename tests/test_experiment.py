@@ -171,3 +171,23 @@ def test_cell_majority_class_ignores_void_and_marks_empty_cells():
     expected = np.full((3, 3), -1)
     expected[0, 0], expected[2, 2] = 4, 19
     np.testing.assert_array_equal(cell_majority_class(xy, labels, grid, ignore=(0,)), expected)
+
+
+def test_an_interrupted_ablation_continues_where_it_stopped(tmp_path: Path):
+    from terracld.config import write_resolved_config
+
+    calls = []
+
+    def fake(cfg, folder):
+        calls.append(cfg.learning.loss)
+        metrics = {"pa": 0.5, "miou": 0.25}
+        write_resolved_config(cfg, folder)
+        (folder / "metrics.json").write_text(json.dumps(metrics))
+        return metrics
+
+    first = run_ablations(load_config(), ["loss"], fake, tmp_path)
+    assert calls == ["cont", "cls", "sum"]
+    again = run_ablations(load_config(), ["loss"], fake, tmp_path)
+    assert calls == ["cont", "cls", "sum"] and again == first  # nothing rerun
+    changed = run_ablations(load_config(overrides=["learning.tau=0.1"]), ["loss"], fake, tmp_path)
+    assert len(calls) == 6 and set(changed) == {"loss"}  # another config: run again

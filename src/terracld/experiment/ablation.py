@@ -12,7 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from terracld.config import TerraConfig, load_config
+from terracld.config import TerraConfig, config_to_yaml, load_config
 from terracld.io import atomic_write_text
 
 # group -> [(variant name, overrides)]; the default variant has no override.
@@ -37,6 +37,14 @@ def default_key(config: TerraConfig) -> tuple[str, str, str, int]:
     return (config.terrain.kind, config.model.encoder, config.learning.loss, config.learning.k)
 
 
+def finished(folder: Path, config: TerraConfig) -> dict[str, Any] | None:
+    """The metrics of a variant already run in ``folder`` with this very configuration."""
+    metrics, saved = folder / "metrics.json", folder / "config.yaml"
+    if metrics.exists() and saved.exists() and saved.read_text() == config_to_yaml(config):
+        return json.loads(metrics.read_text())
+    return None
+
+
 def run_ablations(
     base: TerraConfig,
     groups: list[str],
@@ -45,7 +53,9 @@ def run_ablations(
 ) -> dict[str, dict[str, dict[str, Any]]]:
     """Run each variant of ``groups`` once (``run_variant(config, folder) -> metrics``).
 
-    Variants that equal one already run (the default appears in every group) are not rerun.
+    Variants that equal one already run (the default appears in every group) are not rerun,
+    nor are variants whose folder holds the metrics of a run with the same configuration (an
+    interrupted ablation continues where it stopped).
     Returns ``{group: {variant: metrics}}`` and writes it to ``OUT/ablation.json``.
     """
     unknown = [g for g in groups if g not in GROUPS]
@@ -62,7 +72,7 @@ def run_ablations(
             key = default_key(config)
             if key not in done:
                 folder = out_dir / "runs" / "_".join(str(k) for k in key)
-                done[key] = run_variant(config, folder)
+                done[key] = finished(folder, config) or run_variant(config, folder)
             table[group][name] = done[key]
             atomic_write_text(out_dir / "ablation.json", json.dumps(table, indent=2) + "\n")
     return table
