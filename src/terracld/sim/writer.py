@@ -17,12 +17,11 @@ from pathlib import Path
 import numpy as np
 
 from terracld.data.poses import write_poses
+from terracld.data.rellis3d import write_frame
 from terracld.io import atomic_write_bytes, atomic_write_text
 from terracld.sim.route import Route
 from terracld.sim.world import World
 
-SCAN_DIR = "os1_cloud_node_kitti_bin"
-LABEL_DIR = "os1_cloud_node_semantickitti_label_id"
 TRUTH_DIR = "truth"
 OBJECT_COLUMNS = (
     "shape",
@@ -48,14 +47,8 @@ def frame_name(index: int) -> str:
 
 
 def write_scan(seq_dir: Path, index: int, points: np.ndarray, labels: np.ndarray) -> None:
-    """One scan: ``points: (R, 4)`` float32 and ``labels: (R,)`` uint32."""
-    name = frame_name(index)
-    atomic_write_bytes(
-        seq_dir / SCAN_DIR / f"{name}.bin", np.ascontiguousarray(points, dtype="<f4").tobytes()
-    )
-    atomic_write_bytes(
-        seq_dir / LABEL_DIR / f"{name}.label", np.ascontiguousarray(labels, dtype="<u4").tobytes()
-    )
+    """One scan: ``points: (R, 4)`` float32 and ``labels: (R,)`` uint32 (the reader's writer)."""
+    write_frame(seq_dir, index, points, labels)
 
 
 def write_calib(seq_dir: Path) -> None:
