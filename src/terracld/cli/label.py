@@ -58,7 +58,7 @@ def label(
     from terracld.data.factory import open_from_config
     from terracld.data.selection import parse_selection
     from terracld.labels.render import render_positive_overlay
-    from terracld.labels.runner import label_frames
+    from terracld.labels.runner import label_frames, label_kwargs
     from terracld.labels.store import save_grid_map
 
     setup_logging()
@@ -70,16 +70,10 @@ def label(
     chosen = parse_selection(frames, sequence.indices)
     out.mkdir(parents=True, exist_ok=True)
     write_resolved_config(cfg, out)
-    v = cfg.vehicle
     results = label_frames(
         sequence,
         chosen,
-        contacts=np.asarray(v.contact_points()),
-        t_body_lidar=v.body_to_lidar(),
-        cell_size=cfg.grid.cell_size,
-        n_cells=cfg.grid.n_cells,
-        past=cfg.labels.past_frames,
-        future=cfg.labels.future_frames,
+        **label_kwargs(cfg),
         maps_dir=maps,
     )
     if not quiet:

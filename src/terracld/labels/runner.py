@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -31,6 +32,19 @@ class LabelledFrame:
     height: np.ndarray | None  # (n, n) m, height relative to the ground at t; NaN where none
     height_source: str  # what ``height`` shows
     ground_xyz: np.ndarray  # (3,) world position of the body origin at t
+
+
+def label_kwargs(config: Any) -> dict[str, Any]:
+    """The plain keyword arguments of :func:`label_frames` from a TerraConfig."""
+    v = config.vehicle
+    return {
+        "contacts": np.asarray(v.contact_points()),
+        "t_body_lidar": v.body_to_lidar(),
+        "cell_size": config.grid.cell_size,
+        "n_cells": config.grid.n_cells,
+        "past": config.labels.past_frames,
+        "future": config.labels.future_frames,
+    }
 
 
 def label_frames(

@@ -75,23 +75,17 @@ def frame_inputs(
     on_frame: Callable[[int, bool], None] | None = None,
 ) -> FrameInputs:
     """F_t and (with ``with_labels``) G_p of every frame of ``frames``."""
-    from terracld.labels.runner import label_frames
+    from terracld.labels.runner import label_frames, label_kwargs
 
     maps_dir, maps = load_maps(cfg, sequence, frames, maps_dir, build_dir, on_frame)
     features = [m.features.astype(np.float32) for m in maps]
     n = features[0].shape[-1]
     positives = [np.zeros((n, n), bool) for _ in frames]
     if with_labels:
-        v = cfg.vehicle
         labelled = label_frames(
             sequence,
             frames,
-            contacts=np.asarray(v.contact_points()),
-            t_body_lidar=v.body_to_lidar(),
-            cell_size=cfg.grid.cell_size,
-            n_cells=cfg.grid.n_cells,
-            past=cfg.labels.past_frames,
-            future=cfg.labels.future_frames,
+            **label_kwargs(cfg),
             with_height=False,
             maps_dir=maps_dir,
         )
