@@ -4,9 +4,13 @@ Every shifted window of the tiling in one batched pass (chunks of ``learning.pre
 windows); the linear embedding by one convolution of the map (the fast path of
 ``learning/predict.py``). Reports the total and its parts (tiling + embedding, transformer
 blocks, heads + scatter) for dense strides 1, 2 and 3, the plain crop path for comparison, and
-torch.compile of the blocks where it helps.
+torch.compile of the blocks where it helps, ONNX Runtime where it is installed (``--onnx``;
+not a dependency of terracld: ``.venv/bin/pip install onnxruntime==1.30.0 onnx==1.23.1
+onnxscript==0.7.2`` to try it), and the floor that the attention alone sets at stride 1
+(``--floor``: softmax(QKᵀ)V of every head of every window of all blocks, nothing else).
 
     .venv/bin/python benchmarks/predict_speed.py [--threads 2] [--repeat 5] [--compile]
+        [--onnx] [--floor]
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import time
 from collections.abc import Callable
 
 import torch
+import torch.nn.functional as F
 
 from terracld.config import load_config
 from terracld.learning.build import learner_args, make_learner
@@ -43,6 +48,8 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--compile", action="store_true", help="also time torch.compile'd blocks")
+    ap.add_argument("--onnx", action="store_true", help="also time the blocks in ONNX Runtime")
+    ap.add_argument("--floor", action="store_true", help="time the attention alone (stride 1)")
     ap.add_argument("--set", action="append", default=[])
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
@@ -89,6 +96,64 @@ def main() -> None:
             e = embed_tokens_by_conv(enc, x, geo)
             t_c = best_ms(lambda: [compiled(c) for c in e.split(chunk)], a.repeat)
             print(f"stride 1, torch.compile'd blocks: {t_c:7.1f} ms")
+        if a.onnx:
+            print(f"stride 1, ONNX Runtime blocks: {onnx_ms(enc, n, m, w, x, chunk, a):7.1f} ms")
+        if a.floor:
+            print(
+                f"stride 1, attention alone (floor): {attention_ms(cfg, n, m, w, chunk, a):7.1f} ms"
+            )
+
+
+def onnx_ms(enc, n: int, m: int, w: int, x: torch.Tensor, chunk: int, a) -> float:
+    """The blocks exported to ONNX (TorchScript exporter, dynamic batch), run by ONNX Runtime."""
+    import tempfile
+
+    import numpy as np
+
+    try:
+        import onnxruntime as ort
+    except ImportError:
+        raise SystemExit(
+            "--onnx: onnxruntime is not installed (see the module docstring)"
+        ) from None
+
+    class Blocks(torch.nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.enc = enc
+
+        def forward(self, e: torch.Tensor) -> torch.Tensor:
+            return self.enc.forward_embedded(e)
+
+    e = embed_tokens_by_conv(enc, x, tiling_geometry(n, m, w, 1))
+    with tempfile.TemporaryDirectory() as tmp:
+        path = f"{tmp}/blocks.onnx"
+        torch.onnx.export(
+            Blocks().eval(),
+            (e[:chunk],),
+            path,
+            input_names=["e"],
+            output_names=["z"],
+            dynamic_axes={"e": {0: "b"}, "z": {0: "b"}},
+            dynamo=False,
+        )
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = a.threads
+        session = ort.InferenceSession(path, options, providers=["CPUExecutionProvider"])
+    chunks = [c.numpy() for c in e.split(chunk)]
+    z = np.concatenate([session.run(None, {"e": c})[0] for c in chunks])
+    ref = torch.cat([enc.forward_embedded(c) for c in e.split(chunk)]).numpy()
+    print(f"  ONNX Runtime vs torch: max |dz| {np.abs(z - ref).max():.1e}")
+    return best_ms(lambda: [session.run(None, {"e": c}) for c in chunks], a.repeat)
+
+
+def attention_ms(cfg, n: int, m: int, w: int, chunk: int, a) -> float:
+    """softmax(QKᵀ/√d)V over every head of every stride-1 window, for all the blocks."""
+    windows = tiling_geometry(n, m, w, 1).windows
+    heads, hs = cfg.model.heads, cfg.model.dim // cfg.model.heads
+    q = torch.randn(chunk, heads, w * w, hs)
+    calls = cfg.model.depth * -(-windows // chunk)
+    return calls * best_ms(lambda: F.scaled_dot_product_attention(q, q, q), a.repeat)
 
 
 if __name__ == "__main__":

@@ -55,7 +55,7 @@ patch:
   cell_dropout: 0.05
   rotations: true
   flips: true
-  dense_stride: 1
+  dense_stride: 3
 model:
   encoder: lw_transformer
   dim: 32
@@ -117,6 +117,7 @@ levels:
   rigid_penetration: 0.15
   stats_frames: 10
   driven_like: true
+  flat_height: 0.05
 stream:
   rate: 10.0
   dense_stride: 6

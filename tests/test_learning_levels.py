@@ -73,3 +73,16 @@ def test_a_class_no_taller_than_the_driven_one_is_traversable() -> None:
     )
     steep = class_statistics([feats[0], frame(0.03, 0.01, 0.5)], classes[:2], CH, k=2)
     assert levels_from_statistics(steep, 0.25, 0.6, 0.35, 0.15)[1] == Level.NON_TRAVERSABLE
+
+
+def test_flat_ground_is_traversable_however_flat_the_track() -> None:
+    # class 0 the track (2.4 cm), 1 plain gravel a few mm taller, 2 a low bush
+    feats = [frame(0.024, 0.005, 0.05), frame(0.027, 0.006, 0.05), frame(0.3, 0.09, 0.1)]
+    classes = [np.full((4, 4), c) for c in range(3)]
+    stats = class_statistics(feats, classes, CH, k=3)
+    strict = levels_from_statistics(stats, 0.25, 0.6, 0.35, 0.15)
+    assert strict == [Level.TRAVERSABLE, Level.RISKY, Level.RISKY]
+    flat = levels_from_statistics(stats, 0.25, 0.6, 0.35, 0.15, flat_height=0.05)
+    assert flat == [Level.TRAVERSABLE, Level.TRAVERSABLE, Level.RISKY]
+    off = levels_from_statistics(stats, 0.25, 0.6, 0.35, 0.15, False, flat_height=0.05)
+    assert off[1] == Level.RISKY  # flat_height acts only with driven_like

@@ -56,6 +56,26 @@ def test_every_cell_is_one_token_centre_at_stride_1() -> None:
     assert torch.equal(out[flat[keep, 0], flat[keep, 1]], ids.reshape(-1)[keep])
 
 
+@pytest.mark.parametrize(("stride", "farthest"), [(1, 0), (2, 1), (3, 1), (4, 2), (6, 3)])
+def test_nearest_fill_distance_at_the_paper_patch(stride: int, farthest: int) -> None:
+    """At M = 11 stride 3 fills every cell between two centres from one at most a cell away."""
+    geo = tiling_geometry(200, 11, 10, stride)
+    centres = geo.token_centres().reshape(-1, 2)[:, 0]
+    computed = torch.unique(centres[centres >= 0])
+    assert torch.equal(torch.unique(geo.nearest), computed)  # filled from computed cells only
+    inside = slice(int(computed[0]), int(computed[-1]) + 1)
+    assert int((geo.nearest - torch.arange(200))[inside].abs().max()) == farthest
+
+
+def test_default_stride_keeps_cells_within_one_cell() -> None:
+    from terracld.config import TerraConfig
+
+    patch = TerraConfig().patch
+    geo = tiling_geometry(200, patch.m, patch.w, patch.dense_stride)
+    off = (geo.nearest - torch.arange(200)).abs()
+    assert int(off[2:-2].max()) <= 1 and int(off.max()) <= 2  # two cells at the map's edge
+
+
 @pytest.mark.parametrize("stride", [1, 2])
 def test_fast_path_equals_plain_path(stride: int) -> None:
     core = learner()

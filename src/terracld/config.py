@@ -167,7 +167,11 @@ class PatchConfig(_Section):
     cell_dropout: float = 0.05  # probability that a non-centre cell of a view is dropped
     rotations: bool = True  # views rotated by a random multiple of 90°
     flips: bool = True  # views flipped at random
-    dense_stride: int = 1  # cells between the tiling shifts of dense inference (1: every cell)
+    # Cells between the tiling shifts of dense inference. 1: every cell is a token centre (all
+    # M×M shifts). 3 (default): 16 of the 121 shifts at M = 11, each cell filled from a computed
+    # centre at most one cell away (two at the map's edge): the largest stride with that
+    # property at M = 11, and one that keeps a 200×200 map under 100 ms on a 2-core CPU.
+    dense_stride: int = 3
 
     @field_validator("m")
     @classmethod
@@ -292,6 +296,9 @@ class LevelsConfig(_Section):
     stats_frames: int = 10  # key frames (spread) whose predicted classes give the statistics
     # A class no taller (median δz) than class 0's cells and not blocked is traversable, not risky.
     driven_like: bool = True
+    # m: with driven_like, a class whose median δz is at most this is bare ground, traversable,
+    # however flat class 0 is (a fifth of the default vehicle.max_step; 0: off).
+    flat_height: NonNegativeFloat = 0.05
 
 
 class BaselineConfig(_Section):

@@ -14,10 +14,16 @@ statistics of the cells it holds in the training frames, against the platform's 
     level(c) = non-traversable  if h_c > max_push_height          (too tall to push through)
                                 or ρ_c < rigid_penetration and h_c > max_step  (rigid step)
                                 or θ_c > max_slope                 (too steep)
-               traversable      elif ``driven_like`` and h_c ≤ h_0 (no taller than the driven
-                                class 0's cells: more of the same ground, e.g. flat grass the
-                                prototypes split off the track)
+               traversable      elif ``driven_like`` and h_c ≤ max(h_0, flat_height)
+                                (no taller than the driven class 0's cells, or flat ground
+                                to the platform: more of the same ground, e.g. flat grass or
+                                gravel the prototypes split off the track)
                risky            otherwise (not the driven terrain, but passable with care)
+
+``flat_height`` (``levels.flat_height``, 0.05 m by default, a fifth of the default
+``max_step``) is the median δz below which a class is bare ground whatever class 0 is: without
+it a ground class a few millimetres taller than the track's own cells became risky (the gobi
+world: class 0 at h_0 = 0.024 m, a class of plain gravel at 0.027 m, docs/experiments.md).
 
 A statistic whose channel the feature map lacks (e.g. θ_n in BEV inputs) is left out of the
 rule. ``mapping`` in the configuration overrides the rule with an explicit level per class.
@@ -90,6 +96,7 @@ def levels_from_statistics(
     max_slope: float,
     rigid_penetration: float,
     driven_like: bool = True,
+    flat_height: float = 0.0,
 ) -> list[Level]:
     """The rule of the module docstring: a level per class, class 0 traversable."""
     levels = [Level.TRAVERSABLE]
@@ -100,7 +107,7 @@ def levels_from_statistics(
             or (rho < rigid_penetration and h > max_step)
             or (theta > max_slope)
         )  # NaN compares False: a missing statistic never blocks
-        like_driven = driven_like and bool(h <= stats.height[0])  # NaN: not like it
+        like_driven = driven_like and bool(h <= np.fmax(stats.height[0], flat_height))  # NaN h: no
         if blocked:
             levels.append(Level.NON_TRAVERSABLE)
         else:

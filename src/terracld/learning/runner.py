@@ -110,6 +110,7 @@ def fit_levels(
             v.max_slope,
             cfg.levels.rigid_penetration,
             cfg.levels.driven_like,
+            cfg.levels.flat_height,
         )
     return [int(x) for x in levels], stats.as_dict()
 
