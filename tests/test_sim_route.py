@@ -1,4 +1,4 @@
-"""Routes keep off obstacles and water; poses are continuous rigid transforms on the terrain."""
+"""Routes keep off obstacles, water and rubble; poses are continuous rigid transforms on the terrain."""
 
 from __future__ import annotations
 
@@ -54,6 +54,22 @@ def test_route_never_crosses_a_non_traversable_object(planned) -> None:
             assert not inside.any(), f"sequence {seq.name} drives through object {k}"
         i, j = world.grid.index(pts[:, 0], pts[:, 1])
         assert not (world.ground.classes[i, j] == class_id("water")).any()
+        assert not (world.ground.classes[i, j] == class_id("rubble")).any()
+
+
+def test_rubble_ground_is_rough(planned) -> None:
+    """Rubble patches are a bed of stones, not a colour on flat ground (gobi)."""
+    config, world, _ = planned
+    rubble = world.ground.classes == class_id("rubble")
+    if config.world.style != "gobi":
+        return
+    assert rubble.mean() > 0.005
+    from scipy import ndimage
+
+    h = world.ground.height
+    detail = np.abs(h - ndimage.gaussian_filter(h, 1.0 / world.grid.cell))  # under a metre
+    dirt = world.ground.classes == class_id("dirt")
+    assert np.median(detail[rubble]) > 2 * np.median(detail[dirt])
 
 
 def test_poses_are_continuous_rigid_transforms(planned) -> None:

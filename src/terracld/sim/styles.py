@@ -49,6 +49,9 @@ class Style:
     mound_height: Range  # m
     mound_radius: Range  # m
     objects: dict[str, ObjectKind] = field(default_factory=dict)
+    # m, std of the stones on ``rubble`` ground patches (|noise| bumps ~0.4 m wide): rubble is
+    # rough ground, not a colour on flat ground; drivers keep off it (world.blocked).
+    rubble_relief: float = 0.0
 
 
 MEADOW = Style(
@@ -93,6 +96,7 @@ GOBI = Style(
     grass_cover=0.08,
     grass_height=(0.05, 0.2),
     patches={"rubble": 0.03},
+    rubble_relief=0.1,
     concrete_pad=None,
     road=None,
     groves=0.5,

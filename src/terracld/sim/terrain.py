@@ -206,6 +206,9 @@ def build_ground(rng: np.random.Generator, grid: Grid, style: Style) -> Ground:
         if name == "puddle":
             lowered = ndimage.gaussian_filter(height, 1.0 / grid.cell) - 0.04
             height = np.where(patch, np.minimum(height, lowered), height)
+        if name == "rubble" and style.rubble_relief > 0:  # a bed of stones
+            stones = np.abs(smooth_noise(rng, grid.n, grid.cell, 0.4))
+            height = np.where(patch, height + style.rubble_relief * stones, height)
         classes[patch] = class_id(name)
         free &= ~patch
 

@@ -1,7 +1,8 @@
 """A procedural off-road world: ground (terrain.py) and objects (objects.py) from one seed.
 
 Also the driver's view of it: which cells are blocked (objects a driver never drives through,
-open water, slopes past the platform's limit) and how far each cell is from a blocked one.
+open water and rubble ground, slopes past the platform's limit) and how far each cell is from a
+blocked one.
 """
 
 from __future__ import annotations
@@ -87,10 +88,14 @@ def build_world(
     return World(style=style_name, ground=ground, objects=objects)
 
 
+AVOIDED_GROUND = ("water", "rubble")  # ground classes a driver keeps off
+
+
 def blocked(world: World, max_slope: float) -> np.ndarray:
-    """Cells ``(n, n)`` a driver never enters: obstacles' footprints, water, too steep."""
+    """Cells ``(n, n)`` a driver never enters: obstacles' footprints, water, rubble ground, too
+    steep."""
     x, y = world.grid.coords()
-    mask = world.ground.classes == class_id("water")
+    mask = np.isin(world.ground.classes, [class_id(c) for c in AVOIDED_GROUND])
     mask |= slope(world.ground) > max_slope
     for k in np.flatnonzero(world.objects.obstacle):
         mask |= footprint_mask(world.objects, int(k), x, y, world.grid)
