@@ -3,8 +3,9 @@
 Rasters are ``(n, n)`` with row ``i`` at ``y = y0 + i * cell`` and column ``j`` at
 ``x = x0 + j * cell`` (cell centres). The heightfield is the visible surface: over water it is
 the water level. Relief is spectral noise (Gaussian low-pass of white noise) plus the style's
-features: a planar tilt, gullies, ditches and mounds (gobi), a flattened concrete pad, an asphalt
-road, a pond and puddles (meadow).
+features: a planar tilt, gullies, ditches, mounds and beds of rubble stones (gobi), a flattened
+concrete pad, an asphalt road, a pond and puddles (meadow). Other ground patches (dirt, mud) only
+change the class.
 """
 
 from __future__ import annotations
