@@ -1,4 +1,4 @@
-"""Routes keep off obstacles, water and rubble; poses are continuous rigid transforms on the terrain."""
+"""Routes keep off obstacles, water and rubble; poses are continuous rigid transforms."""
 
 from __future__ import annotations
 
