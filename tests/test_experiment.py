@@ -151,6 +151,31 @@ def test_cli_experiment_and_its_errors(tiny_world: Path, tmp_path: Path):
     saved = json.loads((tmp_path / "a" / "metrics.json").read_text())  # one method: OUT/
     assert saved["method"] == "rule" and saved["frames"] == 2
     assert (tmp_path / "a" / "report.md").read_text().count("Rule-based") == 1
+    # An ablation's tables and K plot go into an experiment's report.
+    abl = tmp_path / "abl"
+    abl.mkdir()
+    k_rows = {f"k{k}": {"pa": 0.5 + k / 100, "miou": 0.25 + k / 100} for k in (2, 4)}
+    (abl / "ablation.json").write_text(json.dumps({"loss": {"cls": k_rows["k2"]}, "k": k_rows}))
+    with_abl = subprocess.run(
+        [*run, "--method", "rule", "--out", str(tmp_path / "c"), "--ablation", str(abl), *sets],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert with_abl.returncode == 0, with_abl.stderr
+    report = (tmp_path / "c" / "report.md").read_text()
+    assert "| 4 | 0.5400 | 0.2900 |" in report and "| F | LW-Transformer | L_cls | 0.5200" in report
+    assert (tmp_path / "c" / "k_plot.png").stat().st_size > 0
+    (abl / "ablation.json").write_text(json.dumps({"k": {"k2": {"pa": "high"}}}))
+    broken = subprocess.run(
+        [*run, "--out", str(tmp_path / "d"), "--ablation", str(abl)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert broken.returncode == 2 and "Traceback" not in broken.stderr
+    assert "ablation.json: k/k2: no PA and mIoU figures" in broken.stderr
+    assert not (tmp_path / "d").exists()  # refused before anything ran
     bad = subprocess.run(
         [*run, "--method", "magic", "--out", str(tmp_path / "b")],
         capture_output=True,

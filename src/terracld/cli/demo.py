@@ -16,6 +16,7 @@ from typing import Annotated
 import typer
 
 from terracld.cli.common import ConfigOption, QuietOption, SetOption
+from terracld.cli.experiment import AblationOption
 
 
 def default_real_data() -> Path | None:
@@ -71,6 +72,7 @@ def demo(
         Path | None,
         typer.Option(help="RELLIS-3D frames to summarise (default: the bundled examples)."),
     ] = None,
+    ablation: AblationOption = None,
     config: ConfigOption = None,
     set_: SetOption = None,
     quiet: QuietOption = False,
@@ -86,6 +88,7 @@ def demo(
     from terracld.data import open_dataset
     from terracld.data.summary import summarise_sequence
     from terracld.errors import InputError
+    from terracld.experiment.ablation import read_ablation
     from terracld.experiment.pipeline import run_experiment_command
 
     setup_logging()
@@ -93,6 +96,8 @@ def demo(
     if out.exists() and not out.is_dir():
         raise InputError(out, "exists and is not a folder")
     cfg = resolve_config(config, set_)
+    if ablation is not None:
+        read_ablation(ablation)  # a wrong folder fails now, not after the simulation
     start = time.perf_counter()
     console.rule(f"1. simulating a {world} world: 2 routes of {frames} scans")
     data = simulate_once(out / "data", world, seed, frames, columns, quiet)
@@ -108,6 +113,7 @@ def demo(
         test_frames=test_frames,
         progress=rich_progress(quiet),
         title=f"terracld demo: simulated {world} world",
+        ablation=ablation,
     )
     for name, m in metrics.items():
         console.print(

@@ -25,6 +25,13 @@ TestFramesOption = Annotated[
 ]
 EpochsOption = Annotated[int | None, typer.Option("--epochs", help="learning.epochs.")]
 OutOption = Annotated[Path, typer.Option("--out", "-o", help="Output folder.")]
+AblationOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--ablation",
+        help="Folder of a `terracld ablation` run: its tables and K plot go into the report.",
+    ),
+]
 
 
 def rich_progress(quiet: bool):
@@ -65,6 +72,7 @@ def experiment(
         bool, typer.Option("--upper-bound", help="Also the supervised upper bound.")
     ] = False,
     tsne: Annotated[bool, typer.Option("--tsne/--no-tsne", help="t-SNE of the embeddings.")] = True,
+    ablation: AblationOption = None,
     epochs: EpochsOption = None,
     reader: ReaderOption = None,
     config: ConfigOption = None,
@@ -99,6 +107,7 @@ def experiment(
         test_frames,
         progress=rich_progress(quiet),
         tsne=tsne,
+        ablation=ablation,
     )
     for name, m in metrics.items():
         typer.echo(

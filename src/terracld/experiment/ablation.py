@@ -37,6 +37,29 @@ def default_key(config: TerraConfig) -> tuple[str, str, str, int]:
     return (config.terrain.kind, config.model.encoder, config.learning.loss, config.learning.k)
 
 
+def read_ablation(folder: Path) -> dict[str, dict[str, dict[str, Any]]]:
+    """The ``{group: {variant: metrics}}`` table a ``terracld ablation --out FOLDER`` wrote."""
+    from terracld.errors import InputError
+
+    path = folder / "ablation.json"
+    if not path.is_file():
+        raise InputError(path, "not found: run `terracld ablation --out` on that folder first")
+    try:
+        table = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(path, f"not a JSON file ({exc})") from None
+    if not isinstance(table, dict) or not set(table) <= set(GROUPS):
+        raise InputError(path, f"not an ablation table (groups {', '.join(GROUPS)})")
+    for group, variants in table.items():
+        for name, m in variants.items() if isinstance(variants, dict) else [(group, None)]:
+            figures = [m.get(k) for k in ("pa", "miou")] if isinstance(m, dict) else [None]
+            if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in figures):
+                raise InputError(path, f"{group}/{name}: no PA and mIoU figures")
+            if group == "k" and not (name[:1] == "k" and name[1:].isdigit()):
+                raise InputError(path, f"k/{name}: a K variant is named k2 … k8")
+    return table
+
+
 def finished(folder: Path, config: TerraConfig) -> dict[str, Any] | None:
     """The metrics of a variant already run in ``folder`` with this very configuration."""
     metrics, saved = folder / "metrics.json", folder / "config.yaml"

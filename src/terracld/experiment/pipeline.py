@@ -75,9 +75,17 @@ def run_experiment_command(
     progress: Progress = no_progress,
     tsne: bool = True,
     title: str | None = None,
+    ablation: Path | None = None,
 ) -> dict[str, dict[str, Any]]:
-    """Run, write ``metrics.json`` / maps / ``results.json``, the t-SNE and ``report.md``."""
-    from terracld.experiment.report import write_report
+    """Run, write ``metrics.json`` / maps / ``results.json``, the t-SNE and ``report.md``.
+
+    ``ablation``: the folder of a ``terracld ablation`` run whose tables and K plot the report
+    shows beside this experiment's (read before anything runs, so a wrong folder fails early).
+    """
+    from terracld.experiment.ablation import read_ablation
+    from terracld.experiment.report import render_k_plot, write_report
+
+    table = read_ablation(ablation) if ablation is not None else None
 
     result = run_experiment(
         config,
@@ -103,6 +111,10 @@ def run_experiment_command(
         if path:
             images["t-SNE of the embeddings (like the paper's Fig. 6c)"] = path
     figures = [f"maps/maps_{i:06d}.png" for i in sorted(result.figure_frames)]
+    if table is not None:
+        meta["ablations"] = str(ablation)
+        if "k" in table:
+            render_k_plot(out / "k_plot.png", table["k"])
     write_report(
         out / "report.md",
         title or f"terracld experiment: {data.name}",
@@ -110,6 +122,12 @@ def run_experiment_command(
         metrics,
         figures,
         config_to_yaml(config),
+        ablation=table,
+        ablation_default={
+            "input": config.terrain.kind,
+            "encoder": config.model.encoder,
+            "loss": config.learning.loss,
+        },
         extra_images=images,
     )
     return metrics
