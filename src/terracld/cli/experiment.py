@@ -141,7 +141,7 @@ def ablation(
     """
     from terracld.cli.common import setup_logging
     from terracld.config import config_to_yaml
-    from terracld.experiment.ablation import run_ablations
+    from terracld.experiment.ablation import default_variants, run_ablations
     from terracld.experiment.report import render_k_plot, write_report
     from terracld.experiment.runner import run_experiment, write_experiment
 
@@ -170,11 +170,6 @@ def ablation(
     table = run_ablations(base, chosen, run_variant, out)
     if "k" in table:
         render_k_plot(out / "k_plot.png", table["k"])
-    default = {
-        "input": base.terrain.kind,
-        "encoder": base.model.encoder,
-        "loss": base.learning.loss,
-    }
     meta = {
         "data": str(data),
         "training sequence": train_seq,
@@ -189,6 +184,6 @@ def ablation(
         [],
         config_to_yaml(base),
         ablation=table,
-        ablation_default=default,
+        ablation_default=default_variants(base),
     )
     typer.echo(f"report: {out / 'report.md'}")

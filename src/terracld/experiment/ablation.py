@@ -37,6 +37,15 @@ def default_key(config: TerraConfig) -> tuple[str, str, str, int]:
     return (config.terrain.kind, config.model.encoder, config.learning.loss, config.learning.k)
 
 
+def default_variants(config: TerraConfig) -> dict[str, str]:
+    """The input, encoder and loss of ``config``: the row every ablation group shares."""
+    return {
+        "input": config.terrain.kind,
+        "encoder": config.model.encoder,
+        "loss": config.learning.loss,
+    }
+
+
 def read_ablation(folder: Path) -> dict[str, dict[str, dict[str, Any]]]:
     """The ``{group: {variant: metrics}}`` table a ``terracld ablation --out FOLDER`` wrote."""
     from terracld.errors import InputError

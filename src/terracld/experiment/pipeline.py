@@ -82,7 +82,7 @@ def run_experiment_command(
     ``ablation``: the folder of a ``terracld ablation`` run whose tables and K plot the report
     shows beside this experiment's (read before anything runs, so a wrong folder fails early).
     """
-    from terracld.experiment.ablation import read_ablation
+    from terracld.experiment.ablation import default_variants, read_ablation
     from terracld.experiment.report import render_k_plot, write_report
 
     table = read_ablation(ablation) if ablation is not None else None
@@ -123,11 +123,7 @@ def run_experiment_command(
         figures,
         config_to_yaml(config),
         ablation=table,
-        ablation_default={
-            "input": config.terrain.kind,
-            "encoder": config.model.encoder,
-            "loss": config.learning.loss,
-        },
+        ablation_default=default_variants(config),
         extra_images=images,
     )
     return metrics
