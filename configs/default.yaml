@@ -2,6 +2,8 @@ data:
   reader: auto
   ontology: null
   keep_padding: false
+  level_world: auto
+  level_tolerance_deg: 5.0
   ros:
     scan_topic: null
     pose_topic: null

@@ -49,6 +49,11 @@ class DataConfig(_Section):
     reader: Literal["auto", "rellis3d", "semantickitti", "rosbag"] = "auto"
     ontology: str | None = None  # id -> name table; None: the reader's own
     keep_padding: bool = False  # keep the (0, 0, 0) no-return rows of a scan
+    # A level world frame (data/level.py): auto levels the poses when the drive's mean up
+    # vector is tilted more than level_tolerance_deg from z (KITTI-style poses relative to a
+    # tilted first scan); on: always level to the mean up vector; off: the poses as given.
+    level_world: Literal["auto", "always", "never"] = "auto"
+    level_tolerance_deg: float = Field(5.0, ge=0.0, le=90.0)  # degrees
     ros: RosConfig = Field(default_factory=RosConfig)
 
 

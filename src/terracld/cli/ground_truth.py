@@ -43,7 +43,7 @@ def ground_truth(
 
     setup_logging()
     cfg = resolve_config(config, set_, reader)
-    dataset = open_from_config(data, cfg.data, cfg.ground_truth)
+    dataset = open_from_config(data, cfg.data, cfg.ground_truth, cfg.vehicle.body_to_lidar())
     name = seq or dataset.sequences()[0]
     sequence = dataset.sequence(name)
     chosen = parse_selection(frames, sequence.indices)

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import logging
+import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -11,6 +14,8 @@ from terracld.data.base import DatasetReader, detect_reader, open_dataset
 from terracld.data.ontology import LEVEL_TABLES, LevelTable, get_ontology
 from terracld.data.rosbag import BagOptions
 from terracld.errors import ConfigError, InputError
+
+log = logging.getLogger("terracld.data")
 
 
 def _level_table(reader: str, data: DataConfig, gt: GroundTruthConfig | None) -> LevelTable | None:
@@ -66,4 +71,53 @@ def open_from_config(
         dataset.ontology.point_level_lut(dataset.levels)
     except KeyError as exc:
         raise ConfigError(f"ground_truth class lists: {exc.args[0]}") from None
-    return dataset
+    if data.level_world == "never":
+        return dataset
+    tolerance = math.radians(data.level_tolerance_deg)
+    return LevelledDataset(dataset, data.level_world, tolerance, body_to_lidar)  # type: ignore[return-value]
+
+
+class LevelledDataset:
+    """A dataset whose sequences' poses are put into a level world frame (data/level.py).
+
+    Everything else is the wrapped reader's. A sequence whose frame is levelled says so once,
+    on stderr, with the tilt found.
+    """
+
+    def __init__(
+        self,
+        inner: DatasetReader,
+        mode: str,
+        tolerance: float,  # rad
+        body_to_lidar: np.ndarray | None,  # (4, 4) T_BL, or None for the identity
+    ) -> None:
+        self._inner = inner
+        self._mode = mode
+        self._tolerance = tolerance
+        self._body_to_lidar = body_to_lidar
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("_"):  # not delegated (and no recursion while unpickling)
+            raise AttributeError(name)
+        return getattr(self._inner, name)
+
+    def sequence(self, name: str) -> Any:
+        from terracld.data.level import level_poses
+
+        seq = self._inner.sequence(name)
+        if seq.poses is None or len(seq.poses) == 0:
+            return seq
+        poses, tilt, levelled = level_poses(
+            seq.poses, self._body_to_lidar, self._mode, self._tolerance
+        )
+        if levelled:
+            seq.poses = poses
+            log.warning(
+                "%s: the world frame of the poses is tilted %.1f° from the drive's mean up "
+                "vector; levelled before fusion (data.level_world=%s, tolerance %.1f°)",
+                seq.path,
+                math.degrees(tilt),
+                self._mode,
+                math.degrees(self._tolerance),
+            )
+        return seq
