@@ -129,8 +129,10 @@ def test_the_export_is_georeferenced(world: Path, model: Path, tmp_path: Path):
     cost = np.asarray(Image.open(tmp_path / "png" / side["image"]))  # (ny, nx, 2)
     np.testing.assert_array_equal(cost, north_up(cost_image(m.level)))
     assert (cost[-1, 0, 1] == 0) == (m.level[0, 0] == Level.UNKNOWN)
-    rgb = np.asarray(Image.open(tmp_path / "png" / "map_000009.png"))
-    np.testing.assert_array_equal(rgb[-1, 0], level_colours(m.level[0, 0]))
+    rgb = np.asarray(Image.open(tmp_path / "png" / "map_000009.png"))  # map at 2 px a cell
+    ny = m.level.shape[1]
+    np.testing.assert_array_equal(rgb[2 * ny - 1, 0], level_colours(m.level[0, 0]))
+    assert rgb.shape[1] > 2 * m.level.shape[0]  # the legend panel on the right
     # the global map holds the latest known level of every cell of the last map
     g = load_export(tmp_path / "global_map.npz")
     last = load_export(tmp_path / "P_000015.npz")

@@ -75,6 +75,7 @@ def ground_truth(
                 gt.grid,
                 title=f"{name} frame {gt.index}: ground truth of {len(gt.merged)} annotated scans",
                 vehicle_xy=(float(gt.ground_xyz[0]), float(gt.ground_xyz[1])),
+                vehicle_yaw=gt.yaw,
             )
         totals += [(gt.levels == lv).sum() for lv in Level]
     table = Table(title=f"ground truth of {len(chosen)} frames of {name} ({out})")

@@ -91,6 +91,7 @@ def label(
                 f" … t+{cfg.labels.future_frames}",
                 vehicle_xy=(float(lf.ground_xyz[0]), float(lf.ground_xyz[1])),
                 background_label=lf.height_source,
+                vehicle_yaw=lf.yaw,
             )
         counts.append(int(lf.positive.sum()))
     share = 100 * np.mean(counts) / cfg.grid.n_cells**2

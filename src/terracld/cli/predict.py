@@ -39,8 +39,9 @@ def predict(
     from terracld.io import atomic_write_with
     from terracld.learning.checkpoint import load_model
     from terracld.learning.inputs import frame_inputs, open_sequence
-    from terracld.learning.render import colour_classes, colour_levels, write_png
+    from terracld.learning.render import class_legend, colour_classes, colour_levels, write_png
     from terracld.learning.runner import levels_of, predict_frame, prediction_arrays
+    from terracld.picture import yaw_of
 
     setup_logging()
     cfg = resolve_config(config, set_, reader)
@@ -68,6 +69,20 @@ def predict(
             out / f"P_{frame:06d}.npz", lambda t, a=arrays: np.savez_compressed(t, **a)
         )
         if png:
-            write_png(out / "png" / f"level_{frame:06d}.png", colour_levels(arrays["level"]))
-            write_png(out / "png" / f"class_{frame:06d}.png", colour_classes(cls))
+            pose = sequence.poses[frame] if sequence.poses is not None else np.eye(4)
+            yaw = yaw_of(pose @ np.linalg.inv(cfg.vehicle.body_to_lidar()))
+            where = {"cell_size": grid.cell_size, "yaw": yaw}
+            write_png(
+                out / "png" / f"level_{frame:06d}.png",
+                colour_levels(arrays["level"]),
+                title=f"frame {frame}: levels",
+                **where,
+            )
+            write_png(
+                out / "png" / f"class_{frame:06d}.png",
+                colour_classes(cls),
+                legend=class_legend(len(levels)),
+                title=f"frame {frame}: classes",
+                **where,
+            )
     console.print(f"predicted {len(chosen)} frames into {out}; class -> level {levels}")

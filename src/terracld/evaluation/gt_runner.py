@@ -18,6 +18,7 @@ from terracld.evaluation.ground_truth import LevelCounter, gt_window
 from terracld.labels.footprint import grid_for_pose
 from terracld.mapping.grid import LocalGrid
 from terracld.mapping.terrain import ground_point
+from terracld.picture import yaw_of
 
 log = logging.getLogger("terracld.evaluation")
 
@@ -31,6 +32,7 @@ class GroundTruthFrame:
     levels: np.ndarray  # (n, n) uint8 Level
     merged: tuple[int, ...]  # frames whose scans were merged
     ground_xyz: np.ndarray  # (3,) world position of the body origin at t
+    yaw: float = 0.0  # rad, the body's world heading at t
 
 
 def ground_truth_frames(
@@ -64,4 +66,5 @@ def ground_truth_frames(
                 cache[k] = (frame.points_world()[:, :2], lut[frame.labels])
             counter.add(*cache[k])
         ground = ground_point(lidar_t, t_body_lidar)
-        yield GroundTruthFrame(t, grid, counter.levels(), tuple(merged), ground)
+        yaw = yaw_of(lidar_t @ np.linalg.inv(t_body_lidar))
+        yield GroundTruthFrame(t, grid, counter.levels(), tuple(merged), ground, yaw)

@@ -1,6 +1,7 @@
 """Fig. 9a-like pictures: a level map (traversable / risky / non-traversable / unknown).
 
-Drawn in the world's axes, x to the right and y up, as :mod:`terracld.labels.render`.
+Drawn in the world's axes, x to the right and y up, as :mod:`terracld.labels.render`, with the
+legend of the levels, a scale bar in metres and the vehicle's position and heading.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from terracld.data.ontology import Level
 from terracld.io import atomic_write_with
 from terracld.labels.render import DPI, FIGURE_INCHES, extent
 from terracld.mapping.grid import LocalGrid
+from terracld.picture import data_direction, draw_scale_bar, draw_vehicle
 
 # Colours of the levels (RGB), with their legend names.
 LEVEL_COLOURS: dict[Level, tuple[tuple[float, float, float], str]] = {
@@ -37,6 +39,7 @@ def render_levels(
     grid: LocalGrid,
     title: str,
     vehicle_xy: tuple[float, float] | None = None,
+    vehicle_yaw: float | None = None,  # rad, the vehicle's world heading
 ) -> None:
     """Write a PNG of the level map ``levels: (n, n)`` with a legend and the level shares."""
     import matplotlib
@@ -49,8 +52,11 @@ def render_levels(
     rgb = level_rgb(levels)  # (n, n, 3)
     ax.imshow(rgb.transpose(1, 0, 2), origin="lower", extent=extent(grid), interpolation="nearest")
     if vehicle_xy is not None:
-        ax.plot(*vehicle_xy, marker="^", color="tab:blue", markersize=8)
-    handles = [
+        direction = None if vehicle_yaw is None else data_direction(vehicle_yaw)
+        side = grid.n * grid.cell_size
+        draw_vehicle(ax, *vehicle_xy, direction, size=0.06 * side, label="vehicle, heading")
+    draw_scale_bar(ax)
+    handles = ax.get_legend_handles_labels()[0] + [
         Patch(
             facecolor=rgb_, edgecolor="0.4", label=f"{name} ({100 * np.mean(levels == lv):.1f} %)"
         )

@@ -30,6 +30,7 @@ from terracld.experiment.inputs import FrameData, iter_frame_inputs
 from terracld.experiment.methods import make_method
 from terracld.io import atomic_write_text
 from terracld.learning.inputs import spread_key_frames
+from terracld.picture import yaw_of
 
 log = logging.getLogger("terracld.experiment")
 
@@ -76,6 +77,7 @@ class ExperimentResult:
     figure_grids: dict[int, Any]
     figure_inputs: dict[int, FrameData]  # the inputs of the figure frames (for the t-SNE)
     fitted: dict[str, Any]  # method name -> the fitted method object
+    figure_yaws: dict[int, float] = field(default_factory=dict)  # rad, vehicle heading
 
 
 def choose_frames(indices: list[int], spec: str | None, default_count: int | None) -> list[int]:
@@ -165,7 +167,11 @@ def run_experiment(
             figures[frame.index] = maps
             grids[frame.index] = frame.grid
             kept[frame.index] = frame
-    return ExperimentResult(results, keys, tests, figures, grids, kept, fitted)
+    yaws = {}
+    if test.poses is not None:
+        t_bl_inv = np.linalg.inv(config.vehicle.body_to_lidar())
+        yaws = {t: yaw_of(test.poses[t] @ t_bl_inv) for t in figures}
+    return ExperimentResult(results, keys, tests, figures, grids, kept, fitted, yaws)
 
 
 def write_experiment(
@@ -190,6 +196,7 @@ def write_experiment(
             maps,
             result.figure_grids[index],
             f"test frame {index}",
+            vehicle_yaw=result.figure_yaws.get(index),
         )
     summary = {
         **meta,

@@ -1,7 +1,8 @@
 """Fig. 4-like pictures: the positive cells G_p over a height image of the terrain.
 
 Maps are drawn in the world's axes, x to the right and y up (``imshow`` of the transposed
-``[i, j]`` array, ``origin="lower"``), so a picture reads like a map of the drive.
+``[i, j]`` array, ``origin="lower"``), so a picture reads like a map of the drive, with a scale
+bar in metres, the vehicle's position and heading, and a legend.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import numpy as np
 
 from terracld.io import atomic_write_with
 from terracld.mapping.grid import LocalGrid
+from terracld.picture import data_direction, draw_scale_bar, draw_vehicle, legend_handles
 
 POSITIVE_RGBA = (1.0, 0.1, 0.1, 0.55)  # colour of a positive cell over the terrain
 FIGURE_INCHES = 6.0
@@ -42,6 +44,7 @@ def render_positive_overlay(
     title: str,
     vehicle_xy: tuple[float, float] | None = None,
     background_label: str = "height (m)",
+    vehicle_yaw: float | None = None,  # rad, the vehicle's world heading
 ) -> None:
     """Write a PNG: ``background: (n, n)`` (NaN blank) in grey, ``positive: (n, n)`` in red."""
     import matplotlib
@@ -65,9 +68,14 @@ def render_positive_overlay(
     ax.imshow(
         overlay.transpose(1, 0, 2), origin="lower", extent=extent(grid), interpolation="nearest"
     )
+    handles = legend_handles([(POSITIVE_RGBA[:3], "positive cell (wheel tracks)")])
     if vehicle_xy is not None:
-        ax.plot(*vehicle_xy, marker="^", color="tab:blue", markersize=8, label="vehicle at t")
-        ax.legend(loc="upper right", fontsize=8)
+        direction = None if vehicle_yaw is None else data_direction(vehicle_yaw)
+        side = grid.n * grid.cell_size
+        draw_vehicle(ax, *vehicle_xy, direction, size=0.06 * side, label="vehicle at t, heading")
+        handles += ax.get_legend_handles_labels()[0][-1:]
+    ax.legend(handles=handles, loc="upper right", fontsize=8, framealpha=0.9)
+    draw_scale_bar(ax)
     fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04, label=background_label)
     ax.set_xlabel("world x (m)")
     ax.set_ylabel("world y (m)")

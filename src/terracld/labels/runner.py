@@ -20,6 +20,7 @@ from terracld.labels.footprint import body_poses, grid_for_pose, positive_mask
 from terracld.labels.render import max_height_image
 from terracld.mapping.grid import LocalGrid
 from terracld.mapping.store import load_feature_map, map_filename
+from terracld.picture import yaw_of
 
 
 @dataclass(frozen=True)
@@ -32,6 +33,7 @@ class LabelledFrame:
     height: np.ndarray | None  # (n, n) m, height relative to the ground at t; NaN where none
     height_source: str  # what ``height`` shows
     ground_xyz: np.ndarray  # (3,) world position of the body origin at t
+    yaw: float = 0.0  # rad, the body's world heading at t
 
 
 def label_kwargs(config: Any) -> dict[str, Any]:
@@ -73,7 +75,7 @@ def label_frames(
             if with_height:
                 height = max_height_image(seq.frame(t).points_world(), grid, float(ground[2]))
         positive = positive_mask(poses_wb, t, grid, contacts, past, future)
-        yield LabelledFrame(t, grid, positive, height, source, ground)
+        yield LabelledFrame(t, grid, positive, height, source, ground, yaw_of(poses_wb[t]))
 
 
 def _stored_map(maps_dir: Path | None, t: int) -> tuple[LocalGrid, np.ndarray, str] | None:

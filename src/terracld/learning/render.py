@@ -1,7 +1,9 @@
 """PNG pictures of a prediction, like the paper's Fig. 9b (green / yellow / red levels).
 
 Seen from above with world x up and world y to the left, as the feature-map pictures; one
-pixel a cell, scaled by ``scale``; the vehicle at the centre marked by a black cross.
+pixel a cell, scaled by ``scale``; the vehicle at the centre marked by an arrow along its
+heading, a scale bar in metres and the legend of the colours (``terracld.picture``). Drawn with
+PIL, a few milliseconds a picture.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from terracld.io import atomic_path
+from terracld.picture import annotate_image, pixel_direction
 
 LEVEL_COLOURS = {0: (40, 170, 60), 1: (240, 200, 40), 2: (210, 40, 40), 255: (60, 60, 60)}
 CLASS_COLOURS = [
@@ -25,13 +28,22 @@ CLASS_COLOURS = [
 ]
 
 
+LEVEL_NAMES = {0: "traversable", 1: "risky", 2: "non-traversable", 255: "unknown"}
+
+
+def level_legend() -> list[tuple[tuple[int, int, int], str]]:
+    return [(LEVEL_COLOURS[v], name) for v, name in LEVEL_NAMES.items()]
+
+
+def class_legend(k: int) -> list[tuple[tuple[int, int, int], str]]:
+    """The legend of ``k`` classes (class 0: the driven terrain) and of unknown cells."""
+    names = [f"class {c}" + (" (driven)" if c == 0 else "") for c in range(k)]
+    return [*zip(CLASS_COLOURS[:k], names, strict=True), (LEVEL_COLOURS[255], "unknown")]
+
+
 def _to_image(rgb: np.ndarray, scale: int) -> np.ndarray:
     img = rgb[::-1, ::-1]  # rows: i (world x) upward; columns: j (world y) to the left
-    img = img.repeat(scale, axis=0).repeat(scale, axis=1)
-    c, r = img.shape[0] // 2, max(2, 2 * scale)
-    img[c - r : c + r + 1, c] = 0
-    img[c, c - r : c + r + 1] = 0
-    return np.ascontiguousarray(img)
+    return np.ascontiguousarray(img.repeat(scale, axis=0).repeat(scale, axis=1))
 
 
 def colour_levels(level: np.ndarray) -> np.ndarray:
@@ -48,8 +60,28 @@ def colour_classes(cls: np.ndarray) -> np.ndarray:
     return out
 
 
-def write_png(path: str | Path, rgb: np.ndarray, scale: int = 2) -> None:
+def write_png(
+    path: str | Path,
+    rgb: np.ndarray,  # (n, n, 3) uint8 indexed [i, j]
+    scale: int = 2,
+    cell_size: float = 0.2,  # m
+    legend: list[tuple[tuple[int, int, int], str]] | None = None,  # default: the levels
+    yaw: float | None = None,  # rad, the vehicle's world heading; None: position only
+    title: str | None = None,
+) -> None:
+    """The map with the vehicle (centre cell), a scale bar and a legend, as a PNG."""
     from PIL import Image
 
+    n = rgb.shape[0]
+    centre = (n - 1 - n // 2 + 0.5) * scale  # the vehicle's cell n // 2, flipped
+    direction = None if yaw is None else pixel_direction(yaw, "x_up")
+    image = annotate_image(
+        _to_image(rgb, scale),
+        cell_size / scale,
+        level_legend() if legend is None else legend,
+        vehicle=(centre, centre),
+        direction=direction,
+        title=title,
+    )
     with atomic_path(path) as tmp:
-        Image.fromarray(_to_image(rgb, scale)).save(tmp, format="PNG")
+        Image.fromarray(image).save(tmp, format="PNG")

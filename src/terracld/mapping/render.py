@@ -1,10 +1,11 @@
 """Pictures of the channels of a feature map, like the paper's Fig. 3 (matplotlib, Agg).
 
 Each panel is seen from above with world x pointing up and world y to the left (the usual
-robotics bird's-eye view), the vehicle at the centre marked by a cross. Layers defined only on
-observed cells (μ̂, Σ̂, δz and the BEV statistics) are blank where nothing was observed, the
-predicted layers where BGK made no prediction (an unobserved cell whose μ and Σ both hold the
-fill value).
+robotics bird's-eye view), the vehicle at the centre marked by an arrow along its heading, a
+scale bar in metres on every panel and a colour bar (the legend of its values) beside it.
+Layers defined only on observed cells (μ̂, Σ̂, δz and the BEV statistics) are blank where
+nothing was observed, the predicted layers where BGK made no prediction (an unobserved cell
+whose μ and Σ both hold the fill value).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import numpy as np
 
 from terracld.io import atomic_path
 from terracld.mapping.terrain import FeatureMap
+from terracld.picture import data_direction, draw_scale_bar, draw_vehicle
 
 # name -> (title, unit, colour map)
 _STYLE = {
@@ -47,7 +49,13 @@ def _limits(name: str, values: np.ndarray) -> tuple[float, float]:
     return float(lo), float(max(hi, lo + 1e-6))
 
 
-def render_feature_map(path: str | Path, fmap: FeatureMap, title: str = "", dpi: int = 80) -> Path:
+def render_feature_map(
+    path: str | Path,
+    fmap: FeatureMap,
+    title: str = "",
+    dpi: int = 80,
+    heading: float | None = None,  # rad, the vehicle's world yaw; None: position only
+) -> Path:
     """Write a PNG of every channel of ``fmap`` to ``path`` (atomically); returns the path."""
     from matplotlib.figure import Figure  # no pyplot: no global state, safe off the main thread
 
@@ -70,7 +78,9 @@ def render_feature_map(path: str | Path, fmap: FeatureMap, title: str = "", dpi:
         vmin, vmax = _limits(name, data if valid is None else data[valid])
         image = shown[::-1, ::-1]  # rows: x from +half down; columns: y from +half (left)
         im = ax.imshow(image, cmap=cmap, vmin=vmin, vmax=vmax, extent=extent, origin="upper")
-        ax.plot([0], [0], "r+", markersize=8)
+        direction = None if heading is None else data_direction(heading, "yx")
+        draw_vehicle(ax, 0.0, 0.0, direction, size=0.2 * half, label=None)
+        draw_scale_bar(ax)
         ax.set_title(label, fontsize=9)
         ax.tick_params(labelsize=7)
         fig.colorbar(im, ax=ax, fraction=0.046, pad=0.02, label=unit).ax.tick_params(labelsize=7)

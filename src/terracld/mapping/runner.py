@@ -29,6 +29,7 @@ from terracld.config import TerraConfig, write_resolved_config
 from terracld.io import atomic_write_text
 from terracld.mapping.store import map_filename, save_feature_map
 from terracld.mapping.terrain import ground_point, make_terrain_model
+from terracld.picture import yaw_of
 
 
 def terrain_kwargs(config: TerraConfig) -> dict[str, Any]:
@@ -119,8 +120,11 @@ def build_maps(
             written = frame.index in wanted
             if written:
                 fmap = _timed_map(model, frame, t_body_lidar, summary)
+                heading = yaw_of(_pose(frame) @ np.linalg.inv(t_body_lidar))
                 pending.append(
-                    writer.submit(_write, out_dir, fmap, kind, frame, dtype, png, sequence.name)
+                    writer.submit(
+                        _write, out_dir, fmap, kind, frame, dtype, png, sequence.name, heading
+                    )
                 )
                 summary.frames_written.append(frame.index)
                 while len(pending) > 2:
@@ -154,7 +158,16 @@ def _timed_map(model: Any, frame: Any, t_body_lidar: np.ndarray, summary: BuildS
     return fmap
 
 
-def _write(out_dir: Path, fmap, kind: str, frame: Any, dtype, png: bool, seq_name: str) -> None:
+def _write(
+    out_dir: Path,
+    fmap,
+    kind: str,
+    frame: Any,
+    dtype,
+    png: bool,
+    seq_name: str,
+    heading: float,  # rad, the vehicle's world yaw
+) -> None:
     save_feature_map(
         out_dir / map_filename(frame.index), fmap, kind, frame.index, _pose(frame), dtype
     )
@@ -162,4 +175,5 @@ def _write(out_dir: Path, fmap, kind: str, frame: Any, dtype, png: bool, seq_nam
         from terracld.mapping.render import render_feature_map
 
         title = f"{kind} · sequence {seq_name} · frame {frame.index}"
-        render_feature_map(out_dir / "png" / f"F_{frame.index:06d}.png", fmap, title)
+        path = out_dir / "png" / f"F_{frame.index:06d}.png"
+        render_feature_map(path, fmap, title, heading=heading)

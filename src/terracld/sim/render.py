@@ -1,4 +1,8 @@
-"""PNG previews: the world from above with its routes, and one scan coloured by class."""
+"""PNG previews: the world from above with its routes, and one scan coloured by class.
+
+Both carry a scale bar in metres and the vehicle (where each route starts, with its heading;
+the sensor of the scan), beside the legend of the classes.
+"""
 
 from __future__ import annotations
 
@@ -8,6 +12,7 @@ import numpy as np
 
 from terracld.data.ontology import RELLIS3D
 from terracld.io import atomic_path
+from terracld.picture import draw_scale_bar, draw_vehicle
 from terracld.sim.world import World
 
 # The RELLIS-3D palette (RGB), by class name.
@@ -82,11 +87,14 @@ def render_world(world: World, routes: list[np.ndarray], names: list[str], path:
         routes, names, ("yellow", "cyan", "magenta", "orange"), strict=False
     ):
         ax.plot(xy[:, 0], xy[:, 1], color=colour, lw=1.5, label=f"sequence {name}")
-        ax.plot(*xy[0], "o", color=colour, ms=6)
+        ahead = xy[min(len(xy) - 1, 5)] - xy[0]
+        heading = (float(ahead[0]), float(ahead[1])) if np.any(ahead) else None
+        draw_vehicle(ax, *xy[0], heading, size=0.03 * grid.n * grid.cell, label=None)
     _legend(ax, np.unique(classes))
+    draw_scale_bar(ax)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(f"{world.style} world; routes start at the dots")
+    ax.set_title(f"{world.style} world; routes start at the arrows (the vehicle's heading)")
     fig.tight_layout()
     _save(fig, path)
     plt.close(fig)
@@ -110,6 +118,8 @@ def render_scan(points: np.ndarray, labels: np.ndarray, beams: int, path: Path, 
     top.set_facecolor("0.9")
     top.set_title(title)
     _legend(top, np.unique(sem[valid]))
+    draw_vehicle(top, 0.0, 0.0, (1.0, 0.0), size=4.0, label=None)  # the sensor, x forward
+    draw_scale_bar(top)
     columns = len(points) // beams
     img = lut[sem].reshape(columns, beams, 3).transpose(1, 0, 2)  # (beams, columns, 3)
     img[~valid.reshape(columns, beams).T] = 1.0

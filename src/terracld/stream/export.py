@@ -23,7 +23,9 @@ Arrays are indexed ``[i, j]``, i along world x, j along world y (``mapping/grid.
 ``(i, j)`` covers ``[x0 + i·r, x0 + (i+1)·r) × [y0 + j·r, y0 + (j+1)·r)``. The PNGs are
 north-up as map_server reads them: image row 0 is the largest y, column 0 the smallest x, so
 ``image = level.T[::-1]``; the YAML sidecar's ``origin`` is the world pose of the lower-left
-pixel's corner, ``[x0, y0, 0]``.
+pixel's corner, ``[x0, y0, 0]``. The colour picture beside it is for a person: the same
+north-up map at ``COLOUR_SCALE`` pixels a cell, its map in the upper-left corner, with a scale
+bar, the vehicle's position and heading, and a legend panel on the right.
 """
 
 from __future__ import annotations
@@ -37,11 +39,14 @@ from terracld.data.ontology import Level
 from terracld.evaluation.render import LEVEL_COLOURS
 from terracld.io import atomic_path, atomic_write_text, atomic_write_with
 from terracld.mapping.grid import LocalGrid
+from terracld.picture import annotate_image, pixel_direction, yaw_of
 
 VERSION = 1
 # map_server "scale" mode: occupancy = (255 − grey) / 255, transparent pixels unknown.
 COST_GREY = {Level.TRAVERSABLE: 255, Level.RISKY: 128, Level.NON_TRAVERSABLE: 0}
 FREE_THRESH, OCCUPIED_THRESH = 0.25, 0.65  # risky (occupancy 0.5) -> cost 61 of 100
+COLOUR_SCALE = 2  # pixels a cell side in the colour picture (the cost image: one)
+MAX_COLOUR_SIDE = 2000  # pixels; larger maps (a long global map) get one pixel a cell
 
 
 def export_filename(frame: int) -> str:
@@ -122,11 +127,37 @@ def _write_png(path: Path, image: np.ndarray) -> None:
         Image.fromarray(np.ascontiguousarray(image)).save(tmp, format="PNG")
 
 
+def colour_picture(
+    level: np.ndarray,  # (nx, ny) uint8 Level codes
+    resolution: float,  # m
+    x0: float,  # m, world corner of cell (0, 0)
+    y0: float,
+    vehicle_pose: np.ndarray | None = None,  # (4, 4) T^WB, the body's pose
+) -> np.ndarray:
+    """``(H, W, 3)`` uint8: the north-up colour map with scale bar, vehicle and legend."""
+    scale = COLOUR_SCALE if max(level.shape) * COLOUR_SCALE <= MAX_COLOUR_SIDE else 1
+    rgb = north_up(level_colours(level)).repeat(scale, axis=0).repeat(scale, axis=1)
+    vehicle = direction = None
+    if vehicle_pose is not None:
+        col = (vehicle_pose[0, 3] - x0) / resolution * scale
+        row = (level.shape[1] - (vehicle_pose[1, 3] - y0) / resolution) * scale
+        vehicle = (float(col), float(row))
+        direction = pixel_direction(yaw_of(vehicle_pose), "north_up")
+    legend = [(tuple(round(255 * c) for c in rgb_), name) for rgb_, name in LEVEL_COLOURS.values()]
+    return annotate_image(rgb, resolution / scale, legend, vehicle, direction)
+
+
 def write_map_images(
-    folder: Path, stem: str, level: np.ndarray, resolution: float, x0: float, y0: float
+    folder: Path,
+    stem: str,
+    level: np.ndarray,
+    resolution: float,
+    x0: float,
+    y0: float,
+    vehicle_pose: np.ndarray | None = None,  # (4, 4) T^WB, drawn on the colour picture
 ) -> None:
-    """``STEM.png`` (colours), ``STEM_cost.png`` (map_server) and ``STEM.yaml``, north-up."""
-    _write_png(folder / f"{stem}.png", north_up(level_colours(level)))
+    """``STEM.png`` (colours, for a person), ``STEM_cost.png`` (map_server), ``STEM.yaml``."""
+    _write_png(folder / f"{stem}.png", colour_picture(level, resolution, x0, y0, vehicle_pose))
     _write_png(folder / f"{stem}_cost.png", north_up(cost_image(level)))
     text = map_yaml(f"{stem}_cost.png", resolution, x0, y0, f"{stem}.png")
     atomic_write_text(folder / f"{stem}.yaml", text)

@@ -49,6 +49,7 @@ def run_stream(
     wanted = set(chosen)
     stamps = scan_stamps(sequence)
     log = LatencyLog(rate)
+    last: StreamResult | None = None
     frames = iter(sequence.frames(feed))
     start = time.perf_counter()
     while True:
@@ -60,7 +61,7 @@ def run_stream(
         if frame.index not in wanted:
             predictor.fuse(frame)
             continue
-        result = predictor.step(frame)
+        result = last = predictor.step(frame)
         tic = time.perf_counter()
         _write(result, predictor, out_dir, stamps, frame_id, png_every, log.frames, mosaic)
         result.timings.update(read=read_ms, write=(time.perf_counter() - tic) * 1e3)
@@ -70,7 +71,8 @@ def run_stream(
             on_frame(result, log)
     log.wall_s = time.perf_counter() - start
     if mosaic is not None:
-        write_global_map(out_dir, mosaic, predictor.levels, frame_id)
+        body = None if last is None else last.pose @ np.linalg.inv(predictor.t_body_lidar)
+        write_global_map(out_dir, mosaic, predictor.levels, frame_id, body)
     atomic_write_text(out_dir / "latency.json", json.dumps(log.summary(), indent=2))
     return log
 
@@ -100,14 +102,23 @@ def _write(
     write_export(out_dir / export_filename(result.frame), arrays)
     if png_every and count % png_every == 0:
         stem = f"map_{result.frame:06d}"
-        write_map_images(out_dir / "png", stem, result.level, grid.cell_size, grid.x0, grid.y0)
+        body = result.pose @ np.linalg.inv(predictor.t_body_lidar)  # T^WB
+        write_map_images(
+            out_dir / "png", stem, result.level, grid.cell_size, grid.x0, grid.y0, body
+        )
     if mosaic is not None:
         mosaic.add(result.level, grid)
         centre = grid.x0 + grid.n * grid.cell_size / 2, grid.y0 + grid.n * grid.cell_size / 2
         mosaic.evict(*centre)
 
 
-def write_global_map(out_dir: Path, mosaic: LevelMosaic, levels: list[int], frame_id: str) -> None:
+def write_global_map(
+    out_dir: Path,
+    mosaic: LevelMosaic,
+    levels: list[int],
+    frame_id: str,
+    vehicle_pose: np.ndarray | None = None,  # (4, 4) T^WB at the last map, for the picture
+) -> None:
     """``global_map.npz`` (``level``, ``x0``, ``y0``, ``resolution``, ``frame_id``) and images."""
     level, x0, y0 = mosaic.mosaic()  # (nx, ny)
     arrays = {
@@ -121,4 +132,4 @@ def write_global_map(out_dir: Path, mosaic: LevelMosaic, levels: list[int], fram
     }
     write_export(out_dir / "global_map.npz", arrays)
     if level.size:
-        write_map_images(out_dir, "global_map", level, mosaic.cell_size, x0, y0)
+        write_map_images(out_dir, "global_map", level, mosaic.cell_size, x0, y0, vehicle_pose)
