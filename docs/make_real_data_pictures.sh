@@ -47,7 +47,7 @@ for f in 000001 000104; do
 done
 
 # 3. The ground truth of the two RELLIS-3D frames (single scans, no poses).
-$TERRACLD ground-truth "$RELLIS" --seq 00000 --out "$WORK/rellis-gt" -q
+$TERRACLD ground-truth "$RELLIS" --seq 00000 --out "$WORK/rellis-gt" --png-every 1 -q
 shrink "$WORK/rellis-gt/png/GT_000001.png" "$IMAGES/real_rellis_GT_000001.png"
 shrink "$WORK/rellis-gt/png/GT_000104.png" "$IMAGES/real_rellis_GT_000104.png"
 
@@ -59,7 +59,7 @@ shrink "$WORK/kitti-maps/png/F_000009.png" "$IMAGES/real_kitti_F_000009.png"
 # 5. The positive cells of the KITTI drive (the wheels' tracks over all ten poses), drawn over
 #    the predicted elevation of the F_t above.
 $TERRACLD label "$KITTI" --seq 00 --frames 9 --maps "$WORK/kitti-maps" --out "$WORK/kitti-labels" \
-    --config configs/kitti.yaml -q
+    --config configs/kitti.yaml --png-every 1 -q
 shrink "$WORK/kitti-labels/png/G_000009.png" "$IMAGES/real_kitti_G_000009.png"
 
 # 6. A streamed prediction on the KITTI scans by a model trained on a small simulated meadow
