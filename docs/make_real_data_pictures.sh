@@ -40,7 +40,6 @@ $TERRACLD info "$KITTI" --config configs/kitti.yaml
 $TERRACLD build-maps "$RELLIS" --seq 00000 --frames all --out "$WORK/rellis-maps" --png -q
 $TERRACLD build-maps "$RELLIS" --seq 00000 --frames all --out "$WORK/rellis-sbev" --png -q \
     --kind s_bev
-shrink "$WORK/rellis-maps/png/F_000001.png" "$IMAGES/real_rellis_F_000001.png"
 for f in 000001 000104; do
     shrink "$WORK/rellis-maps/png/F_$f.png" "$IMAGES/rellis3d_00000_${f}_full.png"
     shrink "$WORK/rellis-sbev/png/F_$f.png" "$IMAGES/rellis3d_00000_${f}_s_bev.png"

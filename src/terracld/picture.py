@@ -12,6 +12,7 @@ drawing helpers in the picture's own coordinates, so one helper serves every ori
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 
@@ -101,7 +102,8 @@ def pixel_direction(yaw: float, layout: str) -> tuple[float, float]:
     raise ValueError(f"unknown image layout {layout!r}")
 
 
-def _font(size: int):
+@functools.lru_cache(maxsize=4)
+def _font(size: int):  # loading a FreeType font costs more than drawing a picture
     from PIL import ImageFont
 
     return ImageFont.load_default(size=size)
@@ -109,44 +111,77 @@ def _font(size: int):
 
 def annotate_image(
     rgb: np.ndarray,  # (H, W, 3) uint8, the map
-    metres_per_pixel: float,
+    metres_per_pixel: float,  # of ``rgb``
     legend: Sequence[tuple[Sequence[int], str]],  # (rgb 0-255, name) per level
-    vehicle: tuple[float, float] | None = None,  # (col, row) pixel of the vehicle
+    vehicle: tuple[float, float] | None = None,  # (col, row) of the vehicle in ``rgb``'s pixels
     direction: tuple[float, float] | None = None,  # (dcol, drow), the vehicle's heading
     title: str | None = None,
+    scale: int = 1,  # the map is drawn ``scale`` pixels a pixel of ``rgb`` (nearest)
 ) -> np.ndarray:
-    """The map with its scale bar and vehicle drawn on it, and a legend panel at its right."""
+    """The map with its scale bar and vehicle drawn on it, and a legend panel at its right.
+
+    Text is what costs (FreeType): the legend panel and the labels are drawn once and reused.
+    """
     from PIL import Image, ImageDraw
 
-    h, w = rgb.shape[:2]
-    font = _font(12)
-    panel = 150
+    image = Image.fromarray(np.ascontiguousarray(rgb))
+    if scale != 1:
+        image = image.resize((image.width * scale, image.height * scale), Image.Resampling.NEAREST)
+        metres_per_pixel /= scale
+        if vehicle is not None:
+            vehicle = (vehicle[0] * scale, vehicle[1] * scale)
+    w, h = image.size
+    key = tuple((tuple(int(c) for c in colour), str(name)) for colour, name in legend)
+    panel = _legend_panel(key, vehicle is not None, direction is not None)
     top = 20 if title else 0
-    canvas = Image.new("RGB", (w + panel, max(h + top, top + 22 * len(legend) + 20)), "white")
-    canvas.paste(Image.fromarray(np.ascontiguousarray(rgb)), (0, top))
+    canvas = Image.new("RGB", (w + panel.width, max(h, panel.height) + top), "white")
+    canvas.paste(image, (0, top))
+    canvas.paste(panel, (w, top))
     draw = ImageDraw.Draw(canvas)
     if title:
-        draw.text((4, 3), title, fill="black", font=font)
+        canvas.paste(_text(title), (4, 3))
     # scale bar: a round length, lower left of the map
     length = nice_length(w * metres_per_pixel)
     px = length / metres_per_pixel
     x0, y = 10, top + h - 14
-    draw.rectangle((x0 - 3, y - 17, x0 + px + 3, y + 5), fill=(255, 255, 255))
+    label = _text(f"{length:g} m")
+    draw.rectangle((x0 - 3, y - 17, x0 + max(px, label.width) + 3, y + 5), fill=(255, 255, 255))
     draw.rectangle((x0, y - 1, x0 + px, y + 2), fill="black")
-    draw.text((x0 + px / 2, y - 3), f"{length:g} m", fill="black", font=font, anchor="mb")
+    canvas.paste(label, (int(x0 + px / 2 - label.width / 2), y - 16))
     if vehicle is not None:
         _vehicle_marker(draw, vehicle[0], vehicle[1] + top, direction, max(8.0, w / 25))
-    # legend: a swatch and a name per level, then the vehicle's marker
-    lx, ly = w + 10, top + 8
-    for colour, name in legend:
-        draw.rectangle((lx, ly, lx + 14, ly + 14), fill=tuple(int(c) for c in colour),
-                       outline=(100, 100, 100))  # fmt: skip
-        draw.text((lx + 20, ly + 1), name, fill="black", font=font)
-        ly += 22
-    if vehicle is not None:
-        _vehicle_marker(draw, lx + 7, ly + 8, (1.0, 0.0) if direction else None, 9.0)
-        draw.text((lx + 20, ly + 1), "vehicle, heading", fill="black", font=font)
     return np.asarray(canvas)
+
+
+@functools.lru_cache(maxsize=64)
+def _text(text: str):
+    """``text`` in black on white, as a small PIL image."""
+    from PIL import Image, ImageDraw
+
+    font = _font(12)
+    _, _, right, lower = font.getbbox(text)
+    image = Image.new("RGB", (right + 2, lower + 2), "white")
+    ImageDraw.Draw(image).text((1, 1), text, fill="black", font=font)
+    return image
+
+
+@functools.lru_cache(maxsize=16)
+def _legend_panel(legend: tuple[tuple[tuple[int, ...], str], ...], vehicle: bool, heading: bool):
+    """The legend: a swatch and a name per level, then the vehicle's marker."""
+    from PIL import Image, ImageDraw
+
+    rows = len(legend) + int(vehicle)
+    panel = Image.new("RGB", (150, 22 * rows + 16), "white")
+    draw = ImageDraw.Draw(panel)
+    lx, ly = 10, 8
+    for colour, name in legend:
+        draw.rectangle((lx, ly, lx + 14, ly + 14), fill=colour, outline=(100, 100, 100))
+        panel.paste(_text(name), (lx + 20, ly))
+        ly += 22
+    if vehicle:
+        _vehicle_marker(draw, lx + 7, ly + 8, (1.0, 0.0) if heading else None, 9.0)
+        panel.paste(_text("vehicle, heading" if heading else "vehicle"), (lx + 20, ly))
+    return panel
 
 
 def _vehicle_marker(draw, cx: float, cy: float, direction, size: float) -> None:

@@ -41,11 +41,6 @@ def class_legend(k: int) -> list[tuple[tuple[int, int, int], str]]:
     return [*zip(CLASS_COLOURS[:k], names, strict=True), (LEVEL_COLOURS[255], "unknown")]
 
 
-def _to_image(rgb: np.ndarray, scale: int) -> np.ndarray:
-    img = rgb[::-1, ::-1]  # rows: i (world x) upward; columns: j (world y) to the left
-    return np.ascontiguousarray(img.repeat(scale, axis=0).repeat(scale, axis=1))
-
-
 def colour_levels(level: np.ndarray) -> np.ndarray:
     out = np.zeros((*level.shape, 3), np.uint8)
     for value, colour in LEVEL_COLOURS.items():
@@ -73,15 +68,16 @@ def write_png(
     from PIL import Image
 
     n = rgb.shape[0]
-    centre = (n - 1 - n // 2 + 0.5) * scale  # the vehicle's cell n // 2, flipped
+    centre = n - 1 - n // 2 + 0.5  # the vehicle's cell n // 2, flipped
     direction = None if yaw is None else pixel_direction(yaw, "x_up")
     image = annotate_image(
-        _to_image(rgb, scale),
-        cell_size / scale,
+        np.ascontiguousarray(rgb[::-1, ::-1]),  # rows: i (world x) upward; columns: j to the left
+        cell_size,
         level_legend() if legend is None else legend,
         vehicle=(centre, centre),
         direction=direction,
         title=title,
+        scale=scale,
     )
     with atomic_path(path) as tmp:
         Image.fromarray(image).save(tmp, format="PNG")

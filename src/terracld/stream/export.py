@@ -136,15 +136,15 @@ def colour_picture(
 ) -> np.ndarray:
     """``(H, W, 3)`` uint8: the north-up colour map with scale bar, vehicle and legend."""
     scale = COLOUR_SCALE if max(level.shape) * COLOUR_SCALE <= MAX_COLOUR_SIDE else 1
-    rgb = north_up(level_colours(level)).repeat(scale, axis=0).repeat(scale, axis=1)
     vehicle = direction = None
     if vehicle_pose is not None:
-        col = (vehicle_pose[0, 3] - x0) / resolution * scale
-        row = (level.shape[1] - (vehicle_pose[1, 3] - y0) / resolution) * scale
+        col = (vehicle_pose[0, 3] - x0) / resolution
+        row = level.shape[1] - (vehicle_pose[1, 3] - y0) / resolution
         vehicle = (float(col), float(row))
         direction = pixel_direction(yaw_of(vehicle_pose), "north_up")
     legend = [(tuple(round(255 * c) for c in rgb_), name) for rgb_, name in LEVEL_COLOURS.values()]
-    return annotate_image(rgb, resolution / scale, legend, vehicle, direction)
+    rgb = north_up(level_colours(level))  # (ny, nx, 3)
+    return annotate_image(rgb, resolution, legend, vehicle, direction, scale=scale)
 
 
 def write_map_images(
