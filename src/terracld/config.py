@@ -259,6 +259,10 @@ class LearningConfig(_Section):
     predict_chunk: int = 128  # windows a forward pass of dense prediction
     predict_compile: bool = False  # torch.compile the transformer blocks for prediction
     predict_class_from: Literal["auto", "classifier", "prototypes"] = "auto"  # auto: by loss
+    # Training refuses to start (error) or warns (warn) when the key frames hold fewer valid
+    # positive tokens (observed wheel-track cells) than this (learning/preflight.py).
+    min_positives: NonNegativeInt = 20
+    positives_check: Literal["error", "warn"] = "error"
 
     @field_validator("k")
     @classmethod
@@ -374,6 +378,15 @@ class TerraConfig(_Section):
             )
         return self
 
+    @model_validator(mode="after")
+    def _fits_in_memory(self) -> TerraConfig:
+        from terracld.limits import memory_problems
+
+        problems = memory_problems(self)
+        if problems:
+            raise ValueError(problems[0])
+        return self
+
 
 def _merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
     out = dict(base)
@@ -410,7 +423,7 @@ def _describe(exc: ValidationError, source: str) -> str:
         msg = err["msg"].removeprefix("Value error, ")
         if err["type"] == "extra_forbidden":
             msg = "unknown key"
-        problems.append(f"{where}: {msg}")
+        problems.append(f"{where}: {msg}" if err["loc"] else msg)
     return f"{source}: invalid configuration: " + "; ".join(problems)
 
 
@@ -426,10 +439,18 @@ def load_config(
     if path is not None:
         path = Path(path)
         source = str(path)
+        if path.is_dir():
+            raise ConfigError(f"{path}: is a folder; --config names a YAML file")
         try:
             loaded = yaml.safe_load(path.read_text())
         except FileNotFoundError:
             raise ConfigError(f"{path}: config file not found") from None
+        except OSError as exc:
+            raise ConfigError(f"{path}: cannot read the config file ({exc.strerror})") from None
+        except UnicodeDecodeError as exc:
+            raise ConfigError(
+                f"{path}: not a text file (byte {exc.start} is not UTF-8): a config is YAML text"
+            ) from None
         except yaml.YAMLError as exc:
             raise ConfigError(f"{path}: not valid YAML ({exc})") from None
         if loaded is not None and not isinstance(loaded, dict):

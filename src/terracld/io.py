@@ -1,29 +1,74 @@
-"""Atomic file output: write to a temporary name beside the target, then rename.
+"""File output: atomic files, and output folders owned by one run.
 
-A killed run never leaves a half-written output file under the final name.
+Atomic files: every file is written under a temporary name beside the target (``.~NAME.XXXXXXXX
+.EXT``), then renamed, so a killed run never leaves a half-written file under the final name.
+
+Owned folders (:func:`own_output`): a run holds an exclusive ``flock`` on its output folder, so a
+second run into the same folder stops with one line instead of mixing its files with the first
+one's. When the run writes its first file, an ``INCOMPLETE`` marker (who, when) is written into
+the folder; it is removed last, when the run ends well. A run that fails or is killed leaves the
+marker, and readers of the folder (:func:`require_complete`) refuse it with one line. The next
+run into the folder removes the temporary files a dead run left behind.
+
+Errors of the operating system while creating or writing an output are turned into one
+:class:`~terracld.errors.InputError` naming the path.
 """
 
 from __future__ import annotations
 
+import datetime
+import fcntl
 import os
+import re
+import socket
 import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
+
+from terracld.errors import InputError
+
+MARKER = "INCOMPLETE"
+TEMP_PREFIX = ".~"  # temporary files of atomic_path: .~NAME.XXXXXXXX.EXT
+# Temporary names of atomic_path: this version's (.~…), and the earlier .STEM.XXXXXXXX.EXT.
+_TEMP_NAME = re.compile(
+    r"^(\.~.+\.[a-z0-9_]{8}(\.\w+)?|\.[^.~][^/]*\.[a-z0-9_]{8}\.(npz|png|pt|csv|json|yaml|txt|"
+    r"bin|label|npy|md|html|mcap))$"
+)
+
+
+def _os_problem(exc: OSError) -> str:
+    return exc.strerror or type(exc).__name__
 
 
 @contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success it is renamed to ``path``."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
+    _mark_owner_of(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(
+            dir=path.parent, prefix=f"{TEMP_PREFIX}{path.stem}.", suffix=path.suffix
+        )
+    except OSError as exc:
+        where = exc.filename or path.parent
+        raise InputError(where, f"cannot write ({_os_problem(exc)})") from None
     os.close(fd)
     os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual mode
     tmp_path = Path(tmp)
     try:
-        yield tmp_path
-        os.replace(tmp_path, path)
+        try:
+            yield tmp_path
+        except OSError as exc:  # e.g. no space left while writing the temporary file
+            if exc.filename is not None and Path(exc.filename) not in (tmp_path, path):
+                raise
+            raise InputError(path, f"cannot write ({_os_problem(exc)})") from None
+        try:
+            os.replace(tmp_path, path)
+        except OSError as exc:
+            raise InputError(path, f"cannot write ({_os_problem(exc)})") from None
     finally:
         tmp_path.unlink(missing_ok=True)
 
@@ -48,3 +93,167 @@ def atomic_write_with(path: str | Path, writer: Callable[[Path], None]) -> None:
     """Call ``writer(tmp)`` to produce the file, then rename ``tmp`` to ``path``."""
     with atomic_path(path) as tmp:
         writer(tmp)
+
+
+# -- output folders owned by one run -------------------------------------------------------------
+
+
+@dataclass
+class _Ownership:
+    path: Path
+    command: str
+    fd: int
+    depth: int = 1  # nested own_output calls of this process on the same folder
+    marked: bool = False
+
+
+_OWNED: dict[Path, _Ownership] = {}
+
+
+def _key(path: Path) -> Path:
+    return Path(os.path.abspath(path))
+
+
+def _mark_owner_of(path: Path) -> None:
+    """Write the INCOMPLETE marker of the owned folder that holds ``path`` (once)."""
+    if not _OWNED:
+        return
+    target = _key(path)
+    if target.name == MARKER:
+        return
+    for folder in (target.parent, *target.parent.parents):  # every owned folder above it
+        owner = _OWNED.get(folder)
+        if owner is not None and not owner.marked:
+            owner.marked = True
+            atomic_write_text(owner.path / MARKER, _marker_text(owner.command))
+
+
+def _marker_text(command: str) -> str:
+    now = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M:%S UTC")
+    return (
+        f"terracld {command} started writing here at {now} (pid {os.getpid()} on "
+        f"{socket.gethostname()}).\nWhile this file exists the folder is being written, or the "
+        "run that wrote it failed or was killed: its contents are not to be used.\n"
+    )
+
+
+def _prepare_folder(out: Path) -> bool:
+    """Create ``out`` if needed (True when created); one line for every reason it cannot be."""
+    if out.exists() and not out.is_dir():
+        raise InputError(out, "exists and is not a folder")
+    created = not out.exists()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:  # a parent is a file
+        raise InputError(out, "cannot create the folder: a parent is a file") from None
+    except NotADirectoryError:
+        raise InputError(out, "cannot create the folder: a parent is a file") from None
+    except OSError as exc:
+        raise InputError(out, f"cannot create the folder ({_os_problem(exc)})") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise InputError(out, "the output folder is not writable (permission denied)")
+    return created
+
+
+def _lock(out: Path, command: str) -> int:
+    fd = os.open(out, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        who = ""
+        marker = out / MARKER
+        if marker.is_file():
+            first = marker.read_text(errors="replace").splitlines()[:1]
+            who = f" ({first[0].removesuffix('.')})" if first else ""
+        raise InputError(
+            out,
+            f"another terracld run is writing into this folder{who}; "
+            "wait for it to end or choose another --out",
+        ) from None
+    return fd
+
+
+def remove_stale_temporaries(folder: Path, depth: int = 3) -> list[Path]:
+    """Remove the temporary files that dead runs left in ``folder`` and its subfolders
+    (``depth`` levels: png/, maps/png/ …).
+
+    Call it only while owning ``folder``. Subfolders another live run owns are left alone.
+    """
+    removed: list[Path] = []
+    for entry in folder.iterdir():
+        if entry.is_dir() and not entry.is_symlink():
+            if depth <= 1:
+                continue
+            if _key(entry) in _OWNED:
+                continue
+            try:
+                fd = os.open(entry, os.O_RDONLY | os.O_DIRECTORY)
+            except OSError:
+                continue
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                continue  # another run's folder
+            finally:
+                os.close(fd)
+            removed += remove_stale_temporaries(entry, depth - 1)
+        elif entry.is_file() and _TEMP_NAME.match(entry.name):
+            entry.unlink(missing_ok=True)
+            removed.append(entry)
+    return removed
+
+
+@contextmanager
+def own_output(out: str | Path, command: str) -> Iterator[Path]:
+    """Own the output folder ``out`` for the duration of the block (see the module docstring).
+
+    Nested calls on the same folder in one process share the ownership. On an error the
+    INCOMPLETE marker stays (if anything was written); a folder this call created and in which
+    nothing was written is removed again.
+    """
+    out = Path(out)
+    key = _key(out)
+    held = _OWNED.get(key)
+    if held is not None:
+        held.depth += 1
+        try:
+            yield out
+        finally:
+            held.depth -= 1
+        return
+    created = _prepare_folder(out)
+    owner = _Ownership(out, command, _lock(out, command))
+    _OWNED[key] = owner
+    try:
+        remove_stale_temporaries(out)
+        yield out
+        if owner.marked:
+            (out / MARKER).unlink(missing_ok=True)  # last: the folder is complete
+    except BaseException:
+        if created and not owner.marked:
+            try:
+                out.rmdir()  # nothing written: leave no empty folder behind
+            except OSError:
+                pass
+        raise
+    finally:
+        del _OWNED[key]
+        os.close(owner.fd)
+
+
+def is_incomplete(folder: str | Path) -> bool:
+    """True when ``folder`` holds the marker of a run that has not ended well (not ours)."""
+    folder = Path(folder)
+    return (folder / MARKER).exists() and _key(folder) not in _OWNED
+
+
+def require_complete(folder: str | Path, what: str = "folder") -> None:
+    """An InputError when ``folder`` was left INCOMPLETE by its run (or is being written)."""
+    folder = Path(folder)
+    if is_incomplete(folder):
+        raise InputError(
+            folder,
+            f"this {what} is INCOMPLETE: the run writing it has not finished, or it failed or "
+            f"was killed (see {MARKER}); rerun it",
+        )

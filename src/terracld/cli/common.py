@@ -29,19 +29,20 @@ QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress ba
 
 
 def setup_logging(verbose: bool = False) -> None:
-    """Warnings (e.g. dropped NaN points) on stderr, one line each."""
-    from rich.console import Console
-    from rich.logging import RichHandler
+    """Warnings (e.g. dropped NaN points) on stderr, one line each: ``terracld: warning: …``."""
+    import sys
 
-    handler = RichHandler(
-        console=Console(stderr=True), show_time=False, show_path=False, markup=False
-    )
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("terracld: %(levelname_lower)s: %(message)s"))
+    handler.addFilter(_lower_level)
     logging.basicConfig(
-        level=logging.INFO if verbose else logging.WARNING,
-        format="%(message)s",
-        handlers=[handler],
-        force=True,
+        level=logging.INFO if verbose else logging.WARNING, handlers=[handler], force=True
     )
+
+
+def _lower_level(record: logging.LogRecord) -> bool:
+    record.levelname_lower = record.levelname.lower()
+    return True
 
 
 def resolve_config(config: Path | None, overrides: list[str] | None, reader: str | None = None):

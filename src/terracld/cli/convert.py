@@ -30,6 +30,7 @@ def convert(
     from terracld.data.convert import convert_sequence
     from terracld.data.factory import open_from_config
     from terracld.errors import InputError
+    from terracld.io import own_output
 
     setup_logging()
     cfg = resolve_config(config, set_, reader)
@@ -44,6 +45,7 @@ def convert(
         def bar(it, name=name):
             return it if quiet else track(it, description=f"converting {name}", transient=True)
 
-        n = convert_sequence(dataset.sequence(name), target, frames, bar)
+        with own_output(target, "convert"):  # INCOMPLETE until its poses are written
+            n = convert_sequence(dataset.sequence(name), target, frames, bar)
         typer.echo(f"{name}: {n} frames -> {target}")
     write_resolved_config(cfg, out)

@@ -6,8 +6,12 @@ Every :class:`~terracld.errors.TerraError` becomes one line on stderr and exit s
 
 from __future__ import annotations
 
+import functools
 import importlib
+import os
 import sys
+from collections.abc import Callable
+from typing import Any
 
 import typer
 
@@ -21,26 +25,46 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
-# (command name, module in terracld.cli, function name). Add a line to add a command.
-COMMANDS: list[tuple[str, str, str]] = [
-    ("info", "info", "info"),
-    ("simulate", "simulate", "simulate"),
-    ("config", "config_cmd", "show_config"),
-    ("convert", "convert", "convert"),
-    ("experiment", "experiment", "experiment"),
-    ("ablation", "experiment", "ablation"),
-    ("demo", "demo", "demo"),
-    ("label", "label", "label"),
-    ("ground-truth", "ground_truth", "ground_truth"),
-    ("build-maps", "build_maps", "build_maps"),
-    ("train", "train", "train"),
-    ("predict", "predict", "predict"),
-    ("stream", "stream", "stream"),
+# (command name, module in terracld.cli, function name, parameter naming the output folder the
+# command owns or None). Add a line to add a command.
+COMMANDS: list[tuple[str, str, str, str | None]] = [
+    ("info", "info", "info", None),
+    ("simulate", "simulate", "simulate", "out"),
+    ("config", "config_cmd", "show_config", None),
+    ("convert", "convert", "convert", "out"),
+    ("experiment", "experiment", "experiment", "out"),
+    ("ablation", "experiment", "ablation", "out"),
+    ("demo", "demo", "demo", "out"),
+    ("label", "label", "label", "out"),
+    ("ground-truth", "ground_truth", "ground_truth", "out"),
+    ("build-maps", "build_maps", "build_maps", "out"),
+    ("train", "train", "train", "out"),
+    ("predict", "predict", "predict", "out"),
+    ("stream", "stream", "stream", "out"),
 ]
 
-for _name, _module, _func in COMMANDS:
-    _mod = importlib.import_module(f"terracld.cli.{_module}")
-    app.command(_name)(getattr(_mod, _func))
+
+def owning_output(func: Callable[..., Any], command: str, param: str) -> Callable[..., Any]:
+    """``func`` run while its output folder (keyword ``param``) is owned by this run
+    (terracld.io.own_output: a lock, the INCOMPLETE marker, stale temporary files removed).
+    Under torchrun only rank 0 owns it: the other ranks write nothing."""
+
+    @functools.wraps(func)
+    def run(**kwargs: Any) -> Any:
+        from terracld.io import own_output
+
+        out = kwargs.get(param)
+        if out is None or os.environ.get("RANK", "0") != "0":
+            return func(**kwargs)
+        with own_output(out, command):
+            return func(**kwargs)
+
+    return run
+
+
+for _name, _module, _func, _out in COMMANDS:
+    _command = getattr(importlib.import_module(f"terracld.cli.{_module}"), _func)
+    app.command(_name)(_command if _out is None else owning_output(_command, _name, _out))
 
 
 def main() -> None:

@@ -30,6 +30,14 @@ def train(
         bool, typer.Option("--resume", help="Continue OUT/checkpoint.pt of a stopped run.")
     ] = False,
     epochs: Annotated[int | None, typer.Option("--epochs", help="learning.epochs.")] = None,
+    allow_few_positives: Annotated[
+        bool,
+        typer.Option(
+            "--allow-few-positives",
+            help="Warn instead of stopping when the key frames hold fewer observed "
+            "wheel-track cells than learning.min_positives.",
+        ),
+    ] = False,
     reader: ReaderOption = None,
     config: ConfigOption = None,
     set_: SetOption = None,
@@ -43,6 +51,7 @@ def train(
 
     from terracld.cli.common import resolve_config, setup_logging
     from terracld.data.selection import parse_selection
+    from terracld.errors import InputError
     from terracld.learning import distributed as dist
     from terracld.learning.inputs import frame_inputs, open_sequence, spread_key_frames
     from terracld.learning.runner import resolve_device, run_training
@@ -51,7 +60,13 @@ def train(
     overrides = list(set_ or [])
     if epochs is not None:
         overrides.append(f"learning.epochs={epochs}")
+    if allow_few_positives:
+        overrides.append("learning.positives_check=warn")
     cfg = resolve_config(config, overrides, reader)
+    if resume and not (out / "checkpoint.pt").is_file():
+        raise InputError(
+            out / "checkpoint.pt", "not found: nothing to resume (train without --resume)"
+        )
     device = resolve_device(cfg.learning.device)
     if device.type == "cuda" and device.index is None:
         import os

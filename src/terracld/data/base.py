@@ -23,6 +23,7 @@ from terracld.data.ontology import LevelTable, Ontology
 from terracld.data.poses import read_poses
 from terracld.data.selection import parse_selection
 from terracld.errors import InputError, TerraError
+from terracld.io import require_complete
 
 log = logging.getLogger("terracld.data")
 
@@ -68,13 +69,20 @@ def read_scan(path: Path) -> np.ndarray:
         size = path.stat().st_size
     except OSError:
         raise InputError(path, "scan file not found") from None
+    if path.is_dir():
+        raise InputError(path, "is a folder, not a scan file")
+    if size == 0:
+        raise InputError(path, "empty scan (0 bytes): no points, a scan has at least one row")
     if size % POINT_BYTES:
         raise InputError(
             path,
             f"size {size} bytes is not a multiple of {POINT_BYTES} "
             "(x, y, z, intensity as float32): truncated or not a scan",
         )
-    return np.fromfile(path, dtype=np.float32).reshape(-1, 4)  # (N, 4)
+    try:
+        return np.fromfile(path, dtype=np.float32).reshape(-1, 4)  # (N, 4)
+    except OSError as exc:
+        raise InputError(path, f"cannot read the scan ({exc.strerror or exc})") from None
 
 
 def read_label_file(path: Path, n_points: int) -> np.ndarray:
@@ -87,7 +95,10 @@ def read_label_file(path: Path, n_points: int) -> np.ndarray:
         raise InputError(path, f"size {size} bytes is not a multiple of 4 (uint32 labels)")
     if size // 4 != n_points:
         raise InputError(path, f"holds {size // 4} labels but its scan has {n_points} points")
-    raw = np.fromfile(path, dtype=np.uint32)
+    try:
+        raw = np.fromfile(path, dtype=np.uint32)
+    except OSError as exc:
+        raise InputError(path, f"cannot read the labels ({exc.strerror or exc})") from None
     return (raw & 0xFFFF).astype(np.uint16)
 
 
@@ -122,10 +133,13 @@ class FolderSequence:
     ) -> FolderSequence:
         if not scan_dir.is_dir():
             raise InputError(scan_dir, "scan folder not found")
+        require_complete(path, "sequence")
         paths: dict[int, Path] = {}
         for entry in scan_dir.iterdir():
             if entry.suffix != ".bin":
                 continue
+            if entry.is_dir():
+                raise InputError(entry, "is a folder, not a scan file")
             m = _SCAN_NAME.match(entry.name)
             if not m:
                 raise InputError(entry, "a scan's name must be its frame number, like 000001.bin")
@@ -146,6 +160,16 @@ class FolderSequence:
                     f"has {len(poses)} poses but the sequence has frame {indices[-1]} "
                     f"(line {indices[-1] + 1} needed): poses.txt is short",
                 )
+            if len(poses) > indices[-1] + 1:
+                log.warning(
+                    "%s: has %d poses but the last scan is frame %d: the %d poses after it "
+                    "are ignored (do the scans and poses.txt belong together?)",
+                    poses_path,
+                    len(poses),
+                    indices[-1],
+                    len(poses) - indices[-1] - 1,
+                )
+                poses = poses[: indices[-1] + 1]
         labels = label_dir if label_dir.is_dir() else None
         return cls(name, path, scan_dir, labels, indices, paths, poses, poses_path, keep_padding)
 

@@ -33,6 +33,10 @@ def read_poses(path: str | Path) -> np.ndarray:
         text = path.read_text()
     except OSError as exc:
         raise InputError(path, f"cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(
+            path, f"not a text file (byte {exc.start} is not UTF-8): a KITTI pose file is text"
+        ) from None
     for n, line in enumerate(text.splitlines(), start=1):
         if not line.strip():
             continue

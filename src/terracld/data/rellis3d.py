@@ -14,7 +14,7 @@ import numpy as np
 from terracld.data.base import FolderSequence, register_reader
 from terracld.data.ontology import LEVEL_TABLES, LevelTable, Ontology, get_ontology
 from terracld.errors import InputError
-from terracld.io import atomic_write_bytes
+from terracld.io import atomic_write_bytes, require_complete
 
 SCAN_DIR = "os1_cloud_node_kitti_bin"
 LABEL_DIR = "os1_cloud_node_semantickitti_label_id"
@@ -36,6 +36,7 @@ class Rellis3DDataset:
         self.ontology = ontology or get_ontology("rellis3d")
         self.levels = levels or LEVEL_TABLES["rellis3d"]
         self.keep_padding = keep_padding
+        require_complete(root, "dataset")
         if (root / SCAN_DIR).is_dir():  # ROOT is itself a sequence
             self._dirs = {root.name: root}
         else:

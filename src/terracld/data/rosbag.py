@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -40,6 +41,45 @@ log = logging.getLogger("terracld.data")
 POINTCLOUD2 = ("sensor_msgs/msg/PointCloud2", "sensor_msgs/PointCloud2")
 ODOMETRY = ("nav_msgs/msg/Odometry", "nav_msgs/Odometry")
 TF = ("tf2_msgs/msg/TFMessage", "tf2_msgs/TFMessage")
+
+
+def _bag_errors() -> tuple[type[BaseException], ...]:
+    """What rosbags raises on a recording whose bytes are damaged: its own reader, deserialiser
+    and storage errors, and the struct / index / size / decompression errors of its parsers."""
+    import struct
+    import zlib
+
+    from rosbags.highlevel import AnyReaderError
+    from rosbags.rosbag1 import ReaderError as Ros1ReaderError
+    from rosbags.rosbag2 import ReaderError as Ros2ReaderError
+    from rosbags.serde import SerdeError
+
+    return (
+        AnyReaderError,
+        Ros1ReaderError,
+        Ros2ReaderError,
+        SerdeError,
+        struct.error,
+        zlib.error,
+        EOFError,
+        IndexError,
+        KeyError,
+        OverflowError,
+        ValueError,  # UnicodeDecodeError and lz4 / zstd frame errors among them
+        OSError,
+    )
+
+
+@contextmanager
+def reading(path: Path, what: str) -> Iterator[None]:
+    """Turn the errors of a damaged recording into one InputError naming ``path``."""
+    try:
+        yield
+    except TerraError:
+        raise
+    except _bag_errors() as exc:
+        raise InputError(path, f"damaged recording: cannot read {what} ({exc})") from None
+
 
 # sensor_msgs/PointField datatypes -> numpy
 _FIELD_TYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
@@ -162,17 +202,28 @@ class BagSequence:
         wanted = set(chosen)
         keep = self.keep_padding if keep_padding is None else keep_padding
         frames: dict[int, Frame] = {}
-        with AnyReader([self.path], default_typestore=self.typestore) as reader:
+        with reading(self.path, "the scans"):
+            reader_cm = AnyReader([self.path], default_typestore=self.typestore)
+            reader = reader_cm.__enter__()
+        try:
             conns = [c for c in reader.connections if c.topic == self.scan_topic]
             by_stamp = {int(t): i for i, t in enumerate(self.stamps)}
-            for conn, stamp, raw in reader.messages(connections=conns):
-                index = by_stamp.get(int(stamp))
-                if index is None or index not in wanted:
-                    continue
-                frames[index] = self._frame(index, reader.deserialize(raw, conn.msgtype), keep)
+            messages = reader.messages(connections=conns)
+            while True:
+                with reading(self.path, f"a scan on {self.scan_topic}"):
+                    item = next(messages, None)
+                    if item is None:
+                        break
+                    conn, stamp, raw = item
+                    index = by_stamp.get(int(stamp))
+                    if index is None or index not in wanted:
+                        continue
+                    frames[index] = self._frame(index, reader.deserialize(raw, conn.msgtype), keep)
                 # Yield in selection order as soon as the next one is ready.
                 while chosen and chosen[0] in frames:
                     yield frames.pop(chosen.pop(0))
+        finally:
+            reader_cm.__exit__(None, None, None)
         if chosen:
             raise InputError(self.path, f"scan {chosen[0]} could not be read back")
 
@@ -241,13 +292,16 @@ def open_bag_sequence(path: Path, options: BagOptions, keep_padding: bool = Fals
         topics = {c.topic: c.msgtype for c in reader.connections}
         scan_topic = _pick(path, topics, POINTCLOUD2, options.scan_topic, "PointCloud2")
         scan_conns = [c for c in reader.connections if c.topic == scan_topic]
-        stamps = np.array([t for _, t, _ in reader.messages(connections=scan_conns)], np.int64)
+        with reading(path, f"the messages of {scan_topic}"):
+            stamps = [t for _, t, _ in reader.messages(connections=scan_conns)]
+        stamps = np.array(stamps, np.int64)
         if len(stamps) == 0:
             raise InputError(path, f"topic {scan_topic} has no messages: empty sequence")
         stamps.sort()
         if np.any(np.diff(stamps) == 0):
             raise InputError(path, f"two scans on {scan_topic} share a timestamp")
-        times, samples = _pose_samples(reader, path, topics, options)
+        with reading(path, "the pose messages"):
+            times, samples = _pose_samples(reader, path, topics, options)
     finally:
         reader_cm.__exit__(None, None, None)
     poses = pose_ok = None

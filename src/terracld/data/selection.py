@@ -38,7 +38,9 @@ def parse_selection(spec: str | None, available: Sequence[int]) -> list[int]:
             step = int(m[3]) if m[3] else 1
             if step < 1:
                 raise TerraError(f"frame selection {spec!r}: step must be >= 1")
-            chosen.update(i for i in range(start, stop, step) if i in have_set)
+            # Clipped before it is expanded: ``0:10**20`` takes what exists, at once.
+            part_range = range(start, min(stop, have[-1] + 1 if have else 0), step)
+            chosen.update(i for i in have if i in part_range)
         elif part.isdigit():
             i = int(part)
             if i not in have_set:

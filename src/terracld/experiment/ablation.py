@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from terracld.config import TerraConfig, config_to_yaml, load_config
-from terracld.io import atomic_write_text
+from terracld.io import atomic_write_text, require_complete
 
 # group -> [(variant name, overrides)]; the default variant has no override.
 GROUPS: dict[str, list[tuple[str, list[str]]]] = {
@@ -51,6 +51,7 @@ def read_ablation(folder: Path) -> dict[str, dict[str, dict[str, Any]]]:
     from terracld.errors import InputError
 
     path = folder / "ablation.json"
+    require_complete(folder, "ablation run")
     if not path.is_file():
         raise InputError(path, "not found: run `terracld ablation --out` on that folder first")
     try:

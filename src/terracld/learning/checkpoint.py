@@ -14,7 +14,7 @@ from typing import Any
 import torch
 
 from terracld.errors import InputError
-from terracld.io import atomic_path
+from terracld.io import atomic_path, require_complete
 
 FORMAT = "terracld-checkpoint-1"
 
@@ -67,6 +67,7 @@ def load_model(path: str | Path) -> tuple[torch.nn.Module, dict[str, Any]]:
     path = Path(path)
     if not path.exists():
         raise InputError(path, "model file not found")
+    require_complete(path.parent, "training run")
     try:
         blob = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as exc:  # a torn or foreign file: say so in one line

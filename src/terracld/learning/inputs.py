@@ -26,6 +26,7 @@ class FrameInputs:
     positives: list[np.ndarray]  # each (n, n) bool
     channels: tuple[str, ...]
     grids: list[Any]  # terracld.mapping.grid.LocalGrid of each frame
+    source: Path | None = None  # where they were read from (named in messages)
 
 
 def spread_key_frames(indices: Sequence[int], count: int) -> list[int]:
@@ -53,11 +54,13 @@ def load_maps(
     on_frame: Callable[[int, bool], None] | None = None,
 ) -> tuple[Path, list[Any]]:
     """Stored feature maps of ``frames`` (built into ``build_dir`` when ``maps_dir`` is None)."""
+    from terracld.io import own_output
     from terracld.mapping.runner import build_maps
     from terracld.mapping.store import load_feature_map, map_filename
 
     if maps_dir is None:
-        build_maps(cfg, sequence, frames, build_dir, on_frame=on_frame)
+        with own_output(build_dir, "build-maps"):  # a run killed here leaves it INCOMPLETE
+            build_maps(cfg, sequence, frames, build_dir, on_frame=on_frame)
         maps_dir = build_dir
     missing = [t for t in frames if not (maps_dir / map_filename(t)).exists()]
     if missing:
@@ -90,4 +93,5 @@ def frame_inputs(
             maps_dir=maps_dir,
         )
         positives = [lf.positive for lf in labelled]
-    return FrameInputs(frames, features, positives, maps[0].channels, [m.grid for m in maps])
+    grids = [m.grid for m in maps]
+    return FrameInputs(frames, features, positives, maps[0].channels, grids, source=maps_dir)

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from terracld.config import config_to_yaml, write_resolved_config
-from terracld.errors import TerraError
+from terracld.errors import InputError, TerraError
 from terracld.learning import distributed as dist
 from terracld.learning.build import learner_args, make_learner, make_store
 from terracld.learning.checkpoint import save_model
@@ -56,6 +56,11 @@ def run_training(
     """Train on the key frames of ``inputs``; the learner and the metadata saved with it."""
     from terracld.labels.dataset import make_window_dataset
 
+    check_positives(cfg, inputs, out_dir)
+    if resume and not (out_dir / "checkpoint.pt").exists():
+        raise InputError(
+            out_dir / "checkpoint.pt", "not found: nothing to resume (train without --resume)"
+        )
     if dist.rank() == 0:
         out_dir.mkdir(parents=True, exist_ok=True)
         saved = out_dir / "config.yaml"
@@ -69,9 +74,8 @@ def run_training(
     store = make_store(np.stack(inputs.positives), cfg.learning.k, cfg.learning.label_pool)
     settings = settings_from_config(cfg.learning, cfg.patch)
     trainer = Trainer(core, store, dataset, settings, device, out_dir, progress)
-    checkpoint = out_dir / "checkpoint.pt"
-    if resume and checkpoint.exists():
-        trainer.resume(checkpoint)
+    if resume:
+        trainer.resume(out_dir / "checkpoint.pt")
     log = trainer.run()
     meta: dict[str, Any] = {
         "learner_args": args,
@@ -88,6 +92,24 @@ def run_training(
     if dist.rank() == 0:
         save_model(out_dir / "model.pt", core, meta)
     return core, meta
+
+
+def check_positives(cfg: Any, inputs: FrameInputs, out_dir: Path) -> None:
+    """Refuse (or with ``learning.positives_check=warn``, warn) when the key frames hold too
+    few valid positive tokens to learn class 0 from (learning/preflight.py)."""
+    import logging
+
+    from terracld.learning.preflight import count_positives, positives_problem
+
+    count = count_positives(inputs.features, inputs.positives, cfg.patch.require_observed_centre)
+    problem = positives_problem(count, cfg.learning.min_positives)
+    if problem is None:
+        return
+    source = inputs.source or out_dir
+    if cfg.learning.positives_check == "warn":
+        logging.getLogger("terracld.learning").warning("%s: %s", source, problem)
+        return
+    raise InputError(source, problem + " (--allow-few-positives to train anyway)")
 
 
 def fit_levels(

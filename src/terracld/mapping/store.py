@@ -29,13 +29,14 @@ digits and variances below 6e-5 m² lose precision, so float32 is the default.
 from __future__ import annotations
 
 import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from terracld.errors import InputError
-from terracld.io import atomic_path
+from terracld.io import atomic_path, require_complete
 from terracld.mapping.grid import LocalGrid
 from terracld.mapping.terrain import FeatureMap
 
@@ -95,6 +96,7 @@ def _write_npz(path: Path, **arrays: np.ndarray) -> None:
 def load_feature_map(path: str | Path) -> StoredFeatureMap:
     """Read a ``F_NNNNNN.npz``; features come back as float32."""
     path = Path(path)
+    require_complete(path.parent, "feature-map folder")
     try:
         with np.load(path, allow_pickle=False) as z:
             version = int(z["version"])
@@ -115,8 +117,9 @@ def load_feature_map(path: str | Path) -> StoredFeatureMap:
             )
     except FileNotFoundError:
         raise InputError(path, "feature map not found") from None
-    except (KeyError, ValueError, OSError) as exc:
-        raise InputError(path, f"not a terracld feature map ({exc})") from None
+    except (KeyError, ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        # a torn or foreign file (zipfile, zlib and numpy's format errors)
+        raise InputError(path, f"not a readable terracld feature map ({exc})") from None
 
 
 def list_feature_maps(folder: str | Path) -> list[Path]:

@@ -1,0 +1,355 @@
+"""Bad input and faults end in one line ``terracld: error: PATH: PROBLEM``, exit status 2, no
+traceback and nothing half-written; output folders are owned by one run (issue 15, one test
+per row of its table)."""
+
+from __future__ import annotations
+
+import logging
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from conftest import write_rellis_sequence
+from terracld.cli.main import main
+from terracld.io import MARKER, own_output
+from test_learning_cli import TINY, write_sequence
+
+SETS = [a for s in TINY for a in ("--set", s)]
+
+
+def cli(capsys, *args: str | Path) -> tuple[int, str, str]:
+    """Run ``terracld ARGS`` in this process as the console script does: (status, out, err)."""
+    argv = sys.argv
+    sys.argv = ["terracld", *map(str, args)]
+    try:
+        main()
+        code = 0
+    except SystemExit as exc:  # anything else escaping main() is a traceback: the test fails
+        code = int(exc.code or 0)
+    finally:
+        sys.argv = argv
+        logging.getLogger().handlers.clear()
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def one_line_error(result: tuple[int, str, str], path: str | Path, needle: str) -> str:
+    code, _, err = result
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert code == 2, err
+    assert len(lines) == 1, err
+    assert lines[0].startswith(f"terracld: error: {path}: "), lines[0]
+    assert needle in lines[0], lines[0]
+    return lines[0]
+
+
+def no_stray_files(folder: Path) -> list[str]:
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob(".*"))
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory) -> dict[str, Path]:
+    """A tiny drive, its feature maps and a model trained on them (TINY settings, 1 epoch)."""
+    root = tmp_path_factory.mktemp("tiny")
+    write_sequence(root / "data")
+    from typer.testing import CliRunner
+
+    from terracld.cli.main import app
+
+    runner = CliRunner()
+    common = [str(root / "data"), "--seq", "00000", *SETS]
+    res = runner.invoke(app, ["build-maps", *common, "--out", str(root / "maps"), "--no-png", "-q"])
+    assert res.exit_code == 0, res.output
+    train = ["train", *common, "--maps", str(root / "maps"), "--epochs", "1"]
+    res = runner.invoke(app, [*train, "--out", str(root / "run"), "-q"])
+    assert res.exit_code == 0, res.output
+    return {"data": root / "data", "maps": root / "maps", "model": root / "run" / "model.pt"}
+
+
+def torn_maps(tiny: dict[str, Path], tmp_path: Path) -> Path:
+    import shutil
+
+    maps = tmp_path / "maps"
+    shutil.copytree(tiny["maps"], maps)
+    f = maps / "F_000002.npz"
+    f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
+    return maps
+
+
+# -- --out unwritable, under a file, an existing file ---------------------------------------------
+
+
+def _unwritable(tmp_path: Path) -> Path:
+    if os.geteuid() == 0:  # root writes anywhere a mode allows; the kernel's folders refuse it
+        return Path("/sys/kernel/terracld-test")
+    folder = tmp_path / "read-only"
+    folder.mkdir()
+    folder.chmod(0o555)
+    return folder / "out"
+
+
+@pytest.mark.parametrize("case", ["unwritable", "under-a-file", "label-into-a-file"])
+def test_out_that_cannot_be_a_folder(tmp_path: Path, capsys, case: str):
+    write_rellis_sequence(tmp_path / "data")
+    (tmp_path / "file").write_text("x")
+    command = "label" if case == "label-into-a-file" else "build-maps"
+    out = {
+        "unwritable": _unwritable(tmp_path),
+        "under-a-file": tmp_path / "file" / "maps",
+        "label-into-a-file": tmp_path / "file",
+    }[case]
+    result = cli(capsys, command, tmp_path / "data", "--seq", "00000", "--out", out, "-q")
+    one_line_error(result, out, "")
+    assert (tmp_path / "file").read_text() == "x"
+
+
+def test_ground_truth_into_an_existing_file(tmp_path: Path, capsys):
+    write_rellis_sequence(tmp_path / "data")
+    (tmp_path / "file").write_text("x")
+    result = cli(capsys, "ground-truth", tmp_path / "data", "--out", tmp_path / "file", "-q")
+    one_line_error(result, tmp_path / "file", "exists and is not a folder")
+
+
+# -- damaged recordings ---------------------------------------------------------------------------
+
+
+def _damaged(source: Path, target: Path) -> Path:
+    """A copy of ``source`` with 8 bytes flipped at the first place (from mid-file on) where the
+    reader meets the damage: flips in point data are not detectable, flips in headers are."""
+    from terracld.data import open_dataset
+    from terracld.errors import InputError
+
+    data = source.read_bytes()
+    for offset in range(len(data) // 2, len(data) - 8, 97):
+        damaged = bytearray(data)
+        damaged[offset : offset + 8] = bytes(b ^ 0xFF for b in damaged[offset : offset + 8])
+        target.write_bytes(bytes(damaged))
+        try:
+            ds = open_dataset(target, reader="rosbag")
+            for _ in ds.sequence(ds.sequences()[0]).frames():
+                pass
+        except InputError:
+            return target
+    raise AssertionError("no flip damaged the recording")
+
+
+@pytest.mark.parametrize("kind", ["ros1", "mcap"])
+@pytest.mark.parametrize("command", ["info", "convert"])
+def test_flipped_bytes_in_a_recording(tmp_path: Path, capsys, kind: str, command: str):
+    from test_data_rosbag import write_bag
+
+    source = write_bag(tmp_path / "drive", kind)
+    suffix = ".bag" if kind == "ros1" else ".mcap"
+    bag = _damaged(source, tmp_path / f"damaged{suffix}")
+    args = ["--out", tmp_path / "out"] if command == "convert" else []
+    result = cli(capsys, command, bag, *args, "-q")
+    line = one_line_error(result, bag, "damaged recording")
+    assert "Error" not in line.split(": ", 3)[2][:30]  # says what, not an exception class name
+    if command == "convert":  # nothing converted reads back as valid
+        assert not (tmp_path / "out" / "config.yaml").exists()
+
+
+# -- torn feature maps ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("command", ["train", "predict", "label"])
+def test_a_torn_feature_map(tiny, tmp_path: Path, capsys, command: str):
+    maps = torn_maps(tiny, tmp_path)
+    args = [command, tiny["data"], "--seq", "00000", "--maps", maps, "--out", tmp_path / "out"]
+    if command == "predict":
+        args += ["--model", tiny["model"], "--frames", "0-5"]
+    if command == "label":
+        args += ["--frames", "0-5"]
+    result = cli(capsys, *args, *SETS, "-q")
+    one_line_error(result, maps / "F_000002.npz", "not a readable terracld feature map")
+
+
+# -- files that are not text, folders where files belong ---------------------------------------- -
+
+
+def test_poses_that_are_not_utf8(tmp_path: Path, capsys):
+    seq = write_rellis_sequence(tmp_path)
+    (seq / "poses.txt").write_bytes(b"1 0 0 0 0 1 0 0 0 0 1 0\n\xff\xfe\x00")
+    one_line_error(cli(capsys, "info", tmp_path, "-q"), seq / "poses.txt", "not UTF-8")
+
+
+def test_config_that_is_not_utf8(tmp_path: Path, capsys):
+    (tmp_path / "c.yaml").write_bytes(b"grid:\n  size: \xff40\n")
+    result = cli(capsys, "config", "--config", tmp_path / "c.yaml")
+    one_line_error(result, tmp_path / "c.yaml", "not UTF-8")
+
+
+def test_config_naming_a_folder(tmp_path: Path, capsys):
+    one_line_error(cli(capsys, "config", "--config", tmp_path), tmp_path, "is a folder")
+
+
+def test_a_scan_that_is_a_folder(tmp_path: Path, capsys):
+    seq = write_rellis_sequence(tmp_path)
+    scan = seq / "os1_cloud_node_kitti_bin" / "000001.bin"
+    scan.unlink()
+    scan.mkdir()
+    one_line_error(cli(capsys, "info", tmp_path, "-q"), scan, "is a folder, not a scan")
+
+
+# -- limits ---------------------------------------------------------------------------------------
+
+
+def test_a_huge_frame_selection_is_clipped_before_it_is_expanded(tmp_path: Path):
+    from terracld.data.selection import parse_selection
+
+    assert parse_selection("0:100000000000000000000", range(5)) == [0, 1, 2, 3, 4]
+    assert parse_selection("3:100000000000000000000:2", range(10)) == [3, 5, 7, 9]
+    assert parse_selection("2-100000000000000000000", range(5)) == [2, 3, 4]
+    write_rellis_sequence(tmp_path / "data")
+    run = [sys.executable, "-m", "terracld", "info", tmp_path / "data", "-q"]
+    done = subprocess.run([*run, "--frames", "0:100000000000000000000"], timeout=60, text=True)
+    assert done.returncode == 0
+
+
+@pytest.mark.parametrize(
+    ("setting", "needle"),
+    [
+        ("grid.size=1e9", "5000000000×5000000000 cells: one feature map F_t needs 9e+20 bytes"),
+        ("learning.k=100000000", "K = 100000000 pseudo labels a cell needs"),
+        ("patch.m=2001", "1000 windows of 1×1 patches of 2001×2001 cells"),
+    ],
+)
+def test_sizes_that_do_not_fit_in_memory(tmp_path: Path, capsys, setting: str, needle: str):
+    write_rellis_sequence(tmp_path / "data")
+    out = tmp_path / "maps"
+    extra = []
+    if setting.startswith("patch"):  # a map of 2005 cells that holds the window; 1 TB a batch
+        extra = [
+            *("--set", "grid.size=401", "--set", "patch.w=1", "--set", "learning.key_frames=1"),
+            *("--set", "learning.batch_size=1000"),
+        ]
+    args = ["build-maps", tmp_path / "data", "--seq", "00000", "--out", out, "-q"]
+    line = one_line_error(cli(capsys, *args, *extra, "--set", setting), "--set", needle)
+    assert "of memory of this machine" in line
+    assert not out.exists()  # no config.yaml, no folder left behind
+
+
+# -- output folders owned by one run --------------------------------------------------------------
+
+
+def test_a_second_run_into_a_folder_in_use(tmp_path: Path):
+    write_rellis_sequence(tmp_path / "data")
+    out = tmp_path / "maps"
+    run = [sys.executable, "-m", "terracld", "build-maps", tmp_path / "data", "--seq", "00000"]
+    with own_output(out, "build-maps"):  # this test process is the first run
+        (out / "config.yaml").write_text("the first run's\n")
+        from terracld.io import atomic_write_text
+
+        atomic_write_text(out / "summary.json", "{}")  # its first file: the marker appears
+        second = subprocess.run(
+            [*map(str, run), "--out", str(out), "-q"], capture_output=True, text=True, timeout=120
+        )
+        assert second.returncode == 2, second.stderr
+        assert "Traceback" not in second.stderr
+        assert f"{out}: another terracld run is writing into this folder" in second.stderr
+        assert "terracld build-maps started writing here" in second.stderr  # who holds it
+        assert (out / "config.yaml").read_text() == "the first run's\n"
+        assert not list(out.glob("F_*.npz"))
+    assert not (out / MARKER).exists()  # the first run ended well
+
+
+def test_a_build_that_fails_on_frame_3_is_incomplete_and_refused(tmp_path: Path, capsys):
+    seq = write_rellis_sequence(tmp_path / "data", n_frames=5, labels=False)
+    (seq / "os1_cloud_node_kitti_bin" / "000003.bin").write_bytes(b"x" * 17)
+    out = tmp_path / "maps"
+    args = ["build-maps", tmp_path / "data", "--seq", "00000", "--no-png", "-q"]
+    scan = seq / "os1_cloud_node_kitti_bin" / "000003.bin"
+    one_line_error(cli(capsys, *args, "--out", out), scan, "size 17 bytes")
+    assert (out / MARKER).is_file() and (out / "F_000002.npz").is_file()
+    train = ["train", tmp_path / "data", "--seq", "00000", "--maps", out, "--frames", "0-2"]
+    result = cli(capsys, *train, "--out", tmp_path / "run", "-q")
+    one_line_error(result, out, "this feature-map folder is INCOMPLETE")
+    label = ["label", tmp_path / "data", "--maps", out, "--frames", "0-2"]
+    one_line_error(cli(capsys, *label, "--out", tmp_path / "g", "-q"), out, "INCOMPLETE")
+
+
+def test_a_convert_that_fails_on_frame_3_does_not_read_back(tmp_path: Path, capsys):
+    seq = write_rellis_sequence(tmp_path / "data", n_frames=5)
+    (seq / "os1_cloud_node_kitti_bin" / "000003.bin").write_bytes(b"x" * 17)
+    out = tmp_path / "converted"
+    result = cli(capsys, "convert", tmp_path / "data", "--out", out, "-q")
+    one_line_error(result, seq / "os1_cloud_node_kitti_bin" / "000003.bin", "size 17 bytes")
+    assert (out / "00000" / "os1_cloud_node_kitti_bin" / "000002.bin").is_file()
+    for path in (out, out / "00000"):
+        one_line_error(cli(capsys, "info", path, "-q"), path, "is INCOMPLETE")
+
+
+def test_a_killed_runs_temporary_files_are_removed_by_the_next(tmp_path: Path, capsys):
+    write_rellis_sequence(tmp_path / "data", n_frames=3, labels=False)
+    out = tmp_path / "maps"
+    (out / "png").mkdir(parents=True)
+    stale = [
+        out / "png" / ".F_000003.k2j4_x9a.png",  # an earlier version's temporary name
+        out / "png" / ".~F_000001.abcdefgh.png",
+        out / ".~F_000001.0a1b2c3d.npz",
+    ]
+    for path in stale:
+        path.write_bytes(b"half")
+    (out / ".keep").write_text("a user's file")  # not a temporary name: kept
+    args = ["build-maps", tmp_path / "data", "--seq", "00000", "--out", out, "--png", "-q"]
+    assert cli(capsys, *args)[0] == 0
+    assert no_stray_files(out) == [".keep"]
+    assert (out / "png" / "F_000002.png").is_file()
+
+
+# -- training -------------------------------------------------------------------------------------
+
+
+def test_resume_without_a_checkpoint(tmp_path: Path, capsys):
+    write_sequence(tmp_path / "data")
+    out = tmp_path / "run"
+    args = ["train", tmp_path / "data", "--seq", "00000", "--out", out, "--resume", "-q"]
+    result = cli(capsys, *args, *SETS)
+    one_line_error(result, out / "checkpoint.pt", "nothing to resume")
+    assert not out.exists()
+
+
+def test_training_with_no_observed_positive_refuses_then_warns(tiny, tmp_path: Path, capsys):
+    # Cells count as observed only where the mask says so: with every centre unobserved, no
+    # token can be a positive one, as when the cells under the vehicle are never seen.
+    import shutil
+
+    maps = tmp_path / "maps"
+    shutil.copytree(tiny["maps"], maps)
+    from terracld.mapping.store import load_feature_map, save_feature_map
+
+    for path in maps.glob("F_*.npz"):
+        stored = load_feature_map(path)
+        stored.features[-1] = 0.0  # nothing observed
+        save_feature_map(path, stored, stored.kind, stored.frame, stored.pose)
+    args = ["train", tiny["data"], "--seq", "00000", "--maps", maps, "--epochs", "1", *SETS, "-q"]
+    line = one_line_error(cli(capsys, *args, "--out", tmp_path / "run"), maps, "only 0 of the")
+    assert "never seen" in line and "--allow-few-positives" in line
+    assert not (tmp_path / "run" / "model.pt").exists()
+    code, _, err = cli(capsys, *args, "--out", tmp_path / "run2", "--allow-few-positives")
+    assert code == 0, err
+    assert "only 0 of the" in err and (tmp_path / "run2" / "model.pt").is_file()
+
+
+# -- sequences ------------------------------------------------------------------------------------
+
+
+def test_an_empty_scan_in_a_sequence_without_labels(tmp_path: Path, capsys):
+    seq = write_rellis_sequence(tmp_path, labels=False)
+    scan = seq / "os1_cloud_node_kitti_bin" / "000001.bin"
+    scan.write_bytes(b"")
+    one_line_error(cli(capsys, "info", tmp_path, "-q"), scan, "empty scan (0 bytes)")
+
+
+def test_more_poses_than_scans_warns_and_keeps_the_route(tmp_path: Path, capsys):
+    from conftest import straight_poses
+
+    seq = write_rellis_sequence(tmp_path, n_frames=5, poses=straight_poses(15))
+    code, out, err = cli(capsys, "info", tmp_path, "-q")
+    assert code == 0, err
+    assert "route 2.0 m" in out  # 4 steps of 0.5 m, not the 14 of poses.txt
+    warning = f"terracld: warning: {seq / 'poses.txt'}: has 15 poses but the last scan is frame 4"
+    assert warning in err and "Traceback" not in err
