@@ -97,6 +97,8 @@ learning:
   predict_chunk: 128
   predict_compile: false
   predict_class_from: auto
+  min_positives: 20
+  positives_check: error
 ground_truth:
   past_frames: 20
   future_frames: 20

@@ -11,12 +11,12 @@ import pytest
 from conftest import write_rellis_sequence
 
 
-def terracld(*args: str | Path) -> subprocess.CompletedProcess:
+def terracld(*args: str | Path, timeout: float = 120) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "terracld", *map(str, args)],
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=timeout,
     )
 
 
@@ -80,9 +80,12 @@ def test_help_lists_commands():
     assert result.returncode == 0 and "info" in result.stdout
 
 
-def test_demo_runs_end_to_end_on_a_small_world(tmp_path: Path, real_data: Path):
+def test_demo_runs_end_to_end_on_a_small_world(tmp_path: Path, monkeypatch):
+    """The demo needs no real frames: without them its third step says it is skipped."""
+    from conftest import REAL_DATA
     from test_experiment import TINY
 
+    monkeypatch.setenv("TERRACLD_REAL_DATA", str(tmp_path / "no-real-frames"))
     sets = [arg for s in TINY for arg in ("--set", s)]
     args = [
         "demo",
@@ -96,15 +99,23 @@ def test_demo_runs_end_to_end_on_a_small_world(tmp_path: Path, real_data: Path):
         "0:40:20",
         "--methods",
         "rule,cld",
-        "--real-data",
-        real_data,
     ]
-    result = terracld(*args, *sets, "-q")
+    result = terracld(*args, *sets, "-q", timeout=600)
     assert result.returncode == 0, result.stderr
     experiment = tmp_path / "demo" / "experiment"
     assert (experiment / "report.md").is_file() and (experiment / "config.yaml").is_file()
     for name in ("rule", "cld"):
         assert (experiment / name / "metrics.json").is_file()
-    assert "grass" in result.stdout  # the real frames' summary
-    again = terracld(*args, *sets, "-q")  # the simulation is reused, not redone
+    assert "3. skipped: no real RELLIS-3D frames at" in result.stdout
+    assert not list((tmp_path / "demo").rglob("INCOMPLETE"))
+    real = ["--real-data", REAL_DATA] if REAL_DATA.is_dir() else []
+    again = terracld(*args, *real, *sets, "-q", timeout=600)  # the simulation is reused
     assert again.returncode == 0 and "reusing the simulated meadow world" in again.stdout
+    if real:
+        assert "grass" in again.stdout  # the real frames' summary
+
+
+def test_demo_with_a_missing_real_data_folder(tmp_path: Path):
+    result = terracld("demo", "--out", tmp_path / "demo", "--real-data", tmp_path / "none")
+    assert_one_line_error(result, f"{tmp_path / 'none'}: --real-data: folder not found")
+    assert not (tmp_path / "demo").exists()

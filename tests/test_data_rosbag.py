@@ -89,8 +89,9 @@ def _messages(ts, pts: np.ndarray, stamp_ns: int, odom_ns: int):
     return cloud, odom
 
 
-def write_bag(path: Path, kind: str) -> Path:
-    """A recording of ``scans()`` with odometry at 25 Hz, offset from the scans' stamps."""
+def write_bag(path: Path, kind: str, odometry: int = 16) -> Path:
+    """A recording of ``scans()`` with ``odometry`` messages at 25 Hz from t = 1.0 s (16: to
+    1.6 s, past the last scan at 1.35 s), offset from the scans' stamps."""
     if kind == "ros1":
         from rosbags.rosbag1 import Writer
 
@@ -109,7 +110,7 @@ def write_bag(path: Path, kind: str) -> Path:
         c_scan = writer.add_connection("/os1/points", cloud_type, typestore=ts)
         c_odom = writer.add_connection("/odom", odom_type, typestore=ts)
         start = 10**9
-        for k in range(0, 16):  # odometry from t = 1.0 s to 1.6 s
+        for k in range(0, odometry):  # odometry from t = 1.0 s, every 40 ms
             odom_ns = start + k * 40_000_000
             _, odom = _messages(ts, scans()[0], start, odom_ns)
             writer.write(c_odom, odom_ns, serialize(odom, odom_type))
@@ -208,10 +209,14 @@ def test_wrong_topic_and_no_poses(tmp_path: Path):
 
 
 def test_scans_outside_the_pose_span_have_no_pose(tmp_path: Path):
-    bag = write_bag(tmp_path / "drive", "ros2-sqlite")
-    seq = open_dataset(bag).sequence("drive")
-    assert seq.pose_ok.all()  # odometry spans 1.0-1.6 s, scans 1.05-1.35 s
-    seq.pose_ok[-1] = False
+    covered = open_dataset(write_bag(tmp_path / "drive", "ros2-sqlite")).sequence("drive")
+    assert covered.pose_ok.all()  # odometry spans 1.0-1.6 s, scans 1.05-1.35 s
+    # Odometry from 1.0 s to 1.28 s (8 messages): the scan at 1.35 s lies past its end.
+    short = write_bag(tmp_path / "short", "ros2-sqlite", odometry=8)
+    seq = open_dataset(short).sequence("short")
+    assert seq.pose_ok.tolist() == [True, True, True, False]
+    assert seq.frame(3).pose is None and seq.frame(2).pose is not None
+    np.testing.assert_allclose(seq.poses[2], covered.poses[2], atol=1e-9)  # inside: the same
     with pytest.raises(InputError, match="scan 3 lies outside"):
         seq.require_poses()
 

@@ -57,12 +57,20 @@ def test_route_never_crosses_a_non_traversable_object(planned) -> None:
         assert not (world.ground.classes[i, j] == class_id("rubble")).any()
 
 
+@pytest.mark.parametrize("planned", ["meadow"], indirect=True)
+def test_meadow_has_no_rubble_ground(planned) -> None:
+    """The meadow's style lays no rubble patches, so none of its ground is rubble."""
+    config, world, _ = planned
+    assert config.world.style == "meadow"
+    assert (world.ground.classes == class_id("rubble")).sum() == 0
+
+
+@pytest.mark.parametrize("planned", ["gobi"], indirect=True)
 def test_rubble_ground_is_rough(planned) -> None:
     """Rubble patches are a bed of stones, not a colour on flat ground (gobi)."""
     config, world, _ = planned
+    assert config.world.style == "gobi"
     rubble = world.ground.classes == class_id("rubble")
-    if config.world.style != "gobi":
-        return
     assert rubble.mean() > 0.005
     from scipy import ndimage
 

@@ -98,6 +98,8 @@ def demo(
     cfg = resolve_config(config, set_)
     if ablation is not None:
         read_ablation(ablation)  # a wrong folder fails now, not after the simulation
+    if real_data is not None and not real_data.is_dir():
+        raise InputError(real_data, "--real-data: folder not found")
     start = time.perf_counter()
     console.rule(f"1. simulating a {world} world: 2 routes of {frames} scans")
     data = simulate_once(out / "data", world, seed, frames, columns, quiet)
@@ -121,7 +123,12 @@ def demo(
             f"coverage {m['coverage']:.3f}  ({m['frames']} test frames)"
         )
     source = real_data or default_real_data()
-    if source is not None and source.is_dir():
+    if source is None or not source.is_dir():  # the demo needs no real data to run
+        console.print(
+            f"3. skipped: no real RELLIS-3D frames at {source or '../shared/data'} "
+            "(--real-data DIR or $TERRACLD_REAL_DATA)"
+        )
+    else:
         console.rule(f"3. the real RELLIS-3D frames in {source}")
         dataset = open_dataset(source, reader="rellis3d")
         for name in dataset.sequences():

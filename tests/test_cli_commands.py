@@ -1,0 +1,118 @@
+"""Command-line paths run as a user runs them: ``config``, ``ablation`` on a tiny world, and
+``train --resume`` after the process was killed."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+
+from terracld.config import config_to_yaml, load_config
+from test_learning_cli import TINY, write_sequence
+
+RUN = [sys.executable, "-m", "terracld"]
+
+
+def terracld(*args: str | Path, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run([*RUN, *map(str, args)], capture_output=True, text=True, timeout=timeout)
+
+
+def test_config_prints_writes_and_reads_back(tmp_path: Path):
+    shown = terracld("config", "--set", "learning.k=6", "--set", "grid.size=30")
+    assert shown.returncode == 0, shown.stderr
+    assert shown.stdout == config_to_yaml(load_config(overrides=["learning.k=6", "grid.size=30"]))
+    tree = yaml.safe_load(shown.stdout)
+    assert tree["learning"]["k"] == 6 and tree["grid"]["size"] == 30.0
+    assert tree["patch"]["m"] == 11  # the rest are the defaults
+
+    out = tmp_path / "sub" / "c.yaml"  # parents are made
+    written = terracld("config", "--set", "learning.k=6", "--out", out)
+    assert written.returncode == 0 and written.stdout == ""
+    again = terracld("config", "--config", out)  # the file reads back to the same configuration
+    assert again.returncode == 0 and again.stdout == out.read_text()
+    assert yaml.safe_load(again.stdout)["learning"]["k"] == 6
+    assert not [p.name for p in out.parent.iterdir() if p.name != "c.yaml"]  # no temporary file
+
+
+def test_config_refuses_an_unknown_key():
+    result = terracld("config", "--set", "learning.kk=6")
+    assert result.returncode == 2 and "learning.kk: unknown key" in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+@pytest.fixture(scope="module")
+def tiny_world(tmp_path_factory) -> Path:
+    """Two 16-scan routes of a small meadow at 2 Hz (as test_experiment's)."""
+    from terracld.sim.config import quick_config
+    from terracld.sim.runner import simulate_dataset
+
+    config = quick_config(seed=0, frames=16)
+    config.lidar.rate = 2.0
+    return simulate_dataset(config, tmp_path_factory.mktemp("world"), progress=False)
+
+
+def test_ablation_on_a_tiny_world(tiny_world: Path, tmp_path: Path):
+    from test_experiment import TINY as EXPERIMENT_TINY
+
+    sets = [a for s in EXPERIMENT_TINY for a in ("--set", s)]
+    out = tmp_path / "ablation"
+    args = ["ablation", "--data", tiny_world, "--train-seq", "00000", "--test-seq", "00001"]
+    picks = ["--groups", "loss", "--test-frames", "0:16:8"]
+    result = terracld(*args, "--out", out, *picks, *sets, "-q")
+    assert result.returncode == 0, result.stderr
+    table = json.loads((out / "ablation.json").read_text())
+    assert set(table) == {"loss"}
+    assert set(table["loss"]) == {"cont", "cls", "sum"}
+    for m in table["loss"].values():
+        assert 0.0 <= m["pa"] <= 1.0 and 0.0 <= m["miou"] <= 1.0
+    assert (out / "report.md").read_text().count("\n") > 5
+    for name in ("cont", "cls", "sum"):
+        assert (out / "runs").is_dir() and name in result.stdout
+    assert not list(out.rglob("INCOMPLETE")) and not list(out.rglob(".~*"))
+    bad = terracld(*args, "--out", tmp_path / "b", "--groups", "lossy", *sets, "-q")
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr
+
+
+def _wait_for(path: Path, process: subprocess.Popen, timeout: float = 300) -> None:
+    start = time.monotonic()
+    while not path.exists():
+        assert process.poll() is None, process.communicate()
+        assert time.monotonic() - start < timeout, f"{path} never appeared"
+        time.sleep(0.05)
+
+
+def test_train_resume_from_the_command_line_after_a_kill(tmp_path: Path):
+    write_sequence(tmp_path / "data")
+    sets = [a for s in TINY for a in ("--set", s)]
+    args = ["train", tmp_path / "data", "--seq", "00000", "--epochs", "3", *sets, "-q"]
+    full = terracld(*args, "--out", tmp_path / "full")
+    assert full.returncode == 0, full.stderr
+
+    out = tmp_path / "killed"
+    process = subprocess.Popen(
+        [*RUN, *map(str, args), "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    _wait_for(out / "checkpoint.pt", process)  # after the first epoch
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    if not (out / "model.pt").exists():  # killed in time (the run could have ended first)
+        assert (out / "INCOMPLETE").exists()
+    resumed = terracld(*args, "--out", out, "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    assert not (out / "INCOMPLETE").exists()
+    a = torch.load(tmp_path / "full" / "model.pt", weights_only=False)
+    b = torch.load(out / "model.pt", weights_only=False)
+    for key, value in a["state_dict"].items():
+        assert torch.equal(value, b["state_dict"][key]), key
+    assert a["levels"] == b["levels"]
+    assert [r["epoch"] for r in b["log"]] == [0, 1, 2]
+    assert [r["loss"] for r in a["log"]] == [r["loss"] for r in b["log"]]
