@@ -164,7 +164,7 @@ def test_a_torn_feature_map(tiny, tmp_path: Path, capsys, command: str):
     if command == "label":
         args += ["--frames", "0-5"]
     result = cli(capsys, *args, *SETS, "-q")
-    one_line_error(result, maps / "F_000002.npz", "not a readable terracld feature map")
+    one_line_error(result, maps / "F_000002.npz", "not a terracld feature map")
 
 
 # -- files that are not text, folders where files belong ---------------------------------------- -

@@ -38,6 +38,7 @@ def default_real_data() -> Path | None:
 def simulate_once(out: Path, world: str, seed: int, frames: int, columns: int, quiet: bool) -> Path:
     """Simulate into ``out`` unless it already holds exactly this simulation."""
     from terracld.config import config_to_yaml
+    from terracld.io import is_incomplete, own_output
     from terracld.sim.config import load_sim_config
     from terracld.sim.runner import simulate_dataset
 
@@ -45,7 +46,8 @@ def simulate_once(out: Path, world: str, seed: int, frames: int, columns: int, q
         seed=seed, frames=frames, sequences=2, world={"style": world}, lidar={"columns": columns}
     )
     saved = out / "sim_config.yaml"
-    complete = (out / "00001" / "poses.txt").exists()
+    # poses.txt comes first in a sequence: only the INCOMPLETE marker tells a killed simulation
+    complete = (out / "00001" / "poses.txt").exists() and not is_incomplete(out)
     if complete and saved.exists() and saved.read_text() == config_to_yaml(sim):
         typer.echo(f"reusing the simulated {world} world in {out}")
         return out
@@ -53,7 +55,8 @@ def simulate_once(out: Path, world: str, seed: int, frames: int, columns: int, q
         import shutil
 
         shutil.rmtree(out)  # an older or unfinished simulation of ours
-    return simulate_dataset(sim, out, progress=not quiet)
+    with own_output(out, "simulate"):  # INCOMPLETE until the last scan is written
+        return simulate_dataset(sim, out, progress=not quiet)
 
 
 def demo(

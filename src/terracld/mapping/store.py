@@ -119,7 +119,7 @@ def load_feature_map(path: str | Path) -> StoredFeatureMap:
         raise InputError(path, "feature map not found") from None
     except (KeyError, ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
         # a torn or foreign file (zipfile, zlib and numpy's format errors)
-        raise InputError(path, f"not a readable terracld feature map ({exc})") from None
+        raise InputError(path, f"not a terracld feature map ({exc})") from None
 
 
 def list_feature_maps(folder: str | Path) -> list[Path]:
