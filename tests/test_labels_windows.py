@@ -9,6 +9,7 @@ import torch
 from terracld.labels.windows import (
     Augmentation,
     augment_window,
+    axis_window_starts,
     candidate_labels,
     centre_values,
     crop_window,
@@ -140,7 +141,7 @@ def test_elevation_noise_touches_observed_heights_only():
 
 
 @pytest.mark.parametrize(("n", "m", "w"), [(20, 3, 4), (23, 5, 2), (30, 3, 10)])
-def test_every_shift_covers_every_cell_exactly_once(n, m, w):
+def test_every_shift_holds_every_cell_of_its_token_centres(n, m, w):
     f = cell_id_map(n)
     tiling = dense_tiling(f, m, w)
     ids = tiling.windows[:, 0]  # (B, WM, WM); 0 in the padding
@@ -150,7 +151,10 @@ def test_every_shift_covers_every_cell_exactly_once(n, m, w):
         chosen = (tiling.shifts == torch.tensor(shift)).all(dim=1)
         values = ids[chosen].reshape(-1)
         values = values[values > 0].long() - 1
-        assert torch.equal(torch.bincount(values, minlength=n * n), torch.ones(n * n).long())
+        seen = torch.bincount(values, minlength=n * n).view(n, n)  # windows may overlap
+        rows = torch.arange(n)[(torch.arange(n) + shift[0]) % m == m // 2]
+        cols = torch.arange(n)[(torch.arange(n) + shift[1]) % m == m // 2]
+        assert bool((seen[rows[:, None], cols[None, :]] >= 1).all())
 
 
 @pytest.mark.parametrize(("n", "m", "w"), [(20, 3, 4), (23, 5, 2), (200, 11, 10)])
@@ -203,3 +207,21 @@ def test_scatter_keeps_trailing_dimensions():
     i, j = tiling.centres[b, p].tolist()
     if i >= 0:
         assert torch.equal(out[i, j], values[b, p])
+
+
+@pytest.mark.parametrize(("n", "m", "w"), [(200, 11, 10), (24, 3, 4), (50, 5, 3), (121, 11, 11)])
+def test_inference_windows_reach_no_further_past_the_map_than_half_a_patch(n, m, w) -> None:
+    """Issue 12 (d): training windows reach at most patch.border_pad (M // 2 by default) cells
+    past the map; inference windows did reach up to W·M − 1. Every cell is still a centre."""
+    for stride in (1, 2, 3):
+        tiling = dense_tiling(cell_id_map(n), m, w, stride=stride)
+        for a in range(0, m, stride):
+            starts = axis_window_starts(n, m, w, a)
+            assert min(starts) >= -(m // 2)
+            assert max(starts) + w * m <= n + m // 2
+        centres = tiling.centres.reshape(-1, 2)
+        keep = centres[:, 0] >= 0
+        if stride == 1:
+            hit = torch.zeros(n, n, dtype=torch.bool)
+            hit[centres[keep, 0], centres[keep, 1]] = True
+            assert bool(hit.all())

@@ -91,3 +91,19 @@ def test_resume_equals_uninterrupted(tmp_path: Path) -> None:
         assert torch.equal(a[key], b[key]), key
     assert torch.equal(full.store.labels, resumed.store.labels)
     assert (tmp_path / "killed" / "log.csv").read_text().count("\n") == 4
+
+
+def test_key_encoder_forgets_its_random_init_within_the_run(tmp_path: Path) -> None:
+    """Issue 12 (a): the key momentum is sized to the run's steps, so after training the key
+    encoder holds at most e^{-1/h} of its initialisation (0.999 over a short run kept ~half)."""
+    from terracld.learning.schedule import key_momentum
+
+    trainer = make_trainer(tmp_path)
+    steps = trainer.s.epochs * trainer.steps_per_epoch
+    assert trainer.steps_per_epoch == -(-len(trainer.dataset) // trainer.s.batch_size)
+    m = trainer.step_params(0).m_theta
+    assert m == key_momentum(trainer.s.m_theta, trainer.s.m_theta_horizon, steps)
+    assert m**steps <= np.exp(-1.0 / trainer.s.m_theta_horizon) + 1e-12
+    assert key_momentum(0.999, 0.05, 650) ** 650 < 1e-6  # the default run's ~650 steps
+    assert key_momentum(0.999, 0.0, 650) == 0.999  # 0: the paper's value as given
+    assert key_momentum(0.999, 0.05, 10**6) == 0.999  # long runs keep the paper's value

@@ -29,12 +29,12 @@ def test_queue_is_fifo_with_wraparound() -> None:
     assert m.queue_bank()[0].shape[0] == 0  # empty slots are not in the bank
     keys = F.normalize(torch.randn(8, 4), dim=1)
     labels = torch.arange(8)
-    m._dequeue_and_enqueue(keys[:3], labels[:3])
+    m.dequeue_and_enqueue(keys[:3], labels[:3])
     assert m.queue_labels.tolist() == [0, 1, 2, -1, -1] and int(m.queue_ptr) == 3
-    m._dequeue_and_enqueue(keys[3:7], labels[3:7])  # wraps: 3, 4 at the end, 5, 6 at the start
+    m.dequeue_and_enqueue(keys[3:7], labels[3:7])  # wraps: 3, 4 at the end, 5, 6 at the start
     assert m.queue_labels.tolist() == [5, 6, 2, 3, 4] and int(m.queue_ptr) == 2
     assert torch.equal(m.queue[0], keys[5])
-    m._dequeue_and_enqueue(keys, labels)  # more than Q: only the newest Q stay
+    m.dequeue_and_enqueue(keys, labels)  # more than Q: only the newest Q stay
     assert sorted(m.queue_labels.tolist()) == [3, 4, 5, 6, 7]
     bank, bank_labels = m.queue_bank()
     assert bank.shape == (5, 4) and torch.equal(bank_labels, m.queue_labels)
@@ -44,11 +44,11 @@ def test_prototypes_stay_unit_norm_and_match_eq7_for_one_sample() -> None:
     m = learner()
     for _ in range(20):
         z = F.normalize(torch.randn(16, 4), dim=1)
-        m._update_prototypes(z, torch.randint(0, 3, (16,)), 0.9)
+        m.update_prototypes(z, torch.randint(0, 3, (16,)), 0.9)
         assert torch.allclose(m.prototypes.norm(dim=1), torch.ones(3), atol=1e-6)
     before = m.prototypes.clone()
     z = F.normalize(torch.randn(1, 4), dim=1)
-    m._update_prototypes(z, torch.tensor([2]), 0.9)
+    m.update_prototypes(z, torch.tensor([2]), 0.9)
     expect = F.normalize(0.9 * before[2] + 0.1 * z[0], dim=0)  # eq. (7), one query
     assert torch.allclose(m.prototypes[2], expect, atol=1e-6)
     assert torch.equal(m.prototypes[:2], before[:2])  # classes without queries are unchanged
@@ -59,7 +59,7 @@ def test_momentum_update_of_key_encoder() -> None:
     with torch.no_grad():
         m.encoder_q.lin.weight.add_(1.0)
     wk, wq = m.encoder_k.lin.weight.clone(), m.encoder_q.lin.weight.clone()
-    m._momentum_update_key_encoder(0.99)
+    m.momentum_update_key_encoder(0.99)
     assert torch.allclose(m.encoder_k.lin.weight, 0.99 * wk + 0.01 * wq)
     assert not m.encoder_k.lin.weight.requires_grad
 
@@ -79,8 +79,10 @@ def test_store_init_gather_update() -> None:
     assert torch.allclose(store.gather(rows, cells)[0], torch.tensor([1.0, 0, 0, 0]))
     assert torch.allclose(store.gather(rows, cells)[1], torch.full((4,), 0.25))
     xi = torch.tensor([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, 0]])
-    store.update(rows, cells, xi, 0.5)
-    assert torch.allclose(store.gather(rows, cells)[1], torch.tensor([0.125, 0.375, 0.375, 0.125]))
+    store.update(rows, cells, xi, 0.5)  # a key's first update takes ξ outright
+    assert torch.allclose(store.gather(rows, cells)[1], torch.tensor([0.0, 0.5, 0.5, 0.0]))
+    store.update(rows, cells, xi[[0, 0, 0]], 0.5)  # then eq. (7) with m_l
+    assert torch.allclose(store.gather(rows, cells)[1], torch.tensor([0.5, 0.25, 0.25, 0.0]))
     assert torch.allclose(store.gather(rows, cells)[0], torch.tensor([1.0, 0, 0, 0]))
     assert torch.allclose(store.labels.sum(-1), torch.ones(2, 3, 3))
 
@@ -127,7 +129,7 @@ def test_pooled_store_reads_candidates_and_shares_blocks() -> None:
     store.update(rows[1:], cells[1:], torch.tensor([[0.0, 0.0, 1.0]]), 0.5)
     y = store.gather(rows, cells, c)
     assert torch.allclose(y[0], torch.tensor([1.0, 0.0, 0.0]))  # the positive stays class 0
-    assert torch.allclose(y[1], torch.tensor([1 / 6, 1 / 6, 2 / 3]))
+    assert torch.allclose(y[1], torch.tensor([0.0, 0.0, 1.0]))  # first update: ξ
 
 
 def test_step_with_no_valid_token_is_a_zero_loss() -> None:
@@ -148,3 +150,46 @@ def test_step_with_no_valid_token_is_a_zero_loss() -> None:
     )
     loss.backward()
     assert float(loss.detach()) == 0.0 and not bool(m.prototypes_seeded)
+
+
+def test_prototype_momentum_applies_once_a_step_however_many_queries() -> None:
+    """Issue 12 (b): with hundreds of queries of a class in one step, m_p = 0.99 still keeps
+    99 % of the old prototype (the per-query form m_p^{n_c} made it the batch mean)."""
+    m = learner()
+    before = m.prototypes.clone()
+    target = F.normalize(-before[1], dim=0)  # far from the old prototype
+    z = target.expand(500, -1)  # (500, D) queries of class 1
+    m.update_prototypes(z, torch.full((500,), 1), 0.99)
+    expect = F.normalize(0.99 * before[1] + 0.01 * target, dim=0)
+    assert torch.allclose(m.prototypes[1], expect, atol=1e-6)
+    assert float(m.prototypes[1] @ before[1]) > 0.9  # moved a little, not to the batch mean
+
+
+def test_pseudo_labels_are_not_updated_during_the_warm_up() -> None:
+    """Issue 12 (c): y_n stays at its initial value through the warm-up (PiCO's prot_start),
+    f_c learns the prototype argmax meanwhile; after it, y_n moves."""
+    from terracld.learning.step import StepParams, train_step
+
+    torch.manual_seed(0)
+    m = learner(q=64, k=3, d=4)
+    store = PseudoLabelStore(torch.ones(1, 4, 4, 3))
+    b, t = 2, 8
+    batch = {
+        "views": torch.randn(b, 2, t, 6),
+        "token_index": torch.arange(t).expand(b, 2, t),
+        "candidates": torch.ones(b, t, 3),
+        "centres": torch.stack([torch.arange(16) // 4, torch.arange(16) % 4], 1).view(b, t, 2),
+        "valid": torch.ones(b, t, dtype=torch.bool),
+    }
+    rows = torch.zeros(b, dtype=torch.long)
+    common = dict(m_theta=0.9, m_p=0.9, m_l=0.9, tau=0.1, lam=0.5, loss="sum", patch=1)
+    before = store.labels.clone()
+    for _ in range(3):
+        loss, _ = train_step(
+            m, m, store, batch, rows, StepParams(**common, warmup=True), tokenize=lambda v: v
+        )
+        assert float(loss) > 0.0
+    assert torch.equal(store.labels, before)
+    train_step(m, m, store, batch, rows, StepParams(**common, warmup=False), tokenize=lambda v: v)
+    assert not torch.equal(store.labels, before)
+    assert bool(store.started.all())

@@ -231,7 +231,12 @@ class LearningConfig(_Section):
 
     k: int = 4  # K, traversability classes / prototypes
     queue: CountInt = 81920  # Q, length of the embedding and predicted-label queues
-    m_theta: float = 0.999  # momentum of the key encoder
+    m_theta: float = 0.999  # momentum of the key encoder (the paper's, for its long runs)
+    # Fraction of the run's steps S within which the key encoder forgets its past to 1/e: the
+    # momentum a step is min(m_theta, exp(−1 / (m_theta_horizon · S))); 0: m_theta as given.
+    # 0.999 over the ~650 steps of the default run left the key encoder half its random init
+    # (0.999^650 ≈ 0.52); at 0.05 it follows the query encoder within ~32 steps (m ≈ 0.97).
+    m_theta_horizon: NonNegativeFloat = 0.05
     m_p: float = 0.99  # momentum of the prototypes
     m_l: float = 0.99  # initial momentum of the pseudo labels
     m_l_decay_start: int = 10  # epoch after which m_l decays polynomially

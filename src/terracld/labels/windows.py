@@ -204,22 +204,42 @@ class DenseTiling:
     n: int
 
 
-def _axis_windows(
+def axis_window_starts(n: int, m: int, w: int, shift: int) -> list[int]:
+    """First cells of the windows of one axis for the tiling of phase ``shift`` (may be < 0).
+
+    The patches of the tiling start at −shift + q·M; those whose centre lies in ``[0, n)`` are
+    grouped into windows of W from the first of them, and the last window is pulled back to
+    end at the last of them (it may overlap the one before). So no window reaches more than
+    M // 2 cells past the map, as training windows (``patch.border_pad``) do not; windows
+    laid end to end from −shift reached up to W·M − 1 cells past it (20 at the defaults).
+    """
+    h = m // 2
+    first = -shift + -(-(shift - h) // m) * m  # the first patch start >= −h
+    last = -shift + ((n - 1 - h + shift) // m) * m  # the last patch start <= n − 1 − h
+    span = (w - 1) * m  # from a window's first patch start to its last one's
+    starts = list(range(first, last - span, w * m))
+    starts.append(max(last - span, first))
+    return starts
+
+
+def axis_windows(
     n: int, m: int, w: int, shifts: Sequence[int]
 ) -> tuple[list[int], list[int], np.ndarray]:
     """Window corners along one axis (map coordinates), their shifts and token centres ``(A, W)``.
 
-    Every window that overlaps ``[0, n)`` is kept, so each shift covers every cell.
+    The windows of :func:`axis_window_starts` of each shift, which cover every cell.
     """
     corners, of_shift, centres = [], [], []
     for a in shifts:
-        u = 0
-        while (start := -a + u * w * m) < n:
+        done = np.zeros(n, bool)  # cells already a centre of this shift's windows
+        for start in axis_window_starts(n, m, w, a):
             c = start + np.arange(w) * m + m // 2  # (W,)
+            keep = (c >= 0) & (c < n)
+            keep[keep] &= ~done[c[keep]]  # an overlapped window predicts only its new cells
+            done[c[keep]] = True
             corners.append(start)
             of_shift.append(a)
-            centres.append(np.where((c >= 0) & (c < n), c, -1))
-            u += 1
+            centres.append(np.where(keep, c, -1))
     return corners, of_shift, np.stack(centres)
 
 
@@ -252,7 +272,7 @@ def dense_tiling(
         raise ValueError(f"stride must lie in [1, M={m}], got {stride}")
     shifts = list(range(0, m, stride))
     size = w * m
-    corners, axis_shifts, axis_centres = _axis_windows(n, m, w, shifts)
+    corners, axis_shifts, axis_centres = axis_windows(n, m, w, shifts)
     lo = -min(corners)  # padding before the map
     hi = max(corners) + size - n  # and after it
     padded = torch.nn.functional.pad(x, (lo, max(hi, 0), lo, max(hi, 0)))  # (C, P, P)

@@ -10,15 +10,16 @@ The query path (``forward``) is the only one with gradients: query encoder f_q, 
 classifier f_c on z_q. The key encoder f_k is a momentum copy (eq. 4). Every update is a short
 ``@torch.no_grad()`` method with its momentum passed in; the schedules live in the trainer.
 
-Prototype update, vectorised. Eq. (7) is written per query; applied sequentially to the n_c
-queries of class c in a step it gives ψ_c ← m_p^{n_c} ψ_c + (1 − m_p) Σ_i m_p^{n_c−1−i} z_i, whose
-weights depend on an arbitrary order. We use the order-free form with the same total weight
-on the old prototype, the batch mean z̄_c in place of the ordered sum:
+Prototype update, once per step. Eq. (7) is written per query; applied sequentially to the n_c
+queries of class c in a step it gives ψ_c ← m_p^{n_c} ψ_c + …: with the thousands of tokens of
+a batch of windows (n_c in the hundreds) m_p^{n_c} ≈ 0 and every prototype would be just its
+batch's mean, so m_p = 0.99 would do nothing. We apply the momentum once per step, to the
+batch mean z̄_c of the queries predicted c:
 
-    ψ_c ← normalise( m_p^{n_c} · ψ_c + (1 − m_p^{n_c}) · z̄_c ),   classes with n_c = 0 unchanged,
+    ψ_c ← normalise( m_p · ψ_c + (1 − m_p) · z̄_c ),   classes with n_c = 0 unchanged,
 
-which equals eq. (7) exactly for n_c = 1, is one ``index_add_`` and needs only per-class sums
-and counts (all-reduced across ranks under DDP).
+one ``index_add_`` with per-class sums and counts (all-reduced across ranks under DDP); a
+prototype then averages the last ~1/(1 − m_p) steps, as PiCO's averages its last few batches.
 """
 
 from __future__ import annotations
@@ -86,7 +87,7 @@ class LabelDisambiguation(nn.Module):
         return self.encoder_k(tokens)  # (B, T, D)
 
     @torch.no_grad()
-    def _momentum_update_key_encoder(self, m: float) -> None:
+    def momentum_update_key_encoder(self, m: float) -> None:
         """θ_k ← m θ_k + (1 − m) θ_q (eq. 4); buffers (BatchNorm statistics) are copied."""
         for pk, pq in zip(self.encoder_k.parameters(), self.encoder_q.parameters(), strict=True):
             pk.mul_(m).add_(pq.detach(), alpha=1.0 - m)
@@ -94,7 +95,7 @@ class LabelDisambiguation(nn.Module):
             bk.copy_(bq)
 
     @torch.no_grad()
-    def _dequeue_and_enqueue(self, keys: torch.Tensor, labels: torch.Tensor) -> None:
+    def dequeue_and_enqueue(self, keys: torch.Tensor, labels: torch.Tensor) -> None:
         """FIFO: write ``keys: (N, D)``, ``labels: (N,)`` over the oldest entries."""
         q = self.queue.shape[0]
         keys, labels = keys[-q:], labels[-q:]  # more than Q new keys: only the newest Q stay
@@ -112,19 +113,18 @@ class LabelDisambiguation(nn.Module):
         return self.queue[filled], self.queue_labels[filled]
 
     @torch.no_grad()
-    def _update_prototypes(self, z: torch.Tensor, labels: torch.Tensor, m_p: float) -> None:
-        """ψ_c ← normalise(m_p^{n_c} ψ_c + (1 − m_p^{n_c}) z̄_c); ``z: (N, D)``, ``labels: (N,)``."""
+    def update_prototypes(self, z: torch.Tensor, labels: torch.Tensor, m_p: float) -> None:
+        """ψ_c ← normalise(m_p ψ_c + (1 − m_p) z̄_c) for n_c > 0; ``z: (N, D)``, ``labels: (N,)``."""
         sums = torch.zeros_like(self.prototypes)  # (K, D)
         sums.index_add_(0, labels, z.to(sums.dtype))
         counts = torch.bincount(labels, minlength=self.k).to(sums.dtype)  # (K,)
-        keep = torch.pow(torch.full_like(counts, m_p), counts)  # (K,), m_p^{n_c}; 1 where n_c = 0
         mean = sums / counts.clamp_min(1.0)[:, None]  # (K, D)
-        self.prototypes.copy_(
-            F.normalize(keep[:, None] * self.prototypes + (1.0 - keep[:, None]) * mean, dim=1)
-        )
+        hit = counts > 0  # (K,) classes with queries; the others are left as they are
+        moved = F.normalize(m_p * self.prototypes[hit] + (1.0 - m_p) * mean[hit], dim=1)
+        self.prototypes[hit] = moved  # momentum once a step, whatever n_c
 
     @torch.no_grad()
-    def _seed_prototypes(self, z: torch.Tensor, candidates: torch.Tensor) -> None:
+    def seed_prototypes(self, z: torch.Tensor, candidates: torch.Tensor) -> None:
         """First step only: ψ from the data, farthest-point (k-means++ without chance).
 
         ψ_0 is the mean query of the positives (candidate set {0}), or the first query; ψ_c

@@ -26,6 +26,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from terracld.labels.windows import axis_windows
 from terracld.learning.pico import LabelDisambiguation
 from terracld.model.transformer import LWTransformer
 from terracld.model.windows import patchify
@@ -62,10 +63,9 @@ def tiling_geometry(
     n: int, m: int, w: int, stride: int = 1, device: torch.device | None = None
 ) -> TilingGeometry:
     shifts = list(range(0, m, stride))
-    starts = [-a + u * w * m for a in shifts for u in range(-(-(n + a) // (w * m)))]
+    starts, _, axis_centres = axis_windows(n, m, w, shifts)
     s = torch.as_tensor(starts, dtype=torch.long, device=device)  # (A,)
-    c = s[:, None] + torch.arange(w, device=device) * m + m // 2  # (A, W)
-    centres = torch.where((c >= 0) & (c < n), c, -1)
+    centres = torch.as_tensor(axis_centres, dtype=torch.long, device=device)  # (A, W)
     residues = torch.as_tensor([(m // 2 - a) % m for a in shifts], device=device)
     cells = torch.arange(n, device=device)
     computed = cells[torch.isin(cells % m, residues)]  # (P,) sorted

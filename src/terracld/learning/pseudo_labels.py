@@ -13,7 +13,8 @@ Gathered y_n is always restricted to the token's own candidate set and renormali
 positive (candidates {0}) reads one-hot class 0 whatever its block holds, and only ambiguous
 tokens update the store (the caller filters them). Update (eq. 7):
 y_n ← m_l · y_n + (1 − m_l) · ξ, with ξ the one-hot of the prototype argmax within the
-candidate set. A key drawn more than once in a step (overlapping windows, several ranks, or
+candidate set; a key's first update (the first after the warm-up, learning/step.py) sets
+y_n ← ξ, so that y_n starts from the prototypes rather than uniform. A key drawn more than once in a step (overlapping windows, several ranks, or
 one block) gets one update with the mean of its ξ: order-free, hence deterministic and equal
 on every rank.
 """
@@ -26,6 +27,7 @@ from torch import nn
 
 class PseudoLabelStore(nn.Module):
     labels: torch.Tensor
+    started: torch.Tensor
     visits: torch.Tensor
 
     def __init__(self, candidates: torch.Tensor, pool: int = 1) -> None:
@@ -38,6 +40,8 @@ class PseudoLabelStore(nn.Module):
             nb = -(-n // pool)
             cand = torch.ones(f, nb, nb, k)
         self.register_buffer("labels", cand / cand.sum(-1, keepdim=True).clamp_min(1.0))
+        # (F, nb, nb) whether each key's y_n has been updated yet (its first update takes ξ)
+        self.register_buffer("started", torch.zeros(cand.shape[:-1], dtype=torch.bool))
         # (F, nb, nb) updates of each key since the last reset_visits(); a diagnostic for the
         # log, not state (not in the state dict, so checkpoints do not depend on it).
         self.register_buffer("visits", torch.zeros(cand.shape[:-1]), persistent=False)
@@ -65,6 +69,8 @@ class PseudoLabelStore(nn.Module):
         if candidates is None:
             return y
         y = y * candidates
+        total = y.sum(dim=1, keepdim=True)  # (N, 1); 0: no mass left on the candidates
+        y = torch.where(total > 0, y, candidates.to(y.dtype))  # (pooled blocks) fall back to y
         return y / y.sum(dim=1, keepdim=True).clamp_min(1e-12)
 
     @torch.no_grad()
@@ -77,5 +83,8 @@ class PseudoLabelStore(nn.Module):
         mean_xi = torch.zeros(len(uniq), xi.shape[1], dtype=flat.dtype, device=flat.device)
         mean_xi.index_add_(0, inverse, xi.to(flat.dtype))  # (U, K)
         mean_xi /= torch.bincount(inverse, minlength=len(uniq)).to(flat.dtype)[:, None]
-        flat[uniq] = m_l * flat[uniq] + (1.0 - m_l) * mean_xi
+        started = self.started.view(-1)
+        m = torch.where(started[uniq], m_l, 0.0)[:, None]  # (U, 1): 0 on a key's first update
+        flat[uniq] = m * flat[uniq] + (1.0 - m) * mean_xi
+        started[uniq] = True
         self.visits.view(-1)[uniq] += 1.0

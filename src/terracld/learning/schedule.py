@@ -10,9 +10,16 @@ epochs"; the end value and exponent are ours, PiCO ends its range at 0.8):
 
 so m_l(e₀) = m_l₀ and m_l(E − 1) = m_end; a lower momentum later lets y_n follow the
 prototypes faster once the embedding has settled.
+
+Key-encoder momentum, sized to the run (issue 12 (a)): after S steps at momentum m the key
+encoder keeps m^S of its random initialisation; MoCo's and PiCO's 0.999 assume 10⁵ steps.
+With ``horizon`` h > 0 the momentum is ``min(m_θ, exp(−1 / (h · S)))``: the key encoder's
+memory is at most h · S steps, and after the run m^S ≤ e^{−1/h} (e^{−20} at h = 0.05).
 """
 
 from __future__ import annotations
+
+import math
 
 
 def lr_at(epoch: int, lr0: float, gamma: float) -> float:
@@ -26,3 +33,9 @@ def m_l_at(
         return m_l0
     t = min((epoch - decay_start) / max(epochs - 1 - decay_start, 1), 1.0)
     return m_end + (m_l0 - m_end) * (1.0 - t) ** power
+
+
+def key_momentum(m_theta: float, horizon: float, total_steps: int) -> float:
+    if horizon <= 0:
+        return m_theta
+    return min(m_theta, math.exp(-1.0 / (horizon * max(total_steps, 1))))

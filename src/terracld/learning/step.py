@@ -12,9 +12,14 @@ Order within a step (paper III-D, PiCO where the paper is silent):
 6. the keys of all ranks and their predicted labels enqueued (FIFO).
 
 During the warm-up epochs (PiCO's ``prot_start``; the paper is silent) L_cont has only the
-query's own key as positive (MoCo's InfoNCE) and y_n is not updated: supervised contrast with
-an untrained classifier's labels collapses every embedding into class 0 at once, since the
-positives pull the classifier there first; instance discrimination spreads them first.
+query's own key as positive (MoCo's InfoNCE), ỹ is the prototype argmax and y_n is not
+updated, as in PiCO: supervised contrast with an untrained classifier's labels collapses every
+embedding into class 0 at once, since the positives pull the classifier there first; instance
+discrimination spreads them first. PiCO's classifier learns from its candidate sets during the
+warm-up; ours has nothing to learn from the all-ones sets of the unlabeled tokens, so once the
+prototypes are seeded L_cls fits f_c to the prototype argmax ξ instead of y_n, and each key's
+first y_n update after the warm-up takes ξ outright (``PseudoLabelStore.update``): at
+``prot_start`` f_c and y_n agree with the prototypes instead of predicting class 0 everywhere.
 
 With ``loss="cont"`` no classifier is trained, so the predicted labels of step 2 are the
 prototype argmax instead (and prediction uses the prototypes); ``loss="cls"`` skips L_cont.
@@ -83,7 +88,7 @@ def train_step(
     token_index = batch["token_index"]  # (B, 2, T)
     z_q, logits = learner(tokenize(views[:, 0]))  # (B, T, D), (B, T, K)
     z_q, logits = align(z_q, token_index[:, 0]), align(logits, token_index[:, 0])
-    core._momentum_update_key_encoder(p.m_theta)
+    core.momentum_update_key_encoder(p.m_theta)
     z_k = align(core.encode_keys(tokenize(views[:, 1])), token_index[:, 1])
 
     valid = batch["valid"]  # (B, T)
@@ -93,28 +98,30 @@ def train_step(
     cell_rows = rows[:, None].expand_as(valid)[valid]  # (N,)
 
     if p.seeded and not bool(core.prototypes_seeded):
-        core._seed_prototypes(gather(q.detach()), gather(cand))
+        core.seed_prototypes(gather(q.detach()), gather(cand))
     by_classifier = masked_argmax(F.softmax(lo.detach(), dim=1) * cand, cand)  # (N,), eq. (5)
     by_prototypes = core.prototype_labels(q.detach(), cand)  # (N,)
     pred = by_prototypes if p.loss == "cont" or p.warmup else by_classifier
     if p.seeded:
-        core._update_prototypes(gather(q.detach()), gather(pred), p.m_p)
-        xi = F.one_hot(core.prototype_labels(q.detach(), cand), core.k)  # (N, K), eq. (8)
-        amb = cand.sum(dim=1) > 1  # (N,) positives' y_n is fixed: one-hot class 0
-        store.update(gather(cell_rows[amb]), gather(cells[amb]), gather(xi[amb].float()), p.m_l)
+        core.update_prototypes(gather(q.detach()), gather(pred), p.m_p)
+    xi = F.one_hot(core.prototype_labels(q.detach(), cand), core.k).float()  # (N, K), eq. (8)
+    amb = cand.sum(dim=1) > 1  # (N,) positives' y_n is fixed: one-hot class 0
+    if p.seeded and not p.warmup:
+        store.update(gather(cell_rows[amb]), gather(cells[amb]), gather(xi[amb]), p.m_l)
 
     stats: dict[str, float] = {}
     if len(cand):
         stats["positives"] = float((cand.sum(dim=1) == 1).float().mean())
     loss = q.sum() * 0.0
     y_n = store.gather(cell_rows, cells, cand)  # (N, K)
-    amb = cand.sum(dim=1) > 1  # (N,)
+    # warm-up, prototypes seeded: f_c learns the prototypes' labels (module docstring)
+    target = xi if p.warmup and p.seeded else y_n  # (N, K)
     if bool(amb.any()):  # how far the ambiguous tokens' y_n has left uniform (1/K)
         stats["yn_max"] = float(y_n[amb].max(dim=1).values.mean())
         stats["pred0"] = float((pred[amb] == 0).float().mean())
         stats["agree"] = float((by_classifier[amb] == by_prototypes[amb]).float().mean())
     if p.loss in ("sum", "cls") and len(lo):
-        l_cls = classification_loss(lo, y_n)
+        l_cls = classification_loss(lo, target)
         loss = loss + l_cls
         stats["l_cls"] = float(l_cls.detach())
     if p.loss in ("sum", "cont") and len(q):
@@ -127,6 +134,6 @@ def train_step(
             l_cont = contrastive_loss(q, pred, bank, bank_labels, p.tau, core.k)
         loss = loss + (p.lam if p.loss == "sum" else 1.0) * l_cont
         stats["l_cont"] = float(l_cont.detach())
-    core._dequeue_and_enqueue(gather(k), gather(pred))
+    core.dequeue_and_enqueue(gather(k), gather(pred))
     stats["loss"] = float(loss.detach())
     return loss, stats

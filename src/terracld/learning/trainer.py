@@ -37,7 +37,7 @@ from terracld.learning.checkpoint import (
 )
 from terracld.learning.pico import LabelDisambiguation
 from terracld.learning.pseudo_labels import PseudoLabelStore
-from terracld.learning.schedule import lr_at, m_l_at
+from terracld.learning.schedule import key_momentum, lr_at, m_l_at
 from terracld.learning.step import StepParams, train_step
 
 LOG_FIELDS = (
@@ -75,6 +75,7 @@ class TrainSettings:
     weight_decay: float
     lr_gamma: float
     m_theta: float
+    m_theta_horizon: float
     m_p: float
     m_l: float
     m_l_decay_start: int
@@ -100,6 +101,7 @@ def settings_from_config(learning: Any, patch: Any) -> TrainSettings:
         weight_decay=learning.weight_decay,
         lr_gamma=learning.lr_gamma,
         m_theta=learning.m_theta,
+        m_theta_horizon=learning.m_theta_horizon,
         m_p=learning.m_p,
         m_l=learning.m_l,
         m_l_decay_start=learning.m_l_decay_start,
@@ -200,10 +202,16 @@ class Trainer:
             pin_memory=self.device.type == "cuda",
         )
 
+    @property
+    def steps_per_epoch(self) -> int:
+        share = -(-len(self.dataset) // dist.world_size())  # this rank's windows an epoch
+        return max(-(-share // self.s.batch_size), 1)
+
     def step_params(self, epoch: int) -> StepParams:
         s = self.s
+        total_steps = s.epochs * self.steps_per_epoch
         return StepParams(
-            m_theta=s.m_theta,
+            m_theta=key_momentum(s.m_theta, s.m_theta_horizon, total_steps),
             m_p=s.m_p,
             m_l=m_l_at(epoch, s.m_l, s.m_l_decay_start, s.epochs, s.m_l_end, s.m_l_power),
             tau=s.tau,
