@@ -14,9 +14,9 @@ positive (candidates {0}) reads one-hot class 0 whatever its block holds, and on
 tokens update the store (the caller filters them). Update (eq. 7):
 y_n ← m_l · y_n + (1 − m_l) · ξ, with ξ the one-hot of the prototype argmax within the
 candidate set; a key's first update (the first after the warm-up, learning/step.py) sets
-y_n ← ξ, so that y_n starts from the prototypes rather than uniform. A key drawn more than once in a step (overlapping windows, several ranks, or
-one block) gets one update with the mean of its ξ: order-free, hence deterministic and equal
-on every rank.
+y_n ← ξ, so that y_n starts from the prototypes rather than uniform. A key drawn more than
+once in a step (overlapping windows, several ranks, or one block) gets one update with the
+mean of its ξ: order-free, hence deterministic and equal on every rank.
 """
 
 from __future__ import annotations
