@@ -218,6 +218,11 @@ class ModelConfig(_Section):
     dropout: float = 0.0
     cnn_width: int = 64  # channel scale of the ablation's CNN encoders (64: the originals)
     classifier_hidden: int = 64  # hidden units of the MLP classifier f_c
+    # Tokens through model/token_input.py: channels divided by their spread on the training
+    # key frames (Σ in m² would otherwise weigh ~1e-4 of θ_n in the linear embedding) and,
+    # with relative_heights, heights relative to the patch's centre cell (DESIGN.md §11).
+    token_input: bool = True
+    relative_heights: bool = True
 
     @model_validator(mode="after")
     def _heads_divide(self) -> ModelConfig:

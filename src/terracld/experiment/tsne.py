@@ -89,5 +89,5 @@ def embedding_map(core: object, meta: dict, features: np.ndarray, stride: int) -
     geo = tiling_geometry(x.shape[-1], meta["patch"], meta["window"], stride, x.device)
     with torch.no_grad():
         crops = window_crops(x, geo)  # (B, C, WM, WM)
-        z = torch.cat([core.encoder_q(patchify(c, meta["patch"])) for c in crops.split(64)])
+        z = torch.cat([core.embed(patchify(c, meta["patch"])) for c in crops.split(64)])
     return scatter_to_map(z, geo).numpy()  # (n, n, D)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -10,24 +11,44 @@ import torch
 from terracld.learning.pico import LabelDisambiguation
 from terracld.learning.pseudo_labels import PseudoLabelStore
 from terracld.model.factory import encoder_kwargs, make_encoder
+from terracld.model.token_input import TokenInput
 
 
 def make_learner(
-    encoder_args: dict[str, Any], k: int, queue: int, classifier_hidden: int
+    encoder_args: dict[str, Any],
+    k: int,
+    queue: int,
+    classifier_hidden: int,
+    token_input: dict[str, Any] | None = None,
 ) -> LabelDisambiguation:
-    """The learner around ``make_encoder(**encoder_args)``."""
+    """The learner around ``make_encoder(**encoder_args)``, with ``TokenInput(**token_input)``
+    in front of its encoders when given."""
     encoder = make_encoder(**encoder_args)
-    return LabelDisambiguation(encoder, encoder.out_dim, k, queue, classifier_hidden)
+    front = None if token_input is None else TokenInput(**token_input)
+    return LabelDisambiguation(encoder, encoder.out_dim, k, queue, classifier_hidden, front)
 
 
-def learner_args(cfg: Any, in_channels: int) -> dict[str, Any]:
-    """``make_learner`` keyword arguments from a ``TerraConfig`` (saved with the model)."""
-    return {
+def learner_args(
+    cfg: Any, in_channels: int, channels: Sequence[str] | None = None
+) -> dict[str, Any]:
+    """``make_learner`` keyword arguments from a ``TerraConfig`` (saved with the model).
+
+    With the feature map's ``channels`` named, the encoders see tokens through a
+    ``TokenInput`` (relative heights, unit-scale channels; ``model.token_input``).
+    """
+    args: dict[str, Any] = {
         "encoder_args": encoder_kwargs(cfg.model, cfg.patch, in_channels),
         "k": cfg.learning.k,
         "queue": cfg.learning.queue,
         "classifier_hidden": cfg.model.classifier_hidden,
     }
+    if channels is not None and cfg.model.token_input:
+        args["token_input"] = {
+            "channels": list(channels),
+            "m": cfg.patch.m,
+            "relative_heights": cfg.model.relative_heights,
+        }
+    return args
 
 
 def candidate_maps(positives: np.ndarray | torch.Tensor, k: int) -> torch.Tensor:

@@ -62,10 +62,18 @@ class LabelDisambiguation(nn.Module):
     prototypes: torch.Tensor
 
     def __init__(
-        self, encoder: nn.Module, dim: int, k: int, queue_size: int, classifier_hidden: int = 64
+        self,
+        encoder: nn.Module,
+        dim: int,
+        k: int,
+        queue_size: int,
+        classifier_hidden: int = 64,
+        token_input: nn.Module | None = None,
     ) -> None:
         super().__init__()
         self.k = k
+        # tokens -> what both encoders see (model/token_input.py); identity when None
+        self.token_input = token_input if token_input is not None else nn.Identity()
         self.encoder_q = encoder
         self.classifier = Classifier(dim, k, classifier_hidden)
         self.encoder_k = copy.deepcopy(encoder)
@@ -79,12 +87,17 @@ class LabelDisambiguation(nn.Module):
 
     def forward(self, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Query path: ``(B, T, C*M*M) -> z_q (B, T, D), classifier logits (B, T, K)``."""
-        z = self.encoder_q(tokens)  # (B, T, D)
+        z = self.encoder_q(self.token_input(tokens))  # (B, T, D)
         return z, self.classifier(z)
 
     @torch.no_grad()
+    def embed(self, tokens: torch.Tensor) -> torch.Tensor:
+        """Query embeddings for prediction: ``(B, T, C*M*M) -> (B, T, D)``."""
+        return self.encoder_q(self.token_input(tokens))
+
+    @torch.no_grad()
     def encode_keys(self, tokens: torch.Tensor) -> torch.Tensor:
-        return self.encoder_k(tokens)  # (B, T, D)
+        return self.encoder_k(self.token_input(tokens))  # (B, T, D)
 
     @torch.no_grad()
     def momentum_update_key_encoder(self, m: float) -> None:

@@ -28,6 +28,7 @@ import torch.nn.functional as F
 
 from terracld.labels.windows import axis_windows
 from terracld.learning.pico import LabelDisambiguation
+from terracld.model.token_input import TokenInput
 from terracld.model.transformer import LWTransformer
 from terracld.model.windows import patchify
 
@@ -77,19 +78,35 @@ def tiling_geometry(
 
 
 def embed_tokens_by_conv(
-    encoder: LWTransformer, x: torch.Tensor, geo: TilingGeometry
+    encoder: LWTransformer,
+    x: torch.Tensor,
+    geo: TilingGeometry,
+    token_input: torch.nn.Module | None = None,
 ) -> torch.Tensor:
-    """E of every token of every window, ``(A*A, W*W, D)``, from one convolution of ``x``."""
+    """E of every token of every window, ``(A*A, W*W, D)``, from convolutions of ``x``.
+
+    With a :class:`~terracld.model.token_input.TokenInput` the tokens are seen through it, in
+    its affine form E(p) = conv(x / s, W)(p) + b − r_p · conv(v / s, W_h)(p).
+    """
     c = x.shape[0]
     m, w, n = geo.m, geo.w, geo.n
     lo = int(-geo.starts.min().clamp(max=0))
     hi = max(int(geo.starts.max()) + w * m - n, 0)
-    padded = F.pad(x, (lo, hi, lo, hi))  # (C, P, P), zeros outside: mask channel 0
     kernel = encoder.embed.weight.view(-1, c, m, m)  # (D, C, M, M), patchify's order
+    front = token_input if isinstance(token_input, TokenInput) else None
+    xs = x if front is None else x / front.scale[:, None, None]  # (C, n, n)
+    padded = F.pad(xs, (lo, hi, lo, hi))  # (C, P, P), zeros outside: mask channel 0
     emb = F.conv2d(padded[None], kernel, encoder.embed.bias)[0]  # (D, P−M+1, P−M+1)
     corner = geo.starts[:, None] + torch.arange(w, device=x.device) * m + lo  # (A, W)
     a = len(geo.starts)
-    e = emb[:, corner[:, None, :, None], corner[None, :, None, :]]  # (D, A, A, W, W)
+    ci, cj = corner[:, None, :, None], corner[None, :, None, :]  # (A, 1, W, 1), (1, A, 1, W)
+    e = emb[:, ci, cj]  # (D, A, A, W, W)
+    if front is not None and front.relative_heights and bool(front.height.any()):
+        v = front.validity(x) / front.scale[front.height][:, None, None]  # (H, n, n)
+        corr = F.conv2d(F.pad(v, (lo, hi, lo, hi))[None], kernel[:, front.height])[0]
+        r = F.pad(front.reference(x.permute(1, 2, 0)), (lo, hi, lo, hi))  # (P, P)
+        h = m // 2
+        e = e - r[ci + h, cj + h][None] * corr[:, ci, cj]  # (D, A, A, W, W)
     return e.permute(1, 2, 3, 4, 0).reshape(a * a, w * w, -1)  # (B, W*W, D)
 
 
@@ -138,11 +155,11 @@ def predict_probabilities(
     encoder = core.encoder_q
     if fast and isinstance(encoder, LWTransformer):
         run = blocks or encoder.forward_embedded
-        e = embed_tokens_by_conv(encoder, x, geo)  # (B, W*W, D)
+        e = embed_tokens_by_conv(encoder, x, geo, core.token_input)  # (B, W*W, D)
         z = torch.cat([run(c) for c in e.split(chunk)])  # (B, W*W, D)
     else:
         crops = window_crops(x, geo)  # (B, C, WM, WM)
-        z = torch.cat([encoder(patchify(c, m)) for c in crops.split(chunk)])  # (B, W*W, D)
+        z = torch.cat([core.embed(patchify(c, m)) for c in crops.split(chunk)])  # (B, W*W, D)
     probs = token_probabilities(core, z, class_from, tau)  # (B, W*W, K)
     return scatter_to_map(probs, geo)
 

@@ -69,8 +69,9 @@ def run_training(
         write_resolved_config(cfg, out_dir)
     dataset = make_window_dataset(inputs.features, inputs.positives, inputs.channels, cfg)
     torch.manual_seed(cfg.learning.seed)
-    args = learner_args(cfg, in_channels=inputs.features[0].shape[0])
+    args = learner_args(cfg, inputs.features[0].shape[0], inputs.channels)
     core = make_learner(**args)
+    fit_token_scale(core, inputs.features, cfg.patch.m)
     store = make_store(np.stack(inputs.positives), cfg.learning.k, cfg.learning.label_pool)
     settings = settings_from_config(cfg.learning, cfg.patch)
     trainer = Trainer(core, store, dataset, settings, device, out_dir, progress)
@@ -110,6 +111,19 @@ def check_positives(cfg: Any, inputs: FrameInputs, out_dir: Path) -> None:
         logging.getLogger("terracld.learning").warning("%s: %s", source, problem)
         return
     raise InputError(source, problem + " (--allow-few-positives to train anyway)")
+
+
+def fit_token_scale(core: torch.nn.Module, features: list[np.ndarray], m: int) -> None:
+    """The token input's channel scales from the key frames' patches (model/token_input.py):
+    every whole patch of each key frame's tiling at phase 0."""
+    from terracld.model.token_input import TokenInput
+    from terracld.model.windows import patchify
+
+    if not isinstance(core.token_input, TokenInput):
+        return
+    n = features[0].shape[-1] // m * m
+    x = torch.from_numpy(np.stack([f[:, :n, :n] for f in features]))  # (F, C, n', n')
+    core.token_input.fit_scale(patchify(x, m))  # (F, (n'/M)², C·M·M)
 
 
 def fit_levels(
