@@ -262,6 +262,9 @@ class LearningConfig(_Section):
     batch_size: CountInt = 32  # windows a step
     key_frames: CountInt = 50  # training frames spread along the training sequence
     windows_per_frame: CountInt = 8  # random-offset windows drawn from a key frame per epoch
+    # α of labels/sampling.py: windows drawn ∝ their cells' mean p(δz bin)^−α, so that rare
+    # geometry (bushes, rocks: a few % of cells) reaches the prototypes; 0: uniform.
+    novelty_power: NonNegativeFloat = 0.0
     seed: int = 0
     label_pool: int = 1  # y_n keyed per cell (1) or per block of this many cells a side
     workers: int = 1  # DataLoader worker processes (0: windows made in the training process)
