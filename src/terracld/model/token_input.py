@@ -1,4 +1,4 @@
-"""What the encoder sees of a patch: heights relative to the patch's own ground, unit-scale channels.
+"""What the encoder sees of a patch: heights relative to the patch's ground, unit-scale channels.
 
 F_t carries heights relative to the vehicle's ground point (DESIGN.md §1), so on a hillside the
 landscape's slope enters every patch: a patch 10 m uphill reads 1–2 m "higher" than the same
