@@ -193,3 +193,18 @@ def test_pseudo_labels_are_not_updated_during_the_warm_up() -> None:
     train_step(m, m, store, batch, rows, StepParams(**common, warmup=False), tokenize=lambda v: v)
     assert not torch.equal(store.labels, before)
     assert bool(store.started.all())
+
+
+def test_a_prototype_without_queries_is_reseeded_at_the_farthest_query() -> None:
+    m = learner(k=3, d=4)
+    m.prototypes.copy_(F.normalize(torch.tensor([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, 0]])))
+    z = F.normalize(torch.tensor([[1.0, 0.1, 0, 0], [0.1, 1.0, 0, 0], [0, 0, 0, 1.0]]), dim=1)
+    labels = torch.tensor([0, 1, 1])  # class 2 gets no query
+    for _ in range(2):
+        m.reseed_idle_prototypes(z, labels, patience=3)
+    assert torch.equal(m.prototypes[2], torch.tensor([0.0, 0, 1.0, 0]))  # not idle long enough
+    m.reseed_idle_prototypes(z, labels, patience=3)
+    assert torch.allclose(m.prototypes[2], z[2])  # the query least like every prototype
+    assert int(m.idle_steps[2]) == 0
+    m.reseed_idle_prototypes(z, torch.tensor([0, 2, 2]), patience=3)  # class 1 idle now: once
+    assert int(m.idle_steps[1]) == 1 and int(m.idle_steps[2]) == 0

@@ -251,6 +251,9 @@ class LearningConfig(_Section):
     # query's own key as its only L_cont positive and prototype-argmax labels.
     warmup_epochs: int = 14  # past m_l_decay_start, until f_c has learned y_n (docs/learning.md)
     prototype_seed_epoch: int = 2  # prototypes seeded from the data (then updated) from here
+    # steps without a query after which a prototype (class ≥ 1) is re-seeded at the query
+    # least like every prototype (learning/pico.py); 0: never
+    reseed_after: NonNegativeInt = 0
     tau: PositiveFloat = 0.07  # temperature of L_cont
     lam: float = 0.5  # λ, weight of L_cont in L_sum
     loss: Literal["sum", "cont", "cls"] = "sum"  # L_sum, L_cont alone, L_cls alone

@@ -84,6 +84,8 @@ class LabelDisambiguation(nn.Module):
         self.register_buffer("queue_ptr", torch.zeros(1, dtype=torch.long))
         self.register_buffer("prototypes", F.normalize(torch.randn(k, dim), dim=1))
         self.register_buffer("prototypes_seeded", torch.zeros((), dtype=torch.bool))
+        # (K,) steps since each class last received a query (see reseed_idle_prototypes)
+        self.register_buffer("idle_steps", torch.zeros(k, dtype=torch.long))
 
     def forward(self, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Query path: ``(B, T, C*M*M) -> z_q (B, T, D), classifier logits (B, T, K)``."""
@@ -135,6 +137,22 @@ class LabelDisambiguation(nn.Module):
         hit = counts > 0  # (K,) classes with queries; the others are left as they are
         moved = F.normalize(m_p * self.prototypes[hit] + (1.0 - m_p) * mean[hit], dim=1)
         self.prototypes[hit] = moved  # momentum once a step, whatever n_c
+
+    @torch.no_grad()
+    def reseed_idle_prototypes(self, z: torch.Tensor, labels: torch.Tensor, patience: int) -> None:
+        """k-means' empty-cluster repair: a class c ≥ 1 that has had no query for ``patience``
+        steps takes as prototype the query least similar to every prototype (``z: (N, D)``,
+        ``labels: (N,)`` this step's predicted labels). Without it a prototype that loses its
+        last query is never updated again, and the K classes shrink to two (ground, tall
+        obstacles) on the simulated meadow. ``patience`` 0: off."""
+        counts = torch.bincount(labels, minlength=self.k)  # (K,)
+        self.idle_steps.add_(1).masked_fill_(counts > 0, 0)
+        if patience <= 0 or len(z) == 0:
+            return
+        for c in torch.nonzero(self.idle_steps[1:] >= patience).flatten().tolist():
+            sim = (z @ self.prototypes.T).max(dim=1).values  # (N,)
+            self.prototypes[c + 1] = F.normalize(z[sim.argmin()], dim=0)
+            self.idle_steps[c + 1] = 0
 
     @torch.no_grad()
     def seed_prototypes(self, z: torch.Tensor, candidates: torch.Tensor) -> None:

@@ -53,6 +53,7 @@ class StepParams:
     patch: int  # M
     warmup: bool = False  # PiCO's epochs before prot_start: instance positives
     seeded: bool = True  # prototypes may be seeded / updated (False: early warm-up)
+    reseed_after: int = 0  # steps without a query before a prototype is re-seeded (0: never)
 
 
 def align(z: torch.Tensor, token_index: torch.Tensor) -> torch.Tensor:
@@ -104,6 +105,7 @@ def train_step(
     pred = by_prototypes if p.loss == "cont" or p.warmup else by_classifier
     if p.seeded:
         core.update_prototypes(gather(q.detach()), gather(pred), p.m_p)
+        core.reseed_idle_prototypes(gather(q.detach()), gather(pred), p.reseed_after)
     xi = F.one_hot(core.prototype_labels(q.detach(), cand), core.k).float()  # (N, K), eq. (8)
     amb = cand.sum(dim=1) > 1  # (N,) positives' y_n is fixed: one-hot class 0
     if p.seeded and not p.warmup:

@@ -82,6 +82,7 @@ class TrainSettings:
     m_l_end: float
     m_l_power: float
     warmup_epochs: int
+    reseed_after: int
     prototype_seed_epoch: int
     tau: float
     lam: float
@@ -108,6 +109,7 @@ def settings_from_config(learning: Any, patch: Any) -> TrainSettings:
         m_l_end=learning.m_l_end,
         m_l_power=learning.m_l_power,
         warmup_epochs=learning.warmup_epochs,
+        reseed_after=learning.reseed_after,
         prototype_seed_epoch=learning.prototype_seed_epoch,
         tau=learning.tau,
         lam=learning.lam,
@@ -220,6 +222,7 @@ class Trainer:
             patch=s.patch,
             warmup=epoch < s.warmup_epochs,
             seeded=epoch >= s.prototype_seed_epoch,
+            reseed_after=s.reseed_after,
         )
 
     def run_epoch(self, epoch: int) -> dict[str, float]:
