@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from conftest import write_rellis_sequence
@@ -353,3 +354,27 @@ def test_more_poses_than_scans_warns_and_keeps_the_route(tmp_path: Path, capsys)
     assert "route 2.0 m" in out  # 4 steps of 0.5 m, not the 14 of poses.txt
     warning = f"terracld: warning: {seq / 'poses.txt'}: has 15 poses but the last scan is frame 4"
     assert warning in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    ("calib", "needle"),
+    [(b"Tr: 1 0 0 0 \xff\n", "not UTF-8"), (b"Tr: 1 0 0 0 0 1 0 0 0 0 1 x\n", "not a number")],
+)
+def test_a_bad_kitti_calibration(tmp_path: Path, capsys, calib: bytes, needle: str):
+    from conftest import straight_poses
+    from terracld.data.poses import write_poses
+
+    seq = tmp_path / "sequences" / "00"
+    (seq / "velodyne").mkdir(parents=True)
+    np.ones((10, 4), np.float32).tofile(seq / "velodyne" / "000000.bin")
+    write_poses(seq / "poses.txt", straight_poses(1))
+    (seq / "calib.txt").write_bytes(calib)
+    one_line_error(cli(capsys, "info", tmp_path, "-q"), seq / "calib.txt", needle)
+
+
+def test_config_out_that_cannot_be_written(tmp_path: Path, capsys):
+    (tmp_path / "file").write_text("x")
+    result = cli(capsys, "config", "--out", tmp_path / "file" / "c.yaml")
+    one_line_error(result, tmp_path / "file", "a parent is a file")
+    one_line_error(cli(capsys, "config", "--out", tmp_path), tmp_path, "Is a directory")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]

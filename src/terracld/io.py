@@ -49,6 +49,11 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     _mark_owner_of(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise InputError(path.parent, "cannot create the folder: a parent is a file") from None
+    except OSError as exc:
+        raise InputError(path.parent, f"cannot create the folder ({_os_problem(exc)})") from None
+    try:
         fd, tmp = tempfile.mkstemp(
             dir=path.parent, prefix=f"{TEMP_PREFIX}{path.stem}.", suffix=path.suffix
         )

@@ -21,14 +21,23 @@ def read_velo_to_cam(path: Path) -> np.ndarray | None:
     """``Tr`` (4, 4) from a KITTI calib.txt, or None when the file or the line is absent."""
     if not path.exists():
         return None
-    for line in path.read_text().splitlines():
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise InputError(path, f"cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(path, f"not a text file (byte {exc.start} is not UTF-8)") from None
+    for line in text.splitlines():
         key, _, values = line.partition(":")
         if key.strip() == "Tr":
             numbers = values.split()
             if len(numbers) != 12:
                 raise InputError(path, f"Tr has {len(numbers)} values, expected 12")
             tr = np.eye(4)
-            tr[:3, :] = np.asarray(numbers, dtype=np.float64).reshape(3, 4)
+            try:
+                tr[:3, :] = np.asarray(numbers, dtype=np.float64).reshape(3, 4)
+            except ValueError:
+                raise InputError(path, "Tr holds something that is not a number") from None
             return tr
     return None
 

@@ -110,7 +110,12 @@ def trained_terrain_kind(model_path: Path) -> str | None:
     saved = model_path.parent / "config.yaml"
     if not saved.is_file():
         return None
-    tree = yaml.safe_load(saved.read_text()) or {}
+    try:
+        tree = yaml.safe_load(saved.read_text()) or {}
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        raise InputError(saved, f"not a readable config.yaml of a training run ({exc})") from None
+    if not isinstance(tree, dict):
+        raise InputError(saved, "not a config.yaml of a training run (no sections)")
     return (tree.get("terrain") or {}).get("kind")
 
 
