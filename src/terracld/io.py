@@ -116,7 +116,7 @@ _OWNED: dict[Path, _Ownership] = {}
 
 
 def _key(path: Path) -> Path:
-    return Path(os.path.abspath(path))
+    return Path(os.path.realpath(path))
 
 
 def _mark_owner_of(path: Path) -> None:
