@@ -378,3 +378,16 @@ def test_config_out_that_cannot_be_written(tmp_path: Path, capsys):
     one_line_error(result, tmp_path / "file", "a parent is a file")
     one_line_error(cli(capsys, "config", "--out", tmp_path), tmp_path, "Is a directory")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+def test_a_model_of_an_incomplete_run_is_refused(tiny, tmp_path: Path, capsys):
+    import shutil
+
+    run = tmp_path / "run"
+    run.mkdir()
+    shutil.copy(tiny["model"], run / "model.pt")
+    (run / MARKER).write_text("terracld train started writing here …\n")  # a killed rerun
+    args = ["predict", tiny["data"], "--seq", "00000", "--maps", tiny["maps"], "--frames", "2"]
+    result = cli(capsys, *args, "--model", run / "model.pt", "--out", tmp_path / "p", *SETS, "-q")
+    one_line_error(result, run, "this training run is INCOMPLETE")
+    assert not (tmp_path / "p").exists()
