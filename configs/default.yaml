@@ -129,3 +129,6 @@ stream:
   threads: 1
   frame_id: world
   global_radius: 500.0
+  map_frame: map
+  base_frame: base_link
+  sensor_frame: lidar

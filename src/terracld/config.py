@@ -366,6 +366,11 @@ class StreamConfig(_Section):
     threads: int = Field(1, ge=0)
     frame_id: str = "world"  # name of the world frame of the poses, written into the export
     global_radius: float = Field(500.0, gt=0)  # m, the global map keeps cells this near the path
+    # Frame names of --bag and --foxglove (ROS conventions, REP 105): the world frame of the
+    # poses, the vehicle's body and the LiDAR.
+    map_frame: str = "map"
+    base_frame: str = "base_link"
+    sensor_frame: str = "lidar"
 
 
 class TerraConfig(_Section):

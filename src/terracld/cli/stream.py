@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Annotated
 
@@ -26,6 +27,24 @@ def stream(
     global_map: Annotated[
         bool, typer.Option("--global-map", help="Also write the accumulated world-frame map.")
     ] = False,
+    bag: Annotated[
+        Path | None,
+        typer.Option("--bag", help="Also write a ROS 2 bag (MCAP storage) folder BAG."),
+    ] = None,
+    foxglove: Annotated[
+        bool, typer.Option("--foxglove", help="Serve the drive live to Foxglove on 127.0.0.1.")
+    ] = False,
+    port: Annotated[
+        int, typer.Option("--port", help="--foxglove's port (0: any free one, printed).")
+    ] = 8765,
+    foxglove_wait: Annotated[
+        float,
+        typer.Option("--foxglove-wait", help="Wait up to S s for a Foxglove client first."),
+    ] = 0.0,
+    foxglove_mcap: Annotated[
+        Path | None,
+        typer.Option("--foxglove-mcap", help="Also write the Foxglove channels to this MCAP."),
+    ] = None,
     reader: ReaderOption = None,
     config: ConfigOption = None,
     set_: SetOption = None,
@@ -33,8 +52,9 @@ def stream(
 ) -> None:
     """Write OUT/P_NNNNNN.npz per frame, png/, latency.json; print per-stage latency.
 
-    Export format (world frame, resolution, origin; loading in Python and ROS): docs/stream.md.
-    Dense stride: stream.dense_stride (patch.dense_stride when null).
+    Export format (world frame, resolution, origin; loading in Python and ROS), the ROS 2 bag's
+    topics and the Foxglove channels: docs/stream.md. Dense stride: stream.dense_stride
+    (patch.dense_stride when null).
     """
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
@@ -51,9 +71,19 @@ def stream(
     setup_logging()
     if png_every < 0:
         raise typer.BadParameter("must be >= 0", param_hint="--png-every")
+    if not 0 <= port <= 65535:
+        raise typer.BadParameter("must lie in [0, 65535]", param_hint="--port")
+    if foxglove_wait < 0:
+        raise typer.BadParameter("must be >= 0", param_hint="--foxglove-wait")
     cfg = resolve_config(config, set_, reader)
     if out.exists() and not out.is_dir():
         raise InputError(out, "exists and is not a folder")
+    if bag is not None:
+        from terracld.stream.rosbag_out import check_bag_target
+
+        check_bag_target(bag)  # before anything is written
+    if foxglove_mcap is not None and foxglove_mcap.is_dir():
+        raise InputError(foxglove_mcap, "is a folder; --foxglove-mcap takes a file name")
     if cfg.stream.threads:
         import torch
 
@@ -66,14 +96,18 @@ def stream(
     mosaic = LevelMosaic(cfg.grid.cell_size, cfg.stream.global_radius) if global_map else None
     stride = predictor.predict_config.patch.dense_stride
     err = Console(stderr=True)
-    with Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[status]}"),
-        console=err,
-        disable=quiet,
-    ) as progress:
+    with (
+        ExitStack() as outputs,
+        Progress(
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[status]}"),
+            console=err,
+            disable=quiet,
+        ) as progress,
+    ):
+        sinks = open_sinks(outputs, cfg, bag, foxglove, port, foxglove_wait, foxglove_mcap)
         task = progress.add_task(f"streaming {sequence.name}", total=len(chosen), status="")
 
         def advance(result, log) -> None:
@@ -91,9 +125,49 @@ def stream(
             png_every,
             mosaic,
             on_frame=advance,
+            sinks=sinks,
         )
     Console().print(latency_table(log.summary(), stride))
     Console().print(f"wrote {log.frames} maps to {out} (latency.json, docs/stream.md)")
+    for path in (bag, foxglove_mcap):
+        if path is not None:
+            Console().print(f"wrote {path}")
+
+
+def open_sinks(
+    outputs: ExitStack,
+    cfg,
+    bag: Path | None,
+    foxglove: bool,
+    port: int,
+    wait_s: float,
+    mcap: Path | None,
+) -> list:
+    """The stream's extra outputs, entered on ``outputs``; prints the Foxglove server's URL."""
+    sinks = []
+    frames = {
+        "map_frame": cfg.stream.map_frame,
+        "base_frame": cfg.stream.base_frame,
+        "sensor_frame": cfg.stream.sensor_frame,
+    }
+    t_body_lidar = cfg.vehicle.body_to_lidar()
+    if bag is not None:
+        from terracld.stream.rosbag_out import BagSink
+
+        sinks.append(outputs.enter_context(BagSink(bag, t_body_lidar, frames)))
+    if foxglove or mcap is not None:
+        from terracld.stream.foxglove_out import FoxgloveMessages, FoxgloveSink
+
+        v = cfg.vehicle
+        box = (v.length, v.width, float(v.lidar_xyz[2]))  # up to the LiDAR
+        messages = FoxgloveMessages(t_body_lidar, box, **frames)
+        sink = outputs.enter_context(FoxgloveSink(messages, port if foxglove else None, mcap))
+        sinks.append(sink)
+        if foxglove:
+            typer.echo(f"foxglove: ws://127.0.0.1:{sink.port} (open it in Foxglove)", err=True)
+            if wait_s > 0 and not sink.wait_for_client(wait_s):
+                typer.echo(f"foxglove: no client after {wait_s:g} s, streaming anyway", err=True)
+    return sinks
 
 
 def latency_table(summary: dict, stride: int):

@@ -21,7 +21,7 @@ import torch
 
 from terracld.errors import ConfigError, InputError
 from terracld.mapping.grid import LocalGrid
-from terracld.mapping.terrain import TerrainModel, ground_point
+from terracld.mapping.terrain import FeatureMap, TerrainModel, ground_point
 
 STAGES = ("read", "fuse", "features", "predict", "write")  # in the order a frame passes them
 
@@ -37,6 +37,7 @@ class StreamResult:
     confidence: np.ndarray  # (n, n) float32 in [0, 1], 0 unknown
     pose: np.ndarray  # (4, 4) float64 LiDAR pose, sensor -> world
     timings: dict[str, float] = field(default_factory=dict)  # ms per stage
+    fmap: FeatureMap | None = None  # F_t the map was predicted from (for the bag's grid_map)
 
 
 def _ms(tic: float) -> float:
@@ -100,6 +101,7 @@ class StreamPredictor:
             confidence=conf,
             pose=pose,
             timings={"fuse": fuse_ms, "features": features_ms, "predict": predict_ms},
+            fmap=fmap,
         )
 
 

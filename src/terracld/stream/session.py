@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +22,7 @@ from terracld.stream.export import export_arrays, export_filename, write_export,
 from terracld.stream.latency import LatencyLog
 from terracld.stream.mosaic import LevelMosaic
 from terracld.stream.runner import StreamPredictor, StreamResult
+from terracld.stream.sinks import StreamSink, frame_stamps_ns
 
 
 def scan_stamps(sequence: Any) -> dict[int, float]:
@@ -42,12 +43,14 @@ def run_stream(
     png_every: int = 0,  # PNGs of every png_every-th chosen frame; 0: none
     mosaic: LevelMosaic | None = None,
     on_frame: Callable[[StreamResult, LatencyLog], None] | None = None,
+    sinks: Sequence[StreamSink] = (),  # more outputs: a ROS 2 bag, Foxglove (``sinks.py``)
 ) -> LatencyLog:
     """Stream ``chosen`` frames of ``sequence`` into ``out_dir``; the latency of each stage."""
     has_poses = sequence.poses is not None
     feed = frames_to_feed(list(sequence.indices), chosen, predictor.terrain.history, has_poses)
     wanted = set(chosen)
     stamps = scan_stamps(sequence)
+    stamps_ns = frame_stamps_ns(sequence, rate) if sinks else {}
     log = LatencyLog(rate)
     last: StreamResult | None = None
     frames = iter(sequence.frames(feed))
@@ -64,6 +67,8 @@ def run_stream(
         result = last = predictor.step(frame)
         tic = time.perf_counter()
         _write(result, predictor, out_dir, stamps, frame_id, png_every, log.frames, mosaic)
+        for sink in sinks:
+            sink.add(result, frame.points, stamps_ns[frame.index])
         result.timings.update(read=read_ms, write=(time.perf_counter() - tic) * 1e3)
         log.add(result.timings)
         log.wall_s = time.perf_counter() - start

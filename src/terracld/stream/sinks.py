@@ -1,0 +1,47 @@
+"""Where a stream's maps go besides its ``.npz`` export: a ROS 2 bag, a Foxglove server, MCAP.
+
+A sink takes every streamed frame with the scan it came from and the scan's time. The stream
+runner (``session.run_stream``) calls :meth:`StreamSink.add` after it wrote the frame's export;
+the command opens each sink as a context manager, so a failed run leaves no half-written output
+(``rosbag_out.BagSink`` writes under a temporary name and renames at the end).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import numpy as np
+
+from terracld.stream.runner import StreamResult
+
+
+class StreamSink(Protocol):
+    """One more output of ``terracld stream``."""
+
+    def add(self, result: StreamResult, points: np.ndarray, stamp_ns: int) -> None:
+        """Write one frame: its map, its scan ``points: (N, 4)`` (sensor frame), its time."""
+        ...
+
+
+def frame_stamps_ns(sequence: Any, rate: float) -> dict[int, int]:
+    """Frame number -> scan time (ns): a recording's message stamps, else ``frame / rate``.
+
+    Folder layouts (RELLIS-3D, SemanticKITTI) have no scan times; their frames are then
+    stamped as if scanned at ``rate`` Hz from t = 0, so a bag of them replays at LiDAR rate.
+    """
+    stamps = getattr(sequence, "stamps", None)
+    if stamps is not None:
+        return {int(i): int(t) for i, t in zip(sequence.indices, stamps, strict=True)}
+    return {int(i): round(int(i) * 1e9 / rate) for i in sequence.indices}
+
+
+def body_pose(lidar_pose: np.ndarray, t_body_lidar: np.ndarray) -> np.ndarray:
+    """T_WB ``(4, 4)``, the vehicle's body in the world, from the LiDAR's pose T_WL and T_BL."""
+    return lidar_pose @ np.linalg.inv(t_body_lidar)
+
+
+def translation_quaternion(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(3,)`` translation and ``(4,)`` unit quaternion (x, y, z, w) of a rigid ``(4, 4)``."""
+    from scipy.spatial.transform import Rotation
+
+    return pose[:3, 3].copy(), Rotation.from_matrix(pose[:3, :3]).as_quat()

@@ -1,0 +1,193 @@
+"""``terracld stream --bag``: a ROS 2 bag whose every message matches the run's own files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_stream import FRAMES, TINY, invoke
+
+from terracld.config import load_config
+from terracld.data import open_dataset
+from terracld.data.ontology import Level
+from terracld.stream.export import load_export
+from terracld.stream.rosbag_out import from_grid_map_layer, typestore
+
+CHOSEN = (2, 5, 8, 11, 14)
+RATE = 10.0  # stream.rate: a folder's frames are stamped frame / rate
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory) -> Path:
+    from terracld.sim.config import quick_config
+    from terracld.sim.runner import simulate_dataset
+
+    config = quick_config(seed=0, frames=16)
+    config.lidar.rate = 2.0
+    return simulate_dataset(config, tmp_path_factory.mktemp("world"), progress=False)
+
+
+@pytest.fixture(scope="module")
+def model(world: Path, tmp_path_factory) -> Path:
+    run = tmp_path_factory.mktemp("run")
+    invoke("train", str(world), "--seq", "00000", "--out", str(run), "--epochs", "1")
+    return run / "model.pt"
+
+
+@pytest.fixture(scope="module")
+def run(world: Path, model: Path, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("stream")
+    invoke(
+        "stream", str(world), "--seq", "00000", "--frames", FRAMES, "--model", str(model),
+        "--out", str(out), "--set", "stream.dense_stride=5", "--png-every", "0",
+        "--bag", str(out / "drive"),
+    )  # fmt: skip
+    invoke(
+        "build-maps", str(world), "--seq", "00000", "--frames", FRAMES,
+        "--out", str(out / "maps"),
+    )  # fmt: skip
+    return out
+
+
+def read_bag(path: Path) -> dict[str, list[tuple[int, object]]]:
+    """Topic -> [(bag timestamp ns, message)], in the bag's order."""
+    from rosbags.highlevel import AnyReader
+
+    out: dict[str, list] = {}
+    with AnyReader([path], default_typestore=typestore()) as reader:
+        for conn, stamp, raw in reader.messages():
+            out.setdefault(conn.topic, []).append((stamp, reader.deserialize(raw, conn.msgtype)))
+        types = {c.topic: c.msgtype for c in reader.connections}
+    assert types == {
+        "/terracld/levels": "nav_msgs/msg/OccupancyGrid",
+        "/terracld/grid_map": "grid_map_msgs/msg/GridMap",
+        "/terracld/points": "sensor_msgs/msg/PointCloud2",
+        "/tf": "tf2_msgs/msg/TFMessage",
+    }
+    return out
+
+
+def ns(header) -> int:
+    return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+
+
+def frame_of(stamp_ns: int) -> int:
+    frame = round(stamp_ns * 1e-9 * RATE)
+    assert stamp_ns == round(frame * 1e9 / RATE)
+    return frame
+
+
+def test_the_bag_is_mcap_and_complete(run: Path):
+    bag = run / "drive"
+    assert (bag / "metadata.yaml").is_file() and (bag / "drive.mcap").is_file()
+    assert not (run / ".drive.partial").exists()
+    messages = read_bag(bag)
+    for topic, rows in messages.items():
+        assert [frame_of(t) for t, _ in rows] == list(CHOSEN), topic  # one a frame, in order
+
+
+def test_levels_are_the_exported_maps(run: Path):
+    for stamp, msg in read_bag(run / "drive")["/terracld/levels"]:
+        frame = frame_of(stamp)
+        m = load_export(run / f"P_{frame:06d}.npz")
+        assert ns(msg.header) == stamp and msg.header.frame_id == "map"
+        n = int(m.arrays["n"])
+        assert (msg.info.width, msg.info.height) == (n, n)
+        assert msg.info.resolution == pytest.approx(m.resolution)
+        assert msg.info.origin.position.x == pytest.approx(m.x0)
+        assert msg.info.origin.position.y == pytest.approx(m.y0)
+        occ = msg.data.reshape(n, n)  # rows along y: occ[j, i]
+        want = np.full((n, n), -1, np.int8)
+        want[m.level == Level.TRAVERSABLE] = 0
+        want[m.level == Level.RISKY] = 50
+        want[m.level == Level.NON_TRAVERSABLE] = 100
+        np.testing.assert_array_equal(occ.T, want)
+        assert (occ >= 0).any()
+
+
+def grid_map_cells(msg) -> tuple[np.ndarray, np.ndarray]:
+    """Our (i, j) of each entry of a layer's data, by grid_map's own convention."""
+    n = msg.data[0].layout.dim[1].size
+    assert [d.label for d in msg.data[0].layout.dim] == ["column_index", "row_index"]
+    k = np.arange(n * n)
+    row, col = k % n, k // n  # column-major storage
+    r = msg.info.resolution
+    x = msg.info.pose.position.x + msg.info.length_x / 2 - (row + 0.5) * r  # rows run along -x
+    y = msg.info.pose.position.y + msg.info.length_y / 2 - (col + 0.5) * r  # columns along -y
+    return x, y
+
+
+def test_grid_map_layers_are_the_maps_and_f_t(run: Path):
+    from terracld.mapping.features import CHANNELS
+
+    for stamp, msg in read_bag(run / "drive")["/terracld/grid_map"]:
+        frame = frame_of(stamp)
+        m = load_export(run / f"P_{frame:06d}.npz")
+        with np.load(run / "maps" / f"F_{frame:06d}.npz") as f:
+            features, z_ground = f["features"], float(f["z_ground"])
+        assert ns(msg.header) == stamp and msg.header.frame_id == "map"
+        assert list(msg.layers) == ["level", "class", "confidence", *CHANNELS]
+        assert msg.info.pose.position.z == pytest.approx(z_ground)
+        x, y = grid_map_cells(msg)
+        i = np.floor((x - m.x0) / m.resolution).astype(int)
+        j = np.floor((y - m.y0) / m.resolution).astype(int)
+        known = m.level != Level.UNKNOWN
+        want = {
+            "level": np.where(known, m.level, np.nan),
+            "class": np.where(m.arrays["class"] != 255, m.arrays["class"], np.nan),
+            "confidence": np.where(known, m.arrays["confidence"], np.nan),
+        }
+        want.update(zip(CHANNELS, features, strict=True))
+        for name, layer in zip(msg.layers, msg.data, strict=True):
+            np.testing.assert_array_equal(layer.data, want[name][i, j].astype(np.float32), name)
+            n = int(m.arrays["n"])
+            np.testing.assert_array_equal(from_grid_map_layer(layer.data, n), want[name])
+
+
+def test_points_and_tf_are_the_scans_and_poses(run: Path, world: Path):
+    from scipy.spatial.transform import Rotation
+
+    cfg = load_config(overrides=TINY)
+    t_bl = cfg.vehicle.body_to_lidar()
+    sequence = open_dataset(world).sequence("00000")
+    messages = read_bag(run / "drive")
+    for (stamp, cloud), (tf_stamp, tf) in zip(
+        messages["/terracld/points"], messages["/tf"], strict=True
+    ):
+        frame = frame_of(stamp)
+        assert tf_stamp == stamp and ns(cloud.header) == stamp
+        assert cloud.header.frame_id == "lidar" and cloud.point_step == 16
+        assert [f.name for f in cloud.fields] == ["x", "y", "z", "intensity"]
+        points = cloud.data.view("<f4").reshape(cloud.width, 4)
+        np.testing.assert_array_equal(points, sequence.frame(frame).points[:, :4])
+        pose = load_export(run / f"P_{frame:06d}.npz").arrays["pose"]
+        got = {}
+        for t in tf.transforms:
+            assert ns(t.header) == stamp
+            matrix = np.eye(4)
+            q = t.transform.rotation
+            matrix[:3, :3] = Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix()
+            v = t.transform.translation
+            matrix[:3, 3] = v.x, v.y, v.z
+            got[(t.header.frame_id, t.child_frame_id)] = matrix
+        assert set(got) == {("map", "base_link"), ("base_link", "lidar")}
+        np.testing.assert_allclose(got[("base_link", "lidar")], t_bl, atol=1e-12)
+        chain = got[("map", "base_link")] @ got[("base_link", "lidar")]
+        np.testing.assert_allclose(chain, pose, atol=1e-9)  # map -> lidar is the LiDAR's pose
+
+
+def test_a_bag_path_that_is_a_file_is_refused(world: Path, model: Path, tmp_path: Path):
+    import subprocess
+    import sys
+
+    target = tmp_path / "taken"
+    target.write_text("x")
+    res = subprocess.run(
+        [sys.executable, "-m", "terracld", "stream", str(world), "--seq", "00000", "--frames",
+         "2", "--model", str(model), "--out", str(tmp_path / "o"), "--bag", str(target), "-q"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert res.returncode == 2 and res.stderr.strip().count("\n") == 0
+    assert "taken: exists and is not a ROS 2 bag" in res.stderr
+    assert target.read_text() == "x" and not (tmp_path / "o").exists()
