@@ -119,7 +119,8 @@ def write_report(
     ablation_default: dict[str, str] | None = None,
     extra_images: dict[str, str] | None = None,
 ) -> None:
-    """Write the Markdown report; image paths are relative to the report's folder."""
+    """Write the Markdown report and ``report.html``; image paths relative to its folder."""
+    from terracld.experiment.html import write_html_report
     from terracld.io import atomic_write_text
 
     parts = [f"# {title}", ""]
@@ -162,3 +163,4 @@ def write_report(
         parts.append("")
     parts += ["## Configuration", "", "```yaml", config_yaml.rstrip(), "```", ""]
     atomic_write_text(path, "\n".join(parts))
+    write_html_report(path)  # report.html beside it, self-contained

@@ -1,18 +1,29 @@
-"""``terracld stream --bag``: a ROS 2 bag whose every message matches the run's own files."""
+"""``terracld stream --bag / --foxglove / --foxglove-mcap``: every message matches the run's files.
+
+A ROS 2 bag read back with rosbags; a real WebSocket client (subprotocol ``foxglove.sdk.v1``)
+receiving the drive live; the Foxglove MCAP read back with the ``mcap`` library.
+"""
 
 from __future__ import annotations
 
+import asyncio
+import base64
+import json
+import struct
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from test_stream import FRAMES, TINY, invoke
 
 from terracld.config import load_config
 from terracld.data import open_dataset
 from terracld.data.ontology import Level
 from terracld.stream.export import load_export
 from terracld.stream.rosbag_out import from_grid_map_layer, typestore
+from test_stream import FRAMES, SETS, TINY, invoke
 
 CHOSEN = (2, 5, 8, 11, 14)
 RATE = 10.0  # stream.rate: a folder's frames are stamped frame / rate
@@ -178,16 +189,140 @@ def test_points_and_tf_are_the_scans_and_poses(run: Path, world: Path):
 
 
 def test_a_bag_path_that_is_a_file_is_refused(world: Path, model: Path, tmp_path: Path):
-    import subprocess
-    import sys
+    from typer.testing import CliRunner
+
+    from terracld.cli.main import app
+    from terracld.errors import InputError
 
     target = tmp_path / "taken"
     target.write_text("x")
-    res = subprocess.run(
-        [sys.executable, "-m", "terracld", "stream", str(world), "--seq", "00000", "--frames",
-         "2", "--model", str(model), "--out", str(tmp_path / "o"), "--bag", str(target), "-q"],
-        capture_output=True, text=True, timeout=120,
+    res = CliRunner().invoke(
+        app,
+        ["stream", str(world), "--seq", "00000", "--frames", "2", "--model", str(model),
+         "--out", str(tmp_path / "o"), "--bag", str(target), "-q"],
     )  # fmt: skip
-    assert res.returncode == 2 and res.stderr.strip().count("\n") == 0
-    assert "taken: exists and is not a ROS 2 bag" in res.stderr
+    assert isinstance(res.exception, InputError)  # main() prints it as one line, exit 2
+    assert str(res.exception) == f"{target}: exists and is not a ROS 2 bag folder; give a new path"
     assert target.read_text() == "x" and not (tmp_path / "o").exists()
+
+
+FOXGLOVE_TOPICS = {
+    "/terracld/levels": "foxglove.Grid",
+    "/terracld/points": "foxglove.PointCloud",
+    "/tf": "foxglove.FrameTransform",
+    "/terracld/vehicle": "foxglove.SceneUpdate",
+}
+
+
+def message_class(schema_name: str, schema: bytes):
+    """The protobuf class of an advertised schema (a serialised FileDescriptorSet)."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    files = descriptor_pb2.FileDescriptorSet.FromString(schema)
+    pool = descriptor_pool.DescriptorPool()
+    for f in files.file:
+        pool.Add(f)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema_name))
+
+
+async def client(url: str, want_grids: int, timeout: float) -> tuple[list[dict], list]:
+    """Connect as Foxglove does, subscribe to every channel; advertised channels and messages."""
+    import websockets
+
+    channels: dict[int, dict] = {}
+    received: list[tuple[int, int, bytes]] = []  # (channel id, log time ns, payload)
+    deadline = time.monotonic() + timeout
+    async with websockets.connect(url, subprotocols=["foxglove.sdk.v1"]) as ws:
+        assert ws.subprotocol == "foxglove.sdk.v1"
+        subscribed = False
+        try:
+            while time.monotonic() < deadline:
+                frame = await asyncio.wait_for(ws.recv(), deadline - time.monotonic())
+                if isinstance(frame, str):
+                    msg = json.loads(frame)
+                    if msg["op"] == "advertise":
+                        channels.update({c["id"]: c for c in msg["channels"]})
+                    advertised = {c["topic"] for c in channels.values()}
+                    if not subscribed and advertised >= set(FOXGLOVE_TOPICS):
+                        subs = [{"id": cid, "channelId": cid} for cid in channels]
+                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                        subscribed = True
+                    continue
+                assert frame[0] == 0x01  # MessageData: op, subscription, log time, payload
+                sub, log_time = struct.unpack_from("<IQ", frame, 1)
+                received.append((sub, log_time, frame[13:]))
+                grids = [r for r in received if channels[r[0]]["topic"] == "/terracld/levels"]
+                if len(grids) >= want_grids:
+                    break
+        except websockets.ConnectionClosed:
+            pass  # the stream ended
+    return list(channels.values()), received
+
+
+def start_stream(world: Path, model: Path, out: Path) -> tuple[subprocess.Popen, str]:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "terracld", "stream", str(world), "--seq", "00000",
+         "--frames", FRAMES, "--model", str(model), "--out", str(out), "--png-every", "0",
+         "--set", "stream.dense_stride=5", "--foxglove", "--port", "0",
+         "--foxglove-wait", "60", "--foxglove-mcap", str(out / "drive.mcap"), "-q", *SETS],
+        stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    for line in proc.stderr:
+        if line.startswith("foxglove: ws://"):
+            return proc, line.split()[1]
+    proc.wait(timeout=30)
+    pytest.fail(f"no server line; exit {proc.returncode}: {proc.stdout.read()}")
+
+
+def decode_grid(grid, n: int) -> dict[str, np.ndarray]:
+    """A Grid's float32 fields as ``(n, n)`` maps indexed [i, j] (i along x)."""
+    assert grid.column_count == n and grid.cell_stride == 12 and grid.row_stride == 12 * n
+    cells = np.frombuffer(grid.data, "<f4").reshape(n, n, 3)  # (rows along y, columns, fields)
+    return {f.name: cells[:, :, f.offset // 4].T for f in grid.fields}
+
+
+def check_grid(grid, log_time: int, out: Path) -> None:
+    frame = frame_of(log_time)
+    assert grid.timestamp.seconds * 10**9 + grid.timestamp.nanos == log_time
+    m = load_export(out / f"P_{frame:06d}.npz")
+    n = int(m.arrays["n"])
+    assert grid.frame_id == "map" and grid.cell_size.x == pytest.approx(m.resolution)
+    assert (grid.pose.position.x, grid.pose.position.y) == pytest.approx((m.x0, m.y0))
+    fields = decode_grid(grid, n)
+    known = m.level != Level.UNKNOWN
+    np.testing.assert_array_equal(fields["level"][known], m.level[known])
+    assert np.isnan(fields["level"][~known]).all()
+    np.testing.assert_array_equal(fields["confidence"][known], m.arrays["confidence"][known])
+    assert known.any()
+
+
+def test_a_websocket_client_receives_the_map(world: Path, model: Path, tmp_path: Path):
+    proc, url = start_stream(world, model, tmp_path)
+    try:
+        channels, received = asyncio.run(client(url, want_grids=5, timeout=120))
+    finally:
+        assert proc.wait(timeout=120) == 0, proc.stderr.read()
+    assert {c["topic"]: c["schemaName"] for c in channels} == FOXGLOVE_TOPICS
+    assert all(c["encoding"] == "protobuf" for c in channels)
+    by_id = {c["id"]: c for c in channels}
+    grids = [(t, p) for sub, t, p in received if by_id[sub]["topic"] == "/terracld/levels"]
+    assert grids, "no grid message arrived"
+    grid_channel = next(c for c in channels if c["topic"] == "/terracld/levels")
+    schema = base64.b64decode(grid_channel["schema"])
+    grid_class = message_class("foxglove.Grid", schema)
+    for log_time, payload in grids:
+        check_grid(grid_class.FromString(payload), log_time, tmp_path)
+    # the MCAP file holds the same channels, every frame
+    from mcap.reader import make_reader
+
+    with open(tmp_path / "drive.mcap", "rb") as f:
+        reader = make_reader(f)
+        topics = {c.topic for c in reader.get_summary().channels.values()}
+        assert topics == set(FOXGLOVE_TOPICS)
+        in_file = [
+            (message.log_time, grid_class.FromString(message.data))
+            for _, channel, message in reader.iter_messages(topics=["/terracld/levels"])
+        ]
+    assert [frame_of(t) for t, _ in in_file] == [2, 5, 8, 11, 14]
+    for log_time, grid in in_file:
+        check_grid(grid, log_time, tmp_path)
