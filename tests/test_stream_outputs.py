@@ -326,3 +326,26 @@ def test_a_websocket_client_receives_the_map(world: Path, model: Path, tmp_path:
     assert [frame_of(t) for t, _ in in_file] == [2, 5, 8, 11, 14]
     for log_time, grid in in_file:
         check_grid(grid, log_time, tmp_path)
+
+
+def test_a_taken_port_is_one_line(world: Path, model: Path, tmp_path: Path):
+    import socket
+
+    from typer.testing import CliRunner
+
+    from terracld.cli.main import app
+    from terracld.errors import TerraError
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        res = CliRunner().invoke(
+            app,
+            ["stream", str(world), "--seq", "00000", "--frames", "2", "--model", str(model),
+             "--out", str(tmp_path / "o"), "--foxglove", "--port", str(port),
+             "--foxglove-mcap", str(tmp_path / "f.mcap"), "-q", *SETS],
+        )  # fmt: skip
+    assert isinstance(res.exception, TerraError)
+    assert str(res.exception).startswith(f"--port {port}: ") and "\n" not in str(res.exception)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["o"]  # no MCAP left, half or whole

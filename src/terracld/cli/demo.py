@@ -4,8 +4,8 @@
    holds the same simulation).
 2. Run the experiment for our method and the two baselines: terrain models, labels from the
    training drive, training, prediction on the test route, ground truth, PA / mIoU.
-3. Write ``OUT/experiment/report.md`` (tables, maps, t-SNE, config) and summarise the bundled real
-   RELLIS-3D frames.
+3. Write ``OUT/experiment/report.md`` and ``report.html`` (tables, maps, t-SNE, config) and
+   summarise the bundled real RELLIS-3D frames.
 """
 
 from __future__ import annotations
@@ -138,5 +138,6 @@ def demo(
             summary = summarise_sequence(dataset, name, progress=not quiet)
             render_summary(console, summary, per_frame=len(summary.frames) <= 10)
     console.print(
-        f"report: {out / 'experiment' / 'report.md'}  ({time.perf_counter() - start:.0f} s)"
+        f"report: {out / 'experiment' / 'report.html'} (and report.md)  "
+        f"({time.perf_counter() - start:.0f} s)"
     )

@@ -114,7 +114,7 @@ def experiment(
             f"{name:>10}: PA {m['pa']:.4f}  mIoU {m['miou']:.4f}  coverage {m['coverage']:.3f}"
             f"  ({m['frames']} frames)"
         )
-    typer.echo(f"report: {out / 'report.md'}")
+    typer.echo(f"report: {out / 'report.html'} (and report.md)")
 
 
 def ablation(
@@ -186,4 +186,4 @@ def ablation(
         ablation=table,
         ablation_default=default_variants(base),
     )
-    typer.echo(f"report: {out / 'report.md'}")
+    typer.echo(f"report: {out / 'report.html'} (and report.md)")

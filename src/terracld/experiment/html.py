@@ -51,7 +51,7 @@ def markdown_to_html(markdown: str, folder: Path) -> str:
                     child.attrSet("src", data_uri(image))
     body = md.renderer.render(tokens, md.options, {})
     return (
-        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+        '<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
         f"<title>{html.escape(title)}</title>\n<style>{STYLE}</style>\n</head>\n"
         f"<body>\n{body}</body>\n</html>\n"
     )

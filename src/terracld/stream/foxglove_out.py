@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from terracld.errors import TerraError
 from terracld.stream.rosbag_out import map_layers
 from terracld.stream.runner import StreamResult
 from terracld.stream.sinks import body_pose, translation_quaternion
@@ -209,13 +210,19 @@ class FoxgloveSink:
                 self.partial, allow_overwrite=True, context=self.context
             )
         if self.port_wanted is not None:
-            self.server = foxglove.start_server(
-                name="terracld",
-                host="127.0.0.1",
-                port=self.port_wanted,
-                server_listener=self.watch,
-                context=self.context,
-            )
+            try:
+                self.server = foxglove.start_server(
+                    name="terracld",
+                    host="127.0.0.1",
+                    port=self.port_wanted,
+                    server_listener=self.watch,
+                    context=self.context,
+                )
+            except RuntimeError as error:  # the SDK's FoxgloveError, e.g. the port is taken
+                if self.writer is not None:
+                    self.writer.close()
+                    self.partial.unlink(missing_ok=True)
+                raise TerraError(f"--port {self.port_wanted}: {error}") from None
         ctx = self.context
         self.channels = {
             "levels": GridChannel(TOPICS["levels"], context=ctx),
