@@ -103,6 +103,7 @@ def test_the_wheel_alone_runs_the_demo(tmp_path: Path):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(3600)  # pip downloads and unpacks torch and the rest
 def test_the_wheel_installs_its_dependencies_and_runs_the_demo(tmp_path: Path):
     wheel = build_wheel(tmp_path)
     python = fresh_venv(tmp_path, with_pip=True)
