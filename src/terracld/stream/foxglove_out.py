@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from terracld.errors import TerraError
+from terracld.errors import InputError, TerraError
 from terracld.stream.rosbag_out import map_layers
 from terracld.stream.runner import StreamResult
 from terracld.stream.sinks import body_pose, translation_quaternion
@@ -204,11 +204,19 @@ class FoxgloveSink:
 
         self.context = foxglove.Context()
         if self.mcap is not None:
-            self.mcap.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                self.mcap.parent.mkdir(parents=True, exist_ok=True)
+            except OSError as error:
+                raise InputError(
+                    self.mcap, f"cannot write the MCAP file: {error.strerror}"
+                ) from None
             self.partial = self.mcap.with_name(f".{self.mcap.name}.partial")
-            self.writer = foxglove.open_mcap(
-                self.partial, allow_overwrite=True, context=self.context
-            )
+            try:
+                self.writer = foxglove.open_mcap(
+                    self.partial, allow_overwrite=True, context=self.context
+                )
+            except (OSError, RuntimeError) as error:
+                raise InputError(self.mcap, f"cannot write the MCAP file: {error}") from None
         if self.port_wanted is not None:
             try:
                 self.server = foxglove.start_server(

@@ -252,13 +252,16 @@ class BagSink:
     def __enter__(self) -> BagSink:
         from rosbags.rosbag2 import StoragePlugin, Writer
 
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        shutil.rmtree(self.partial, ignore_errors=True)  # of an earlier killed run
-        self.partial.mkdir()
-        self.writer = Writer(
-            self.partial / self.path.name, version=9, storage_plugin=StoragePlugin.MCAP
-        )
-        self.writer.open()
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            shutil.rmtree(self.partial, ignore_errors=True)  # of an earlier killed run
+            self.partial.mkdir()
+            self.writer = Writer(
+                self.partial / self.path.name, version=9, storage_plugin=StoragePlugin.MCAP
+            )
+            self.writer.open()
+        except OSError as error:
+            raise InputError(self.path, f"cannot write the bag: {error.strerror}") from None
         for key, (topic, msgtype) in TOPICS.items():
             self.connections[key] = self.writer.add_connection(topic, msgtype, typestore=self.store)
         return self
@@ -275,6 +278,8 @@ class BagSink:
         error: BaseException | None,
         trace: TracebackType | None,
     ) -> None:
+        if self.writer is None:
+            return
         self.writer.close()
         if kind is not None:
             shutil.rmtree(self.partial, ignore_errors=True)
