@@ -132,3 +132,20 @@ stream:
   map_frame: map
   base_frame: base_link
   sensor_frame: lidar
+  predictor: auto
+  student: null
+  student_dtype: auto
+distill:
+  train_frames: 0:100000:3
+  val_frames: 0:100000:6
+  width: 32
+  first_kernel: 5
+  dilations:
+  - 2
+  - 4
+  - 1
+  epochs: 30
+  batch: 4
+  lr: 0.003
+  weight_decay: 0.0001
+  seed: 0

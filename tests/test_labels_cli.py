@@ -26,7 +26,8 @@ def test_label_writes_masks_pictures_and_config(tmp_path: Path):
     out = tmp_path / "labels"
     result = terracld(
         "label", tmp_path / "data", "--seq", "00000", "--frames", "2,6", "--out", out, "-q",
-        "--set", "labels.past_frames=3", "--set", "labels.future_frames=3",
+        "--png-every", "1", "--set", "labels.past_frames=3",
+        "--set", "labels.future_frames=3",
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
     assert "labelled 2 frames" in result.stdout

@@ -128,3 +128,43 @@ def test_observed_channel_is_the_mask():
     assert set(np.unique(f[Channel.OBSERVED])) == {0.0, 1.0}
     assert f[Channel.OBSERVED].sum() == 400  # 20 x 20 cells of 0.2 m
     assert np.isfinite(f).all()
+
+
+def test_incremental_bgk_gives_the_maps_of_a_full_recompute():
+    """BGK only where the scans changed the map: F_t equal, bit for bit, to computing it all."""
+    from mapping_synth import ring_scan
+
+    kw = {"cell_size": 0.2, "n_cells": 60, "keep_radius": 30.0, "max_range": 15.0}
+    fast = FusedTerrainModel(**kw)  # incremental by default
+    full = FusedTerrainModel(**kw, incremental=False)
+    rng = np.random.default_rng(0)
+    # a drive with a turn, a scan fused without a map, a jump far away (no shared cells)
+    path = [(0.7 * k, 0.1 * k * k, 0.05 * k) for k in range(7)] + [
+        (80.0, 5.0, 0.0),
+        (80.6, 5.0, 0.0),
+    ]
+    shared = []
+    for k, (x, y, yaw) in enumerate(path):
+        pose = plane_pose(x, y, 1.4)
+        pose[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+        pts = ring_scan(np.zeros(3), ground_z=-1.4, rings=16, azimuths=256, max_range=15.0, seed=k)
+        pts[:, 2] += rng.normal(0, 0.03, len(pts))  # rough ground
+        pts = pts[rng.random(len(pts)) < 0.7]  # a different subset of cells each scan
+        for model in (fast, full):
+            model.update_sensor(pts, pose)
+        if k == 3:
+            continue  # fused only: the next map sees two scans' changes
+        ground = pose[:3, 3] - np.array([0.0, 0.0, 1.4])
+        a, b = fast.feature_map(ground), full.feature_map(ground)
+        np.testing.assert_array_equal(a.features, b.features)
+        shared.append(fast.recomputed)
+    assert shared[0] == 1.0 and full.recomputed == 1.0
+    assert min(shared) < 0.9  # the cache did serve: some cells were not recomputed
+    assert shared[-2] == 1.0  # after the jump nothing is shared
+    fast.reset()
+    fast.update_sensor(pts, pose)
+    full2 = FusedTerrainModel(**kw, incremental=False)
+    full2.update_sensor(pts, pose)
+    np.testing.assert_array_equal(
+        fast.feature_map(ground).features, full2.feature_map(ground).features
+    )

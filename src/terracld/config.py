@@ -371,6 +371,36 @@ class StreamConfig(_Section):
     map_frame: str = "map"
     base_frame: str = "base_link"
     sensor_frame: str = "lidar"
+    # Who classifies the cells: "student" (the per-cell student of `terracld distill`, full
+    # resolution in one pass), "teacher" (the LW-Transformer at dense_stride), "auto": the
+    # student when its file exists, else the teacher (docs/stream.md).
+    predictor: Literal["auto", "student", "teacher"] = "auto"
+    student: str | None = None  # path of a student.pt; None: student.pt beside model.pt
+    # Arithmetic of the student: bfloat16 where the CPU has native bf16 units (AMX / AVX-512
+    # BF16: ~4x faster convolutions), else float32 ("auto"); or either one.
+    student_dtype: Literal["auto", "bfloat16", "float32"] = "auto"
+
+
+class DistillConfig(_Section):
+    """``terracld distill``: the per-cell student of the LW-Transformer (learning/distill.py)."""
+
+    train_frames: str = "0:100000:3"  # frames of the training drive the teacher answers on
+    val_frames: str = "0:100000:6"  # frames of the validation drive that choose the epoch
+    width: int = Field(32, ge=1)  # channels of the student's hidden layers
+    first_kernel: int = Field(5, ge=1)  # cells, the first convolution's side (odd)
+    dilations: list[int] = Field(default_factory=lambda: [2, 4, 1])  # of the 3x3 layers
+    epochs: int = Field(30, ge=1)
+    batch: int = Field(4, ge=1)  # maps a step
+    lr: float = Field(3e-3, gt=0)  # Adam, cosine decay over the epochs
+    weight_decay: float = Field(1e-4, ge=0)
+    seed: int = 0
+
+    @field_validator("first_kernel")
+    @classmethod
+    def _odd(cls, v: int) -> int:
+        if v % 2 == 0:
+            raise ValueError(f"must be odd (a centred kernel), got {v}")
+        return v
 
 
 class TerraConfig(_Section):
@@ -388,6 +418,7 @@ class TerraConfig(_Section):
     baselines: BaselineConfig = Field(default_factory=BaselineConfig)
     levels: LevelsConfig = Field(default_factory=LevelsConfig)
     stream: StreamConfig = Field(default_factory=StreamConfig)
+    distill: DistillConfig = Field(default_factory=DistillConfig)
 
     @model_validator(mode="after")
     def _window_fits(self) -> TerraConfig:

@@ -21,13 +21,19 @@ def build_maps(
         str | None,
         typer.Option("--kind", "-k", help="Terrain model: full, s_bev or m_bev (terrain.kind)."),
     ] = None,
-    png: Annotated[bool, typer.Option("--png/--no-png", help="A PNG of the channels too.")] = True,
+    png: Annotated[
+        bool,
+        typer.Option(
+            "--png/--no-png",
+            help="A PNG of the channels of every map too (matplotlib, ~2 s a map: off by default).",
+        ),
+    ] = False,
     reader: ReaderOption = None,
     config: ConfigOption = None,
     set_: SetOption = None,
     quiet: QuietOption = False,
 ) -> None:
-    """Write F_t for the chosen frames: OUT/F_NNNNNN.npz (+ png/), config.yaml, summary.json.
+    """Write F_t of the chosen frames: OUT/F_NNNNNN.npz (png/: --png), config.yaml, summary.json.
 
     F_t uses the scans up to t only. Read a map back with terracld.mapping.store.load_feature_map.
     """

@@ -16,7 +16,7 @@ def ground_truth(
     out: OutOption,
     seq: SeqOption = None,
     frames: FramesOption = "all",
-    png_every: PngEveryOption = 1,
+    png_every: PngEveryOption = 0,
     reader: ReaderOption = None,
     config: ConfigOption = None,
     set_: SetOption = None,

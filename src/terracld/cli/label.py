@@ -17,7 +17,11 @@ FramesOption = Annotated[
 ]
 OutOption = Annotated[Path, typer.Option("--out", "-o", help="Output folder.")]
 PngEveryOption = Annotated[
-    int, typer.Option("--png-every", help="A picture for every N-th selected frame (0: none).")
+    int,
+    typer.Option(
+        "--png-every",
+        help="A picture (matplotlib, ~0.5 s) of every N-th selected frame; 0 (default): none.",
+    ),
 ]
 MapsOption = Annotated[
     Path | None,
@@ -37,7 +41,7 @@ def label(
     out: OutOption,
     seq: SeqOption = None,
     frames: FramesOption = "all",
-    png_every: PngEveryOption = 1,
+    png_every: PngEveryOption = 0,
     maps: MapsOption = None,
     reader: ReaderOption = None,
     config: ConfigOption = None,

@@ -53,8 +53,9 @@ def stream(
     """Write OUT/P_NNNNNN.npz per frame, png/, latency.json; print per-stage latency.
 
     Export format (world frame, resolution, origin; loading in Python and ROS), the ROS 2 bag's
-    topics and the Foxglove channels: docs/stream.md. Dense stride: stream.dense_stride
-    (patch.dense_stride when null).
+    topics and the Foxglove channels: docs/stream.md. Cells are classified by the student of
+    `terracld distill` when student.pt lies beside model.pt (stream.predictor), else by the
+    LW-Transformer at stream.dense_stride (patch.dense_stride when null).
     """
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
@@ -94,7 +95,6 @@ def stream(
     out.mkdir(parents=True, exist_ok=True)
     write_resolved_config(cfg, out)
     mosaic = LevelMosaic(cfg.grid.cell_size, cfg.stream.global_radius) if global_map else None
-    stride = predictor.predict_config.patch.dense_stride
     err = Console(stderr=True)
     with (
         ExitStack() as outputs,
@@ -127,7 +127,7 @@ def stream(
             on_frame=advance,
             sinks=sinks,
         )
-    Console().print(latency_table(log.summary(), stride))
+    Console().print(latency_table(log.summary(), predictor.description))
     Console().print(f"wrote {log.frames} maps to {out} (latency.json, docs/stream.md)")
     for path in (bag, foxglove_mcap):
         if path is not None:
@@ -170,14 +170,14 @@ def open_sinks(
     return sinks
 
 
-def latency_table(summary: dict, stride: int):
+def latency_table(summary: dict, predictor: str):
     """A rich table: median and p95 ms per stage, the achieved rate and the verdict."""
     from rich.table import Table
 
     period = summary["lidar_period_ms"]
     verdict = "keeps up" if summary["keeps_up"] else "does NOT keep up"
     table = Table(
-        title=f"stream latency, {summary['frames']} frames, dense stride {stride}",
+        title=f"stream latency, {summary['frames']} frames, {predictor}",
         caption=(
             f"achieved {summary['achieved_hz']:.1f} Hz against the LiDAR's "
             f"{summary['lidar_rate_hz']:g} Hz: {verdict} "

@@ -86,11 +86,16 @@ def bgk_predict(
     bilateral_sigma: float | None,  # m, σ_r; None: plain BGK
     min_weight: float,
     margin: int,
+    need: np.ndarray | None = None,
+    out: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Predicted ``mu, var`` and a mask of predicted cells, each ``(H − 2m, W − 2m)``.
 
     The inputs ``(H, W)`` carry ``margin`` ≥ :func:`stencil_radius` cells around the output, so
-    border cells see their neighbours.
+    border cells see their neighbours. With ``need`` (bool, output-sized) only those cells are
+    computed and written into ``out`` (``mu, var, ok``, updated in place and returned); the
+    others keep their values there. A cell depends on the inputs within the kernel's support
+    only, and its value does not depend on which other cells are computed with it.
     """
     if margin < stencil_radius(cell_size, length_scale):
         raise ValueError(f"margin {margin} is smaller than the kernel's radius")
@@ -102,21 +107,33 @@ def bgk_predict(
     h, w = mu_obs.shape
     m = margin
     inner = (slice(m, h - m), slice(m, w - m))
-    mu = np.zeros((h - 2 * m, w - 2 * m))
-    var = np.zeros_like(mu)
+    if out is None:
+        shape = (h - 2 * m, w - 2 * m)
+        out = (np.zeros(shape), np.zeros(shape), np.zeros(shape, np.bool_))
+    mu, var, ok = out
+    obs_in = observed[inner]
+    if need is None:
+        need = np.ones(obs_in.shape, np.bool_)
 
     # Observed cells: dense sums over the full stencil, reference their own μ̂.
     mu_obs = np.where(observed, mu_obs, 0.0)
-    s0, s1, s2 = K.observed_sums(mu_obs, var_obs, observed.astype(np.float64), di, dj, kw, inv, m)
-    obs_in = observed[inner]
-    mean_d = s1[obs_in] / s0[obs_in]
-    mu[obs_in] = mu_obs[inner][obs_in] + mean_d
-    var[obs_in] = np.maximum(s2[obs_in] / s0[obs_in] - mean_d**2, 0.0)
+    todo = need & obs_in
+    s0, s1, s2 = K.observed_sums(
+        mu_obs, var_obs, observed.astype(np.float64), di, dj, kw, inv, m, *K.runs(todo)
+    )
+    mean_d = s1[todo] / s0[todo]
+    mu[todo] = mu_obs[inner][todo] + mean_d
+    var[todo] = np.maximum(s2[todo] / s0[todo] - mean_d**2, 0.0)
+    ok[todo] = True
 
     # Holes within the kernel's support: range term about the weighted median, full stencil.
-    hi, hj = np.nonzero(~obs_in)
+    hole = need & ~obs_in
+    mu[hole] = 0.0
+    var[hole] = 0.0
+    ok[hole] = False
+    hi, hj = np.nonzero(hole)
     hi, hj = hi + m, hj + m  # window coordinates
-    sw, ref = K.hole_references(mu_obs, observed, hi, hj, di, dj, kw)
+    sw, ref = K.hole_references(mu_obs, observed, hi, hj, di, dj, kw, min_weight)
     sup = sw >= min_weight
     hi, hj, ref = hi[sup], hj[sup], ref[sup]
     e = K.exponents(mu_obs, observed, hi, hj, ref, di, dj, inv, True)
@@ -125,8 +142,6 @@ def bgk_predict(
     mean_d = t1 / t0
     mu[hi - m, hj - m] = ref + mean_d
     var[hi - m, hj - m] = np.maximum(t2 / t0 - mean_d**2, 0.0)
-
-    ok = obs_in.copy()
     ok[hi - m, hj - m] = True
     return mu, var, ok
 

@@ -58,24 +58,56 @@ def exp_neg(u):  # pragma: no cover - compiled
     return p
 
 
-@nb.njit(**_VEC)
-def observed_sums(mu_obs, var_obs, obsf, di, dj, kw, inv_2sr2, m):  # pragma: no cover
-    """Sums s0, s1, s2 ``(H − 2m, W − 2m)`` of w, w d, w (Σ̂ + d²) over the full stencil
-    ``di, dj, kw``, with r = μ̂ of the cell itself (meaningful for observed cells only).
+@nb.njit(cache=True, nogil=True)
+def runs(mask):  # pragma: no cover - compiled
+    """Runs of True in each row of ``mask: (H, W)``: row ``(R,)``, first and end column ``(R,)``."""
+    h, w = mask.shape
+    n = 0
+    for i in range(h):
+        for j in range(w):
+            if mask[i, j] and (j == 0 or not mask[i, j - 1]):
+                n += 1
+    row = np.empty(n, np.int64)
+    first = np.empty(n, np.int64)
+    end = np.empty(n, np.int64)
+    r = 0
+    for i in range(h):
+        j = 0
+        while j < w:
+            if mask[i, j]:
+                a = j
+                while j < w and mask[i, j]:
+                    j += 1
+                row[r], first[r], end[r] = i, a, j
+                r += 1
+            else:
+                j += 1
+    return row, first, end
 
-    Dense and branch-free, row by row, so that the inner loop vectorises; ``obsf`` is the
-    observed mask as 0/1 floats and ``mu_obs`` must be finite everywhere.
+
+@nb.njit(**_VEC)
+def observed_sums(
+    mu_obs, var_obs, obsf, di, dj, kw, inv_2sr2, m, row, first, end
+):  # pragma: no cover
+    """Sums s0, s1, s2 ``(H − 2m, W − 2m)`` of w, w d, w (Σ̂ + d²) over the full stencil
+    ``di, dj, kw``, with r = μ̂ of the cell itself (meaningful for observed cells only), on the
+    runs ``row, [first, end)`` of output cells (0 elsewhere).
+
+    Dense and branch-free along each run, so that the inner loop vectorises; a cell's sums do
+    not depend on the run it lies in. ``obsf`` is the observed mask as 0/1 floats and
+    ``mu_obs`` must be finite everywhere.
     """
     h, w = mu_obs.shape
     s0 = np.zeros((h - 2 * m, w - 2 * m))
     s1 = np.zeros_like(s0)
     s2 = np.zeros_like(s0)
-    for i in range(m, h - m):
+    for r in range(row.shape[0]):
+        i, j0, j1 = row[r] + m, first[r] + m, end[r] + m
         r0, r1, r2, mi = s0[i - m], s1[i - m], s2[i - m], mu_obs[i]
         for q in range(di.shape[0]):
             a, b, kq = di[q], dj[q], kw[q]
             mq, vq, oq = mu_obs[i + a], var_obs[i + a], obsf[i + a]  # the neighbours' row
-            for j in range(m, w - m):
+            for j in range(j0, j1):
                 d = mq[j + b] - mi[j]
                 u = min(d * d * inv_2sr2, U_MAX)
                 wq = kq * oq[j + b] * exp_neg(u) * (u < U_MAX)
@@ -86,10 +118,11 @@ def observed_sums(mu_obs, var_obs, obsf, di, dj, kw, inv_2sr2, m):  # pragma: no
 
 
 @nb.njit(cache=True, nogil=True)
-def hole_references(mu_obs, observed, ci, cj, di, dj, kw):  # pragma: no cover
+def hole_references(mu_obs, observed, ci, cj, di, dj, kw, min_weight=0.0):  # pragma: no cover
     """Plain kernel weight W⁰ ``(n,)`` and the kernel-weighted median of the observed
     neighbours' μ̂ ``(n,)`` of the cells ``ci, cj`` (the smallest value whose cumulative weight,
-    in ascending order of value, reaches half of W⁰)."""
+    in ascending order of value, reaches half of W⁰); the median is left 0 where W⁰ is below
+    ``min_weight`` (no prediction there)."""
     h, w = mu_obs.shape
     n, k = ci.shape[0], di.shape[0]
     sw = np.zeros(n)
@@ -97,6 +130,14 @@ def hole_references(mu_obs, observed, ci, cj, di, dj, kw):  # pragma: no cover
     vals = np.empty(k)
     wts = np.empty(k)
     for p in range(n):
+        total = 0.0
+        for q in range(k):
+            ii, jj = ci[p] + di[q], cj[p] + dj[q]
+            if 0 <= ii < h and 0 <= jj < w and observed[ii, jj]:
+                total += kw[q]
+        if total < min_weight:  # unsupported: skip the sort
+            sw[p] = total
+            continue
         m = 0
         for q in range(k):
             ii, jj = ci[p] + di[q], cj[p] + dj[q]

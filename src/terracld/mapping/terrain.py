@@ -10,6 +10,15 @@ time (``feature_map``), so F_t depends on the scans up to t only, as on the vehi
 
 The local map is a :class:`~terracld.mapping.grid.LocalGrid` centred on the vehicle's ground
 point, axes along the world's x and y; heights are relative to the vehicle's ground height.
+
+Incremental BGK (``full``, ``incremental=True``, the default). A scan changes the statistics of
+the cells it hits (about a quarter of the map), and BGK's prediction of a cell depends only on
+the cells within the kernel's support. ``feature_map`` therefore keeps the last window's
+statistics and BGK output (in global lattice indices, so a moved vehicle still shares cells):
+it recomputes BGK only on cells whose support holds a cell whose count, mean or M2 changed,
+or that the last output did not cover, and copies the rest. Each cell is computed by the same
+code either way, so the maps are those of a full recompute, bit for bit
+(``tests/test_mapping_terrain.py``).
 """
 
 from __future__ import annotations
@@ -20,9 +29,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from terracld.mapping.bgk import bgk_predict, stencil_radius
+from terracld.mapping.bgk import bgk_predict, kernel_stencil, stencil_radius
 from terracld.mapping.features import CHANNELS, feature_channels
-from terracld.mapping.fusion import FusedGrid
+from terracld.mapping.fusion import CellStats, FusedGrid
 from terracld.mapping.grid import LocalGrid
 
 
@@ -63,6 +72,22 @@ class TerrainModel(Protocol):
         ...
 
 
+@dataclass
+class _BgkCache:
+    """The last window's statistics and BGK output, for :meth:`FusedTerrainModel.feature_map`."""
+
+    i0: int  # global lattice index of the window's cell (0, 0)
+    j0: int
+    stats: CellStats  # (H, H) the window's fused statistics
+    out: tuple[np.ndarray, np.ndarray, np.ndarray]  # (H − 2r, H − 2r) mu, var, predicted
+
+
+def _shifted_overlap(size: int, shift: int) -> tuple[slice, slice]:
+    """Slices of a new and an old axis of ``size`` cells, the new one ``shift`` cells on."""
+    lo, hi = max(0, -shift), min(size, size - shift)
+    return slice(lo, max(lo, hi)), slice(lo + shift, max(lo, hi) + shift)
+
+
 class FusedTerrainModel:
     """The paper's spatial-temporal terrain model: fusion, bilateral BGK, 8 feature channels."""
 
@@ -82,6 +107,7 @@ class FusedTerrainModel:
         min_weight: float = 1e-3,  # kernel weight below which a cell has no prediction
         fill_value: float = 0.0,  # value of undefined cells (the mask says which)
         tile: int = 32,  # cells a side of a storage tile
+        incremental: bool = True,  # BGK only where the scans changed the map (equal maps)
     ) -> None:
         half_diagonal = n_cells * cell_size / math.sqrt(2.0) + length_scale
         if keep_radius < half_diagonal:
@@ -98,6 +124,9 @@ class FusedTerrainModel:
         self.fill_value = fill_value
         self.fused = FusedGrid(cell_size, keep_radius, min_range, max_range, tile)
         self._fused_args = (cell_size, keep_radius, min_range, max_range, tile)
+        self.incremental = incremental
+        self._cache: _BgkCache | None = None
+        self.recomputed = 1.0  # share of the last map's BGK cells that were computed
 
     def update(self, points_world: np.ndarray, sensor_pose: np.ndarray) -> None:
         self.fused.fuse(points_world, sensor_pose)
@@ -107,6 +136,7 @@ class FusedTerrainModel:
 
     def reset(self) -> None:
         self.fused = FusedGrid(*self._fused_args)
+        self._cache = None
 
     def feature_map(self, ground_xyz: np.ndarray) -> FeatureMap:
         s, n = self.cell_size, self.n_cells
@@ -116,6 +146,7 @@ class FusedTerrainModel:
         oi, oj = grid.origin_index
         st = self.fused.window(oi - m, oj - m, n + 2 * m, n + 2 * m)  # (n + 2m, n + 2m) each
         observed = st.observed
+        need, out = self._reusable(oi - m, oj - m, st, r)
         mu, var, predicted = bgk_predict(
             st.mean,
             st.var,
@@ -126,13 +157,57 @@ class FusedTerrainModel:
             self.bilateral_sigma,
             self.min_weight,
             margin=r,
+            need=need,
+            out=out,
         )  # (n + 4, n + 4) each
+        if self.incremental:
+            self._cache = _BgkCache(oi - m, oj - m, st, (mu, var, predicted))
         inner = (slice(m, m + n), slice(m, m + n))
         features = feature_channels(
             st.mean[inner], st.var[inner], (st.zmax - st.zmin)[inner], observed[inner],
             mu, var, predicted, s, float(ground_xyz[2]), self.fill_value,
         )  # fmt: skip
         return FeatureMap(features, self.channels, grid, float(ground_xyz[2]))
+
+    def _reusable(
+        self, i0: int, j0: int, st: CellStats, r: int
+    ) -> tuple[np.ndarray | None, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Cells of the BGK output to compute, and the output with the others filled in."""
+        from scipy.ndimage import maximum_filter1d
+
+        size = st.count.shape[0]
+        shape = (size - 2 * r, size - 2 * r)
+        out = (np.zeros(shape), np.zeros(shape), np.zeros(shape, np.bool_))
+        c = self._cache
+        self.recomputed = 1.0
+        if not self.incremental or c is None or c.stats.count.shape != st.count.shape:
+            return None, out
+        new_i, old_i = _shifted_overlap(size, i0 - c.i0)
+        new_j, old_j = _shifted_overlap(size, j0 - c.j0)
+        same = np.zeros((size, size), np.bool_)  # (H, H): statistics as in the last window
+        a, b = (new_i, new_j), (old_i, old_j)
+        same[a] = (
+            (st.count[a] == c.stats.count[b])
+            & (st.mean[a] == c.stats.mean[b])
+            & (st.m2[a] == c.stats.m2[b])
+        )
+        # every cell within the kernel's support of a changed one: the stencil's bounding box
+        # (the 5 x 5 stencil itself for l = 0.6 m, s = 0.2 m), two 1-D passes
+        di, dj, _ = kernel_stencil(self.cell_size, self.length_scale, self.sigma0)
+        reach = 2 * int(max(np.abs(di).max(), np.abs(dj).max())) + 1
+        grown = (~same).view(np.uint8)
+        for axis in (0, 1):
+            grown = maximum_filter1d(grown, reach, axis=axis, mode="constant")
+        need = grown[r : size - r, r : size - r].astype(np.bool_)
+        kept = np.zeros(shape, np.bool_)  # output cells the last output holds
+        new_i, old_i = _shifted_overlap(shape[0], i0 - c.i0)
+        new_j, old_j = _shifted_overlap(shape[1], j0 - c.j0)
+        kept[new_i, new_j] = True
+        for dst, src in zip(out, c.out, strict=True):
+            dst[new_i, new_j] = src[old_i, old_j]
+        need |= ~kept
+        self.recomputed = float(need.mean())
+        return need, out
 
 
 def ground_point(lidar_pose: np.ndarray, t_body_lidar: np.ndarray) -> np.ndarray:

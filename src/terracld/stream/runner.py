@@ -4,7 +4,9 @@
 :meth:`~StreamPredictor.step` fuses a scan with its pose, builds F_t around the vehicle's
 ground point and classifies it with :func:`~terracld.learning.runner.predict_frame` — the very
 calls ``terracld build-maps`` + ``terracld predict`` make, in the same order, so a stream over
-the frames of a sequence gives the batch maps (``tests/test_stream.py``). No file I/O here:
+the frames of a sequence gives the batch maps (``tests/test_stream.py``). With a student
+(``terracld distill``; ``stream.predictor``) the LW-Transformer's tiling is replaced by one
+pass of the student over F_t, every cell its own prediction. No file I/O here:
 the command (``terracld.cli.stream``) reads the frames and writes the export, and adds the
 ``read`` and ``write`` stages to the timings.
 """
@@ -12,6 +14,7 @@ the command (``terracld.cli.stream``) reads the frames and writes the export, an
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -57,6 +60,7 @@ class StreamPredictor:
         t_body_lidar: np.ndarray,  # (4, 4) T_BL, the LiDAR's pose in the body frame
         cells: str = "elevation",  # "elevation": every cell with an elevation; "observed"
         has_poses: bool = True,
+        student: Classifier | None = None,  # replaces the teacher's tiling when given
     ) -> None:
         self.terrain = terrain
         self.core = core
@@ -66,6 +70,15 @@ class StreamPredictor:
         self.t_body_lidar = t_body_lidar
         self.cells = cells
         self.has_poses = has_poses
+        self.student = student
+
+    @property
+    def description(self) -> str:
+        """Who classifies the cells, in words (the latency table's title)."""
+        if self.student is not None:
+            dtype = str(getattr(self.student, "dtype", "")).replace("torch.", "")
+            return f"student ({dtype}), every cell"
+        return f"teacher, dense stride {self.predict_config.patch.dense_stride}"
 
     def fuse(self, frame: Any) -> tuple[np.ndarray, float]:
         """Add the scan of ``frame`` to the terrain model; its pose and the time taken (ms)."""
@@ -88,10 +101,14 @@ class StreamPredictor:
         features = fmap.features.astype(np.float32, copy=False)  # (C, n, n)
         features_ms = _ms(tic)
         tic = time.perf_counter()
-        known = None  # the observed cells, as `terracld predict`
         if self.cells == "elevation":  # every cell with a measured or BGK elevation, as cld
             known = valid_cells(features, fmap.channels)
-        cls, conf = predict_frame(self.core, self.meta, features, self.predict_config, known)
+        else:  # the observed cells, as `terracld predict`
+            known = features[fmap.channels.index("observed")] > 0.5
+        if self.student is not None:
+            cls, conf = self.student(features, known)
+        else:
+            cls, conf = predict_frame(self.core, self.meta, features, self.predict_config, known)
         predict_ms = _ms(tic)
         return StreamResult(
             frame=frame.index,
@@ -103,6 +120,10 @@ class StreamPredictor:
             timings={"fuse": fuse_ms, "features": features_ms, "predict": predict_ms},
             fmap=fmap,
         )
+
+
+Classifier = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+"""``(features (C, n, n), known (n, n)) -> (class, confidence)``, e.g. a StudentPredictor."""
 
 
 def trained_terrain_kind(model_path: Path) -> str | None:
@@ -155,13 +176,44 @@ def make_stream(cfg: Any, model_path: Path, has_poses: bool = True) -> StreamPre
                 f"stream.dense_stride must lie in [1, M={meta['patch']}], got {stride}"
             )
         predict_config.patch.dense_stride = stride
+    levels = levels_of(meta, cfg)
     return StreamPredictor(
         terrain,
         core,
         meta,
-        levels_of(meta, cfg),
+        levels,
         predict_config,
         cfg.vehicle.body_to_lidar(),
         cfg.stream.cells,
         has_poses,
+        student_for(cfg, model_path, meta),
     )
+
+
+def student_path(cfg: Any, model_path: Path) -> Path:
+    """``stream.student``, else ``student.pt`` beside ``model.pt``."""
+    from terracld.learning.student_model import STUDENT_FILE
+
+    return Path(cfg.stream.student) if cfg.stream.student else model_path.parent / STUDENT_FILE
+
+
+def student_for(cfg: Any, model_path: Path, meta: dict[str, Any]) -> Classifier | None:
+    """The student ``stream.predictor`` asks for (``auto``: when its file exists), or None.
+
+    Raises :class:`InputError` when the student was distilled from other channels or classes.
+    """
+    from terracld.learning.student_model import StudentPredictor, load_student, resolve_dtype
+
+    path = student_path(cfg, model_path)
+    choice = cfg.stream.predictor
+    if choice == "teacher" or (choice == "auto" and not path.is_file()):
+        return None
+    student, record = load_student(path)
+    if list(record.get("channels", [])) != list(meta["channels"]):
+        raise InputError(path, f"was distilled on channels {record.get('channels')}, "
+                         f"the model has {list(meta['channels'])}")  # fmt: skip
+    if student.cfg.classes != len(meta["levels"]):
+        raise InputError(
+            path, f"has {student.cfg.classes} classes, the model {len(meta['levels'])}"
+        )
+    return StudentPredictor(student, resolve_dtype(cfg.stream.student_dtype))

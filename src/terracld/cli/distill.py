@@ -1,0 +1,106 @@
+"""``terracld distill``: a fast per-cell student of a trained model, for ``terracld stream``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from terracld.cli.common import ConfigOption, QuietOption, ReaderOption, SetOption
+
+
+def distill(
+    data: Annotated[Path, typer.Argument(help="Dataset root (RELLIS-3D or SemanticKITTI).")],
+    model: Annotated[Path, typer.Option("--model", "-m", help="model.pt of a training run.")],
+    seq: Annotated[str, typer.Option("--seq", "-s", help="Training drive.")],
+    val_seq: Annotated[str, typer.Option("--val-seq", help="Validation drive: chooses the epoch.")],
+    test_seq: Annotated[
+        str | None,
+        typer.Option("--test-seq", help="Labelled drive to score teacher and student on."),
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", "-o", help="Output folder; default the folder of model.pt."),
+    ] = None,
+    frames: Annotated[
+        str | None, typer.Option("--frames", "-f", help="Training frames (distill.train_frames).")
+    ] = None,
+    val_frames: Annotated[
+        str | None, typer.Option("--val-frames", help="Validation frames (distill.val_frames).")
+    ] = None,
+    test_frames: Annotated[
+        str, typer.Option("--test-frames", help="Test frames scored.")
+    ] = "0:100000:3",
+    epochs: Annotated[int | None, typer.Option("--epochs", help="distill.epochs.")] = None,
+    reader: ReaderOption = None,
+    config: ConfigOption = None,
+    set_: SetOption = None,
+    quiet: QuietOption = False,
+) -> None:
+    """Write OUT/student.pt, distill_log.csv, distill.json (the test table with --test-seq).
+
+    The student answers like the LW-Transformer at full resolution, in one pass over F_t;
+    terracld stream uses it when student.pt lies beside model.pt (docs/stream.md).
+    """
+    from rich.console import Console
+
+    from terracld.cli.common import resolve_config, setup_logging
+    from terracld.cli.experiment import rich_progress
+    from terracld.data.factory import open_from_config
+    from terracld.data.selection import parse_selection
+    from terracld.errors import InputError
+    from terracld.experiment.distill import run_distill, score_on_test, write_record
+    from terracld.learning.distill import DistillSettings
+    from terracld.model.student import StudentConfig
+
+    setup_logging()
+    overrides = list(set_ or [])
+    if epochs is not None:
+        overrides.append(f"distill.epochs={epochs}")
+    cfg = resolve_config(config, overrides, reader)
+    if not model.is_file():
+        raise InputError(model, "model file not found")
+    out = out if out is not None else model.parent
+    if out.exists() and not out.is_dir():
+        raise InputError(out, "exists and is not a folder")
+    if val_seq == seq or (test_seq is not None and test_seq in (seq, val_seq)):
+        raise typer.BadParameter("training, validation and test drives must differ")
+    d = cfg.distill
+    dataset = open_from_config(data, cfg.data, cfg.ground_truth, cfg.vehicle.body_to_lidar())
+    train_idx = parse_selection(frames or d.train_frames, dataset.sequence(seq).indices)
+    val_idx = parse_selection(val_frames or d.val_frames, dataset.sequence(val_seq).indices)
+    settings = DistillSettings(d.epochs, d.batch, d.lr, d.weight_decay, d.seed)
+    scfg = StudentConfig(width=d.width, first_kernel=d.first_kernel, dilations=tuple(d.dilations))
+    console = Console(stderr=True)
+
+    def epoch_line(row: dict) -> None:
+        if not quiet:
+            console.print(
+                f"epoch {row['epoch']:3d}  loss {row['loss']:.4f}  validation agreement: "
+                f"level {row['val_level_agreement']:.4f}  class {row['val_class_agreement']:.4f}"
+            )
+
+    progress = rich_progress(quiet)
+    student, record = run_distill(
+        cfg, dataset, model, seq, val_seq, train_idx, val_idx, out, settings, scfg,
+        progress, epoch_line,
+    )  # fmt: skip
+    if test_seq is not None:
+        test_idx = parse_selection(test_frames, dataset.sequence(test_seq).indices)
+        record["test_seq"] = test_seq
+        record["test"] = score_on_test(
+            cfg, dataset, test_seq, test_idx, model, student, cfg.stream.student_dtype, progress
+        )
+    record["config"] = cfg.model_dump(mode="json")  # not config.yaml: that is the run's
+    write_record(out, record)
+    Console().print(
+        f"student: epoch {record['best_epoch']} agrees with the teacher on "
+        f"{record['val_level_agreement']:.4f} of the levels of {val_seq}"
+    )
+    for name, row in record.get("test", {}).items():
+        Console().print(
+            f"{name:>22}: PA {row['pa']:.4f}  mIoU {row['miou']:.4f}  "
+            f"({row['frames']} frames of {test_seq}, predict {row['predict_ms_median']:.0f} ms)"
+        )
+    Console().print(f"wrote {out / 'student.pt'}, distill.json, distill_log.csv")

@@ -1,0 +1,203 @@
+"""``terracld distill``: a per-cell student of a trained LW-Transformer, chosen and scored.
+
+1. F_t of frames of the **training** drive (``--frames``) and of a **validation** drive
+   (``--val-frames``), from fresh terrain models as the vehicle saw them; the teacher's class
+   probabilities of every cell at dense stride 1 (full resolution) on each.
+2. The student (:class:`~terracld.model.student.CellStudent`) is fitted to the teacher's
+   answers on the training frames (``learning/distill.py``); the epoch whose levels agree best
+   with the teacher's on the validation frames is kept. No label is read in 1–2.
+3. With a **test** drive: the teacher at stride 1, the teacher at ``patch.dense_stride`` and
+   the student (in the stream's dtype) are scored on the same test frames against the ground
+   truth, exactly as ``terracld experiment`` scores ``cld`` (every cell with an elevation is
+   classified; one confusion matrix over all frames). The test drive chooses nothing.
+
+Writes ``OUT/student.pt``, ``OUT/distill_log.csv`` (one row an epoch) and ``OUT/distill.json``
+(settings, frames, validation agreement, the test table).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from terracld.baselines.rule import valid_cells
+from terracld.config import TerraConfig
+from terracld.evaluation.metrics import ConfusionMatrix
+from terracld.experiment.inputs import iter_feature_maps, iter_frame_inputs
+from terracld.experiment.runner import Progress, no_progress
+from terracld.io import atomic_write_text
+from terracld.learning.distill import DistillSet, DistillSettings, channel_scale, train_student
+from terracld.learning.levels import level_map
+from terracld.learning.predict import predict_probabilities
+from terracld.learning.student_model import (
+    STUDENT_FILE,
+    StudentPredictor,
+    resolve_dtype,
+    save_student,
+)
+from terracld.model.student import CellStudent, StudentConfig
+
+
+def teacher_probabilities(
+    core: torch.nn.Module, meta: dict[str, Any], features: np.ndarray, cfg: TerraConfig, stride: int
+) -> torch.Tensor:
+    """``(n, n, K)`` the teacher's class probabilities of ``features: (C, n, n)``."""
+    return predict_probabilities(
+        core,
+        torch.from_numpy(np.ascontiguousarray(features)),
+        meta["patch"],
+        meta["window"],
+        stride=stride,
+        chunk=cfg.learning.predict_chunk,
+        class_from=(
+            meta["class_from"]
+            if cfg.learning.predict_class_from == "auto"
+            else cfg.learning.predict_class_from
+        ),
+        tau=meta["tau"],
+    )
+
+
+def teacher_set(
+    cfg: TerraConfig,
+    sequence: Any,
+    frames: list[int],
+    core: torch.nn.Module,
+    meta: dict[str, Any],
+    progress: Progress = no_progress,
+    description: str = "",
+) -> DistillSet:
+    """F_t of ``frames`` and the teacher's full-resolution answers on them."""
+    feats, targets, known = [], [], []
+    maps = iter_feature_maps(cfg, sequence, frames)
+    for _, fmap in progress(maps, len(frames), description):
+        x = fmap.features.astype(np.float32)  # (C, n, n)
+        probs = teacher_probabilities(core, meta, x, cfg, stride=1)  # (n, n, K)
+        feats.append(torch.from_numpy(x))
+        targets.append(probs.permute(2, 0, 1).to(torch.float16))  # (K, n, n)
+        known.append(torch.from_numpy(valid_cells(x, tuple(fmap.channels))))
+    return DistillSet(torch.stack(feats), torch.stack(targets), torch.stack(known))
+
+
+def run_distill(
+    cfg: TerraConfig,
+    dataset: Any,  # a terracld.data DatasetReader
+    model_path: Path,
+    train_seq: str,
+    val_seq: str,
+    train_frames: list[int],
+    val_frames: list[int],
+    out_dir: Path,
+    settings: DistillSettings,
+    student_cfg: StudentConfig | None = None,
+    progress: Progress = no_progress,
+    on_epoch: Any = None,
+) -> tuple[CellStudent, dict[str, Any]]:
+    """Distil the teacher of ``model_path``; writes ``OUT/student.pt`` and the epoch log."""
+    from terracld.learning.checkpoint import load_model
+    from terracld.learning.runner import levels_of
+
+    torch.manual_seed(settings.seed)
+    core, meta = load_model(model_path)
+    levels = levels_of(meta, cfg)
+    tic = time.perf_counter()
+    train = teacher_set(
+        cfg, dataset.sequence(train_seq), train_frames, core, meta, progress,
+        f"teacher on {train_seq}",
+    )  # fmt: skip
+    val = teacher_set(
+        cfg, dataset.sequence(val_seq), val_frames, core, meta, progress, f"teacher on {val_seq}"
+    )
+    teacher_s = time.perf_counter() - tic
+    k = len(meta["levels"])
+    scfg = student_cfg or StudentConfig()
+    scfg = StudentConfig(**(asdict(scfg) | {"in_channels": train.features.shape[1], "classes": k}))
+    student = CellStudent(scfg)
+    scale = channel_scale(list(train.features.numpy()), list(train.known.numpy()))
+    student.scale.copy_(torch.as_tensor(scale, dtype=torch.float32))
+    tic = time.perf_counter()
+    state, rows = train_student(student, train, val, settings, levels, on_epoch)
+    student.load_state_dict(state)
+    student.eval()
+    best = max(rows, key=lambda r: (r["val_level_agreement"], r["val_class_agreement"]))
+    record = {
+        "teacher": str(model_path),
+        "channels": list(meta["channels"]),
+        "levels": [int(v) for v in levels],
+        "train_seq": train_seq,
+        "val_seq": val_seq,
+        "train_frames": train_frames,
+        "val_frames": val_frames,
+        "settings": asdict(settings),
+        "best_epoch": best["epoch"],
+        "val_class_agreement": best["val_class_agreement"],
+        "val_level_agreement": best["val_level_agreement"],
+        "teacher_s": teacher_s,
+        "fit_s": time.perf_counter() - tic,
+    }
+    out_dir.mkdir(parents=True, exist_ok=True)
+    save_student(out_dir / STUDENT_FILE, student, record | {"log": rows})
+    atomic_write_text(out_dir / "distill_log.csv", _csv(rows))
+    return student, record
+
+
+def score_on_test(
+    cfg: TerraConfig,
+    dataset: Any,
+    test_seq: str,
+    test_frames: list[int],
+    model_path: Path,
+    student: CellStudent,
+    dtype: str = "auto",
+    progress: Progress = no_progress,
+) -> dict[str, dict[str, Any]]:
+    """PA / mIoU of the teacher (stride 1 and ``patch.dense_stride``) and of the student."""
+    from terracld.learning.checkpoint import load_model
+    from terracld.learning.runner import levels_of
+
+    core, meta = load_model(model_path)
+    levels = levels_of(meta, cfg)
+    fast = StudentPredictor(student, resolve_dtype(dtype))
+    strides = sorted({1, cfg.patch.dense_stride})
+    student_name = "student_" + str(fast.dtype).removeprefix("torch.")
+    names = [f"teacher_stride{s}" for s in strides] + [student_name]
+    confusion = {name: ConfusionMatrix() for name in names}
+    ms: dict[str, list[float]] = {name: [] for name in names}
+    frames = iter_frame_inputs(cfg, dataset, test_seq, test_frames, with_positive=False)
+    for frame in progress(frames, len(test_frames), f"scoring on {test_seq}"):
+        known = valid_cells(frame.features, frame.channels)
+        for name in names:
+            tic = time.perf_counter()
+            if name.startswith("teacher"):
+                stride = int(name.removeprefix("teacher_stride"))
+                probs = teacher_probabilities(core, meta, frame.features, cfg, stride)
+                cls = np.where(known, probs.argmax(-1).numpy(), 255).astype(np.uint8)
+            else:
+                cls, _ = fast(frame.features, known)
+            ms[name].append((time.perf_counter() - tic) * 1e3)
+            confusion[name].update(frame.levels, level_map(cls, levels))
+    return {
+        name: confusion[name].scores().as_dict()
+        | {"frames": len(test_frames), "predict_ms_median": float(np.median(ms[name]))}
+        for name in names
+    }
+
+
+def write_record(out_dir: Path, record: dict[str, Any]) -> None:
+    atomic_write_text(out_dir / "distill.json", json.dumps(record, indent=2))
+
+
+def _csv(rows: list[dict]) -> str:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]) if rows else ["epoch"])
+    writer.writeheader()
+    writer.writerows(rows)
+    return buf.getvalue()

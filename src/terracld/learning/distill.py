@@ -1,0 +1,143 @@
+"""Distillation of the LW-Transformer's dense predictions into a per-cell student.
+
+The teacher's full-resolution prediction (dense stride 1: every cell the centre of its own
+token) costs ~0.4 s a 200 × 200 map on one CPU core; the student
+(:class:`~terracld.model.student.CellStudent`) gives every cell its own prediction in one
+convolutional pass. Training data are the teacher's own outputs on F_t of frames of the
+training drive, so no label is involved:
+
+    L = Σ_cells  known · ( −Σ_k p_k^teacher · log softmax(student(F_t))_k ) / Σ_cells known
+
+(the soft cross-entropy, i.e. the KL divergence to the teacher up to a constant), over the
+cells the stream classifies (``known``: cells with an elevation). After every epoch the student
+is compared with the teacher on frames of a *validation* drive (share of known cells whose
+level, and class, agree), and the epoch that agrees best is kept. Test drives are scored
+elsewhere (``experiment/distill.py``), never used here.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from terracld.model.student import CellStudent
+
+
+@dataclass
+class DistillSet:
+    """Maps and the teacher's answers on them, stacked."""
+
+    features: torch.Tensor  # (N, C, n, n) float32 F_t
+    target: torch.Tensor  # (N, K, n, n) float16 teacher probabilities
+    known: torch.Tensor  # (N, n, n) bool, cells classified
+
+    def __len__(self) -> int:
+        return self.features.shape[0]
+
+    def teacher_classes(self) -> torch.Tensor:
+        return self.target.argmax(dim=1)  # (N, n, n)
+
+
+@dataclass
+class DistillSettings:
+    epochs: int = 30
+    batch: int = 4  # maps a step
+    lr: float = 3e-3  # Adam, cosine decay to 0 over the epochs
+    weight_decay: float = 1e-4
+    seed: int = 0
+
+
+def channel_scale(features: Sequence[np.ndarray], known: Sequence[np.ndarray]) -> np.ndarray:
+    """``(C,)`` 1 / RMS of every channel over the known cells (1 for an all-zero channel)."""
+    sq = np.zeros(features[0].shape[0])
+    count = 0
+    for x, k in zip(features, known, strict=True):
+        sq += np.square(x[:, k].astype(np.float64)).sum(axis=1)  # (C,)
+        count += int(k.sum())
+    rms = np.sqrt(sq / max(count, 1))
+    return np.where(rms > 0, 1.0 / np.where(rms > 0, rms, 1.0), 1.0)
+
+
+def soft_cross_entropy(
+    logits: torch.Tensor, target: torch.Tensor, weight: torch.Tensor
+) -> torch.Tensor:
+    """Mean over weighted cells of −Σ_k target_k log softmax(logits)_k.
+
+    ``logits, target: (B, K, H, W)``, ``weight: (B, H, W)``.
+    """
+    ce = -(target * F.log_softmax(logits, dim=1)).sum(dim=1)  # (B, H, W)
+    return (ce * weight).sum() / weight.sum().clamp(min=1.0)
+
+
+def agreement(
+    student_cls: torch.Tensor, teacher_cls: torch.Tensor, known: torch.Tensor, levels: list[int]
+) -> tuple[float, float]:
+    """Shares of the known cells whose class, and level, the two give alike."""
+    lut = torch.as_tensor(levels, dtype=torch.long)
+    same_cls = (student_cls == teacher_cls)[known]
+    same_lvl = (lut[student_cls] == lut[teacher_cls])[known]
+    n = max(int(known.sum()), 1)
+    return int(same_cls.sum()) / n, int(same_lvl.sum()) / n
+
+
+@torch.no_grad()
+def student_classes(student: CellStudent, features: torch.Tensor, chunk: int = 8) -> torch.Tensor:
+    """``(N, n, n)`` argmax class of every cell of ``features: (N, C, n, n)``."""
+    student.eval()
+    return torch.cat([student(x).argmax(dim=1) for x in features.split(chunk)])
+
+
+def train_student(
+    student: CellStudent,
+    train: DistillSet,
+    val: DistillSet,
+    settings: DistillSettings,
+    levels: list[int],
+    on_epoch: Callable[[dict], None] | None = None,
+) -> tuple[dict[str, torch.Tensor], list[dict]]:
+    """Fit ``student`` to the teacher on ``train``; the state that agrees best on ``val``.
+
+    Returns that state and one row per epoch (loss, validation class and level agreement).
+    """
+    gen = torch.Generator().manual_seed(settings.seed)
+    opt = torch.optim.Adam(student.parameters(), settings.lr, weight_decay=settings.weight_decay)
+    steps = settings.epochs * -(-len(train) // settings.batch)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(steps, 1))
+    val_teacher = val.teacher_classes()
+    best: tuple[float, float] = (-1.0, -1.0)
+    best_state = copy.deepcopy(student.state_dict())
+    rows = []
+    for epoch in range(settings.epochs):
+        student.train()
+        order = torch.randperm(len(train), generator=gen)
+        total, n_batches = 0.0, 0
+        for idx in order.split(settings.batch):
+            logits = student(train.features[idx])  # (B, K, n, n)
+            loss = soft_cross_entropy(logits, train.target[idx].float(), train.known[idx].float())
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            total += float(loss.detach())
+            n_batches += 1
+        cls_agree, lvl_agree = agreement(
+            student_classes(student, val.features), val_teacher, val.known, levels
+        )
+        row = {
+            "epoch": epoch,
+            "loss": total / max(n_batches, 1),
+            "val_class_agreement": cls_agree,
+            "val_level_agreement": lvl_agree,
+        }
+        rows.append(row)
+        if (lvl_agree, cls_agree) > best:
+            best = (lvl_agree, cls_agree)
+            best_state = copy.deepcopy(student.state_dict())
+        if on_epoch is not None:
+            on_epoch(row)
+    return best_state, rows
