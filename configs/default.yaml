@@ -149,3 +149,4 @@ distill:
   lr: 0.003
   weight_decay: 0.0001
   seed: 0
+  threads: 1

@@ -177,3 +177,65 @@ def test_a_bad_model_path_is_one_line(world: Path, tmp_path: Path):
     )  # fmt: skip
     assert res.returncode == 2
     assert res.stderr.strip().count("\n") == 0 and "model file not found" in res.stderr
+
+
+@pytest.fixture(scope="module")
+def student(world: Path, model: Path, tmp_path_factory) -> Path:
+    """A student of the tiny model, distilled on route 00000, its epoch chosen on 00001."""
+    out = tmp_path_factory.mktemp("student")
+    invoke(
+        "distill", str(world), "--model", str(model), "--seq", "00000", "--val-seq", "00001",
+        "--frames", "0:16:3", "--val-frames", "0:16:5", "--epochs", "2", "--out", str(out),
+        "--set", "distill.width=8",
+    )  # fmt: skip
+    return out / "student.pt"
+
+
+def test_distill_writes_a_student_and_its_record(student: Path):
+    record = json.loads((student.parent / "distill.json").read_text())
+    assert record["train_frames"] == [0, 3, 6, 9, 12, 15] and record["val_frames"] == [0, 5, 10, 15]
+    assert record["best_epoch"] in (0, 1) and 0 <= record["val_level_agreement"] <= 1
+    assert (student.parent / "distill_log.csv").read_text().count("\n") == 3  # header + 2 epochs
+    assert not (student.parent / "config.yaml").exists()  # a model folder keeps its own
+
+
+def test_the_streamed_student_gives_the_batch_student_maps(
+    world: Path, model: Path, student: Path, tmp_path: Path
+):
+    """Stream == build-maps + the student on every F_t, cell for cell (the fast path's maps)."""
+    from terracld.baselines.rule import valid_cells
+    from terracld.learning.student_model import StudentPredictor, load_student, resolve_dtype
+    from terracld.mapping.store import load_feature_map
+
+    output = stream(world, model, tmp_path / "s", "--set", f"stream.student={student}")
+    assert "student" in output
+    maps = tmp_path / "maps"
+    invoke("build-maps", str(world), "--seq", "00000", "--frames", FRAMES, "--out", str(maps))
+    predictor = StudentPredictor(load_student(student)[0], resolve_dtype("auto"))
+    for frame in (2, 5, 8, 11, 14):
+        fmap = load_feature_map(maps / f"F_{frame:06d}.npz")
+        cls, conf = predictor(fmap.features, valid_cells(fmap.features, fmap.channels))
+        s = load_export(tmp_path / "s" / f"P_{frame:06d}.npz").arrays
+        np.testing.assert_array_equal(s["class"], cls)
+        np.testing.assert_allclose(s["confidence"], conf, rtol=1e-6, atol=1e-7)
+        assert (cls != 255).any()
+
+
+def test_the_teacher_stays_available_beside_a_student(
+    world: Path, model: Path, student: Path, batch: Path, tmp_path: Path
+):
+    sets = ["--set", f"stream.student={student}", "--set", "stream.cells=observed"]
+    output = stream(world, model, tmp_path, *sets, "--set", "stream.predictor=teacher")
+    assert "teacher, dense stride 5" in output
+    with np.load(batch / "P_000014.npz") as b:
+        np.testing.assert_array_equal(load_export(tmp_path / "P_000014.npz").level, b["level"])
+
+
+def test_asking_for_a_missing_student_is_one_line(world: Path, model: Path, tmp_path: Path):
+    res = subprocess.run(
+        [sys.executable, "-m", "terracld", "stream", str(world), "--model", str(model),
+         "--out", str(tmp_path / "o"), "--set", "stream.predictor=student", "-q"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert res.returncode == 2
+    assert res.stderr.strip().count("\n") == 0 and "student file not found" in res.stderr

@@ -394,6 +394,9 @@ class DistillConfig(_Section):
     lr: float = Field(3e-3, gt=0)  # Adam, cosine decay over the epochs
     weight_decay: float = Field(1e-4, ge=0)
     seed: int = 0
+    # torch intra-op threads; 0: torch's default. One: on a shared CPU two threads wait on each
+    # other (docs/stream.md). The student trains and is chosen in stream.student_dtype.
+    threads: int = Field(1, ge=0)
 
     @field_validator("first_kernel")
     @classmethod

@@ -70,7 +70,14 @@ def distill(
     dataset = open_from_config(data, cfg.data, cfg.ground_truth, cfg.vehicle.body_to_lidar())
     train_idx = parse_selection(frames or d.train_frames, dataset.sequence(seq).indices)
     val_idx = parse_selection(val_frames or d.val_frames, dataset.sequence(val_seq).indices)
-    settings = DistillSettings(d.epochs, d.batch, d.lr, d.weight_decay, d.seed)
+    if d.threads:
+        import torch
+
+        torch.set_num_threads(d.threads)
+    from terracld.learning.student_model import resolve_dtype
+
+    dtype = resolve_dtype(cfg.stream.student_dtype)  # trained and chosen as it will stream
+    settings = DistillSettings(d.epochs, d.batch, d.lr, d.weight_decay, d.seed, dtype)
     scfg = StudentConfig(width=d.width, first_kernel=d.first_kernel, dilations=tuple(d.dilations))
     console = Console(stderr=True)
 

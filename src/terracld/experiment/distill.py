@@ -136,7 +136,7 @@ def run_distill(
         "val_seq": val_seq,
         "train_frames": train_frames,
         "val_frames": val_frames,
-        "settings": asdict(settings),
+        "settings": asdict(settings) | {"dtype": str(settings.dtype).removeprefix("torch.")},
         "best_epoch": best["epoch"],
         "val_class_agreement": best["val_class_agreement"],
         "val_level_agreement": best["val_level_agreement"],

@@ -50,6 +50,7 @@ class DistillSettings:
     lr: float = 3e-3  # Adam, cosine decay to 0 over the epochs
     weight_decay: float = 1e-4
     seed: int = 0
+    dtype: torch.dtype = torch.float32  # of the convolutions (bfloat16: autocast, as streamed)
 
 
 def channel_scale(features: Sequence[np.ndarray], known: Sequence[np.ndarray]) -> np.ndarray:
@@ -85,11 +86,21 @@ def agreement(
     return int(same_cls.sum()) / n, int(same_lvl.sum()) / n
 
 
+def _autocast(dtype: torch.dtype) -> torch.autocast:
+    return torch.autocast("cpu", torch.bfloat16, enabled=dtype == torch.bfloat16)
+
+
 @torch.no_grad()
-def student_classes(student: CellStudent, features: torch.Tensor, chunk: int = 8) -> torch.Tensor:
+def student_classes(
+    student: CellStudent,
+    features: torch.Tensor,
+    chunk: int = 8,
+    dtype: torch.dtype = torch.float32,
+) -> torch.Tensor:
     """``(N, n, n)`` argmax class of every cell of ``features: (N, C, n, n)``."""
     student.eval()
-    return torch.cat([student(x).argmax(dim=1) for x in features.split(chunk)])
+    with _autocast(dtype):
+        return torch.cat([student(x).argmax(dim=1) for x in features.split(chunk)])
 
 
 def train_student(
@@ -117,8 +128,10 @@ def train_student(
         order = torch.randperm(len(train), generator=gen)
         total, n_batches = 0.0, 0
         for idx in order.split(settings.batch):
-            logits = student(train.features[idx])  # (B, K, n, n)
-            loss = soft_cross_entropy(logits, train.target[idx].float(), train.known[idx].float())
+            with _autocast(settings.dtype):
+                logits = student(train.features[idx])  # (B, K, n, n)
+            target, weight = train.target[idx].float(), train.known[idx].float()
+            loss = soft_cross_entropy(logits.float(), target, weight)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -126,7 +139,10 @@ def train_student(
             total += float(loss.detach())
             n_batches += 1
         cls_agree, lvl_agree = agreement(
-            student_classes(student, val.features), val_teacher, val.known, levels
+            student_classes(student, val.features, dtype=settings.dtype),
+            val_teacher,
+            val.known,
+            levels,
         )
         row = {
             "epoch": epoch,
