@@ -121,16 +121,10 @@ def bgk_predict(
     s0, s1, s2 = K.observed_sums(
         mu_obs, var_obs, observed.astype(np.float64), di, dj, kw, inv, m, *K.runs(todo)
     )
-    mean_d = s1[todo] / s0[todo]
-    mu[todo] = mu_obs[inner][todo] + mean_d
-    var[todo] = np.maximum(s2[todo] / s0[todo] - mean_d**2, 0.0)
-    ok[todo] = True
+    hole = need & ~obs_in
+    K.finish_observed(s0, s1, s2, mu_obs, m, todo, hole, mu, var, ok)
 
     # Holes within the kernel's support: range term about the weighted median, full stencil.
-    hole = need & ~obs_in
-    mu[hole] = 0.0
-    var[hole] = 0.0
-    ok[hole] = False
     hi, hj = np.nonzero(hole)
     hi, hj = hi + m, hj + m  # window coordinates
     sw, ref = K.hole_references(mu_obs, observed, hi, hj, di, dj, kw, min_weight)

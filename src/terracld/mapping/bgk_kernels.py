@@ -103,18 +103,46 @@ def observed_sums(
     s2 = np.zeros_like(s0)
     for r in range(row.shape[0]):
         i, j0, j1 = row[r] + m, first[r] + m, end[r] + m
-        r0, r1, r2, mi = s0[i - m], s1[i - m], s2[i - m], mu_obs[i]
+        n = j1 - j0
+        # views of the run, indexed from 0: offsets that may be negative would make numba
+        # emit a wrap-around test on every access, which stops the loop from vectorising
+        r0, r1, r2 = (
+            s0[i - m, j0 - m : j1 - m],
+            s1[i - m, j0 - m : j1 - m],
+            s2[i - m, j0 - m : j1 - m],
+        )
+        mi = mu_obs[i, j0:j1]
         for q in range(di.shape[0]):
             a, b, kq = di[q], dj[q], kw[q]
-            mq, vq, oq = mu_obs[i + a], var_obs[i + a], obsf[i + a]  # the neighbours' row
-            for j in range(j0, j1):
-                d = mq[j + b] - mi[j]
+            mq = mu_obs[i + a, j0 + b : j1 + b]  # the neighbours' row
+            vq = var_obs[i + a, j0 + b : j1 + b]
+            oq = obsf[i + a, j0 + b : j1 + b]
+            for t in range(n):
+                d = mq[t] - mi[t]
                 u = min(d * d * inv_2sr2, U_MAX)
-                wq = kq * oq[j + b] * exp_neg(u) * (u < U_MAX)
-                r0[j - m] += wq
-                r1[j - m] += wq * d
-                r2[j - m] += wq * (vq[j + b] + d * d)
+                wq = kq * oq[t] * exp_neg(u) * (u < U_MAX)
+                r0[t] += wq
+                r1[t] += wq * d
+                r2[t] += wq * (vq[t] + d * d)
     return s0, s1, s2
+
+
+@nb.njit(cache=True, nogil=True)
+def finish_observed(s0, s1, s2, mu_obs, m, todo, hole, mu, var, ok):  # pragma: no cover
+    """μ = μ̂ + s1/s0 and Σ = max(s2/s0 − (s1/s0)², 0) of the ``todo`` cells (observed), in
+    place; ``hole`` cells are reset to no prediction (their own pass follows)."""
+    for i in range(todo.shape[0]):
+        for j in range(todo.shape[1]):
+            if todo[i, j]:
+                mean_d = s1[i, j] / s0[i, j]
+                mu[i, j] = mu_obs[i + m, j + m] + mean_d
+                v = s2[i, j] / s0[i, j] - mean_d * mean_d
+                var[i, j] = v if v > 0.0 else 0.0
+                ok[i, j] = True
+            elif hole[i, j]:
+                mu[i, j] = 0.0
+                var[i, j] = 0.0
+                ok[i, j] = False
 
 
 @nb.njit(cache=True, nogil=True)
