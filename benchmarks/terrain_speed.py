@@ -1,6 +1,6 @@
 """Speed of the terrain model on 131072-point scans (64 × 2048), on one core.
 
-    .venv/bin/python benchmarks/terrain_speed.py [--scans 120] [--kind full]
+    .venv/bin/python benchmarks/terrain_speed.py [--scans 120] [--kind full] [--kitti DIR]
 
 Prints, per scan: the median time of each stage of the full model (transform to world,
 fusion, window read-out, BGK, features) and of the whole per-scan update (fusion + BGK +
@@ -8,6 +8,8 @@ features for the 200 × 200 local map), as a fraction of the 100 ms LiDAR period
 fusion alone in points per second; and ``build-maps`` as a whole (read, model, write) per frame.
 The scans are synthetic (a ring-ordered Ouster-like scan of rolling ground with scattered
 'vegetation'), driven at 5 m/s (0.5 m a scan) so that the map holds fused and fresh cells.
+Then the real KITTI scans (``../shared/data/kitti-odometry-00`` beside the repository): fuse +
+F_t with incremental BGK and with the full recompute, and ``build-maps`` with its defaults.
 """
 
 from __future__ import annotations
@@ -29,13 +31,20 @@ from mapping_synth import ring_scan  # noqa: E402
 from terracld.config import load_config  # noqa: E402
 from terracld.data import open_dataset  # noqa: E402
 from terracld.data.poses import write_poses  # noqa: E402
+from terracld.learning.inputs import open_sequence  # noqa: E402
 from terracld.mapping.bgk import bgk_predict, stencil_radius  # noqa: E402
 from terracld.mapping.features import feature_channels  # noqa: E402
 from terracld.mapping.grid import LocalGrid  # noqa: E402
 from terracld.mapping.runner import build_maps, terrain_kwargs  # noqa: E402
-from terracld.mapping.terrain import make_terrain_model, to_world  # noqa: E402
+from terracld.mapping.terrain import (  # noqa: E402
+    FusedTerrainModel,
+    ground_point,
+    make_terrain_model,
+    to_world,
+)
 
 PERIOD_MS = 100.0
+KITTI = Path(__file__).resolve().parents[2] / "shared" / "data" / "kitti-odometry-00"
 LIDAR_UP = np.array([0.0, 0.0, 1.4])
 
 
@@ -147,15 +156,55 @@ def json_median(values: list[float]) -> float:
     return float(np.median(values))
 
 
+def bench_real(data: Path, passes: int) -> None:
+    """The real KITTI scans: fuse + F_t per scan, incremental BGK against the full recompute,
+    and ``build-maps`` with its defaults (the whole command's loop, every frame written)."""
+    cfg = load_config(overrides=["data.reader=semantickitti"])
+    sequence = open_sequence(cfg, data, "00")
+    frames = list(sequence.frames(sequence.indices))
+    t_bl = cfg.vehicle.body_to_lidar()
+    kw = {k: v for k, v in terrain_kwargs(cfg).items() if k != "scans"}
+    print(f"\nreal KITTI scans ({len(frames)} of {len(frames[0].points)} points, {passes} passes)")
+    for incremental in (False, True):
+        totals, shares = [], []
+        for _ in range(passes):
+            model = FusedTerrainModel(**kw, incremental=incremental)
+            for frame in frames:
+                _, t_fuse = timed(model.update_sensor, frame.points, frame.pose)
+                _, t_map = timed(model.feature_map, ground_point(frame.pose, t_bl))
+                totals.append(t_fuse + t_map)
+                shares.append(model.recomputed)
+        t = np.asarray(totals)
+        print(
+            f"  incremental={incremental!s:5s}: fuse + F_t median {np.median(t) / PERIOD_MS:.3f}, "
+            f"p95 {np.percentile(t, 95) / PERIOD_MS:.3f} of the period; BGK recomputed on "
+            f"{np.median(shares):.2f} of the cells"
+        )
+    with tempfile.TemporaryDirectory() as tmp:
+        build_maps(cfg, sequence, sequence.indices, Path(tmp) / "warm")
+        cpu = time.process_time()
+        summary = build_maps(cfg, sequence, sequence.indices, Path(tmp) / "out")
+        per_cpu = (time.process_time() - cpu) / len(frames) * 1e3
+        per_wall = summary.total_s / len(frames) * 1e3
+        print(
+            f"  build-maps defaults (no PNG), whole loop: {per_cpu / PERIOD_MS:.3f} of the period "
+            f"a frame CPU, {per_wall / PERIOD_MS:.3f} wall"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scans", type=int, default=120)
     parser.add_argument("--kind", default="full", choices=["full", "s_bev", "m_bev"])
     parser.add_argument("--build-frames", type=int, default=40)
+    parser.add_argument("--kitti", type=Path, default=KITTI, help="real scans ('' to skip)")
+    parser.add_argument("--passes", type=int, default=3, help="over the real scans")
     args = parser.parse_args()
     bench_model(args.scans, args.kind)
     if args.build_frames:
         bench_build_maps(args.build_frames)
+    if str(args.kitti) and args.kitti.is_dir():
+        bench_real(args.kitti, args.passes)
 
 
 if __name__ == "__main__":
