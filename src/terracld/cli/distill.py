@@ -32,6 +32,10 @@ def distill(
     test_frames: Annotated[
         str, typer.Option("--test-frames", help="Test frames scored.")
     ] = "0:100000:3",
+    teacher_strides: Annotated[
+        str,
+        typer.Option("--teacher-strides", help="Dense strides the teacher is scored at, e.g. 1,3."),
+    ] = "1,3",
     epochs: Annotated[int | None, typer.Option("--epochs", help="distill.epochs.")] = None,
     reader: ReaderOption = None,
     config: ConfigOption = None,
@@ -96,9 +100,11 @@ def distill(
     if test_seq is not None:
         test_idx = parse_selection(test_frames, dataset.sequence(test_seq).indices)
         record["test_seq"] = test_seq
+        strides = [int(v) for v in teacher_strides.split(",") if v.strip()]
         record["test"] = score_on_test(
-            cfg, dataset, test_seq, test_idx, model, student, cfg.stream.student_dtype, progress
-        )
+            cfg, dataset, test_seq, test_idx, model, student, strides,
+            cfg.stream.student_dtype, progress,
+        )  # fmt: skip
     record["config"] = cfg.model_dump(mode="json")  # not config.yaml: that is the run's
     write_record(out, record)
     Console().print(

@@ -6,10 +6,11 @@
 2. The student (:class:`~terracld.model.student.CellStudent`) is fitted to the teacher's
    answers on the training frames (``learning/distill.py``); the epoch whose levels agree best
    with the teacher's on the validation frames is kept. No label is read in 1–2.
-3. With a **test** drive: the teacher at stride 1, the teacher at ``patch.dense_stride`` and
-   the student (in the stream's dtype) are scored on the same test frames against the ground
-   truth, exactly as ``terracld experiment`` scores ``cld`` (every cell with an elevation is
-   classified; one confusion matrix over all frames). The test drive chooses nothing.
+3. With a **test** drive: the teacher at the given dense strides (1: full resolution; 3:
+   ``terracld experiment``'s default) and the student (in the stream's dtype) are scored on
+   the same test frames against the ground truth, exactly as ``terracld experiment`` scores
+   ``cld`` (every cell with an elevation is classified; one confusion matrix over all frames).
+   The test drive chooses nothing.
 
 Writes ``OUT/student.pt``, ``OUT/distill_log.csv`` (one row an epoch) and ``OUT/distill.json``
 (settings, frames, validation agreement, the test table).
@@ -156,17 +157,18 @@ def score_on_test(
     test_frames: list[int],
     model_path: Path,
     student: CellStudent,
+    strides: list[int],
     dtype: str = "auto",
     progress: Progress = no_progress,
 ) -> dict[str, dict[str, Any]]:
-    """PA / mIoU of the teacher (stride 1 and ``patch.dense_stride``) and of the student."""
+    """PA / mIoU of the teacher at each dense stride of ``strides`` and of the student."""
     from terracld.learning.checkpoint import load_model
     from terracld.learning.runner import levels_of
 
     core, meta = load_model(model_path)
     levels = levels_of(meta, cfg)
     fast = StudentPredictor(student, resolve_dtype(dtype))
-    strides = sorted({1, cfg.patch.dense_stride})
+    strides = sorted(set(strides))
     student_name = "student_" + str(fast.dtype).removeprefix("torch.")
     names = [f"teacher_stride{s}" for s in strides] + [student_name]
     confusion = {name: ConfusionMatrix() for name in names}
