@@ -165,21 +165,30 @@ def bench_real(data: Path, passes: int) -> None:
     t_bl = cfg.vehicle.body_to_lidar()
     kw = {k: v for k, v in terrain_kwargs(cfg).items() if k != "scans"}
     print(f"\nreal KITTI scans ({len(frames)} of {len(frames[0].points)} points, {passes} passes)")
-    for incremental in (False, True):
-        totals, shares = [], []
-        for _ in range(passes):
-            model = FusedTerrainModel(**kw, incremental=incremental)
-            for frame in frames:
+    # both models in lockstep, frame by frame in alternating order: on a shared CPU the load
+    # drifts, and a paired comparison sees the same drift on both
+    totals: dict[bool, list[float]] = {False: [], True: []}
+    shares = []
+    for k in range(passes):
+        models = {inc: FusedTerrainModel(**kw, incremental=inc) for inc in (False, True)}
+        for n, frame in enumerate(frames):
+            for inc in (False, True) if (k + n) % 2 else (True, False):
+                model = models[inc]
                 _, t_fuse = timed(model.update_sensor, frame.points, frame.pose)
                 _, t_map = timed(model.feature_map, ground_point(frame.pose, t_bl))
-                totals.append(t_fuse + t_map)
-                shares.append(model.recomputed)
-        t = np.asarray(totals)
+                totals[inc].append(t_fuse + t_map)
+            shares.append(models[True].recomputed)
+    for inc, ms in totals.items():
+        t = np.asarray(ms)
         print(
-            f"  incremental={incremental!s:5s}: fuse + F_t median {np.median(t) / PERIOD_MS:.3f}, "
-            f"p95 {np.percentile(t, 95) / PERIOD_MS:.3f} of the period; BGK recomputed on "
-            f"{np.median(shares):.2f} of the cells"
+            f"  incremental={inc!s:5s}: fuse + F_t median {np.median(t) / PERIOD_MS:.3f}, "
+            f"p95 {np.percentile(t, 95) / PERIOD_MS:.3f} of the period"
         )
+    ratio = np.asarray(totals[True]) / np.asarray(totals[False])
+    print(
+        f"  incremental / full, frame by frame: median {np.median(ratio):.2f}; BGK recomputed "
+        f"on {np.median(shares):.2f} of the cells"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         build_maps(cfg, sequence, sequence.indices, Path(tmp) / "warm")
         cpu = time.process_time()
@@ -200,7 +209,8 @@ def main() -> None:
     parser.add_argument("--kitti", type=Path, default=KITTI, help="real scans ('' to skip)")
     parser.add_argument("--passes", type=int, default=3, help="over the real scans")
     args = parser.parse_args()
-    bench_model(args.scans, args.kind)
+    if args.scans:
+        bench_model(args.scans, args.kind)
     if args.build_frames:
         bench_build_maps(args.build_frames)
     if str(args.kitti) and args.kitti.is_dir():

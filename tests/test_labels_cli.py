@@ -74,7 +74,7 @@ def test_ground_truth_writes_level_maps(tmp_path: Path):
 
 
 def test_ground_truth_on_the_real_frames(tmp_path: Path, real_data: Path):
-    result = terracld("ground-truth", real_data, "--out", tmp_path, "-q")
+    result = terracld("ground-truth", real_data, "--out", tmp_path, "-q", "--png-every", "1")
     assert result.returncode == 0, result.stderr
     assert "single scan" in result.stderr  # no poses: warned, one scan a frame
     for frame in ("000001", "000104"):
