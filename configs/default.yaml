@@ -136,8 +136,8 @@ stream:
   student: null
   student_dtype: auto
 distill:
-  train_frames: 0:100000:3
-  val_frames: 0:100000:6
+  train_frames: 0:100000:10
+  val_frames: 0:100000:30
   width: 32
   first_kernel: 5
   dilations:

@@ -384,8 +384,8 @@ class StreamConfig(_Section):
 class DistillConfig(_Section):
     """``terracld distill``: the per-cell student of the LW-Transformer (learning/distill.py)."""
 
-    train_frames: str = "0:100000:3"  # frames of the training drive the teacher answers on
-    val_frames: str = "0:100000:6"  # frames of the validation drive that choose the epoch
+    train_frames: str = "0:100000:10"  # frames of the training drive the teacher answers on
+    val_frames: str = "0:100000:30"  # frames of the validation drive that choose the epoch
     width: int = Field(32, ge=1)  # channels of the student's hidden layers
     first_kernel: int = Field(5, ge=1)  # cells, the first convolution's side (odd)
     dilations: list[int] = Field(default_factory=lambda: [2, 4, 1])  # of the 3x3 layers

@@ -35,7 +35,7 @@ def distill(
     teacher_strides: Annotated[
         str,
         typer.Option("--teacher-strides", help="Dense strides the teacher is scored at, e.g. 1,3."),
-    ] = "1,3",
+    ] = "3",
     epochs: Annotated[int | None, typer.Option("--epochs", help="distill.epochs.")] = None,
     reader: ReaderOption = None,
     config: ConfigOption = None,
