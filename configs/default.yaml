@@ -68,10 +68,13 @@ model:
   dropout: 0.0
   cnn_width: 64
   classifier_hidden: 64
+  token_input: true
+  relative_heights: true
 learning:
   k: 4
   queue: 81920
   m_theta: 0.999
+  m_theta_horizon: 0.05
   m_p: 0.99
   m_l: 0.99
   m_l_decay_start: 10
@@ -79,6 +82,7 @@ learning:
   m_l_power: 2.0
   warmup_epochs: 14
   prototype_seed_epoch: 2
+  reseed_after: 0
   tau: 0.07
   lam: 0.5
   loss: sum
@@ -90,6 +94,7 @@ learning:
   batch_size: 32
   key_frames: 50
   windows_per_frame: 8
+  novelty_power: 0.0
   seed: 0
   label_pool: 1
   workers: 1

@@ -84,6 +84,8 @@ def test_vehicle_contacts():
 def test_shipped_default_yaml_is_the_defaults():
     path = Path(__file__).resolve().parents[1] / "configs" / "default.yaml"
     assert load_config(path) == TerraConfig()
+    # and it lists every key (a user reads it as the list of settings)
+    assert yaml.safe_load(path.read_text()) == TerraConfig().model_dump(mode="json")
 
 
 def test_atomic_output_has_the_usual_mode_and_no_leftovers(tmp_path: Path):
