@@ -121,6 +121,23 @@ baselines:
   - 0.3
   - 0.7
   supervised_max_cells: 200000
+  rule_risky_factor_choices:
+  - 1.5
+  - 2.0
+  - 3.0
+  - 4.0
+  - 6.0
+  ordae_grey_choices:
+  - - 0.3
+    - 0.7
+  - - 0.2
+    - 0.8
+  - - 0.1
+    - 0.9
+  - - 0.4
+    - 0.6
+  - - 0.5
+    - 0.5
 levels:
   mapping: null
   rigid_penetration: 0.15

@@ -53,3 +53,15 @@ def write_rellis_sequence(
     elif isinstance(poses, np.ndarray):
         write_poses(seq / "poses.txt", poses)
     return seq
+
+
+@pytest.fixture(scope="session")
+def tiny_world_3(tmp_path_factory) -> Path:
+    """Training, validation and test routes (16 scans each at 2 Hz, 1 m a scan) of a small
+    meadow: the protocol's three routes in a few seconds."""
+    from terracld.sim.config import quick_config
+    from terracld.sim.runner import simulate_dataset
+
+    config = quick_config(seed=0, frames=16, sequences=3)
+    config.lidar.rate = 2.0
+    return simulate_dataset(config, tmp_path_factory.mktemp("world3"), progress=False)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -80,6 +81,7 @@ def test_help_lists_commands():
     assert result.returncode == 0 and "info" in result.stdout
 
 
+@pytest.mark.timeout(1500)  # three full-size routes: minutes on a loaded 2-core machine
 def test_demo_runs_end_to_end_on_a_small_world(tmp_path: Path, monkeypatch):
     """The demo needs no real frames: without them its third step says it is skipped."""
     from conftest import REAL_DATA
@@ -100,12 +102,15 @@ def test_demo_runs_end_to_end_on_a_small_world(tmp_path: Path, monkeypatch):
         "--methods",
         "rule,cld",
     ]
-    result = terracld(*args, *sets, "-q", timeout=600)
+    result = terracld(*args, *sets, "-q", timeout=900)  # three full-size routes
     assert result.returncode == 0, result.stderr
     experiment = tmp_path / "demo" / "experiment"
     assert (experiment / "report.md").is_file() and (experiment / "config.yaml").is_file()
     for name in ("rule", "cld"):
-        assert (experiment / name / "metrics.json").is_file()
+        metrics = json.loads((experiment / name / "metrics.json").read_text())
+        assert metrics["sequences"] == {"training": "00000", "validation": "00001", "test": "00002"}
+        assert metrics["validation"]["frames"] == 3  # every 15th of 40
+        assert "oracle" in metrics
     assert "3. skipped: no real RELLIS-3D frames at" in result.stdout
     assert not list((tmp_path / "demo").rglob("INCOMPLETE"))
     real = ["--real-data", REAL_DATA] if REAL_DATA.is_dir() else []

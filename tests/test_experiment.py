@@ -38,7 +38,7 @@ def tiny_world(tmp_path_factory) -> Path:
     from terracld.sim.config import quick_config
     from terracld.sim.runner import simulate_dataset
 
-    config = quick_config(seed=0, frames=16)
+    config = quick_config(seed=0, frames=16, sequences=2)
     config.lidar.rate = 2.0
     return simulate_dataset(config, tmp_path_factory.mktemp("world"), progress=False)
 
@@ -150,7 +150,8 @@ def test_cli_experiment_and_its_errors(tiny_world: Path, tmp_path: Path):
     assert ok.returncode == 0, ok.stderr
     saved = json.loads((tmp_path / "a" / "metrics.json").read_text())  # one method: OUT/
     assert saved["method"] == "rule" and saved["frames"] == 2
-    assert (tmp_path / "a" / "report.md").read_text().count("Rule-based") == 1
+    report = (tmp_path / "a" / "report.md").read_text()
+    assert report.count("| Rule-based |") == 2  # its row of the table, and of the oracle's
     # An ablation's tables and K plot go into an experiment's report.
     abl = tmp_path / "abl"
     abl.mkdir()

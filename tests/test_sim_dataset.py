@@ -36,7 +36,7 @@ def _data_files(root: Path) -> dict[str, bytes]:
 
 
 def test_layout_is_rellis3d(dataset: Path) -> None:
-    for seq in ("00000", "00001"):
+    for seq in ("00000", "00001", "00002"):  # training, validation, test
         bins = sorted((dataset / seq / "os1_cloud_node_kitti_bin").iterdir())
         labels = sorted((dataset / seq / "os1_cloud_node_semantickitti_label_id").iterdir())
         assert [p.name for p in bins] == [f"{i:06d}.bin" for i in range(FRAMES)]
@@ -49,6 +49,7 @@ def test_layout_is_rellis3d(dataset: Path) -> None:
         "world.png",
         "scan.png",
         "sim_config.yaml",
+        "world_config.yaml",
         "truth/world/height.npy",
         "truth/world/classes.npy",
         "truth/00000/route.npy",
@@ -57,6 +58,8 @@ def test_layout_is_rellis3d(dataset: Path) -> None:
         assert (dataset / name).is_file(), name
     config = SimConfig.model_validate(yaml.safe_load((dataset / "sim_config.yaml").read_text()))
     assert config == quick_config(seed=7, frames=FRAMES)
+    scoring = yaml.safe_load((dataset / "world_config.yaml").read_text())
+    assert scoring["ground_truth"]["traversable"] == ["grass", "puddle", "asphalt", "concrete"]
 
 
 def test_padding_rows_are_zero_and_void(dataset: Path) -> None:
@@ -72,7 +75,7 @@ def test_padding_rows_are_zero_and_void(dataset: Path) -> None:
 
 def test_reader_reads_the_output_back(dataset: Path) -> None:
     ds = open_dataset(dataset, reader="rellis3d")
-    assert ds.sequences() == ["00000", "00001"]
+    assert ds.sequences() == ["00000", "00001", "00002"]
     seq = ds.sequence("00000")
     assert list(seq.indices) == list(range(FRAMES))
     poses = read_poses(dataset / "00000" / "poses.txt")
@@ -164,3 +167,17 @@ def test_cli_simulate_writes_a_dataset_and_rejects_bad_options(
             main()
         assert failed.value.code == 2
         assert "terracld: error:" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("style", ["meadow", "gobi", "hills"])
+def test_every_world_has_a_valid_ground_truth_table(style: str) -> None:
+    from terracld.config import load_config
+    from terracld.sim.styles import STYLES
+    from terracld.sim.worlds import world_config
+
+    assert style in STYLES
+    config = load_config(base=world_config(style))
+    gt = config.ground_truth
+    assert "grass" in gt.traversable and "bush" in gt.risky
+    assert ("dirt" in gt.traversable) == (style != "meadow")  # bare earth is driven on there
+    assert "rubble" not in gt.traversable and "tree" not in gt.traversable

@@ -196,7 +196,7 @@ def _solid_intervals(o: np.ndarray, d: np.ndarray, prims: Primitives) -> np.ndar
     return np.where(shape == ELLIPSOID, ell, np.where(shape == CYLINDER, cyl, box))
 
 
-@pytest.mark.parametrize("style", ["meadow", "gobi"])
+@pytest.mark.parametrize("style", ["meadow", "gobi", "hills"])
 def test_no_return_lies_in_the_shadow_of_a_solid_object(style: str) -> None:
     config = quick_config(seed=11, style=style)
     config.world.density = 6.0  # crowd the world with objects

@@ -1,6 +1,9 @@
-"""Routes keep off obstacles, water and rubble; poses are continuous rigid transforms."""
+"""Routes keep off obstacles, water, rubble and slopes past the platform's limit; poses are
+continuous rigid transforms; the hills world has the relief, slopes and cover it promises."""
 
 from __future__ import annotations
+
+import itertools
 
 import numpy as np
 import pytest
@@ -10,10 +13,10 @@ from terracld.sim.config import quick_config
 from terracld.sim.objects import BOX
 from terracld.sim.poses import add_pose_noise, body_poses, relative_to_first
 from terracld.sim.runner import make_world, plan_sequences
-from terracld.sim.terrain import Grid, class_id
+from terracld.sim.terrain import Grid, class_id, slope
 
 
-@pytest.fixture(scope="module", params=["meadow", "gobi"])
+@pytest.fixture(scope="module", params=["meadow", "gobi", "hills"])
 def planned(request: pytest.FixtureRequest):
     config = quick_config(seed=4, style=request.param, frames=150)
     world = make_world(config)
@@ -65,19 +68,73 @@ def test_meadow_has_no_rubble_ground(planned) -> None:
     assert (world.ground.classes == class_id("rubble")).sum() == 0
 
 
-@pytest.mark.parametrize("planned", ["gobi"], indirect=True)
-def test_rubble_ground_is_rough(planned) -> None:
-    """Rubble patches are a bed of stones, not a colour on flat ground (gobi)."""
-    config, world, _ = planned
-    assert config.world.style == "gobi"
+@pytest.mark.parametrize("style", ["gobi", "hills"])
+def test_rubble_ground_is_rough(style: str) -> None:
+    """Rubble ground (gobi beds, hills scree) is a bed of stones, not a colour on flat ground."""
+    world = make_world(quick_config(seed=4, style=style))
     rubble = world.ground.classes == class_id("rubble")
     assert rubble.mean() > 0.005
     from scipy import ndimage
 
     h = world.ground.height
     detail = np.abs(h - ndimage.gaussian_filter(h, 1.0 / world.grid.cell))  # under a metre
-    dirt = world.ground.classes == class_id("dirt")
-    assert np.median(detail[rubble]) > 2 * np.median(detail[dirt])
+    ground = np.isin(world.ground.classes, [class_id("dirt"), class_id("grass")])
+    assert np.median(detail[rubble]) > 2 * np.median(detail[ground])
+
+
+def test_routes_keep_to_slopes_the_platform_climbs(planned) -> None:
+    config, world, sequences = planned
+    steep = slope(world.ground) > config.vehicle.max_slope
+    for seq in sequences:
+        pts = _footprint_points(
+            seq.route.xy, seq.route.yaw, config.vehicle.length, config.vehicle.width
+        ).reshape(-1, 2)  # (F * K, 2)
+        i, j = world.grid.index(pts[:, 0], pts[:, 1])
+        assert not steep[i, j].any(), f"sequence {seq.name} drives a slope past the limit"
+        tilt = np.arccos(np.clip(seq.body_world[:, 2, 2], -1, 1))  # body z from vertical
+        assert tilt.max() <= config.vehicle.max_slope
+
+
+def test_hills_relief_slopes_and_cover() -> None:
+    """Relief std ~1.5 m over 20–40 m, slopes past the limit (bare scree there), grass of
+    varying height on the slopes, bushes, rocks and trees."""
+    from scipy import ndimage
+
+    from terracld.sim.config import load_sim_config
+    from terracld.sim.styles import HILLS
+
+    config = load_sim_config(seed=1, world={"style": "hills"})
+    world = make_world(config)
+    g = world.ground
+    assert 1.2 < g.height.std() < 2.0
+    # Most relief lies at 20–40 m: a Gaussian of std 2 m (which halves a 12 m wave) keeps it.
+    assert np.std(ndimage.gaussian_filter(g.height, 2.0 / g.grid.cell)) > 0.8 * g.height.std()
+    angle = slope(g)
+    limit = config.vehicle.max_slope
+    assert (angle > limit).mean() > 0.01  # beyond the platform's limit
+    near_limit = (angle > 0.6 * limit) & (angle < limit)
+    assert near_limit.mean() > 0.05  # up to it
+    smooth = ndimage.gaussian_filter(g.height, 1.0 / g.grid.cell)
+    gy, gx = np.gradient(smooth, g.grid.cell)
+    steep = np.arctan(np.hypot(gx, gy))  # (n, n) rad, the hillside's slope
+    # Past scree_slope the ground is bare scree (its stones, laid on after, move the slope a bit).
+    assert (g.classes[steep > HILLS.scree_slope] == class_id("rubble")).mean() > 0.75
+    assert (steep[g.classes == class_id("grass")] > HILLS.scree_slope + 0.05).mean() < 0.005
+    on_slopes = g.grass[near_limit]
+    assert (on_slopes > 0).mean() > 0.6 and np.std(on_slopes[on_slopes > 0]) > 0.1
+    labels = set(np.unique(world.objects.label).tolist())
+    assert {class_id("bush"), class_id("tree"), class_id("rubble")} <= labels
+    cover = world.class_raster()
+    assert (cover == class_id("bush")).mean() > 0.01
+
+
+def test_three_routes_train_validate_test(planned) -> None:
+    _, _, sequences = planned
+    assert [s.name for s in sequences] == ["00000", "00001", "00002"]
+    from terracld.sim.runner import sequence_role
+
+    assert [sequence_role(k, 3) for k in range(3)] == ["training", "validation", "test"]
+    assert [sequence_role(k, 2) for k in range(2)] == ["training", "test"]
 
 
 def test_poses_are_continuous_rigid_transforms(planned) -> None:
@@ -98,12 +155,13 @@ def test_poses_are_continuous_rigid_transforms(planned) -> None:
         assert angle.max() < limit  # degrees between consecutive scans
 
 
-def test_train_and_test_routes_cover_different_ground(planned) -> None:
+def test_train_validation_and_test_routes_cover_different_ground(planned) -> None:
     _, _, sequences = planned
-    a, b = sequences[0].route.xy, sequences[1].route.xy
-    gap = np.min(np.linalg.norm(a[::5, None] - b[None, ::5], axis=-1))
-    assert gap > 2.0
-    assert a[:, 0].max() < b[:, 0].min()  # each keeps to its own strip of the world
+    for first, second in itertools.pairwise(sequences):
+        a, b = first.route.xy, second.route.xy
+        gap = np.min(np.linalg.norm(a[::5, None] - b[None, ::5], axis=-1))
+        assert gap > 2.0
+        assert a[:, 0].max() < b[:, 0].min()  # each keeps to its own strip of the world
 
 
 def test_roll_and_pitch_follow_the_wheel_contacts_on_a_known_slope() -> None:

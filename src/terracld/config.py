@@ -326,6 +326,12 @@ class LevelsConfig(_Section):
     flat_height: NonNegativeFloat = 0.05
 
 
+def _check_grey(value: tuple[float, float]) -> tuple[float, float]:
+    if not 0.0 <= value[0] <= value[1] <= 1.0:
+        raise ValueError(f"grey band must satisfy 0 <= lo <= hi <= 1, got {value}")
+    return value
+
+
 class BaselineConfig(_Section):
     """The comparison methods (terracld.baselines); thresholds from the drive, not hand-set."""
 
@@ -336,6 +342,14 @@ class BaselineConfig(_Section):
     ordae_lr: float = 1e-3
     ordae_grey: tuple[float, float] = (0.3, 0.7)  # p(drivable) below: obstacle; above: drivable
     supervised_max_cells: int = 200_000  # training cells of the supervised upper bound
+    # With a validation route (experiment --val-seq), the value above and these are tried and
+    # the one of best validation mIoU kept (the value above wins a tie); []: keep the value above.
+    rule_risky_factor_choices: list[float] = Field(
+        default_factory=lambda: [1.5, 2.0, 3.0, 4.0, 6.0]
+    )
+    ordae_grey_choices: list[tuple[float, float]] = Field(
+        default_factory=lambda: [(0.3, 0.7), (0.2, 0.8), (0.1, 0.9), (0.4, 0.6), (0.5, 0.5)]
+    )
 
     @field_validator("rule_quantile")
     @classmethod
@@ -347,8 +361,18 @@ class BaselineConfig(_Section):
     @field_validator("ordae_grey")
     @classmethod
     def _grey(cls, value: tuple[float, float]) -> tuple[float, float]:
-        if not 0.0 <= value[0] <= value[1] <= 1.0:
-            raise ValueError(f"grey band must satisfy 0 <= lo <= hi <= 1, got {value}")
+        return _check_grey(value)
+
+    @field_validator("ordae_grey_choices")
+    @classmethod
+    def _greys(cls, value: list[tuple[float, float]]) -> list[tuple[float, float]]:
+        return [_check_grey(v) for v in value]
+
+    @field_validator("rule_risky_factor_choices")
+    @classmethod
+    def _factors(cls, value: list[float]) -> list[float]:
+        if any(v < 1.0 for v in value):
+            raise ValueError(f"a risky factor is at least 1, got {value}")
         return value
 
 

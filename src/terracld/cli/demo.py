@@ -1,9 +1,11 @@
 """``terracld demo``: the README's main job, end to end on the built-in synthetic world.
 
-1. Simulate a meadow world with a training and a test route (reused when ``OUT/data`` already
-   holds the same simulation).
-2. Run the experiment for our method and the two baselines: terrain models, labels from the
-   training drive, training, prediction on the test route, ground truth, PA / mIoU.
+1. Simulate a world (meadow by default) with a training, a validation and a test route
+   (reused when ``OUT/data`` already holds the same simulation).
+2. Run the experiment for our method and the two baselines, scored with the world's
+   ground-truth class table (``sim/worlds/WORLD.yaml``): terrain models, labels from the
+   training drive, training, choices and scores on the validation route (every 15th frame),
+   prediction on the test route, ground truth, PA / mIoU.
 3. Write ``OUT/experiment/report.md`` and ``report.html`` (tables, maps, t-SNE, config) and
    summarise the bundled real RELLIS-3D frames.
 """
@@ -35,39 +37,45 @@ def default_real_data() -> Path | None:
     return None
 
 
-def simulate_once(out: Path, world: str, seed: int, frames: int, columns: int, quiet: bool) -> Path:
+def simulate_once(
+    out: Path,
+    world: str,
+    seed: int,
+    frames: int,
+    columns: int,
+    quiet: bool,
+    sequences: int = 3,
+) -> Path:
     """Simulate into ``out`` unless it already holds exactly this simulation."""
-    from terracld.config import config_to_yaml
-    from terracld.io import is_incomplete, own_output
     from terracld.sim.config import load_sim_config
-    from terracld.sim.runner import simulate_dataset
+    from terracld.sim.runner import simulate_once as simulate
 
     sim = load_sim_config(
-        seed=seed, frames=frames, sequences=2, world={"style": world}, lidar={"columns": columns}
+        seed=seed,
+        frames=frames,
+        sequences=sequences,
+        world={"style": world},
+        lidar={"columns": columns},
     )
-    saved = out / "sim_config.yaml"
-    # poses.txt comes first in a sequence: only the INCOMPLETE marker tells a killed simulation
-    complete = (out / "00001" / "poses.txt").exists() and not is_incomplete(out)
-    if complete and saved.exists() and saved.read_text() == config_to_yaml(sim):
+    path, reused = simulate(sim, out, progress=not quiet)
+    if reused:
         typer.echo(f"reusing the simulated {world} world in {out}")
-        return out
-    if out.exists():
-        import shutil
-
-        shutil.rmtree(out)  # an older or unfinished simulation of ours
-    with own_output(out, "simulate"):  # INCOMPLETE until the last scan is written
-        return simulate_dataset(sim, out, progress=not quiet)
+    return path
 
 
 def demo(
     out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")] = Path("runs/demo"),
-    world: Annotated[str, typer.Option(help="Simulated world: meadow or gobi.")] = "meadow",
+    world: Annotated[str, typer.Option(help="Simulated world: meadow, gobi or hills.")] = "meadow",
     seed: Annotated[int, typer.Option(help="Seed of the world, routes and scans.")] = 0,
     frames: Annotated[int, typer.Option(help="Scans a route (10 Hz).")] = 300,
     columns: Annotated[int, typer.Option(help="LiDAR columns (1024 or 2048).")] = 1024,
     test_frames: Annotated[
-        str, typer.Option("--test-frames", help="Test frames scored.")
+        str, typer.Option("--test-frames", help="Test frames (route 00002) scored.")
     ] = "0:100000:3",
+    val_frames: Annotated[
+        str,
+        typer.Option("--val-frames", help="Validation frames (route 00001): choices, scores."),
+    ] = "0:100000:15",
     methods: Annotated[
         str, typer.Option("--methods", help="Comma-separated methods.")
     ] = "cld,rule,ordae",
@@ -80,31 +88,38 @@ def demo(
     set_: SetOption = None,
     quiet: QuietOption = False,
 ) -> None:
-    """Simulate a meadow drive, run our method and both baselines on it, write the report."""
+    """Simulate a world with training, validation and test routes, run our method and both
+    baselines on it, write the report."""
     import time
 
     from rich.console import Console
 
-    from terracld.cli.common import resolve_config, setup_logging
+    from terracld.cli.common import setup_logging
     from terracld.cli.experiment import rich_progress
     from terracld.cli.info import render_summary
+    from terracld.config import load_config
     from terracld.data import open_dataset
     from terracld.data.summary import summarise_sequence
-    from terracld.errors import InputError
+    from terracld.errors import ConfigError, InputError
     from terracld.experiment.ablation import read_ablation
     from terracld.experiment.pipeline import run_experiment_command
+    from terracld.sim.worlds import world_config
 
     setup_logging()
     console = Console()
     if out.exists() and not out.is_dir():
         raise InputError(out, "exists and is not a folder")
-    cfg = resolve_config(config, set_)
+    if world not in ("meadow", "gobi", "hills"):
+        raise ConfigError(f"--world {world!r}: expected meadow, gobi or hills")
+    cfg = load_config(config, set_ or [], base=world_config(world))  # the world's GT table
     if ablation is not None:
         read_ablation(ablation)  # a wrong folder fails now, not after the simulation
     if real_data is not None and not real_data.is_dir():
         raise InputError(real_data, "--real-data: folder not found")
     start = time.perf_counter()
-    console.rule(f"1. simulating a {world} world: 2 routes of {frames} scans")
+    console.rule(
+        f"1. simulating a {world} world: training, validation and test routes of {frames} scans"
+    )
     data = simulate_once(out / "data", world, seed, frames, columns, quiet)
     console.rule("2. experiment: " + methods)
     names = [m.strip() for m in methods.split(",") if m.strip()]
@@ -112,9 +127,11 @@ def demo(
         cfg,
         data,
         "00000",
-        "00001",
+        "00002",
         names,
         out / "experiment",
+        val_seq="00001",
+        val_frames=val_frames,
         test_frames=test_frames,
         progress=rich_progress(quiet),
         title=f"terracld demo: simulated {world} world",
@@ -123,7 +140,8 @@ def demo(
     for name, m in metrics.items():
         console.print(
             f"{name:>10}: PA {m['pa']:.4f}  mIoU {m['miou']:.4f}  "
-            f"coverage {m['coverage']:.3f}  ({m['frames']} test frames)"
+            f"coverage {m['coverage']:.3f}  ({m['frames']} test frames; validation mIoU "
+            f"{m['validation']['miou']:.4f})"
         )
     source = real_data or default_real_data()
     if source is None or not source.is_dir():  # the demo needs no real data to run

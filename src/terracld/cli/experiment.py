@@ -13,6 +13,16 @@ from terracld.cli.common import ConfigOption, QuietOption, ReaderOption, SetOpti
 DataOption = Annotated[Path, typer.Option("--data", "-d", help="Dataset root (RELLIS-3D layout).")]
 TrainSeqOption = Annotated[str, typer.Option("--train-seq", help="Sequence the vehicle drove.")]
 TestSeqOption = Annotated[str, typer.Option("--test-seq", help="Labelled sequence to score on.")]
+ValSeqOption = Annotated[
+    str | None,
+    typer.Option(
+        "--val-seq",
+        help="Labelled validation sequence: scored, and what a method chooses is chosen on it.",
+    ),
+]
+ValFramesOption = Annotated[
+    str | None, typer.Option("--val-frames", help="Validation frames; default every 5th.")
+]
 TrainFramesOption = Annotated[
     str | None,
     typer.Option(
@@ -60,7 +70,9 @@ def experiment(
     train_seq: TrainSeqOption,
     test_seq: TestSeqOption,
     out: OutOption,
+    val_seq: ValSeqOption = None,
     train_frames: TrainFramesOption = None,
+    val_frames: ValFramesOption = None,
     test_frames: TestFramesOption = None,
     method: Annotated[
         list[str] | None,
@@ -79,7 +91,8 @@ def experiment(
     set_: SetOption = None,
     quiet: QuietOption = False,
 ) -> None:
-    """Build the terrain models, label the training drive, train (or fit), predict, score.
+    """Build the terrain models, label the training drive, train (or fit), choose and score on
+    the validation sequence (--val-seq), predict and score the test sequence.
 
     Writes OUT/metrics.json (one method) or OUT/METHOD/metrics.json (several), OUT/maps/*.png,
     OUT/report.md, OUT/results.json and OUT/config.yaml.
@@ -108,11 +121,15 @@ def experiment(
         progress=rich_progress(quiet),
         tsne=tsne,
         ablation=ablation,
+        val_seq=val_seq,
+        val_frames=val_frames,
     )
     for name, m in metrics.items():
+        val = m.get("validation")
         typer.echo(
             f"{name:>10}: PA {m['pa']:.4f}  mIoU {m['miou']:.4f}  coverage {m['coverage']:.3f}"
-            f"  ({m['frames']} frames)"
+            f"  ({m['frames']} test frames)"
+            + (f"  validation mIoU {val['miou']:.4f}" if val else "")
         )
     typer.echo(f"report: {out / 'report.html'} (and report.md)")
 
@@ -122,7 +139,9 @@ def ablation(
     train_seq: TrainSeqOption,
     test_seq: TestSeqOption,
     out: OutOption,
+    val_seq: ValSeqOption = None,
     train_frames: TrainFramesOption = None,
+    val_frames: ValFramesOption = None,
     test_frames: TestFramesOption = None,
     groups: Annotated[
         str, typer.Option("--groups", help="Comma-separated: input, encoder, loss, k.")
@@ -162,17 +181,25 @@ def ablation(
             n_figures=1,
             progress=progress,
             work_dir=folder / "runs",
+            val_seq=val_seq,
+            val_frames=val_frames,
         )
         m = write_experiment(result, cfg, folder, {"variant": folder.name})["cld"]
-        typer.echo(f"{folder.name:>40}: PA {m['pa']:.4f}  mIoU {m['miou']:.4f}")
+        val = m.get("validation")
+        typer.echo(
+            f"{folder.name:>40}: PA {m['pa']:.4f}  mIoU {m['miou']:.4f}"
+            + (f"  validation mIoU {val['miou']:.4f}" if val else "")
+        )
         return m
 
-    table = run_ablations(base, chosen, run_variant, out)
+    require = ("validation",) if val_seq else ()
+    table = run_ablations(base, chosen, run_variant, out, require)
     if "k" in table:
         render_k_plot(out / "k_plot.png", table["k"])
     meta = {
         "data": str(data),
         "training sequence": train_seq,
+        **({"validation sequence": val_seq} if val_seq else {}),
         "test sequence": test_seq,
         "groups": ", ".join(chosen),
     }

@@ -35,6 +35,7 @@ COMMANDS: list[tuple[str, str, str, str | None]] = [
     ("experiment", "experiment", "experiment", "out"),
     ("ablation", "experiment", "ablation", "out"),
     ("demo", "demo", "demo", "out"),
+    ("benchmark", "benchmark", "benchmark", "out"),
     ("label", "label", "label", "out"),
     ("ground-truth", "ground_truth", "ground_truth", "out"),
     ("build-maps", "build_maps", "build_maps", "out"),

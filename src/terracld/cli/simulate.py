@@ -11,7 +11,7 @@ import typer
 def simulate(
     out: Annotated[Path, typer.Option("--out", help="Output folder (RELLIS-3D layout).")],
     world: Annotated[
-        str | None, typer.Option("--world", help="World style: meadow or gobi.")
+        str | None, typer.Option("--world", help="World style: meadow, gobi or hills.")
     ] = None,
     seed: Annotated[
         int | None, typer.Option("--seed", help="Seed of world, routes, scans.")
@@ -19,7 +19,11 @@ def simulate(
     frames: Annotated[int | None, typer.Option("--frames", help="Scans per sequence.")] = None,
     sequences: Annotated[
         int | None,
-        typer.Option("--sequences", help="Routes (00000 trains, the others test elsewhere)."),
+        typer.Option(
+            "--sequences",
+            help="Routes, each on its own ground: 00000 trains, 00001 validates, the rest test"
+            " (default 3; with 2, 00001 tests).",
+        ),
     ] = None,
     columns: Annotated[
         int | None, typer.Option("--columns", help="LiDAR columns (1024 or 2048).")
@@ -35,15 +39,17 @@ def simulate(
 ) -> None:
     """Simulate a world, drive routes through it and write LiDAR scans as RELLIS-3D.
 
-    Options given here override the --config file. Writes OUT/SEQ/..., OUT/truth/,
-    OUT/world.png, OUT/scan.png and OUT/sim_config.yaml.
+    Options given here override the --config file. Writes OUT/00000 (training route),
+    OUT/00001 (validation), OUT/00002 (test), OUT/truth/, OUT/world.png, OUT/scan.png,
+    OUT/sim_config.yaml and OUT/world_config.yaml (the world's ground-truth class table, for
+    `terracld experiment --config`).
     """
     from terracld.errors import ConfigError, InputError
     from terracld.sim.config import load_sim_config
     from terracld.sim.runner import simulate_dataset
 
-    if world is not None and world not in ("meadow", "gobi"):
-        raise ConfigError(f"--world {world!r}: expected meadow or gobi")
+    if world is not None and world not in ("meadow", "gobi", "hills"):
+        raise ConfigError(f"--world {world!r}: expected meadow, gobi or hills")
     for name, value in (("--frames", frames), ("--sequences", sequences), ("--columns", columns)):
         if value is not None and value < 1:
             raise ConfigError(f"{name} must be >= 1, got {value}")

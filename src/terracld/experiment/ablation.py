@@ -70,11 +70,16 @@ def read_ablation(folder: Path) -> dict[str, dict[str, dict[str, Any]]]:
     return table
 
 
-def finished(folder: Path, config: TerraConfig) -> dict[str, Any] | None:
-    """The metrics of a variant already run in ``folder`` with this very configuration."""
+def finished(
+    folder: Path, config: TerraConfig, require: tuple[str, ...] = ()
+) -> dict[str, Any] | None:
+    """The metrics of a variant already run in ``folder`` with this very configuration (and
+    holding the ``require`` entries, e.g. ``validation``)."""
     metrics, saved = folder / "metrics.json", folder / "config.yaml"
     if metrics.exists() and saved.exists() and saved.read_text() == config_to_yaml(config):
-        return json.loads(metrics.read_text())
+        m = json.loads(metrics.read_text())
+        if all(key in m for key in require):
+            return m
     return None
 
 
@@ -83,6 +88,7 @@ def run_ablations(
     groups: list[str],
     run_variant: Callable[[TerraConfig, Path], dict[str, Any]],
     out_dir: Path,
+    require: tuple[str, ...] = (),
 ) -> dict[str, dict[str, dict[str, Any]]]:
     """Run each variant of ``groups`` once (``run_variant(config, folder) -> metrics``).
 
@@ -105,7 +111,7 @@ def run_ablations(
             key = default_key(config)
             if key not in done:
                 folder = out_dir / "runs" / "_".join(str(k) for k in key)
-                done[key] = finished(folder, config) or run_variant(config, folder)
+                done[key] = finished(folder, config, require) or run_variant(config, folder)
             table[group][name] = done[key]
             atomic_write_text(out_dir / "ablation.json", json.dumps(table, indent=2) + "\n")
     return table

@@ -59,8 +59,16 @@ class CldMethod:
         known = valid_cells(frame.features, frame.channels)
         return predict_frame(self.core, self.meta, frame.features, self.config, known)
 
-    def predict(self, frame: FrameData) -> np.ndarray:
-        from terracld.learning.levels import level_map
+    @property
+    def n_classes(self) -> int:
+        return len(self.levels)
 
-        cls, _ = self.classes(frame)
-        return level_map(cls, self.levels)
+    def predict_arrays(self, frame: FrameData) -> dict[str, np.ndarray]:
+        """The arrays ``terracld predict`` writes (``class``, ``level``, ``confidence``, grid)."""
+        from terracld.learning.runner import prediction_arrays
+
+        cls, conf = self.classes(frame)
+        return prediction_arrays(cls, conf, self.levels, frame.grid, frame.index)
+
+    def predict(self, frame: FrameData) -> np.ndarray:
+        return self.predict_arrays(frame)["level"]

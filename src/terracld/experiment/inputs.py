@@ -31,6 +31,7 @@ class FrameData:
     grid: LocalGrid
     positive: np.ndarray | None  # (n, n) bool, G_p (None without poses)
     levels: np.ndarray | None  # (n, n) uint8 Level, ground truth (None when not asked for)
+    sequence: str = ""  # the sequence the frame belongs to
 
 
 def iter_feature_maps(
@@ -98,4 +99,6 @@ def iter_frame_inputs(
             if gt_frame.index != t or gt_frame.grid != fmap.grid:
                 raise RuntimeError(f"frame {t}: ground truth and F_t are not on the same grid")
             levels = gt_frame.levels
-        yield FrameData(t, fmap.features, tuple(fmap.channels), fmap.grid, positive, levels)
+        yield FrameData(
+            t, fmap.features, tuple(fmap.channels), fmap.grid, positive, levels, seq_name
+        )

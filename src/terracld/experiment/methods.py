@@ -2,18 +2,23 @@
 
 A method is fitted on the training key frames (features and positive cells only: ground truth
 never reaches ``fit``, except for the supervised upper bound, which exists to use it) and then
-predicts a level map for each test frame.
+predicts a level map for each test frame. A method with something left to choose may also have
+``select(frames) -> choices``: given the validation route's frames (with their ground truth),
+it fixes those choices on them (``experiment/select.py``) and returns what it chose, which the
+experiment records. The test route reaches ``predict`` only.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
 from terracld.config import TerraConfig
 from terracld.experiment.inputs import FrameData
+from terracld.experiment.select import best_on_validation, choice_record, distinct
 
 
 class Method(Protocol):
@@ -29,8 +34,11 @@ class Method(Protocol):
 class RuleMethod:
     name = "rule"
 
-    def __init__(self, quantile: float, risky_factor: float) -> None:
+    def __init__(
+        self, quantile: float, risky_factor: float, risky_factor_choices: list[float] = ()
+    ) -> None:
         self.quantile, self.risky_factor = quantile, risky_factor
+        self.choices = list(risky_factor_choices)
         self.model = None
 
     def fit(self, frames: list[FrameData]) -> None:
@@ -47,13 +55,31 @@ class RuleMethod:
     def predict(self, frame: FrameData) -> np.ndarray:
         return self.model.predict(frame.features, frame.channels)
 
+    def select(self, frames: list[FrameData]) -> dict[str, Any]:
+        """``rule_risky_factor`` (t₂ = factor · t₁) of best validation mIoU."""
+        factors = distinct([self.risky_factor, *self.choices])
+        t1 = self.model.t_traversable
+        models = [replace(self.model, t_risky=f * t1) for f in factors]
+        best, scores = best_on_validation(
+            frames, [lambda fr, m=m: m.predict(fr.features, fr.channels) for m in models]
+        )
+        self.model, self.risky_factor = models[best], factors[best]
+        return {"baselines.rule_risky_factor": choice_record(factors, scores, best)}
+
 
 class OrdaeMethod:
     name = "ordae"
 
     def __init__(
-        self, obstacle_height: float, epochs: int, lr: float, grey: tuple[float, float], seed: int
+        self,
+        obstacle_height: float,
+        epochs: int,
+        lr: float,
+        grey: tuple[float, float],
+        seed: int,
+        grey_choices: list[tuple[float, float]] = (),
     ) -> None:
+        self.grey_choices = [tuple(g) for g in grey_choices]
         self.kwargs = {
             "obstacle_height": obstacle_height,
             "epochs": epochs,
@@ -76,6 +102,18 @@ class OrdaeMethod:
 
     def predict(self, frame: FrameData) -> np.ndarray:
         return self.model.predict(frame.features, frame.channels)
+
+    def select(self, frames: list[FrameData]) -> dict[str, Any]:
+        """The grey band ``ordae_grey`` of best validation mIoU (the net is not retrained)."""
+        greys = distinct([(self.kwargs["lo"], self.kwargs["hi"]), *self.grey_choices])
+        models = [replace(self.model, lo=lo, hi=hi) for lo, hi in greys]
+        best, scores = best_on_validation(
+            frames, [lambda fr, m=m: m.predict(fr.features, fr.channels) for m in models]
+        )
+        self.model = models[best]
+        self.kwargs["lo"], self.kwargs["hi"] = greys[best]
+        values = [list(g) for g in greys]
+        return {"baselines.ordae_grey": choice_record(values, scores, best)}
 
 
 class SupervisedMethod:
@@ -110,10 +148,15 @@ def make_method(name: str, config: TerraConfig, work_dir: Path | None = None) ->
     """
     b = config.baselines
     if name == "rule":
-        return RuleMethod(b.rule_quantile, b.rule_risky_factor)
+        return RuleMethod(b.rule_quantile, b.rule_risky_factor, b.rule_risky_factor_choices)
     if name == "ordae":
         return OrdaeMethod(
-            b.ordae_obstacle_height, b.ordae_epochs, b.ordae_lr, b.ordae_grey, config.learning.seed
+            b.ordae_obstacle_height,
+            b.ordae_epochs,
+            b.ordae_lr,
+            b.ordae_grey,
+            config.learning.seed,
+            b.ordae_grey_choices,
         )
     if name == "supervised":
         return SupervisedMethod(b.supervised_max_cells, config.learning.seed)

@@ -76,6 +76,8 @@ def run_experiment_command(
     tsne: bool = True,
     title: str | None = None,
     ablation: Path | None = None,
+    val_seq: str | None = None,
+    val_frames: str | None = None,
 ) -> dict[str, dict[str, Any]]:
     """Run, write ``metrics.json`` / maps / ``results.json``, the t-SNE and ``report.md``.
 
@@ -97,13 +99,19 @@ def run_experiment_command(
         test_frames,
         progress=progress,
         work_dir=out / "runs",
+        val_seq=val_seq,
+        val_frames=val_frames,
     )
     meta = {
         "data": str(data),
         "training sequence": f"{train_seq} ({len(result.train_frames)} key frames)",
-        "test sequence": f"{test_seq} ({len(result.test_frames)} frames)",
-        "methods": ", ".join(methods),
     }
+    if val_seq is not None:
+        meta["validation sequence"] = (
+            f"{val_seq} ({len(result.val_frames)} frames; what the methods choose is chosen here)"
+        )
+    meta["test sequence"] = f"{test_seq} ({len(result.test_frames)} frames; scored only)"
+    meta["methods"] = ", ".join(methods)
     metrics = write_experiment(result, config, out, meta)
     images = {}
     if tsne:

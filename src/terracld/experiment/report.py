@@ -26,32 +26,146 @@ def _f(value: float | None) -> str:
     )
 
 
-def methods_table(metrics: dict[str, dict[str, Any]]) -> str:
-    """Table II: PA and mIoU of each method, its per-level IoU and coverage, the paper's."""
-    lines = [
-        "| method | PA | mIoU | IoU trav. | IoU risky | IoU non-trav. | coverage "
-        "| paper PA | paper mIoU |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
+def method_order(metrics: dict[str, Any]) -> list[str]:
     order = [m for m in ("rule", "ordae", "cld", "supervised") if m in metrics]
-    order += [m for m in metrics if m not in order]
-    for name in order:
+    return order + [m for m in metrics if m not in order]
+
+
+def methods_table(metrics: dict[str, dict[str, Any]]) -> str:
+    """Table II: PA and mIoU of each method on the test route, its per-level IoU and coverage,
+    the validation route's PA and mIoU where there is one, the paper's figures."""
+    with_val = any("validation" in m for m in metrics.values())
+    with_oracle = any("oracle" in m for m in metrics.values())
+    val_head = " val. PA | val. mIoU |" if with_val else ""
+    oracle_head = " oracle mIoU (uses GT) |" if with_oracle else ""
+    lines = [
+        "| method | PA | mIoU | IoU trav. | IoU risky | IoU non-trav. | coverage |"
+        + val_head
+        + oracle_head
+        + " paper PA | paper mIoU |",
+        "|---|---|---|---|---|---|---|"
+        + ("---|---|" if with_val else "")
+        + ("---|" if with_oracle else "")
+        + "---|---|",
+    ]
+    for name in method_order(metrics):
         m = metrics[name]
         paper = TABLE_II.get(name, (None, None))
         iou = m["iou"]
+        val = m.get("validation") or {}
+        val_cells = f" {_f(val.get('pa'))} | {_f(val.get('miou'))} |" if with_val else ""
+        oracle = (m.get("oracle") or {}).get("oracle_miou")
+        oracle_cell = f" *{_f(oracle)}* |" if with_oracle else ""
         lines.append(
             f"| {METHOD_NAMES.get(name, name)} | {_f(m['pa'])} | {_f(m['miou'])} "
             f"| {_f(iou['traversable'])} | {_f(iou['risky'])} | {_f(iou['non_traversable'])} "
-            f"| {_f(m['coverage'])} | {_f(paper[0])} | {_f(paper[1])} |"
+            f"| {_f(m['coverage'])} |{val_cells}{oracle_cell} {_f(paper[0])} | {_f(paper[1])} |"
         )
     return "\n".join(lines)
 
 
+BASELINES = ("rule", "ordae", "supervised")  # methods whose partition is their three levels
+SHORT_LEVEL = {"traversable": "trav.", "risky": "risky", "non_traversable": "non-trav.", None: "–"}
+
+
+def class_table(oracle: dict[str, Any]) -> str:
+    """Per learned class: share, statistics of the level rule, level given, oracle level, and
+    the ground-truth levels of its cells."""
+    lines = [
+        "| class | cell share | median δz (m) | penetration | slope (rad) | level given "
+        "| oracle level (uses GT) | GT trav. / risky / non-trav. |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for c in oracle["classes"]:
+        gt = c["ground_truth"]
+        mix = " / ".join(
+            "–" if gt[k] is None else f"{gt[k]:.2f}"
+            for k in ("traversable", "risky", "non_traversable")
+        )
+        lines.append(
+            f"| {c['class']} | {c['share']:.3f} | {_f(c['median_dz'])} | {_f(c['penetration'])} "
+            f"| {_f(c['slope'])} | {SHORT_LEVEL[c['level_given']]} "
+            f"| {SHORT_LEVEL[c['oracle_level']]} | {mix} |"
+        )
+    return "\n".join(lines)
+
+
+def oracle_section(metrics: dict[str, dict[str, Any]]) -> list[str]:
+    """The oracle diagnostic of every method (test route), labelled as using ground truth."""
+    rows, details = [], []
+    for name in method_order(metrics):
+        oracle = metrics[name].get("oracle")
+        if not oracle:
+            continue
+        given = ", ".join(SHORT_LEVEL[g] for g in oracle["levels_given"])
+        best = ", ".join(SHORT_LEVEL[g] for g in oracle["oracle_levels"])
+        label = METHOD_NAMES.get(name, name)
+        rows.append(
+            f"| {label} | {_f(metrics[name]['miou'])} | *{_f(oracle['oracle_miou'])}* "
+            f"| *{_f(oracle['oracle_pa'])}* | [{given}] | [{best}] |"
+        )
+        if name not in BASELINES:
+            details += [
+                f"**{label}**, per learned class (test route):",
+                "",
+                class_table(oracle),
+                "",
+            ]
+    if not rows:
+        return []
+    return [
+        "## Oracle diagnostic (uses ground truth: a diagnostic, never a result)",
+        "",
+        "Is it the partition or the class → level mapping that loses? The *oracle* maps each "
+        "class of a method's partition to the level most of its cells have in the ground truth "
+        "of these very test frames and scores that: the best PA any class → level table could "
+        "reach with this partition (majority, not the mIoU optimum: the oracle mIoU can fall "
+        "below a method's own when a class that holds a rare level also holds more of a common "
+        "one). A baseline's partition is its three levels. If the oracle mIoU is far above the "
+        "mIoU, the mapping loses; if both are low, the partition does.",
+        "",
+        "| method | mIoU | oracle mIoU | oracle PA | levels given | oracle levels |",
+        "|---|---|---|---|---|---|",
+        *rows,
+        "",
+        *details,
+    ]
+
+
+def choices_section(metrics: dict[str, dict[str, Any]]) -> list[str]:
+    """What each method chose on the validation route, with every candidate's mIoU there."""
+    rows = []
+    for name in method_order(metrics):
+        for key, record in (metrics[name].get("chosen_on_validation") or {}).items():
+            tried = ", ".join(
+                f"{c['value']}: {_f(c['validation_miou'])}" for c in record["candidates"]
+            )
+            rows.append(
+                f"| {METHOD_NAMES.get(name, name)} | `{key}` | {record['value']} | {tried} |"
+            )
+    if not rows:
+        return []
+    return [
+        "## Chosen on the validation route",
+        "",
+        "Each choice is the candidate of best mIoU on the validation frames (the configured "
+        "value wins a tie); the test route was not used.",
+        "",
+        "| method | setting | chosen | candidates (validation mIoU) |",
+        "|---|---|---|---|",
+        *rows,
+        "",
+    ]
+
+
 def ablation_table(table: dict[str, dict[str, dict[str, Any]]], default: dict[str, str]) -> str:
     """Table I: input, encoder and loss variants with PA and mIoU, the paper's beside."""
+    with_val = any("validation" in m for g in table.values() for m in g.values())
     lines = [
-        "| input | encoder | loss | PA | mIoU | paper PA | paper mIoU |",
-        "|---|---|---|---|---|---|---|",
+        "| input | encoder | loss | PA | mIoU |"
+        + (" val. mIoU |" if with_val else "")
+        + " paper PA | paper mIoU |",
+        "|---|---|---|---|---|" + ("---|" if with_val else "") + "---|---|",
     ]
     rows: list[tuple[str, str, str, dict[str, Any]]] = []
     for name, m in table.get("input", {}).items():
@@ -70,18 +184,24 @@ def ablation_table(table: dict[str, dict[str, dict[str, Any]]], default: dict[st
             break
     for inp, enc, loss, m in rows:
         paper = TABLE_I.get((inp, enc, loss), (None, None))
+        val = f" {_f((m.get('validation') or {}).get('miou'))} |" if with_val else ""
         lines.append(
             f"| {INPUT_NAMES.get(inp, inp)} | {ENCODER_NAMES.get(enc, enc)} "
-            f"| {LOSS_NAMES.get(loss, loss)} | {_f(m['pa'])} | {_f(m['miou'])} "
-            f"| {_f(paper[0])} | {_f(paper[1])} |"
+            f"| {LOSS_NAMES.get(loss, loss)} | {_f(m['pa'])} | {_f(m['miou'])} |{val}"
+            f" {_f(paper[0])} | {_f(paper[1])} |"
         )
     return "\n".join(lines)
 
 
 def k_table(table: dict[str, dict[str, Any]]) -> str:
-    lines = ["| K | PA | mIoU |", "|---|---|---|"]
+    with_val = any("validation" in m for m in table.values())
+    lines = [
+        "| K | PA | mIoU |" + (" val. mIoU |" if with_val else ""),
+        "|---|---|---|" + ("---|" if with_val else ""),
+    ]
     for name, m in sorted(table.items(), key=lambda kv: int(kv[0][1:])):
-        lines.append(f"| {name[1:]} | {_f(m['pa'])} | {_f(m['miou'])} |")
+        val = f" {_f((m.get('validation') or {}).get('miou'))} |" if with_val else ""
+        lines.append(f"| {name[1:]} | {_f(m['pa'])} | {_f(m['miou'])} |{val}")
     return "\n".join(lines)
 
 
@@ -132,10 +252,14 @@ def write_report(
         "",
         "Ours and the baselines learn from the training drive alone; the supervised upper bound "
         "is trained on the training sequence's ground truth and shows what the features allow. "
+        "PA, mIoU, IoU and coverage are the test route's; the validation route's (val.) are "
+        "beside where there is one. "
         "The paper's columns are its RELLIS-3D figures, for the ordering, not the values.",
         "",
         methods_table(metrics),
         "",
+        *choices_section(metrics),
+        *oracle_section(metrics),
     ]
     if ablation:
         default = ablation_default or {}
@@ -164,3 +288,52 @@ def write_report(
     parts += ["## Configuration", "", "```yaml", config_yaml.rstrip(), "```", ""]
     atomic_write_text(path, "\n".join(parts))
     write_html_report(path)  # report.html beside it, self-contained
+
+
+def benchmark_markdown(table: dict[str, Any]) -> str:
+    """The benchmark's combined table (``terracld benchmark``): every world and method on its
+    test route, validation mIoU and the oracle diagnostic beside, our per-class tables."""
+    settings = table["settings"]
+    parts = [
+        "# terracld benchmark: the simulated worlds",
+        "",
+        f"- **settings**: seed {settings['seed']}, 3 routes × {settings['frames']} scans "
+        f"(64 × {settings['columns']} LiDAR) a world; training 00000, validation 00001 "
+        f"(frames `{settings['val_frames']}`: choices and val. mIoU), test 00002 (frames "
+        f"`{settings['test_frames']}`: scored only)",
+        f"- **overrides**: {', '.join(settings['overrides']) or 'none'} "
+        "(each world's ground-truth table from `src/terracld/sim/worlds/WORLD.yaml`)",
+    ]
+    if "seconds" in table:
+        parts.append(f"- **wall time**: {table['seconds']:.0f} s (reused runs count as 0)")
+    parts += [
+        "",
+        "Scores of the test route. *Oracle mIoU uses ground truth*: each class of the "
+        "method's partition mapped to the level most of its cells have in the test route's "
+        "ground truth; a diagnostic, never a result.",
+        "",
+        "| world | method | PA | mIoU | IoU trav. | IoU risky | IoU non-trav. | val. mIoU "
+        "| oracle mIoU (uses GT) | run (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    details = []
+    for world, row in table["worlds"].items():
+        for name in method_order(row["methods"]):
+            m = row["methods"][name]
+            iou = m["iou"]
+            parts.append(
+                f"| {world} | {METHOD_NAMES.get(name, name)} | {_f(m['pa'])} | {_f(m['miou'])} "
+                f"| {_f(iou['traversable'])} | {_f(iou['risky'])} "
+                f"| {_f(iou['non_traversable'])} | {_f(m['validation']['miou'])} "
+                f"| *{_f(m['oracle']['oracle_miou'])}* | {m.get('run_seconds', 0):.0f} |"
+            )
+            if name not in BASELINES:
+                details += [
+                    f"### {world}: {METHOD_NAMES.get(name, name)}, per learned class "
+                    "(test route; oracle level uses ground truth)",
+                    "",
+                    class_table(m["oracle"]),
+                    "",
+                ]
+    parts += ["", *details]
+    return "\n".join(parts)

@@ -4,6 +4,10 @@
    along it): F_t from the terrain model, G_p from the wheels' tracks.
 2. Each method is fitted on those (ground truth is computed for the training frames only when
    the supervised upper bound is asked for, and is given to that method alone).
+2b. With a validation sequence (``--val-seq``; frames ``--val-frames``, default every 5th):
+   each method that has something left to choose chooses it on the validation frames and their
+   ground truth (``Method.select``, recorded as ``chosen_on_validation``), and every method is
+   scored on them (``validation`` in ``metrics.json``).
 3. Every test frame (``--test-frames``, default all): F_t, the ground truth from the test
    sequence's labels, each method's level map, one confusion matrix per method.
 4. ``OUT/[METHOD/]metrics.json`` per method, maps of a few test frames side by side, the resolved
@@ -25,7 +29,8 @@ import numpy as np
 from terracld.config import TerraConfig, write_resolved_config
 from terracld.data.factory import open_from_config
 from terracld.data.selection import parse_selection
-from terracld.evaluation.metrics import ConfusionMatrix
+from terracld.evaluation.metrics import N_LEVELS, ConfusionMatrix
+from terracld.evaluation.oracle import OracleAccumulator
 from terracld.experiment.inputs import FrameData, iter_frame_inputs
 from terracld.experiment.methods import make_method
 from terracld.io import atomic_write_text
@@ -47,9 +52,23 @@ class MethodResult:
     confusion: ConfusionMatrix = field(default_factory=ConfusionMatrix)
     fit_s: float = 0.0
     predict_ms: list[float] = field(default_factory=list)
+    oracle: OracleAccumulator | None = None  # the diagnostic that uses ground truth
+
+    def score(self, method: Any, frame: FrameData) -> np.ndarray:
+        """Predict ``frame``, add it to the confusion matrix and the oracle diagnostic; the
+        level map."""
+        tic = time.perf_counter()
+        arrays = predict_arrays(method, frame)
+        self.predict_ms.append((time.perf_counter() - tic) * 1e3)
+        self.confusion.update(frame.levels, arrays["level"])
+        if self.oracle is None:
+            self.oracle = OracleAccumulator(k=int(getattr(method, "n_classes", N_LEVELS)))
+        self.oracle.update(arrays, frame.levels, frame.features, frame.channels)
+        return arrays["level"]
 
     def metrics(self, frames: list[int]) -> dict[str, Any]:
         s = self.confusion.scores()
+        oracle = {"oracle": self.oracle.result()} if self.oracle is not None else {}
         return {
             "method": self.name,
             "pa": s.pa,
@@ -65,7 +84,18 @@ class MethodResult:
             "confusion": self.confusion.counts.tolist(),
             "fit_seconds": self.fit_s,
             "predict_ms_median": float(np.median(self.predict_ms)) if self.predict_ms else None,
+            **oracle,
         }
+
+
+def predict_arrays(method: Any, frame: FrameData) -> dict[str, np.ndarray]:
+    """``class`` and ``level`` maps of ``frame`` (as ``terracld predict`` writes them); a method
+    without learned classes is its own partition: its levels."""
+    arrays = getattr(method, "predict_arrays", None)
+    if arrays is not None:
+        return arrays(frame)
+    level = method.predict(frame)
+    return {"class": level, "level": level}
 
 
 @dataclass
@@ -78,14 +108,23 @@ class ExperimentResult:
     figure_inputs: dict[int, FrameData]  # the inputs of the figure frames (for the t-SNE)
     fitted: dict[str, Any]  # method name -> the fitted method object
     figure_yaws: dict[int, float] = field(default_factory=dict)  # rad, vehicle heading
+    sequences: dict[str, str] = field(default_factory=dict)  # role -> sequence name
+    validation: dict[str, MethodResult] = field(default_factory=dict)  # scored on validation
+    val_frames: list[int] = field(default_factory=list)
+    chosen: dict[str, dict[str, Any]] = field(default_factory=dict)  # method -> its choices
 
 
-def choose_frames(indices: list[int], spec: str | None, default_count: int | None) -> list[int]:
+VAL_STEP = 5  # default validation frames: every 5th of the validation sequence
+
+
+def choose_frames(
+    indices: list[int], spec: str | None, default_count: int | None, default_step: int = 1
+) -> list[int]:
     if spec is not None:
         return parse_selection(spec, indices)
     if default_count is not None:
         return spread_key_frames(indices, default_count)
-    return sorted(indices)
+    return sorted(indices)[::default_step]
 
 
 def run_experiment(
@@ -99,19 +138,35 @@ def run_experiment(
     n_figures: int = 3,
     progress: Progress = no_progress,
     work_dir: Path | None = None,
+    val_seq: str | None = None,
+    val_frames: str | None = None,
 ) -> ExperimentResult:
-    """Fit ``methods`` on the training drive and score them on the test frames."""
+    """Fit ``methods`` on the training drive, choose and score on the validation frames (if
+    ``val_seq``), score on the test frames."""
+    from terracld.errors import InputError, TerraError
+
+    if not methods:
+        raise TerraError("no method to run")
     dataset = open_from_config(
         data, config.data, config.ground_truth, config.vehicle.body_to_lidar()
     )
     train = dataset.sequence(train_seq)
     test = dataset.sequence(test_seq)
+    roles = {"training": train_seq, "validation": val_seq, "test": test_seq}
+    named = [s for s in roles.values() if s is not None]
+    if len(set(named)) != len(named):
+        raise TerraError(
+            "training, validation and test sequences must differ, got "
+            + ", ".join(f"{k} {v}" for k, v in roles.items() if v is not None)
+        )
     if not test.has_labels:
-        from terracld.errors import InputError
-
         raise InputError(test.path, "has no labels: the test sequence is scored against them")
+    val = dataset.sequence(val_seq) if val_seq is not None else None
+    if val is not None and not val.has_labels:
+        raise InputError(val.path, "has no labels: the validation sequence is scored on them")
     keys = choose_frames(train.indices, train_frames, config.learning.key_frames)
     tests = choose_frames(test.indices, test_frames, None)
+    vals = choose_frames(val.indices, val_frames, None, VAL_STEP) if val is not None else []
     need_train_gt = "supervised" in methods
     fitted = {
         name: make_method(name, config, None if work_dir is None else work_dir / name)
@@ -127,8 +182,6 @@ def run_experiment(
         )
     )
     if not any(f.positive.any() for f in train_inputs):
-        from terracld.errors import TerraError
-
         raise TerraError(
             f"no positive cell in the key frames of {train_seq}: did the vehicle move?"
         )
@@ -144,11 +197,14 @@ def run_experiment(
         try:
             method.fit(frames)
         except ValueError as exc:  # the method cannot learn from these frames
-            from terracld.errors import TerraError
-
             raise TerraError(f"{name} on {train_seq}: {exc}") from None
         results[name].fit_s = time.perf_counter() - tic
     del train_inputs
+
+    validation: dict[str, MethodResult] = {}
+    chosen: dict[str, dict[str, Any]] = {}
+    if val_seq is not None:
+        validation, chosen = _validate(config, dataset, val_seq, vals, fitted, progress)
 
     figure_at = set(spread_key_frames(tests, n_figures)) if n_figures else set()
     figures: dict[int, dict[str, np.ndarray]] = {}
@@ -158,11 +214,7 @@ def run_experiment(
     for frame in progress(frames_iter, len(tests), f"test frames of {test_seq}"):
         maps = {"gt": frame.levels}
         for name, method in fitted.items():
-            tic = time.perf_counter()
-            pred = method.predict(frame)
-            results[name].predict_ms.append((time.perf_counter() - tic) * 1e3)
-            results[name].confusion.update(frame.levels, pred)
-            maps[name] = pred
+            maps[name] = results[name].score(method, frame)
         if frame.index in figure_at:
             figures[frame.index] = maps
             grids[frame.index] = frame.grid
@@ -171,7 +223,49 @@ def run_experiment(
     if test.poses is not None:
         t_bl_inv = np.linalg.inv(config.vehicle.body_to_lidar())
         yaws = {t: yaw_of(test.poses[t] @ t_bl_inv) for t in figures}
-    return ExperimentResult(results, keys, tests, figures, grids, kept, fitted, yaws)
+    return ExperimentResult(
+        results,
+        keys,
+        tests,
+        figures,
+        grids,
+        kept,
+        fitted,
+        yaws,
+        sequences={k: v for k, v in roles.items() if v is not None},
+        validation=validation,
+        val_frames=vals,
+        chosen=chosen,
+    )
+
+
+def _validate(
+    config: TerraConfig,
+    dataset: Any,
+    val_seq: str,
+    vals: list[int],
+    fitted: dict[str, Any],
+    progress: Progress,
+) -> tuple[dict[str, MethodResult], dict[str, dict[str, Any]]]:
+    """Each method's choices on the validation frames (``select``), then its scores there."""
+    frames: list[FrameData] = list(
+        progress(
+            iter_frame_inputs(config, dataset, val_seq, vals, with_positive=False),
+            len(vals),
+            f"validation frames of {val_seq}",
+        )
+    )
+    chosen: dict[str, dict[str, Any]] = {}
+    scores: dict[str, MethodResult] = {}
+    for name, method in fitted.items():
+        select = getattr(method, "select", None)
+        if select is not None and frames:
+            chosen[name] = select(frames)
+            log.info("%s chose on %s: %s", name, val_seq, chosen[name])
+        scores[name] = MethodResult(name)
+        for frame in frames:
+            scores[name].score(method, frame)
+    return scores, chosen
 
 
 def write_experiment(
@@ -187,6 +281,13 @@ def write_experiment(
     metrics = {}
     for name, res in result.methods.items():
         m = res.metrics(result.test_frames)
+        if result.sequences:
+            m["sequences"] = dict(result.sequences)
+        if name in result.validation:
+            v = result.validation[name].metrics(result.val_frames)
+            keys = ("pa", "miou", "iou", "coverage", "frames", "confusion", "oracle")
+            m["validation"] = {k: v[k] for k in keys if k in v}
+            m["chosen_on_validation"] = result.chosen.get(name, {})
         metrics[name] = m
         target = out_dir if single else out_dir / name
         atomic_write_text(target / "metrics.json", json.dumps(m, indent=2) + "\n")
@@ -201,6 +302,7 @@ def write_experiment(
     summary = {
         **meta,
         "train_frames": result.train_frames,
+        "val_frames": result.val_frames,
         "test_frames": result.test_frames,
         "metrics": metrics,
         "figures": [f"maps/maps_{i:06d}.png" for i in sorted(result.figure_frames)],

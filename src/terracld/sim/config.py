@@ -19,7 +19,7 @@ from terracld.config import VehicleConfig
 from terracld.errors import ConfigError
 from terracld.validators import CountInt, NonNegativeFloat, PositiveFloat
 
-WorldStyle = Literal["meadow", "gobi"]
+WorldStyle = Literal["meadow", "gobi", "hills"]
 
 
 class _Section(BaseModel):
@@ -152,7 +152,8 @@ class SimConfig(_Section):
 
     seed: int = 0
     frames: CountInt = 600  # scans a sequence
-    sequences: CountInt = 2  # routes; sequence 00000 trains, the others test on other ground
+    # routes, each on its own ground: 00000 trains, 00001 validates, 00002 (and any more) test
+    sequences: CountInt = 3
     world: WorldConfig = Field(default_factory=WorldConfig)
     lidar: LidarConfig = Field(default_factory=LidarConfig)
     route: RouteConfig = Field(default_factory=RouteConfig)
@@ -161,12 +162,15 @@ class SimConfig(_Section):
     preview_frame: int | None = None  # frame of sequence 00000 drawn as scan.png; None: middle
 
 
-def quick_config(seed: int = 0, style: WorldStyle = "meadow", frames: int = 4) -> SimConfig:
-    """A tiny dataset for tests: a 60 m world, a 64 × 256 LiDAR, a few frames per sequence."""
+def quick_config(
+    seed: int = 0, style: WorldStyle = "meadow", frames: int = 4, sequences: int = 3
+) -> SimConfig:
+    """A tiny dataset for tests: a 60 m world, a 64 × 256 LiDAR, a few frames per sequence
+    (training, validation and test routes by default)."""
     return SimConfig(
         seed=seed,
         frames=frames,
-        sequences=2,
+        sequences=sequences,
         world=WorldConfig(style=style, size=60.0, cell=0.25),
         lidar=LidarConfig(columns=256, max_range=60.0),
         route=RouteConfig(waypoint_spacing=10.0),

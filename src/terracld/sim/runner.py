@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy import ndimage
 
 from terracld.config import VehicleConfig
 from terracld.errors import InputError
@@ -75,6 +76,9 @@ def lidar_extrinsic(vehicle: VehicleConfig) -> np.ndarray:
     return transform(rpy_matrix(*vehicle.lidar_rpy), np.array(vehicle.lidar_xyz))
 
 
+STRIP_GAP = 3.0  # m, kept free between the strips of two routes
+
+
 def make_routes(config: SimConfig, world: World) -> list[Route]:
     """One route per sequence, each in its own strip of the world along x."""
     r, v = config.route, config.vehicle
@@ -95,8 +99,9 @@ def make_routes(config: SimConfig, world: World) -> list[Route]:
     routes = []
     for k in range(config.sequences):
         lo = -half + edge + k * width
-        plan = planning_grid(world.grid, clear, cost, required, (lo, lo + width))
-        region = plan.allowed
+        strip = (lo + STRIP_GAP / 2, lo + width - STRIP_GAP / 2)  # a gap between the strips
+        plan = planning_grid(world.grid, clear, cost, required, strip)
+        region = largest_component(plan.allowed)  # never start in a pocket the route cannot leave
         rng = np.random.default_rng(np.random.SeedSequence([config.seed, 0x20, k]))
         if k == 0 and ground.pad_centre is not None:
             start = np.array(ground.pad_centre)
@@ -121,6 +126,15 @@ def make_routes(config: SimConfig, world: World) -> list[Route]:
             )
         )
     return routes
+
+
+def largest_component(allowed: np.ndarray) -> np.ndarray:
+    """The largest 8-connected part ``(m, m)`` of the ``allowed`` cells (all False if none)."""
+    labels, count = ndimage.label(allowed, structure=np.ones((3, 3), bool))
+    if count == 0:
+        return allowed
+    sizes = np.bincount(labels.ravel())[1:]  # (count,)
+    return labels == 1 + int(np.argmax(sizes))
 
 
 @dataclass(frozen=True)
@@ -150,6 +164,13 @@ def plan_sequences(config: SimConfig, world: World) -> list[SequencePlan]:
     return out
 
 
+def sequence_role(k: int, sequences: int) -> str:
+    """What route ``k`` of ``sequences`` is for: training, validation (with 3 or more) or test."""
+    if k == 0:
+        return "training"
+    return "validation" if k == 1 and sequences >= 3 else "test"
+
+
 def scan_seed(seed: int, sequence: int, frame: int) -> int:
     return int(
         np.random.SeedSequence([seed, 0x5C, sequence, frame]).generate_state(1, np.uint64)[0]
@@ -164,16 +185,22 @@ def _check_out_dir(out_dir: Path) -> None:
 def simulate_dataset(config: SimConfig, out_dir: str | Path, progress: bool = True) -> Path:
     """Write a whole simulated RELLIS-3D dataset to ``out_dir``; returns it.
 
-    ``out_dir/00000`` is the training route, ``00001``... test routes on other ground;
+    ``out_dir/00000`` is the training route, ``00001`` the validation route, ``00002``... test
+    routes, each on its own strip of the world (with ``sequences`` = 2: training and test);
     ``out_dir/truth`` the world and true poses; ``world.png``, ``scan.png`` previews;
-    ``sim_config.yaml`` the resolved configuration.
+    ``sim_config.yaml`` the resolved configuration; ``world_config.yaml`` the configuration
+    fragment the world is scored with (its ground-truth class table, ``sim/worlds/``).
     """
     from terracld.config import config_to_yaml
+    from terracld.sim.worlds import world_config_path
 
     out_dir = Path(out_dir)
     _check_out_dir(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out_dir / "sim_config.yaml", config_to_yaml(config))
+    atomic_write_text(
+        out_dir / "world_config.yaml", world_config_path(config.world.style).read_text()
+    )
     world = make_world(config)
     write_world_truth(out_dir, world, config.seed)
     sequences = plan_sequences(config, world)
@@ -215,9 +242,37 @@ def simulate_dataset(config: SimConfig, out_dir: str | Path, progress: bool = Tr
                     )
                 advance(seq.name)
     render_world(
-        world, [s.route.xy for s in sequences], [s.name for s in sequences], out_dir / "world.png"
+        world,
+        [s.route.xy for s in sequences],
+        [f"{s.name} ({sequence_role(k, len(sequences))})" for k, s in enumerate(sequences)],
+        out_dir / "world.png",
     )
     return out_dir
+
+
+def simulate_once(
+    config: SimConfig, out_dir: str | Path, progress: bool = True
+) -> tuple[Path, bool]:
+    """Simulate into ``out_dir`` unless it already holds exactly this finished simulation;
+    ``(out_dir, reused)``. An older or unfinished simulation there is replaced; the folder is
+    owned (lock, INCOMPLETE marker until the last scan, ``terracld.io.own_output``) meanwhile."""
+    from terracld.config import config_to_yaml
+    from terracld.io import is_incomplete, own_output
+
+    out_dir = Path(out_dir)
+    saved = out_dir / "sim_config.yaml"
+    last = out_dir / sequence_name(config.sequences - 1) / "poses.txt"
+    # poses.txt comes first in a sequence: only the INCOMPLETE marker tells a killed simulation
+    finished = last.exists() and (out_dir / "world.png").exists() and not is_incomplete(out_dir)
+    if finished and saved.exists() and saved.read_text() == config_to_yaml(config):
+        return out_dir, True
+    if out_dir.exists():
+        import shutil
+
+        _check_out_dir(out_dir)
+        shutil.rmtree(out_dir)  # an older or unfinished simulation
+    with own_output(out_dir, "simulate"):
+        return simulate_dataset(config, out_dir, progress), False
 
 
 class _progress:

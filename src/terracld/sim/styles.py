@@ -1,4 +1,4 @@
-"""The world styles: terrain and object parameters of ``meadow`` and ``gobi``.
+"""The world styles: terrain and object parameters of ``meadow``, ``gobi`` and ``hills``.
 
 A style is named data. :class:`~terracld.sim.config.WorldConfig` scales it (``relief``,
 ``density``, ``size_scale``, per-kind ``densities``); :func:`resolve_style` applies that.
@@ -52,6 +52,12 @@ class Style:
     # m, std of the stones on ``rubble`` ground patches (|noise| bumps ~0.4 m wide): rubble is
     # rough ground, not a colour on flat ground; drivers keep off it (world.blocked).
     rubble_relief: float = 0.0
+    # m, (shortest, longest) wavelength: the rolling relief is the sum of three bands spread
+    # over this range (normalised to ``relief``) instead of the one ``relief_wavelength``.
+    relief_band: Range | None = None
+    # rad: ground steeper than this (on the relief smoothed over 2 m) is bare rock, scree of
+    # class ``rubble`` with stones of ``rubble_relief``; grass does not hold there. None: none.
+    scree_slope: float | None = None
 
 
 MEADOW = Style(
@@ -117,7 +123,41 @@ GOBI = Style(
     },
 )
 
-STYLES: dict[str, Style] = {"meadow": MEADOW, "gobi": GOBI}
+HILLS = Style(
+    relief=1.5,
+    relief_wavelength=30.0,
+    relief_band=(20.0, 40.0),
+    roughness=0.02,
+    tilt=0.0,
+    base_ground="dirt",
+    grass_cover=0.85,
+    grass_height=(0.05, 0.7),
+    patches={"rubble": 0.01},
+    rubble_relief=0.1,
+    scree_slope=0.38,  # a little past the default vehicle.max_slope (0.35 rad)
+    concrete_pad=None,
+    road=None,
+    groves=2.0,
+    grove_radius=6.0,
+    canopy_bottom=(0.4, 3.0),
+    ponds=0,
+    gullies=1,
+    gully_depth=(0.4, 0.8),
+    gully_width=(1.5, 3.0),
+    ditches=0,
+    mounds=3.0,  # knolls whose flanks pass the platform's slope limit
+    mound_height=(0.8, 2.5),
+    mound_radius=(3.0, 8.0),
+    objects={
+        "tree": ObjectKind(density=25.0, height=(4.0, 10.0), radius=(1.8, 3.5), clustered=0.8),
+        "tall_bush": ObjectKind(density=40.0, height=(1.0, 2.2), radius=(0.6, 1.4), clustered=0.5),
+        "low_bush": ObjectKind(density=70.0, height=(0.3, 0.6), radius=(0.4, 1.0), clustered=0.3),
+        "log": ObjectKind(density=1.0, height=(0.25, 0.5), radius=(1.0, 3.0)),
+        "rock": ObjectKind(density=15.0, height=(0.15, 1.0), radius=(0.2, 1.0)),
+    },
+)
+
+STYLES: dict[str, Style] = {"meadow": MEADOW, "gobi": GOBI, "hills": HILLS}
 
 # Every kind an object config may name; a style may leave some out (density 0).
 KINDS = ("tree", "tall_bush", "low_bush", "fence", "log", "rock", "pole")
@@ -150,6 +190,7 @@ def resolve_style(config: WorldConfig) -> Style:
             if config.relief_wavelength is None
             else config.relief_wavelength
         ),
+        relief_band=style.relief_band if config.relief_wavelength is None else None,
         mounds=style.mounds * config.density,
         objects=objects,
     )

@@ -4,8 +4,8 @@ Rasters are ``(n, n)`` with row ``i`` at ``y = y0 + i * cell`` and column ``j`` 
 ``x = x0 + j * cell`` (cell centres). The heightfield is the visible surface: over water it is
 the water level. Relief is spectral noise (Gaussian low-pass of white noise) plus the style's
 features: a planar tilt, gullies, ditches, mounds and beds of rubble stones (gobi), a flattened
-concrete pad, an asphalt road, a pond and puddles (meadow). Other ground patches (dirt, mud) only
-change the class.
+concrete pad, an asphalt road, a pond and puddles (meadow), bare scree where the hillside is too
+steep for grass (hills). Other ground patches (dirt, mud) only change the class.
 """
 
 from __future__ import annotations
@@ -136,7 +136,13 @@ def build_ground(rng: np.random.Generator, grid: Grid, style: Style) -> Ground:
     """Heightfield, classes and grass of a world of ``style``."""
     x, y = grid.coords()
     half = grid.n * grid.cell / 2
-    height = style.relief * smooth_noise(rng, grid.n, grid.cell, style.relief_wavelength)
+    if style.relief_band is None:
+        height = style.relief * smooth_noise(rng, grid.n, grid.cell, style.relief_wavelength)
+    else:
+        bands = sum(
+            smooth_noise(rng, grid.n, grid.cell, w) for w in np.geomspace(*style.relief_band, 3)
+        )  # (n, n)
+        height = style.relief * bands / max(float(bands.std()), 1e-9)
     height += style.roughness * smooth_noise(rng, grid.n, grid.cell, 1.5)
     tilt_dir = rng.uniform(0, 2 * np.pi)
     height += style.tilt * (x * np.cos(tilt_dir) + y * np.sin(tilt_dir))
@@ -201,6 +207,13 @@ def build_ground(rng: np.random.Generator, grid: Grid, style: Style) -> Ground:
         reserved |= pond
 
     free = ~reserved
+    if style.scree_slope is not None:  # bare rock where grass cannot hold
+        gy, gx = np.gradient(ndimage.gaussian_filter(height, 1.0 / grid.cell), grid.cell)
+        scree = free & (np.arctan(np.hypot(gx, gy)) > style.scree_slope)
+        stones = np.abs(smooth_noise(rng, grid.n, grid.cell, 0.4))
+        height = np.where(scree, height + style.rubble_relief * stones, height)
+        classes[scree] = class_id("rubble")
+        free &= ~scree
     for name, fraction in style.patches.items():
         wavelength = 4.0 if name == "puddle" else 7.0
         patch = _patch_mask(rng, grid, fraction, wavelength, free)

@@ -1,0 +1,205 @@
+"""``terracld benchmark``: one table over the simulated worlds (meadow, gobi, hills).
+
+For each world: simulate it with a training (00000), a validation (00001) and a test route
+(00002), run every method (ours, rule, ORDAE-style, the supervised upper bound) as
+``terracld experiment`` does (choices on the validation route, scores on the test route, the
+oracle diagnostic beside), each method into its own folder ``OUT/WORLD/METHOD``. A world's data
+and a method's run are reused when their folder holds a finished run of the very same settings
+(an interrupted benchmark continues where it stopped). ``OUT/benchmark.md`` and
+``OUT/benchmark.json`` gather the table.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from terracld.config import TerraConfig, config_to_yaml, load_config
+from terracld.io import atomic_write_text
+
+WORLDS = ("meadow", "gobi", "hills")
+METHODS = ("cld", "rule", "ordae", "supervised")
+TRAIN, VAL, TEST = "00000", "00001", "00002"
+
+
+@dataclass(frozen=True)
+class BenchmarkSettings:
+    """What a benchmark run depends on, besides the terracld configuration."""
+
+    worlds: tuple[str, ...] = WORLDS
+    methods: tuple[str, ...] = METHODS
+    seed: int = 0
+    frames: int = 300  # scans a route, 10 Hz
+    columns: int = 1024
+    val_frames: str = "0:100000:15"
+    test_frames: str = "0:100000:3"
+    sim: dict[str, Any] = field(default_factory=dict)  # further SimConfig overrides
+    overrides: tuple[str, ...] = ()  # --set of every world, after the world's own table
+
+
+# --quick: a 60 m world, a 64 × 256 LiDAR at 2 Hz (1 m a scan), 16 scans a route, a tiny model.
+QUICK = BenchmarkSettings(
+    frames=16,
+    columns=256,
+    val_frames="0:16:8",
+    test_frames="0:16:8",
+    sim={
+        "world": {"size": 60.0, "cell": 0.25},
+        "lidar": {"max_range": 60.0, "rate": 2.0},
+        "route": {"waypoint_spacing": 10.0},
+    },
+    overrides=(
+        "learning.epochs=1",
+        "learning.key_frames=3",
+        "learning.queue=256",
+        "learning.batch_size=4",
+        "learning.windows_per_frame=2",
+        "learning.warmup_epochs=0",
+        "model.dim=8",
+        "model.depth=1",
+        "model.heads=2",
+        "patch.dense_stride=5",
+        "levels.stats_frames=2",
+        "baselines.ordae_epochs=1",
+        "baselines.supervised_max_cells=5000",
+    ),
+)
+
+
+def sim_config(world: str, settings: BenchmarkSettings) -> Any:
+    """The simulation of ``world``: training, validation and test routes."""
+    from terracld.sim.config import load_sim_config
+
+    sim = {k: dict(v) for k, v in settings.sim.items()}
+    sim.setdefault("world", {})["style"] = world
+    sim.setdefault("lidar", {})["columns"] = settings.columns
+    return load_sim_config(seed=settings.seed, frames=settings.frames, sequences=3, **sim)
+
+
+def world_settings(
+    world: str, settings: BenchmarkSettings, config_file: Path | None
+) -> TerraConfig:
+    """The configuration of one world: its ground-truth table, the user's file, then --set."""
+    from terracld.sim.worlds import world_config
+
+    return load_config(config_file, list(settings.overrides), base=world_config(world))
+
+
+def run_key(config: TerraConfig, data: Path, settings: BenchmarkSettings, method: str) -> str:
+    """A digest of everything a method's run depends on (configuration, data, frames)."""
+    parts = [
+        config_to_yaml(config),
+        (data / "sim_config.yaml").read_text(),
+        method,
+        settings.val_frames,
+        settings.test_frames,
+    ]
+    return hashlib.sha256("\n--\n".join(parts).encode()).hexdigest()
+
+
+def finished_run(folder: Path, key: str) -> dict[str, Any] | None:
+    """The metrics of a run in ``folder`` finished with the settings of ``key``."""
+    stamp, metrics = folder / "benchmark_run.json", folder / "metrics.json"
+    if not (stamp.is_file() and metrics.is_file()):
+        return None
+    try:
+        if json.loads(stamp.read_text()).get("key") != key:
+            return None
+        return json.loads(metrics.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        return None
+
+
+Echo = Callable[[str], None]
+
+
+def run_benchmark(
+    out: Path,
+    settings: BenchmarkSettings,
+    config_file: Path | None = None,
+    progress: Any = None,
+    quiet: bool = False,
+    echo: Echo = print,
+) -> dict[str, Any]:
+    """Simulate every world, run every method on it, write ``benchmark.{md,json}``."""
+    from terracld.experiment.pipeline import run_experiment_command
+    from terracld.experiment.runner import no_progress
+    from terracld.sim.runner import simulate_once
+
+    table: dict[str, Any] = {"settings": _settings_dict(settings), "worlds": {}}
+    configs = {w: world_settings(w, settings, config_file) for w in settings.worlds}  # fail early
+    start = time.perf_counter()
+    for world in settings.worlds:
+        config = configs[world]
+        tic = time.perf_counter()
+        data, reused = simulate_once(sim_config(world, settings), out / world / "data", not quiet)
+        echo(f"{world}: {'reused' if reused else 'simulated'} {data}")
+        row: dict[str, Any] = {"simulation_seconds": time.perf_counter() - tic, "methods": {}}
+        for method in settings.methods:
+            folder = out / world / method
+            key = run_key(config, data, settings, method)
+            metrics = finished_run(folder, key)
+            if metrics is not None:
+                echo(f"{world}/{method}: reusing the finished run in {folder}")
+            else:
+                tic = time.perf_counter()
+                metrics = run_experiment_command(
+                    config,
+                    data,
+                    TRAIN,
+                    TEST,
+                    [method],
+                    folder,
+                    val_seq=VAL,
+                    val_frames=settings.val_frames,
+                    test_frames=settings.test_frames,
+                    progress=progress or no_progress,
+                    tsne=False,
+                    title=f"terracld benchmark: {world}, {method}",
+                )[method]
+                seconds = time.perf_counter() - tic
+                atomic_write_text(
+                    folder / "benchmark_run.json",
+                    json.dumps({"key": key, "seconds": seconds}, indent=2) + "\n",
+                )
+            metrics["run_seconds"] = json.loads((folder / "benchmark_run.json").read_text())[
+                "seconds"
+            ]
+            row["methods"][method] = metrics
+            echo(
+                f"{world}/{method}: PA {metrics['pa']:.4f}  mIoU {metrics['miou']:.4f}  "
+                f"(validation mIoU {metrics['validation']['miou']:.4f}; oracle mIoU "
+                f"{metrics['oracle']['oracle_miou']:.4f}, uses ground truth)"
+            )
+        table["worlds"][world] = row
+        _write(out, table)  # after every world: a partial table is still a table
+    table["seconds"] = time.perf_counter() - start
+    _write(out, table)
+    return table
+
+
+def _settings_dict(settings: BenchmarkSettings) -> dict[str, Any]:
+    return {
+        "worlds": list(settings.worlds),
+        "methods": list(settings.methods),
+        "seed": settings.seed,
+        "frames": settings.frames,
+        "columns": settings.columns,
+        "val_frames": settings.val_frames,
+        "test_frames": settings.test_frames,
+        "sim": settings.sim,
+        "overrides": list(settings.overrides),
+    }
+
+
+def _write(out: Path, table: dict[str, Any]) -> None:
+    from terracld.experiment.report import benchmark_markdown
+
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "benchmark.json", json.dumps(table, indent=2) + "\n")
+    atomic_write_text(out / "benchmark.md", benchmark_markdown(table))
