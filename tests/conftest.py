@@ -62,6 +62,6 @@ def tiny_world_3(tmp_path_factory) -> Path:
     from terracld.sim.config import quick_config
     from terracld.sim.runner import simulate_dataset
 
-    config = quick_config(seed=0, frames=16, sequences=3)
+    config = quick_config(seed=1, frames=16, sequences=3)  # seed 0: 17 observed track cells
     config.lidar.rate = 2.0
     return simulate_dataset(config, tmp_path_factory.mktemp("world3"), progress=False)

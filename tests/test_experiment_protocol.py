@@ -131,7 +131,7 @@ def test_a_test_routes_frames_never_reach_a_fit(
     from terracld.data.ontology import LEVEL_NAMES, Level
 
     assert set(given) <= {LEVEL_NAMES[Level(v)] for v in cld.levels}
-    assert oracle["oracle_miou"] >= result.methods["cld"].confusion.scores().miou - 1e-9
+    assert oracle["oracle_pa"] >= result.methods["cld"].confusion.scores().pa - 1e-9  # majority
     assert len(result.methods["rule"].metrics([])["oracle"]["classes"]) == 3  # its levels
 
 
