@@ -103,7 +103,7 @@ def test_the_report_labels_the_oracle_as_using_ground_truth():
     }
     text = "\n".join(oracle_section({"cld": m, "rule": m}))
     assert "uses ground truth" in text and "never a result" in text
-    assert "| Ours (CLD) | 0.4000 | *0.7000* |" in text
+    assert "| Ours (CLD) | 0.4000 | 0.7000 |" in text
     assert "| 1 | 0.267 | 0.5000 | 0.1000 | 0.0500 | trav. | risky | 0.00 / 0.75 / 0.25 |" in text
     assert text.count("per learned class") == 1  # the baseline's partition is its levels
     assert "oracle mIoU (uses GT)" in methods_table({"cld": m})

@@ -55,7 +55,7 @@ def methods_table(metrics: dict[str, dict[str, Any]]) -> str:
         val = m.get("validation") or {}
         val_cells = f" {_f(val.get('pa'))} | {_f(val.get('miou'))} |" if with_val else ""
         oracle = (m.get("oracle") or {}).get("oracle_miou")
-        oracle_cell = f" *{_f(oracle)}* |" if with_oracle else ""
+        oracle_cell = f" {_f(oracle)} |" if with_oracle else ""
         lines.append(
             f"| {METHOD_NAMES.get(name, name)} | {_f(m['pa'])} | {_f(m['miou'])} "
             f"| {_f(iou['traversable'])} | {_f(iou['risky'])} | {_f(iou['non_traversable'])} "
@@ -101,8 +101,8 @@ def oracle_section(metrics: dict[str, dict[str, Any]]) -> list[str]:
         best = ", ".join(SHORT_LEVEL[g] for g in oracle["oracle_levels"])
         label = METHOD_NAMES.get(name, name)
         rows.append(
-            f"| {label} | {_f(metrics[name]['miou'])} | *{_f(oracle['oracle_miou'])}* "
-            f"| *{_f(oracle['oracle_pa'])}* | [{given}] | [{best}] |"
+            f"| {label} | {_f(metrics[name]['miou'])} | {_f(oracle['oracle_miou'])} "
+            f"| {_f(oracle['oracle_pa'])} | [{given}] | [{best}] |"
         )
         if name not in BASELINES:
             details += [
@@ -325,7 +325,7 @@ def benchmark_markdown(table: dict[str, Any]) -> str:
                 f"| {world} | {METHOD_NAMES.get(name, name)} | {_f(m['pa'])} | {_f(m['miou'])} "
                 f"| {_f(iou['traversable'])} | {_f(iou['risky'])} "
                 f"| {_f(iou['non_traversable'])} | {_f(m['validation']['miou'])} "
-                f"| *{_f(m['oracle']['oracle_miou'])}* | {m.get('run_seconds', 0):.0f} |"
+                f"| {_f(m['oracle']['oracle_miou'])} | {m.get('run_seconds', 0):.0f} |"
             )
             if name not in BASELINES:
                 details += [
