@@ -34,7 +34,7 @@ def world(tmp_path_factory) -> Path:
     from terracld.sim.config import quick_config
     from terracld.sim.runner import simulate_dataset
 
-    config = quick_config(seed=0, frames=16)
+    config = quick_config(seed=0, frames=16, sequences=2)
     config.lidar.rate = 2.0
     return simulate_dataset(config, tmp_path_factory.mktemp("world"), progress=False)
 
