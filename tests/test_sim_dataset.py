@@ -181,3 +181,13 @@ def test_every_world_has_a_valid_ground_truth_table(style: str) -> None:
     assert "grass" in gt.traversable and "bush" in gt.risky
     assert ("dirt" in gt.traversable) == (style != "meadow")  # bare earth is driven on there
     assert "rubble" not in gt.traversable and "tree" not in gt.traversable
+
+
+def test_simulated_worlds_are_not_levelled() -> None:
+    """The simulator's poses are in a level frame; auto-levelling took the hills' relief for a
+    tilted frame (mean up vector 12–16° off on the routes of seed 0)."""
+    from terracld.config import load_config
+    from terracld.sim.worlds import world_config_path
+
+    for style in ("meadow", "gobi", "hills"):
+        assert load_config(world_config_path(style)).data.level_world == "never"
