@@ -37,7 +37,6 @@ from terracld.experiment.runner import Progress, no_progress
 from terracld.io import atomic_write_text
 from terracld.learning.distill import DistillSet, DistillSettings, channel_scale, train_student
 from terracld.learning.levels import level_map
-from terracld.learning.predict import predict_probabilities
 from terracld.learning.student_model import (
     STUDENT_FILE,
     StudentPredictor,
@@ -51,20 +50,10 @@ def teacher_probabilities(
     core: torch.nn.Module, meta: dict[str, Any], features: np.ndarray, cfg: TerraConfig, stride: int
 ) -> torch.Tensor:
     """``(n, n, K)`` the teacher's class probabilities of ``features: (C, n, n)``."""
-    return predict_probabilities(
-        core,
-        torch.from_numpy(np.ascontiguousarray(features)),
-        meta["patch"],
-        meta["window"],
-        stride=stride,
-        chunk=cfg.learning.predict_chunk,
-        class_from=(
-            meta["class_from"]
-            if cfg.learning.predict_class_from == "auto"
-            else cfg.learning.predict_class_from
-        ),
-        tau=meta["tau"],
-    )
+    from terracld.learning.runner import frame_probabilities
+
+    x = torch.from_numpy(np.ascontiguousarray(features))
+    return frame_probabilities(core, meta, x, cfg, stride)
 
 
 def teacher_set(

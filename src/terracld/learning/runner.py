@@ -163,17 +163,30 @@ def predict_frame(
     ``known: (n, n)`` bool, the cells to classify; default the observed cells (last channel).
     """
     x = torch.from_numpy(np.ascontiguousarray(features))
+    probs = frame_probabilities(core, meta, x, cfg)
+    return classes_and_confidence(probs, x[-1] if known is None else torch.from_numpy(known))
+
+
+def frame_probabilities(
+    core: torch.nn.Module,
+    meta: dict[str, Any],
+    x: torch.Tensor,
+    cfg: Any,
+    stride: int | None = None,
+) -> torch.Tensor:
+    """``(n, n, K)`` class probabilities of one F_t ``x: (C, n, n)`` at ``stride`` (default
+    ``patch.dense_stride``), with the model's class source unless the configuration names one."""
     blocks = None
     if cfg.learning.predict_compile and isinstance(core.encoder_q, LWTransformer):
         if core not in _COMPILED:  # compiled once per model, on its first frame
             _COMPILED[core] = torch.compile(core.encoder_q.forward_embedded)
         blocks = _COMPILED[core]
-    probs = predict_probabilities(
+    return predict_probabilities(
         core,
         x,
         meta["patch"],
         meta["window"],
-        stride=cfg.patch.dense_stride,
+        stride=cfg.patch.dense_stride if stride is None else stride,
         chunk=cfg.learning.predict_chunk,
         class_from=(
             meta["class_from"]
@@ -183,7 +196,6 @@ def predict_frame(
         tau=meta["tau"],
         blocks=blocks,
     )
-    return classes_and_confidence(probs, x[-1] if known is None else torch.from_numpy(known))
 
 
 def levels_of(meta: dict[str, Any], cfg: Any) -> list[int]:
