@@ -254,6 +254,13 @@ class LearningConfig(_Section):
     # steps without a query after which a prototype (class ≥ 1) is re-seeded at the query
     # least like every prototype (learning/pico.py); 0: never
     reseed_after: NonNegativeInt = 0
+    # How ψ is seeded at prototype_seed_epoch (learning/pico.py): "farthest" point, or
+    # "kmeans" (spherical k-means of the batch's queries, which also sets the class prior)
+    prototype_seeding: Literal["farthest", "kmeans"] = "farthest"
+    # ξ of eq. (8): "argmax" over the prototypes, or "balanced": the batch's ambiguous tokens
+    # shared among the classes in the seeded proportions (Sinkhorn, learning/pico.py)
+    assign: Literal["argmax", "balanced"] = "argmax"
+    sinkhorn_eps: PositiveFloat = 0.05  # ε of the balanced assignment's exp(z·ψ / ε)
     tau: PositiveFloat = 0.07  # temperature of L_cont
     lam: float = 0.5  # λ, weight of L_cont in L_sum
     loss: Literal["sum", "cont", "cls"] = "sum"  # L_sum, L_cont alone, L_cls alone

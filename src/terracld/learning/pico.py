@@ -86,6 +86,9 @@ class LabelDisambiguation(nn.Module):
         self.register_buffer("prototypes_seeded", torch.zeros((), dtype=torch.bool))
         # (K,) steps since each class last received a query (see reseed_idle_prototypes)
         self.register_buffer("idle_steps", torch.zeros(k, dtype=torch.long))
+        # (K,) the share of the ambiguous tokens each class is given by the balanced
+        # assignment (``assign_labels``): uniform, or the seeding partition's shares
+        self.register_buffer("class_prior", torch.full((k,), 1.0 / k))
 
     def forward(self, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Query path: ``(B, T, C*M*M) -> z_q (B, T, D), classifier logits (B, T, K)``."""
@@ -175,6 +178,78 @@ class LabelDisambiguation(nn.Module):
         self.prototypes_seeded.fill_(True)
 
     @torch.no_grad()
+    def seed_prototypes_by_kmeans(
+        self, z: torch.Tensor, candidates: torch.Tensor, generator: torch.Generator, iters: int = 20
+    ) -> None:
+        """First step only: ψ by spherical k-means over the batch's queries.
+
+        ψ_0 starts at the positives' mean query and keeps the positives (candidate set {0});
+        ψ_1 … ψ_{K−1} start by k-means++ (each next centre drawn ∝ its query's distance² to
+        the centres so far, from ``generator``), then ``iters`` Lloyd steps assign every
+        ambiguous query to its nearest centre. ``class_prior`` becomes the share of the
+        ambiguous queries each class holds at the end: the partition's proportions, which the
+        balanced assignment (``assign_labels``) then keeps. Farthest-point seeding puts
+        ψ_1 … ψ_{K−1} on the batch's few most extreme queries, and argmax then gives the
+        ground class nearly everything (DESIGN.md §11).
+        """
+        if bool(self.prototypes_seeded) or len(z) == 0:
+            return
+        positive = candidates.sum(dim=1) == 1  # (N,)
+        amb = z[~positive] if bool((~positive).any()) else z
+        first = z[positive].mean(dim=0) if bool(positive.any()) else amb[0]
+        centres = [F.normalize(first, dim=0)]
+        for _ in range(1, self.k):
+            d2 = (2.0 - 2.0 * (amb @ torch.stack(centres).T).max(dim=1).values).clamp_min(0)
+            pick = torch.multinomial(d2 + 1e-12, 1, generator=generator)  # (1,)
+            centres.append(amb[int(pick)])
+        psi = torch.stack(centres)  # (K, D)
+        for _ in range(iters):
+            lab = (amb @ psi.T).argmax(dim=1)  # (A,)
+            sums = torch.zeros_like(psi).index_add_(0, lab, amb)
+            if bool(positive.any()):
+                sums[0] += z[positive].sum(dim=0)
+            keep = sums.norm(dim=1) > 0  # an empty cluster keeps its centre
+            psi[keep] = F.normalize(sums[keep], dim=1)
+        lab = (amb @ psi.T).argmax(dim=1)
+        share = torch.bincount(lab, minlength=self.k).to(psi.dtype) / max(len(amb), 1)
+        self.prototypes.copy_(psi)
+        self.class_prior.copy_(share.clamp_min(1.0 / (100 * self.k)) / share.clamp_min(
+            1.0 / (100 * self.k)).sum())
+        self.prototypes_seeded.fill_(True)
+
+    @torch.no_grad()
     def prototype_labels(self, z: torch.Tensor, candidates: torch.Tensor) -> torch.Tensor:
         """ξ of eq. (8) as an index: ``argmax_c z·ψ_c`` within the candidate set, ``(N,)``."""
         return masked_argmax(z @ self.prototypes.T, candidates)  # (N, K) -> (N,)
+
+    @torch.no_grad()
+    def assign_labels(
+        self, z: torch.Tensor, candidates: torch.Tensor, eps: float, iters: int = 3
+    ) -> torch.Tensor:
+        """ξ as an index, balanced: the ambiguous queries (more than one candidate) of the
+        batch are shared among the classes in the proportions ``class_prior`` by a few
+        Sinkhorn-Knopp iterations on exp(z·ψ / ε) (SwAV's assignment, SoLar's refinement of
+        PiCO for imbalanced partial labels), then each takes its largest share; the others
+        (the positives) keep the plain argmax. ``(N,)``."""
+        labels = self.prototype_labels(z, candidates)
+        amb = candidates.sum(dim=1) > 1
+        if int(amb.sum()) < self.k:
+            return labels
+        plan = sinkhorn(z[amb] @ self.prototypes.T, candidates[amb], self.class_prior, eps, iters)
+        labels[amb] = masked_argmax(plan, candidates[amb])
+        return labels
+
+
+def sinkhorn(
+    scores: torch.Tensor, candidates: torch.Tensor, prior: torch.Tensor, eps: float, iters: int
+) -> torch.Tensor:
+    """Transport plan ``(N, K)`` between N samples (mass 1/N each) and K classes (mass
+    ``prior``), proportional to exp(scores / ε) on the candidates, in the log domain."""
+    log_q = (scores / eps).masked_fill(candidates <= 0, float("-inf"))  # (N, K)
+    log_r = prior.clamp_min(1e-12).log()  # (K,)
+    for _ in range(iters):
+        col = torch.logsumexp(log_q, dim=0)  # (K,)
+        log_q = log_q + (log_r - torch.where(torch.isfinite(col), col, 0.0))[None]
+        row = torch.logsumexp(log_q, dim=1, keepdim=True)  # (N, 1)
+        log_q = log_q - torch.where(torch.isfinite(row), row, 0.0)
+    return log_q.exp()

@@ -54,6 +54,10 @@ class StepParams:
     warmup: bool = False  # PiCO's epochs before prot_start: instance positives
     seeded: bool = True  # prototypes may be seeded / updated (False: early warm-up)
     reseed_after: int = 0  # steps without a query before a prototype is re-seeded (0: never)
+    seeding: str = "farthest"  # how the prototypes are seeded: "farthest" or "kmeans"
+    assign: str = "argmax"  # ξ: "argmax" (eq. 8) or "balanced" (Sinkhorn to class_prior)
+    sinkhorn_eps: float = 0.05  # ε of the balanced assignment
+    seed: int = 0  # k-means++ seeding's draws
 
 
 def align(z: torch.Tensor, token_index: torch.Tensor) -> torch.Tensor:
@@ -99,14 +103,24 @@ def train_step(
     cell_rows = rows[:, None].expand_as(valid)[valid]  # (N,)
 
     if p.seeded and not bool(core.prototypes_seeded):
-        core.seed_prototypes(gather(q.detach()), gather(cand))
+        if p.seeding == "kmeans":
+            draws = torch.Generator(device=q.device).manual_seed(p.seed)
+            core.seed_prototypes_by_kmeans(gather(q.detach()), gather(cand), draws)
+        else:
+            core.seed_prototypes(gather(q.detach()), gather(cand))
+
+    def prototype_labels() -> torch.Tensor:  # (N,) ξ as an index, eq. (8) or balanced
+        if p.assign == "balanced":
+            return core.assign_labels(q.detach(), cand, p.sinkhorn_eps)
+        return core.prototype_labels(q.detach(), cand)
+
     by_classifier = masked_argmax(F.softmax(lo.detach(), dim=1) * cand, cand)  # (N,), eq. (5)
-    by_prototypes = core.prototype_labels(q.detach(), cand)  # (N,)
+    by_prototypes = prototype_labels()  # (N,)
     pred = by_prototypes if p.loss == "cont" or p.warmup else by_classifier
     if p.seeded:
         core.update_prototypes(gather(q.detach()), gather(pred), p.m_p)
         core.reseed_idle_prototypes(gather(q.detach()), gather(pred), p.reseed_after)
-    xi = F.one_hot(core.prototype_labels(q.detach(), cand), core.k).float()  # (N, K), eq. (8)
+    xi = F.one_hot(prototype_labels(), core.k).float()  # (N, K), eq. (8)
     amb = cand.sum(dim=1) > 1  # (N,) positives' y_n is fixed: one-hot class 0
     if p.seeded and not p.warmup:
         store.update(gather(cell_rows[amb]), gather(cells[amb]), gather(xi[amb]), p.m_l)

@@ -84,6 +84,9 @@ class TrainSettings:
     warmup_epochs: int
     reseed_after: int
     prototype_seed_epoch: int
+    seeding: str
+    assign: str
+    sinkhorn_eps: float
     tau: float
     lam: float
     loss: str
@@ -111,6 +114,9 @@ def settings_from_config(learning: Any, patch: Any) -> TrainSettings:
         warmup_epochs=learning.warmup_epochs,
         reseed_after=learning.reseed_after,
         prototype_seed_epoch=learning.prototype_seed_epoch,
+        seeding=learning.prototype_seeding,
+        assign=learning.assign,
+        sinkhorn_eps=learning.sinkhorn_eps,
         tau=learning.tau,
         lam=learning.lam,
         loss=learning.loss,
@@ -223,6 +229,10 @@ class Trainer:
             warmup=epoch < s.warmup_epochs,
             seeded=epoch >= s.prototype_seed_epoch,
             reseed_after=s.reseed_after,
+            seeding=s.seeding,
+            assign=s.assign,
+            sinkhorn_eps=s.sinkhorn_eps,
+            seed=s.seed,
         )
 
     def run_epoch(self, epoch: int) -> dict[str, float]:

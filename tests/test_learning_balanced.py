@@ -1,0 +1,65 @@
+"""Prototype seeding by k-means and the balanced (Sinkhorn) assignment of ξ (learning/pico.py)."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from terracld.learning.pico import LabelDisambiguation, sinkhorn
+
+
+def clusters(sizes: list[int], d: int = 8, spread: float = 0.05, seed: int = 0) -> torch.Tensor:
+    """Unit vectors in tight clusters around random directions, ``sum(sizes)`` rows."""
+    g = torch.Generator().manual_seed(seed)
+    centres = F.normalize(torch.randn(len(sizes), d, generator=g), dim=1)
+    rows = [c + spread * torch.randn(n, d, generator=g) for c, n in zip(centres, sizes)]
+    return F.normalize(torch.cat(rows), dim=1)
+
+
+def learner(k: int, d: int = 8) -> LabelDisambiguation:
+    torch.manual_seed(0)
+    return LabelDisambiguation(nn.Identity(), dim=d, k=k, queue_size=4)
+
+
+def test_sinkhorn_plan_has_the_prior_as_class_marginals() -> None:
+    g = torch.Generator().manual_seed(1)
+    scores = torch.randn(200, 4, generator=g)
+    prior = torch.tensor([0.7, 0.2, 0.05, 0.05])
+    plan = sinkhorn(scores, torch.ones(200, 4), prior, eps=0.5, iters=50)
+    assert torch.allclose(plan.sum(dim=1), torch.ones(200), atol=1e-4)  # rows: one sample each
+    assert torch.allclose(plan.sum(dim=0) / 200, prior, atol=1e-3)
+
+
+def test_kmeans_seeding_finds_a_rare_cluster_that_farthest_point_misses() -> None:
+    # ground (the positives' cluster and a second ground look), a rare 3 % cluster, outliers
+    z = clusters([300, 600, 30, 3], spread=0.08)
+    cand = torch.ones(len(z), 3)
+    cand[:300] = torch.tensor([1.0, 0.0, 0.0])  # the first cluster are positives
+    truth = torch.cat([torch.full((300,), 0), torch.full((600,), 1), torch.full((33,), 2)])
+    km = learner(3)
+    km.seed_prototypes_by_kmeans(z, cand, torch.Generator().manual_seed(0))
+    lab = km.prototype_labels(z, torch.ones_like(cand))
+    # every true group is (mostly) one class of its own
+    for c in range(3):
+        assert (lab[truth == c] == torch.mode(lab[truth == c]).values).float().mean() > 0.9
+    assert len(set(torch.mode(lab[truth == c]).values.item() for c in range(3))) == 3
+    assert torch.isclose(km.class_prior.sum(), torch.tensor(1.0))
+    assert km.class_prior[lab[301]] > 0.8 * 600 / 633  # the prior is the partition's shares
+
+
+def test_balanced_assignment_keeps_a_class_that_argmax_empties() -> None:
+    # a prototype slightly off its cluster loses every query to its neighbour under argmax;
+    # with a prior that gives it 30 % it gets its share back (the nearest 30 %)
+    z = clusters([700, 300], spread=0.02)
+    m = learner(2)
+    m.prototypes.copy_(torch.stack([z[:700].mean(0), -z[:700].mean(0)]))
+    m.prototypes.copy_(F.normalize(m.prototypes, dim=1))
+    m.class_prior.copy_(torch.tensor([0.7, 0.3]))
+    cand = torch.ones(len(z), 2)
+    assert int((m.prototype_labels(z, cand) == 1).sum()) < 30
+    lab = m.assign_labels(z, cand, eps=0.05, iters=10)
+    assert 0.25 < float((lab == 1).float().mean()) < 0.35
+    pos = cand.clone()
+    pos[:5] = torch.tensor([1.0, 0.0])  # positives keep their one candidate
+    assert (m.assign_labels(z, pos, eps=0.05)[:5] == 0).all()
