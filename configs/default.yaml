@@ -83,6 +83,9 @@ learning:
   warmup_epochs: 14
   prototype_seed_epoch: 2
   reseed_after: 0
+  prototype_seeding: farthest
+  assign: argmax
+  sinkhorn_eps: 0.05
   tau: 0.07
   lam: 0.5
   loss: sum
