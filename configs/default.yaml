@@ -83,8 +83,8 @@ learning:
   warmup_epochs: 14
   prototype_seed_epoch: 2
   reseed_after: 0
-  prototype_seeding: farthest
-  assign: argmax
+  prototype_seeding: kmeans
+  assign: balanced
   sinkhorn_eps: 0.05
   tau: 0.07
   lam: 0.5
@@ -146,7 +146,7 @@ levels:
   rigid_penetration: 0.15
   stats_frames: 10
   driven_like: true
-  flat_height: 0.05
+  flat_height: null
 stream:
   rate: 10.0
   dense_stride: 6

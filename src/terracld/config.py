@@ -256,10 +256,10 @@ class LearningConfig(_Section):
     reseed_after: NonNegativeInt = 0
     # How ψ is seeded at prototype_seed_epoch (learning/pico.py): "farthest" point, or
     # "kmeans" (spherical k-means of the batch's queries, which also sets the class prior)
-    prototype_seeding: Literal["farthest", "kmeans"] = "farthest"
+    prototype_seeding: Literal["farthest", "kmeans"] = "kmeans"
     # ξ of eq. (8): "argmax" over the prototypes, or "balanced": the batch's ambiguous tokens
     # shared among the classes in the seeded proportions (Sinkhorn, learning/pico.py)
-    assign: Literal["argmax", "balanced"] = "argmax"
+    assign: Literal["argmax", "balanced"] = "balanced"
     sinkhorn_eps: PositiveFloat = 0.05  # ε of the balanced assignment's exp(z·ψ / ε)
     tau: PositiveFloat = 0.07  # temperature of L_cont
     lam: float = 0.5  # λ, weight of L_cont in L_sum
@@ -328,9 +328,10 @@ class LevelsConfig(_Section):
     stats_frames: int = 10  # key frames (spread) whose predicted classes give the statistics
     # A class no taller (median δz) than class 0's cells and not blocked is traversable, not risky.
     driven_like: bool = True
-    # m: with driven_like, a class whose median δz is at most this is bare ground, traversable,
-    # however flat class 0 is (a fifth of the default vehicle.max_step; 0: off).
-    flat_height: NonNegativeFloat = 0.05
+    # m: with driven_like, a class whose median δz is at most this is ground the platform drives
+    # over, traversable, however flat class 0 is; None: vehicle.max_step (chosen on the three
+    # worlds' validation routes, docs/experiments.md); 0: off.
+    flat_height: NonNegativeFloat | None = None
 
 
 def _check_grey(value: tuple[float, float]) -> tuple[float, float]:

@@ -146,7 +146,7 @@ def fit_levels(
             v.max_slope,
             cfg.levels.rigid_penetration,
             cfg.levels.driven_like,
-            cfg.levels.flat_height,
+            v.max_step if cfg.levels.flat_height is None else cfg.levels.flat_height,
         )
     return [int(x) for x in levels], stats.as_dict()
 
