@@ -20,10 +20,11 @@ statistics of the cells it holds in the training frames, against the platform's 
                                 gravel the prototypes split off the track)
                risky            otherwise (not the driven terrain, but passable with care)
 
-``flat_height`` (``levels.flat_height``, 0.05 m by default, a fifth of the default
-``max_step``) is the median δz below which a class is bare ground whatever class 0 is: without
-it a ground class a few millimetres taller than the track's own cells became risky (the gobi
-world: class 0 at h_0 = 0.024 m, a class of plain gravel at 0.027 m, docs/experiments.md).
+``flat_height`` (``levels.flat_height``; by default ``vehicle.max_step``) is the median δz
+up to which a class is ground the platform drives over, whatever class 0 is: without it a
+ground class a few millimetres taller than the track's own cells became risky (the gobi
+world: class 0 at h_0 = 0.024 m, a class of plain gravel at 0.027 m), and with balanced
+classes the grass of 0.06–0.10 m did (docs/learning.md, chosen on validation routes).
 
 A statistic whose channel the feature map lacks (e.g. θ_n in BEV inputs) is left out of the
 rule. ``mapping`` in the configuration overrides the rule with an explicit level per class.
