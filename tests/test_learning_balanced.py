@@ -13,7 +13,9 @@ def clusters(sizes: list[int], d: int = 8, spread: float = 0.05, seed: int = 0) 
     """Unit vectors in tight clusters around random directions, ``sum(sizes)`` rows."""
     g = torch.Generator().manual_seed(seed)
     centres = F.normalize(torch.randn(len(sizes), d, generator=g), dim=1)
-    rows = [c + spread * torch.randn(n, d, generator=g) for c, n in zip(centres, sizes)]
+    rows = [
+        c + spread * torch.randn(n, d, generator=g) for c, n in zip(centres, sizes, strict=True)
+    ]
     return F.normalize(torch.cat(rows), dim=1)
 
 

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from terracld.config import TerraConfig
 from terracld.data.ontology import Level
 from terracld.learning.levels import (
     class_statistics,
     explicit_levels,
     level_map,
+    levels_from_config,
     levels_from_statistics,
 )
 
@@ -86,3 +88,20 @@ def test_flat_ground_is_traversable_however_flat_the_track() -> None:
     assert flat == [Level.TRAVERSABLE, Level.TRAVERSABLE, Level.RISKY]
     off = levels_from_statistics(stats, 0.25, 0.6, 0.35, 0.15, False, flat_height=0.05)
     assert off[1] == Level.RISKY  # flat_height acts only with driven_like
+
+
+def test_flat_height_defaults_to_the_platforms_step() -> None:
+    # class 0 the track (2 cm), 1 grass of 20 cm (under max_step 0.25 m), 2 a 40 cm bush
+    feats = [frame(0.02, 0.005, 0.05), frame(0.2, 0.06, 0.1), frame(0.4, 0.12, 0.1)]
+    stats = class_statistics(feats, [np.full((4, 4), c) for c in range(3)], CH, k=3)
+    cfg = TerraConfig()
+    assert cfg.levels.flat_height is None
+    assert levels_from_config(stats, cfg.vehicle, cfg.levels) == [
+        Level.TRAVERSABLE,
+        Level.TRAVERSABLE,
+        Level.RISKY,
+    ]
+    low = cfg.model_copy(update={"levels": cfg.levels.model_copy(update={"flat_height": 0.05})})
+    assert levels_from_config(stats, low.vehicle, low.levels)[1] == Level.RISKY
+    small = cfg.vehicle.model_copy(update={"max_step": 0.1})  # a smaller platform
+    assert levels_from_config(stats, small, cfg.levels)[1] == Level.RISKY

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -114,6 +115,21 @@ def levels_from_statistics(
         else:
             levels.append(Level.TRAVERSABLE if like_driven else Level.RISKY)
     return levels
+
+
+def levels_from_config(stats: ClassStatistics, vehicle: Any, levels: Any) -> list[Level]:
+    """The rule with the platform's limits (``vehicle``) and the ``levels`` section's settings;
+    ``levels.flat_height`` None is ``vehicle.max_step``."""
+    flat = vehicle.max_step if levels.flat_height is None else levels.flat_height
+    return levels_from_statistics(
+        stats,
+        vehicle.max_step,
+        vehicle.max_push_height,
+        vehicle.max_slope,
+        levels.rigid_penetration,
+        levels.driven_like,
+        flat,
+    )
 
 
 def explicit_levels(mapping: Sequence[str], k: int) -> list[Level]:

@@ -213,8 +213,8 @@ class LabelDisambiguation(nn.Module):
         lab = (amb @ psi.T).argmax(dim=1)
         share = torch.bincount(lab, minlength=self.k).to(psi.dtype) / max(len(amb), 1)
         self.prototypes.copy_(psi)
-        self.class_prior.copy_(share.clamp_min(1.0 / (100 * self.k)) / share.clamp_min(
-            1.0 / (100 * self.k)).sum())
+        share = share.clamp_min(1.0 / (100 * self.k))  # no class is given nothing
+        self.class_prior.copy_(share / share.sum())
         self.prototypes_seeded.fill_(True)
 
     @torch.no_grad()

@@ -24,7 +24,7 @@ from terracld.learning.levels import (
     class_statistics,
     explicit_levels,
     level_map,
-    levels_from_statistics,
+    levels_from_config,
 )
 from terracld.learning.predict import classes_and_confidence, predict_probabilities
 from terracld.learning.trainer import Progress, Trainer, settings_from_config
@@ -138,16 +138,7 @@ def fit_levels(
     if cfg.levels.mapping is not None:
         levels = explicit_levels(cfg.levels.mapping, k)
     else:
-        v = cfg.vehicle
-        levels = levels_from_statistics(
-            stats,
-            v.max_step,
-            v.max_push_height,
-            v.max_slope,
-            cfg.levels.rigid_penetration,
-            cfg.levels.driven_like,
-            v.max_step if cfg.levels.flat_height is None else cfg.levels.flat_height,
-        )
+        levels = levels_from_config(stats, cfg.vehicle, cfg.levels)
     return [int(x) for x in levels], stats.as_dict()
 
 
