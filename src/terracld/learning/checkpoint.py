@@ -75,5 +75,15 @@ def load_model(path: str | Path) -> tuple[torch.nn.Module, dict[str, Any]]:
     if not isinstance(blob, dict) or blob.get("format") != MODEL_FORMAT:
         raise InputError(path, f"not a {MODEL_FORMAT} file (a checkpoint.pt is not a model.pt)")
     core = make_learner(**blob["learner_args"])
-    core.load_state_dict(blob.pop("state_dict"))
+    missing, unexpected = core.load_state_dict(blob.pop("state_dict"), strict=False)
+    # training-only buffers added since a model was written keep their initial values
+    lost = [k for k in missing if k not in TRAINING_ONLY_BUFFERS]
+    if lost or unexpected:
+        what = ", ".join([*(f"missing {k}" for k in lost), *(f"unknown {k}" for k in unexpected)])
+        raise InputError(path, f"does not fit this version's learner ({what})")
     return core.eval(), blob
+
+
+# Buffers of the learner that prediction never reads; a model.pt written before they existed
+# (idle_steps: issue 12 re-seeding; class_prior: the balanced assignment) still loads.
+TRAINING_ONLY_BUFFERS = ("idle_steps", "class_prior")
