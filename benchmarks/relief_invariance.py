@@ -10,7 +10,7 @@ cells both classify (the grids share the global cell lattice): the share of thos
 same level, against the vehicle's height change between the two frames. The maps also differ
 where the scans between the frames added observations, so read the trend with |Δz|, and the
 models side by side (train one with ``--set model.relative_heights=false`` to compare). Writes
-``--png`` with the two maps of the pair with the largest |Δz| for each model.
+``--png`` with the two class maps (the cells both frames share) of the pair with the largest |Δz| for each model.
 
     .venv/bin/python benchmarks/relief_invariance.py --data DATA --seq 00001
         --model RUN/model.pt [--model OTHER/model.pt] [--frames 0:300:5] [--gap 20]
@@ -36,7 +36,7 @@ from terracld.learning.runner import levels_of, predict_frame
 
 def overlap(grid_a, grid_b) -> tuple[tuple[slice, slice], tuple[slice, slice]]:
     """Index slices of the cells two lattice-aligned n × n grids share."""
-    (ia, ja), (ib, jb) = grid_a.origin_index(), grid_b.origin_index()
+    (ia, ja), (ib, jb) = grid_a.origin_index, grid_b.origin_index
     n = grid_a.n
     di, dj = ib - ia, jb - ja  # b's corner in a's cells
     sa = (slice(max(di, 0), n + min(di, 0)), slice(max(dj, 0), n + min(dj, 0)))
@@ -68,48 +68,51 @@ def main() -> None:
     pairs = [(a, a + args.gap) for a in by_index if a + args.gap in by_index]
 
     maps: dict[str, dict[int, np.ndarray]] = {}
+    classes: dict[str, dict[int, np.ndarray]] = {}
     for path in args.model:
         core, meta = load_model(path)
         levels = levels_of(meta, cfg)
-        out = {}
+        out, of_class = {}, {}
         for f in frames:
             cls, _ = predict_frame(core, meta, f.features, cfg, valid_cells(f.features, f.channels))
-            out[f.index] = level_map(cls, levels)
-        maps[str(path)] = out
+            out[f.index], of_class[f.index] = level_map(cls, levels), cls
+        maps[str(path)], classes[str(path)] = out, of_class
 
     print(f"{len(pairs)} pairs {args.gap} frames apart on {args.data}:{args.seq}")
     dzs = np.array([z[b] - z[a] for a, b in pairs])
     bins = [(0.0, 0.5), (0.5, 1.5), (1.5, np.inf)]
-    header = "model | " + " | ".join(f"|dz| {lo:g}-{hi:g} m" for lo, hi in bins) + " | all"
-    print(header)
-    for name, out in maps.items():
-        agree = []
-        for a, b in pairs:
-            sa, sb = overlap(by_index[a].grid, by_index[b].grid)
-            la, lb = out[a][sa], out[b][sb]
-            both = (la != 255) & (lb != 255)
-            agree.append(float((la[both] == lb[both]).mean()) if both.any() else np.nan)
-        agree = np.array(agree)
-        cells = []
-        for lo, hi in bins:
-            sel = (np.abs(dzs) >= lo) & (np.abs(dzs) < hi)
-            cells.append(f"{np.nanmean(agree[sel]):.3f} ({sel.sum()})" if sel.any() else "—")
-        print(f"{name} | " + " | ".join(cells) + f" | {np.nanmean(agree):.3f}")
+    header = " | ".join(f"|dz| {lo:g}-{hi:g} m" for lo, hi in bins)
+    print(f"model | same | {header} | all")
+    for name in maps:
+        for what, out in (("level", maps[name]), ("class", classes[name])):
+            agree = []
+            for a, b in pairs:
+                sa, sb = overlap(by_index[a].grid, by_index[b].grid)
+                la, lb = out[a][sa], out[b][sb]
+                both = (la != 255) & (lb != 255)
+                agree.append(float((la[both] == lb[both]).mean()) if both.any() else np.nan)
+            agree = np.array(agree)
+            cells = []
+            for lo, hi in bins:
+                sel = (np.abs(dzs) >= lo) & (np.abs(dzs) < hi)
+                cells.append(f"{np.nanmean(agree[sel]):.3f} ({sel.sum()})" if sel.any() else "—")
+            print(f"{name} | {what} | " + " | ".join(cells) + f" | {np.nanmean(agree):.3f}")
     if args.png is not None and pairs:
         import matplotlib
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        from terracld.learning.render import colour_levels
+        from terracld.learning.render import colour_classes
 
         a, b = pairs[int(np.argmax(np.abs(dzs)))]
         fig, axes = plt.subplots(len(maps), 2, figsize=(8, 4 * len(maps)), squeeze=False)
-        for row, (name, out) in zip(axes, maps.items(), strict=True):
+        for row, (name, out) in zip(axes, classes.items(), strict=True):
             sa, sb = overlap(by_index[a].grid, by_index[b].grid)
             for ax, (t, s) in zip(row, ((a, sa), (b, sb)), strict=True):
-                ax.imshow(np.transpose(colour_levels(out[t][s]), (1, 0, 2)), origin="lower")
-                ax.set_title(f"frame {t}, vehicle z {z[t]:+.2f} m\n{Path(name).parent.name}")
+                ax.imshow(np.transpose(colour_classes(out[t][s]), (1, 0, 2)), origin="lower")
+                run = Path(name).parent.parent.name
+                ax.set_title(f"frame {t}, vehicle z {z[t]:+.2f} m\n{run}")
                 ax.set_axis_off()
         fig.tight_layout()
         args.png.parent.mkdir(parents=True, exist_ok=True)
