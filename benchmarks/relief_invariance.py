@@ -5,12 +5,13 @@ higher or lower as the vehicle drives down or up the slope. With ``model.relativ
 encoder sees heights relative to each patch's own ground (``model/token_input.py``), so the
 class of a world cell should not depend on where the vehicle stood when it was mapped.
 
-For pairs of frames ``gap`` apart along a route, the two level maps are compared on the world
-cells both classify (the grids share the global cell lattice): the share of those cells with the
-same level, against the vehicle's height change between the two frames. The maps also differ
-where the scans between the frames added observations, so read the trend with |Δz|, and the
-models side by side (train one with ``--set model.relative_heights=false`` to compare). Writes
-``--png`` with the two class maps (the cells both frames share) of the pair with the largest |Δz| for each model.
+For pairs of frames ``gap`` apart along a route, the two maps are compared on the world cells
+both classify (the grids share the global cell lattice): the share of those cells with the same
+level, and with the same learned class, against the vehicle's height change between the two
+frames. The maps also differ where the scans between the frames added observations, so read the
+trend with |Δz|, and the models side by side (train one with ``--set
+model.relative_heights=false`` to compare). ``--png``: the two class maps (the cells both
+frames share) of the pair with the largest |Δz|, a row per model.
 
     .venv/bin/python benchmarks/relief_invariance.py --data DATA --seq 00001
         --model RUN/model.pt [--model OTHER/model.pt] [--frames 0:300:5] [--gap 20]
