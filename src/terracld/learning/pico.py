@@ -4,7 +4,9 @@ State, all registered buffers with an explicit layout:
 
 - ``queue: (Q, D)`` key embeddings Q_e, ``queue_labels: (Q,)`` their masked predicted labels
   Q_l (−1 while a slot is still empty), ``queue_ptr: (1,)`` the next slot, FIFO;
-- ``prototypes: (K, D)`` unit vectors ψ_c, seeded from the first batch (farthest point).
+- ``prototypes: (K, D)`` unit vectors ψ_c, seeded from one batch (spherical k-means, or
+  farthest point), and ``class_prior: (K,)`` the class shares the balanced assignment of ξ
+  keeps (``assign_labels``; the seeding partition's shares).
 
 The query path (``forward``) is the only one with gradients: query encoder f_q, then the MLP
 classifier f_c on z_q. The key encoder f_k is a momentum copy (eq. 4). Every update is a short

@@ -6,7 +6,9 @@ Order within a step (paper III-D, PiCO where the paper is silent):
    view 2; both aligned to the original patch order by ``token_index``;
 2. masked predicted labels ỹ_q = argmax(softmax(f_c(z_q)) · y) (eq. 5) on the valid tokens;
 3. prototypes updated with the queries of each predicted label (eq. 7, all ranks' queries);
-4. pseudo labels y_n updated toward the prototype argmax within the candidate set (eqs. 8–9);
+4. pseudo labels y_n updated toward the prototype argmax within the candidate set (eqs. 8–9),
+   or with ``assign="balanced"`` toward the batch's balanced assignment to the prototypes
+   (Sinkhorn to the class prior, ``LabelDisambiguation.assign_labels``; also ỹ in the warm-up);
 5. L_cls against the updated y_n (eq. 10), L_cont of the queries against this rank's keys and
    the queue (eq. 6), L_sum = L_cls + λ L_cont (eq. 11);
 6. the keys of all ranks and their predicted labels enqueued (FIFO).
