@@ -245,8 +245,9 @@ class LabelDisambiguation(nn.Module):
 def sinkhorn(
     scores: torch.Tensor, candidates: torch.Tensor, prior: torch.Tensor, eps: float, iters: int
 ) -> torch.Tensor:
-    """Transport plan ``(N, K)`` between N samples (mass 1/N each) and K classes (mass
-    ``prior``), proportional to exp(scores / ε) on the candidates, in the log domain."""
+    """Transport plan ``(N, K)`` ∝ exp(scores / ε) on the candidates whose rows sum to 1 and
+    whose class totals are ∝ ``prior`` (N · prior at convergence); alternating column and row
+    scalings in the log domain, ending on the rows."""
     log_q = (scores / eps).masked_fill(candidates <= 0, float("-inf"))  # (N, K)
     log_r = prior.clamp_min(1e-12).log()  # (K,)
     for _ in range(iters):
