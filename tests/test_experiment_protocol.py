@@ -175,11 +175,10 @@ def test_validation_choices_are_made_there_and_recorded(tiny_world_3: Path, tmp_
 
 def test_the_chosen_value_is_the_one_used_on_the_test_route(tiny_world_3: Path, tmp_path: Path):
     """With a single candidate the choice is that candidate, and test scores are that model's."""
-    base = [*TINY, "baselines.rule_risky_factor_choices=[]"]
-    runs = {}
-    for factor in (1.0, 10.0):
-        config = load_config(overrides=[*base, f"baselines.rule_risky_factor={factor}"])
-        result = run_experiment(
+
+    def rule_run(*overrides: str):
+        config = load_config(overrides=[*TINY, *overrides])
+        return run_experiment(
             config,
             tiny_world_3,
             "00000",
@@ -189,23 +188,15 @@ def test_the_chosen_value_is_the_one_used_on_the_test_route(tiny_world_3: Path, 
             val_seq="00001",
             val_frames="0:16:8",
         )
+
+    runs = {}
+    for factor in (1.0, 10.0):
+        result = rule_run(
+            "baselines.rule_risky_factor_choices=[]", f"baselines.rule_risky_factor={factor}"
+        )
         runs[factor] = result.methods["rule"].confusion.counts
-    config = load_config(
-        overrides=[
-            *TINY,
-            "baselines.rule_risky_factor=1.0",
-            "baselines.rule_risky_factor_choices=[10.0]",
-        ]
-    )
-    result = run_experiment(
-        config,
-        tiny_world_3,
-        "00000",
-        "00002",
-        ["rule"],
-        test_frames="0:16:8",
-        val_seq="00001",
-        val_frames="0:16:8",
+    result = rule_run(
+        "baselines.rule_risky_factor=1.0", "baselines.rule_risky_factor_choices=[10.0]"
     )
     chosen = result.chosen["rule"]["baselines.rule_risky_factor"]["value"]
     np.testing.assert_array_equal(result.methods["rule"].confusion.counts, runs[chosen])
