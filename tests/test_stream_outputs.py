@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import test_stream
 from terracld.config import load_config
 from terracld.data import open_dataset
 from terracld.data.ontology import Level
@@ -25,25 +26,11 @@ from terracld.stream.export import load_export
 from terracld.stream.rosbag_out import from_grid_map_layer, typestore
 from test_stream import FRAMES, SETS, TINY, invoke
 
+# the same module-scoped fixtures as test_stream's: its tiny world and a one-epoch model
+world, model = test_stream.world, test_stream.model
+
 CHOSEN = (2, 5, 8, 11, 14)
 RATE = 10.0  # stream.rate: a folder's frames are stamped frame / rate
-
-
-@pytest.fixture(scope="module")
-def world(tmp_path_factory) -> Path:
-    from terracld.sim.config import quick_config
-    from terracld.sim.runner import simulate_dataset
-
-    config = quick_config(seed=0, frames=16, sequences=2)
-    config.lidar.rate = 2.0
-    return simulate_dataset(config, tmp_path_factory.mktemp("world"), progress=False)
-
-
-@pytest.fixture(scope="module")
-def model(world: Path, tmp_path_factory) -> Path:
-    run = tmp_path_factory.mktemp("run")
-    invoke("train", str(world), "--seq", "00000", "--out", str(run), "--epochs", "1")
-    return run / "model.pt"
 
 
 @pytest.fixture(scope="module")
