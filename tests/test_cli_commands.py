@@ -10,10 +10,10 @@ import sys
 import time
 from pathlib import Path
 
-import pytest
 import torch
 import yaml
 
+import test_experiment
 from terracld.config import config_to_yaml, load_config
 from test_learning_cli import TINY, write_sequence
 
@@ -47,15 +47,8 @@ def test_config_refuses_an_unknown_key():
     assert "Traceback" not in result.stderr
 
 
-@pytest.fixture(scope="module")
-def tiny_world(tmp_path_factory) -> Path:
-    """Two 16-scan routes of a small meadow at 2 Hz (as test_experiment's)."""
-    from terracld.sim.config import quick_config
-    from terracld.sim.runner import simulate_dataset
-
-    config = quick_config(seed=0, frames=16, sequences=2)
-    config.lidar.rate = 2.0
-    return simulate_dataset(config, tmp_path_factory.mktemp("world"), progress=False)
+# test_experiment's module-scoped world: two 16-scan routes of a small meadow at 2 Hz
+tiny_world = test_experiment.tiny_world
 
 
 def test_ablation_on_a_tiny_world(tiny_world: Path, tmp_path: Path):

@@ -13,23 +13,13 @@ import pytest
 from terracld.config import load_config
 from terracld.experiment import methods as methods_module
 from terracld.experiment.ablation import GROUPS, run_ablations
+from terracld.experiment.benchmark import QUICK
 from terracld.experiment.report import ablation_table, methods_table
 from terracld.experiment.runner import run_experiment, write_experiment
 
-TINY = [
-    "learning.epochs=1",
-    "learning.key_frames=3",
-    "learning.queue=256",
-    "learning.batch_size=4",
-    "learning.windows_per_frame=2",
-    "learning.warmup_epochs=0",
-    "model.dim=8",
-    "model.depth=1",
-    "model.heads=2",
-    "patch.dense_stride=5",
-    "levels.stats_frames=2",
-    "baselines.ordae_epochs=1",
-]
+# the tiny model of `terracld benchmark --quick` (one epoch, D = 8, one block), without its cap
+# on the supervised upper bound's training cells
+TINY = [o for o in QUICK.overrides if not o.startswith("baselines.supervised_max_cells")]
 
 
 @pytest.fixture(scope="module")
