@@ -75,20 +75,31 @@ def timed(fn, *args):
 def bench_model(n_scans: int, kind: str, warmup: int = 10) -> None:
     cfg = load_config(overrides=[f"terrain.kind={kind}"])
     kw = terrain_kwargs(cfg)
-    model = make_terrain_model(kind, **kw)
     scans = [scan_in_sensor_frame(s).astype(np.float32) for s in range(8)]  # reused in turn
     stages: dict[str, list[float]] = {
-        k: [] for k in ("to_world", "update", "feature_map", "window", "bgk", "features")
+        k: [] for k in ("update", "feature_map", "to_world", "window", "bgk", "features")
     }
-    n_points = []
+    # The per-scan update as on the vehicle: update and feature_map, nothing else between them
+    # (the breakdown's extra calls would evict the model's data from the caches).
+    model = make_terrain_model(kind, **kw)
     for k in range(warmup + n_scans):
         pose = pose_at(k)
         scan = scans[k % len(scans)]
-        _, t_world = timed(to_world, scan, pose)  # the slow path, for comparison
         _, t_update = timed(model.update_sensor, scan, pose)  # transform + range gate + fusion
+        _, t_map = timed(model.feature_map, pose[:3, 3] - LIDAR_UP)
+        if k >= warmup:
+            stages["update"].append(t_update)
+            stages["feature_map"].append(t_map)
+    # The breakdown, on a second model fed the same scans: the stages of feature_map one by one
+    # (full recompute, no incremental cache) and the slow transform path for comparison.
+    model = make_terrain_model(kind, **kw)
+    for k in range(warmup + n_scans):
+        pose = pose_at(k)
+        scan = scans[k % len(scans)]
+        _, t_world = timed(to_world, scan, pose)
+        model.update_sensor(scan, pose)
         ground = pose[:3, 3] - LIDAR_UP
-        _, t_map = timed(model.feature_map, ground)
-        if kind == "full":  # the same stages one by one, for the breakdown
+        if kind == "full":
             s, n, r = kw["cell_size"], kw["n_cells"], stencil_radius(kw["cell_size"], 0.6)
             m = r + 2
             grid = LocalGrid.centred(ground[0], ground[1], s, n)
@@ -102,26 +113,24 @@ def bench_model(n_scans: int, kind: str, warmup: int = 10) -> None:
             _, t_feat = timed(feature_channels, *fargs, mu, var, ok, s, ground[2], 0.0)
         if k >= warmup:
             stages["to_world"].append(t_world)
-            stages["update"].append(t_update)
-            stages["feature_map"].append(t_map)
-            n_points.append(len(scan))
             if kind == "full":
                 stages["window"].append(t_win)
                 stages["bgk"].append(t_bgk)
                 stages["features"].append(t_feat)
     med = {k: float(np.median(v)) for k, v in stages.items() if v}
-    per_scan = med["update"] + med["feature_map"]
-    print(
-        f"kind={kind}  scans measured={n_scans} (after {warmup} warm-up)  points/scan={n_points[0]}"
-    )
-    for name, value in med.items():
-        print(f"  {name:12s} median {value:7.2f} ms")
     total = np.array(stages["update"]) + np.array(stages["feature_map"])
     print(
-        f"  per-scan update (fusion + BGK + features), median {np.median(total):.2f} ms, "
-        f"p90 {np.percentile(total, 90):.2f} ms = {per_scan / PERIOD_MS:.3f} of the 100 ms period"
+        f"kind={kind}  scans measured={n_scans} (after {warmup} warm-up)  points/scan={len(scan)}"
     )
-    print(f"  fusion alone: {np.median(n_points) / (med['update'] / 1e3) / 1e6:.1f} M points/s")
+    for name, value in med.items():
+        note = "  (breakdown pass, full recompute)" if name in ("window", "bgk", "features") else ""
+        print(f"  {name:12s} median {value:7.2f} ms{note}")
+    print(
+        f"  per-scan update (fusion + BGK + features), median {np.median(total):.2f} ms, "
+        f"p90 {np.percentile(total, 90):.2f} ms = {np.median(total) / PERIOD_MS:.3f} of the "
+        f"100 ms period"
+    )
+    print(f"  fusion alone: {len(scan) / (med['update'] / 1e3) / 1e6:.1f} M points/s")
     if kind == "full":
         print(
             f"  fused tiles held: {model.fused.n_tiles}, pool {model.fused.nbytes / 2**20:.1f} MiB"
@@ -165,8 +174,22 @@ def bench_real(data: Path, passes: int) -> None:
     t_bl = cfg.vehicle.body_to_lidar()
     kw = {k: v for k, v in terrain_kwargs(cfg).items() if k != "scans"}
     print(f"\nreal KITTI scans ({len(frames)} of {len(frames[0].points)} points, {passes} passes)")
-    # both models in lockstep, frame by frame in alternating order: on a shared CPU the load
-    # drifts, and a paired comparison sees the same drift on both
+    # the default model alone, as on the vehicle (update, feature_map, nothing between)
+    alone = []
+    for k in range(passes + 1):
+        model = FusedTerrainModel(**kw)
+        for frame in frames:
+            _, t_fuse = timed(model.update_sensor, frame.points, frame.pose)
+            _, t_map = timed(model.feature_map, ground_point(frame.pose, t_bl))
+            if k > 0:  # the first pass warms up
+                alone.append(t_fuse + t_map)
+    t = np.asarray(alone)
+    print(
+        f"  default model alone: fuse + F_t median {np.median(t) / PERIOD_MS:.3f}, "
+        f"p95 {np.percentile(t, 95) / PERIOD_MS:.3f} of the period"
+    )
+    # incremental against full: both models in lockstep, frame by frame in alternating order
+    # (on a shared CPU the load drifts, and a paired comparison sees the same drift on both)
     totals: dict[bool, list[float]] = {False: [], True: []}
     shares = []
     for k in range(passes):

@@ -106,37 +106,20 @@ def bgk_predict(
     observed = np.ascontiguousarray(observed, np.bool_)
     h, w = mu_obs.shape
     m = margin
-    inner = (slice(m, h - m), slice(m, w - m))
     if out is None:
         shape = (h - 2 * m, w - 2 * m)
         out = (np.zeros(shape), np.zeros(shape), np.zeros(shape, np.bool_))
     mu, var, ok = out
-    obs_in = observed[inner]
     if need is None:
-        need = np.ones(obs_in.shape, np.bool_)
+        need = np.ones(mu.shape, np.bool_)
 
     # Observed cells: dense sums over the full stencil, reference their own μ̂.
-    mu_obs = np.where(observed, mu_obs, 0.0)
-    todo = need & obs_in
-    s0, s1, s2 = K.observed_sums(
-        mu_obs, var_obs, observed.astype(np.float64), di, dj, kw, inv, m, *K.runs(todo)
-    )
-    hole = need & ~obs_in
-    K.finish_observed(s0, s1, s2, mu_obs, m, todo, hole, mu, var, ok)
+    mu_obs, obsf, todo, hi, hj = K.split_cells(mu_obs, observed, need, m)
+    s0, s1, s2 = K.observed_sums(mu_obs, var_obs, obsf, di, dj, kw, inv, m, *K.runs(todo))
+    K.finish_observed(s0, s1, s2, mu_obs, m, todo, mu, var, ok)
 
     # Holes within the kernel's support: range term about the weighted median, full stencil.
-    hi, hj = np.nonzero(hole)
-    hi, hj = hi + m, hj + m  # window coordinates
-    sw, ref = K.hole_references(mu_obs, observed, hi, hj, di, dj, kw, min_weight)
-    sup = sw >= min_weight
-    hi, hj, ref = hi[sup], hj[sup], ref[sup]
-    e = K.exponents(mu_obs, observed, hi, hj, ref, di, dj, inv, True)
-    np.exp(e, out=e)  # (n_holes, K)
-    t0, t1, t2 = K.cell_sums(e, mu_obs, var_obs, hi, hj, ref, di, dj, kw)
-    mean_d = t1 / t0
-    mu[hi - m, hj - m] = ref + mean_d
-    var[hi - m, hj - m] = np.maximum(t2 / t0 - mean_d**2, 0.0)
-    ok[hi - m, hj - m] = True
+    K.hole_predict(mu_obs, var_obs, observed, hi, hj, di, dj, kw, inv, min_weight, m, mu, var, ok)
     return mu, var, ok
 
 

@@ -3,41 +3,15 @@
 The exponentials dominate the cost, and a scalar ``exp`` (a libm call) in a compiled loop
 costs ~6 ns and stops the loop from vectorising. Observed cells (most of a fused map) are
 therefore summed densely, row by row, with an arithmetic :func:`exp_neg` that vectorises. Holes
-(few, and each needing its own reference) are passed as a list: a compiled pass writes their
-exponents into one array ``(holes, K)``, NumPy's SIMD ``exp`` evaluates them at once, and a
-compiled pass accumulates the sums.
+(each needing its own reference) are passed as a list and done one after the other in one
+compiled pass (:func:`hole_predict`): gather the observed neighbours, their weighted median,
+the range terms relative to the largest (:func:`exp_neg`), the sums.
 """
 
 from __future__ import annotations
 
 import numba as nb
 import numpy as np
-
-
-@nb.njit(cache=True, nogil=True)
-def exponents(mu_obs, observed, ci, cj, ref, di, dj, inv_2sr2, relative):  # pragma: no cover
-    """Exponents ``(n, K)`` −(μ̂_j − r)²/(2σ_r²) of cell p's offset q; −inf where no datum.
-
-    With ``relative``, each row is shifted so that its largest exponent is 0.
-    """
-    h, w = mu_obs.shape
-    n, k = ci.shape[0], di.shape[0]
-    u = np.empty((n, k))
-    for p in range(n):
-        top = -np.inf
-        for q in range(k):
-            ii, jj = ci[p] + di[q], cj[p] + dj[q]
-            if 0 <= ii < h and 0 <= jj < w and observed[ii, jj]:
-                d = mu_obs[ii, jj] - ref[p]
-                u[p, q] = -d * d * inv_2sr2
-                top = max(top, u[p, q])
-            else:
-                u[p, q] = -np.inf
-        if relative and top > -np.inf:
-            for q in range(k):
-                u[p, q] -= top
-    return u
-
 
 _VEC = {"cache": True, "nogil": True, "error_model": "numpy", "fastmath": {"contract"}}
 U_MAX = 36.0  # range-term exponents beyond this (weights < 2.4e-16) count as 0
@@ -128,9 +102,40 @@ def observed_sums(
 
 
 @nb.njit(cache=True, nogil=True)
-def finish_observed(s0, s1, s2, mu_obs, m, todo, hole, mu, var, ok):  # pragma: no cover
+def split_cells(mu_obs, observed, need, m):  # pragma: no cover - compiled
+    """The inputs of the two passes, in one: μ̂ with 0 where unobserved ``(H, W)``, the observed
+    mask as 0/1 floats ``(H, W)``, the observed output cells to compute ``(H − 2m, W − 2m)``,
+    and the window coordinates ``(n,)`` of the holes to compute (``need`` output-sized)."""
+    h, w = mu_obs.shape
+    mu0 = np.zeros((h, w))
+    obsf = np.zeros((h, w))
+    for i in range(h):
+        for j in range(w):
+            if observed[i, j]:
+                mu0[i, j] = mu_obs[i, j]
+                obsf[i, j] = 1.0
+    todo = np.zeros(need.shape, np.bool_)
+    n_holes = 0
+    for i in range(need.shape[0]):
+        for j in range(need.shape[1]):
+            o = observed[i + m, j + m]
+            todo[i, j] = need[i, j] and o
+            n_holes += need[i, j] and not o
+    hi = np.empty(n_holes, np.int64)
+    hj = np.empty(n_holes, np.int64)
+    k = 0
+    for i in range(need.shape[0]):
+        for j in range(need.shape[1]):
+            if need[i, j] and not observed[i + m, j + m]:
+                hi[k], hj[k] = i + m, j + m
+                k += 1
+    return mu0, obsf, todo, hi, hj
+
+
+@nb.njit(cache=True, nogil=True)
+def finish_observed(s0, s1, s2, mu_obs, m, todo, mu, var, ok):  # pragma: no cover
     """μ = μ̂ + s1/s0 and Σ = max(s2/s0 − (s1/s0)², 0) of the ``todo`` cells (observed), in
-    place; ``hole`` cells are reset to no prediction (their own pass follows)."""
+    place."""
     for i in range(todo.shape[0]):
         for j in range(todo.shape[1]):
             if todo[i, j]:
@@ -139,71 +144,79 @@ def finish_observed(s0, s1, s2, mu_obs, m, todo, hole, mu, var, ok):  # pragma: 
                 v = s2[i, j] / s0[i, j] - mean_d * mean_d
                 var[i, j] = v if v > 0.0 else 0.0
                 ok[i, j] = True
-            elif hole[i, j]:
-                mu[i, j] = 0.0
-                var[i, j] = 0.0
-                ok[i, j] = False
 
 
-@nb.njit(cache=True, nogil=True)
-def hole_references(mu_obs, observed, ci, cj, di, dj, kw, min_weight=0.0):  # pragma: no cover
-    """Plain kernel weight W⁰ ``(n,)`` and the kernel-weighted median of the observed
-    neighbours' μ̂ ``(n,)`` of the cells ``ci, cj`` (the smallest value whose cumulative weight,
-    in ascending order of value, reaches half of W⁰); the median is left 0 where W⁰ is below
-    ``min_weight`` (no prediction there)."""
-    h, w = mu_obs.shape
-    n, k = ci.shape[0], di.shape[0]
-    sw = np.zeros(n)
-    med = np.zeros(n)
-    vals = np.empty(k)
+@nb.njit(**_VEC)
+def hole_predict(
+    mu_obs, var_obs, observed, ci, cj, di, dj, kw, inv_2sr2, min_weight, m, mu, var, ok
+):  # pragma: no cover - compiled
+    """μ, Σ and the mask of the holes ``ci, cj`` (window coordinates, at least the stencil's
+    radius from the border; the inputs C-contiguous) written at ``(ci − m,
+    cj − m)`` of ``mu, var, ok``: plain kernel weight W⁰ (no prediction below ``min_weight``),
+    reference r = the kernel-weighted median of the observed neighbours' μ̂ (the smallest value
+    whose cumulative weight, in ascending order of value, reaches half of W⁰), range terms
+    exp(−(u_j − min u)) with u_j = (μ̂_j − r)²/(2σ_r²), then the sums of
+    :mod:`~terracld.mapping.bgk` relative to r."""
+    w = mu_obs.shape[1]
+    k = di.shape[0]
+    flat_mu, flat_var, flat_obs = mu_obs.ravel(), var_obs.ravel(), observed.ravel()
+    offset = di * w + dj  # (K,) the stencil in flat indices (the margin keeps it inside)
+    vals = np.empty(k)  # the observed neighbours' μ̂, Σ̂, k(d), in stencil order
+    vars_ = np.empty(k)
     wts = np.empty(k)
-    for p in range(n):
+    order_v = np.empty(k)  # the same values and weights sorted by value (stable)
+    order_w = np.empty(k)
+    for p in range(ci.shape[0]):
+        a, b = ci[p] - m, cj[p] - m
+        n = 0
         total = 0.0
+        base = ci[p] * w + cj[p]
         for q in range(k):
-            ii, jj = ci[p] + di[q], cj[p] + dj[q]
-            if 0 <= ii < h and 0 <= jj < w and observed[ii, jj]:
+            f = base + offset[q]
+            if flat_obs[f]:
+                vals[n] = flat_mu[f]
+                vars_[n] = flat_var[f]
+                wts[n] = kw[q]
                 total += kw[q]
-        if total < min_weight:  # unsupported: skip the sort
-            sw[p] = total
+                n += 1
+        if total < min_weight or n == 0:
+            mu[a, b] = 0.0
+            var[a, b] = 0.0
+            ok[a, b] = False
             continue
-        m = 0
-        for q in range(k):
-            ii, jj = ci[p] + di[q], cj[p] + dj[q]
-            if 0 <= ii < h and 0 <= jj < w and observed[ii, jj]:
-                v, wt = mu_obs[ii, jj], kw[q]
-                r = m  # insertion sort by value, stable
-                while r > 0 and vals[r - 1] > v:
-                    vals[r] = vals[r - 1]
-                    wts[r] = wts[r - 1]
-                    r -= 1
-                vals[r] = v
-                wts[r] = wt
-                sw[p] += wt
-                m += 1
+        for t in range(n):  # insertion sort by value, stable
+            v, wt = vals[t], wts[t]
+            r = t
+            while r > 0 and order_v[r - 1] > v:
+                order_v[r] = order_v[r - 1]
+                order_w[r] = order_w[r - 1]
+                r -= 1
+            order_v[r] = v
+            order_w[r] = wt
+        ref = order_v[n - 1]
         acc = 0.0
-        for r in range(m):
-            acc += wts[r]
-            if acc >= 0.5 * sw[p]:
-                med[p] = vals[r]
+        for t in range(n):
+            acc += order_w[t]
+            if acc >= 0.5 * total:
+                ref = order_v[t]
                 break
-    return sw, med
-
-
-@nb.njit(cache=True, nogil=True)
-def cell_sums(e, mu_obs, var_obs, ci, cj, ref, di, dj, kw):  # pragma: no cover
-    """Sums s0, s1, s2 ``(n,)`` of w, w d, w (Σ̂ + d²) of the cells ``ci, cj`` (d = μ̂_j − r)."""
-    n = ci.shape[0]
-    s0 = np.zeros(n)
-    s1 = np.zeros(n)
-    s2 = np.zeros(n)
-    for p in range(n):
-        for q in range(di.shape[0]):
-            if e[p, q] == 0.0:
-                continue
-            wq = kw[q] * e[p, q]
-            ii, jj = ci[p] + di[q], cj[p] + dj[q]
-            d = mu_obs[ii, jj] - ref[p]
-            s0[p] += wq
-            s1[p] += wq * d
-            s2[p] += wq * (var_obs[ii, jj] + d * d)
-    return s0, s1, s2
+        u_min = np.inf
+        for t in range(n):
+            d = vals[t] - ref
+            u_min = min(u_min, d * d * inv_2sr2)
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        for t in range(n):
+            d = vals[t] - ref
+            u = d * d * inv_2sr2 - u_min
+            if u < U_MAX:
+                wq = wts[t] * exp_neg(u)
+                s0 += wq
+                s1 += wq * d
+                s2 += wq * (vars_[t] + d * d)
+        mean_d = s1 / s0
+        mu[a, b] = ref + mean_d
+        v = s2 / s0 - mean_d * mean_d
+        var[a, b] = v if v > 0.0 else 0.0
+        ok[a, b] = True

@@ -201,12 +201,27 @@ def geometry(
     sx, cx, vx = _edges(nrm, has_n, mu, cell_size, 1, 0)  # (G − 1, G): edge to +x
     sy, cy, vy = _edges(nrm, has_n, mu, cell_size, 0, 1)  # (G, G − 1): edge to +y
     ax, ay = np.arctan2(sx, cx), np.arctan2(sy, cy)  # signed angles, 0 where invalid
+    theta_c, has_c = _mean_edge_angle(ax, ay, vx, vy, has_n)
     c = (slice(1, -1), slice(1, -1))
-    total = ax[:-1, 1:-1] + ax[1:, 1:-1] + ay[1:-1, :-1] + ay[1:-1, 1:]  # (G − 2, G − 2)
-    count = vx[:-1, 1:-1].astype(np.int8) + vx[1:, 1:-1] + vy[1:-1, :-1] + vy[1:-1, 1:]
-    has_c = has_n[c] & (count > 0)
-    theta_c = np.where(has_c, total / np.maximum(count, 1), 0.0)
     return np.arctan(slope[c]), theta_c, has_n[c], has_c
+
+
+@nb.njit(cache=True, nogil=True)
+def _mean_edge_angle(ax, ay, vx, vy, has_n):  # pragma: no cover - compiled
+    """θ̄_c ``(G − 2, G − 2)`` and its mask: the mean angle of the valid edges to the 4
+    neighbours of each inner cell of ``has_n: (G, G)`` (edges ``ax, vx: (G − 1, G)`` to +x,
+    ``ay, vy: (G, G − 1)`` to +y)."""
+    g = has_n.shape[0]
+    theta_c = np.zeros((g - 2, g - 2))
+    has_c = np.zeros((g - 2, g - 2), np.bool_)
+    for a in range(1, g - 1):
+        for b in range(1, g - 1):
+            count = vx[a - 1, b] + vx[a, b] + vy[a, b - 1] + vy[a, b]
+            if has_n[a, b] and count > 0:
+                total = ax[a - 1, b] + ax[a, b] + ay[a, b - 1] + ay[a, b]
+                theta_c[a - 1, b - 1] = total / count
+                has_c[a - 1, b - 1] = True
+    return theta_c, has_c
 
 
 @nb.njit(cache=True, nogil=True)

@@ -98,10 +98,12 @@ def _arrays(stats: CellStats) -> tuple[np.ndarray, ...]:
 
 @nb.njit(cache=True, nogil=True)
 def _points_to_cells(
-    pts, rot, trans, centre, inv_cell, min_r2, max_r2
+    pts, rot, trans, centre, inv_cell, min_r2, max_r2, shift, occ, ti0, tj0
 ):  # pragma: no cover - compiled
     """World cell indices and z of the points ``pts: (N, ≥3)`` mapped by ``rot · p + trans``
-    and kept by the range gate about ``centre``, and the cells' bounding box."""
+    and kept by the range gate about ``centre``, and the cells' bounding box; the tiles of
+    kept points are marked in ``occ`` (tile ``(ti0, tj0)`` at ``[0, 0]``) unless it is empty
+    (an unbounded gate: :func:`_tile_occupancy` marks them once the box is known)."""
     n = pts.shape[0]
     ci = np.empty(n, np.int64)
     cj = np.empty(n, np.int64)
@@ -128,6 +130,8 @@ def _points_to_cells(
         hi_i = max(hi_i, a)
         lo_j = min(lo_j, b)
         hi_j = max(hi_j, b)
+        if occ.size:
+            occ[(a >> shift) - ti0, (b >> shift) - tj0] = True
     return ci, cj, z, keep, lo_i, hi_i, lo_j, hi_j
 
 
@@ -226,18 +230,26 @@ class FusedGrid:
         centre = np.ascontiguousarray(pose[:3, 3])
         rot, trans = (pose[:3, :3], centre) if sensor_frame else (np.eye(3), np.zeros(3))
         pts = points if points.flags.c_contiguous else np.ascontiguousarray(points)
-        max_r2 = float(self.max_range) ** 2 if math.isfinite(self.max_range) else np.inf
+        sh, inv_cell = self._shift, 1.0 / self.cell_size
+        if math.isfinite(self.max_range):  # the gate's box of tiles, marked in the same pass
+            max_r2 = float(self.max_range) ** 2
+            lo = np.floor((centre[:2] - self.max_range) * inv_cell).astype(np.int64) >> sh
+            hi = np.floor((centre[:2] + self.max_range) * inv_cell).astype(np.int64) >> sh
+            ti0, tj0 = int(lo[0]), int(lo[1])
+            occ = np.zeros((hi[0] - lo[0] + 1, hi[1] - lo[1] + 1), np.bool_)
+        else:
+            max_r2, ti0, tj0, occ = np.inf, 0, 0, np.zeros((0, 0), np.bool_)
         ci, cj, z, keep, lo_i, hi_i, lo_j, hi_j = _points_to_cells(
-            pts, np.ascontiguousarray(rot), trans, centre, 1.0 / self.cell_size,
-            float(self.min_range) ** 2, max_r2,
+            pts, np.ascontiguousarray(rot), trans, centre, inv_cell,
+            float(self.min_range) ** 2, max_r2, sh, occ, ti0, tj0,
         )  # fmt: skip
         self.evict(centre[0], centre[1])
         if lo_i > hi_i:  # nothing kept
             return 0
-        sh = self._shift
-        ti0, tj0 = lo_i >> sh, lo_j >> sh  # tile bounding box of the kept points
-        shape = ((hi_i >> sh) - ti0 + 1, (hi_j >> sh) - tj0 + 1)
-        occ = _tile_occupancy(ci, cj, keep, sh, ti0, tj0, *shape)
+        if not occ.size:  # tile bounding box of the kept points
+            ti0, tj0 = lo_i >> sh, lo_j >> sh
+            shape = ((hi_i >> sh) - ti0 + 1, (hi_j >> sh) - tj0 + 1)
+            occ = _tile_occupancy(ci, cj, keep, sh, ti0, tj0, *shape)
         lut = self._lut(ti0, tj0, occ.shape, create=occ)
         _fuse_into_pool(ci, cj, z, keep, lut, sh, ti0, tj0, self._pool)
         return int(np.count_nonzero(keep))

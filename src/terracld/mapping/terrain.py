@@ -27,6 +27,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+import numba as nb
 import numpy as np
 
 from terracld.mapping.bgk import bgk_predict, kernel_stencil, stencil_radius
@@ -82,12 +83,6 @@ class _BgkCache:
     out: tuple[np.ndarray, np.ndarray, np.ndarray]  # (H − 2r, H − 2r) mu, var, predicted
 
 
-def _shifted_overlap(size: int, shift: int) -> tuple[slice, slice]:
-    """Slices of a new and an old axis of ``size`` cells, the new one ``shift`` cells on."""
-    lo, hi = max(0, -shift), min(size, size - shift)
-    return slice(lo, max(lo, hi)), slice(lo + shift, max(lo, hi) + shift)
-
-
 class FusedTerrainModel:
     """The paper's spatial-temporal terrain model: fusion, bilateral BGK, 8 feature channels."""
 
@@ -126,6 +121,8 @@ class FusedTerrainModel:
         self._fused_args = (cell_size, keep_radius, min_range, max_range, tile)
         self.incremental = incremental
         self._cache: _BgkCache | None = None
+        di, dj, _ = kernel_stencil(cell_size, length_scale, sigma0)
+        self._reach = 2 * int(max(np.abs(di).max(), np.abs(dj).max())) + 1  # stencil's box side
         self.recomputed = 1.0  # share of the last map's BGK cells that were computed
 
     def update(self, points_world: np.ndarray, sensor_pose: np.ndarray) -> None:
@@ -145,11 +142,11 @@ class FusedTerrainModel:
         m = r + 2  # BGK's stencil, plus 2 cells for the normals and the concavity of border cells
         oi, oj = grid.origin_index
         st = self.fused.window(oi - m, oj - m, n + 2 * m, n + 2 * m)  # (n + 2m, n + 2m) each
-        observed = st.observed
+        observed, var_obs = st.observed, st.var
         need, out = self._reusable(oi - m, oj - m, st, r)
         mu, var, predicted = bgk_predict(
             st.mean,
-            st.var,
+            var_obs,
             observed,
             s,
             self.length_scale,
@@ -164,7 +161,7 @@ class FusedTerrainModel:
             self._cache = _BgkCache(oi - m, oj - m, st, (mu, var, predicted))
         inner = (slice(m, m + n), slice(m, m + n))
         features = feature_channels(
-            st.mean[inner], st.var[inner], (st.zmax - st.zmin)[inner], observed[inner],
+            st.mean[inner], var_obs[inner], st.zmax[inner] - st.zmin[inner], observed[inner],
             mu, var, predicted, s, float(ground_xyz[2]), self.fill_value,
         )  # fmt: skip
         return FeatureMap(features, self.channels, grid, float(ground_xyz[2]))
@@ -173,41 +170,79 @@ class FusedTerrainModel:
         self, i0: int, j0: int, st: CellStats, r: int
     ) -> tuple[np.ndarray | None, tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """Cells of the BGK output to compute, and the output with the others filled in."""
-        from scipy.ndimage import maximum_filter1d
-
         size = st.count.shape[0]
         shape = (size - 2 * r, size - 2 * r)
-        out = (np.zeros(shape), np.zeros(shape), np.zeros(shape, np.bool_))
         c = self._cache
         self.recomputed = 1.0
         if not self.incremental or c is None or c.stats.count.shape != st.count.shape:
-            return None, out
-        new_i, old_i = _shifted_overlap(size, i0 - c.i0)
-        new_j, old_j = _shifted_overlap(size, j0 - c.j0)
-        same = np.zeros((size, size), np.bool_)  # (H, H): statistics as in the last window
-        a, b = (new_i, new_j), (old_i, old_j)
-        same[a] = (
-            (st.count[a] == c.stats.count[b])
-            & (st.mean[a] == c.stats.mean[b])
-            & (st.m2[a] == c.stats.m2[b])
-        )
+            return None, (np.zeros(shape), np.zeros(shape), np.zeros(shape, np.bool_))
         # every cell within the kernel's support of a changed one: the stencil's bounding box
-        # (the 5 x 5 stencil itself for l = 0.6 m, s = 0.2 m), two 1-D passes
-        di, dj, _ = kernel_stencil(self.cell_size, self.length_scale, self.sigma0)
-        reach = 2 * int(max(np.abs(di).max(), np.abs(dj).max())) + 1
-        grown = (~same).view(np.uint8)
-        for axis in (0, 1):
-            grown = maximum_filter1d(grown, reach, axis=axis, mode="constant")
-        need = grown[r : size - r, r : size - r].astype(np.bool_)
-        kept = np.zeros(shape, np.bool_)  # output cells the last output holds
-        new_i, old_i = _shifted_overlap(shape[0], i0 - c.i0)
-        new_j, old_j = _shifted_overlap(shape[1], j0 - c.j0)
-        kept[new_i, new_j] = True
-        for dst, src in zip(out, c.out, strict=True):
-            dst[new_i, new_j] = src[old_i, old_j]
-        need |= ~kept
+        # (the 5 x 5 stencil itself for l = 0.6 m, s = 0.2 m)
+        need, out = _reuse(
+            st.count, st.mean, st.m2, c.stats.count, c.stats.mean, c.stats.m2,
+            *c.out, i0 - c.i0, j0 - c.j0, r, self._reach,
+        )  # fmt: skip
         self.recomputed = float(need.mean())
         return need, out
+
+
+@nb.njit(cache=True, nogil=True)
+def _reuse(
+    count, mean, m2, old_count, old_mean, old_m2, old_mu, old_var, old_ok, si, sj, r, reach
+):  # pragma: no cover - compiled
+    """The output cells ``need: (H − 2r, H − 2r)`` whose BGK support holds a cell whose
+    statistics differ from the last window's (or that the last window did not hold), and the
+    output ``mu, var, ok`` with the last output copied into the others.
+
+    Window cell ``(a, b)`` is cell ``(a + si, b + sj)`` of the last window; ``reach`` is the
+    side of the stencil's bounding box."""
+    size = count.shape[0]
+    half = reach // 2
+    changed = np.ones((size, size), np.int32)
+    for a in range(max(0, -si), min(size, size - si)):
+        oa = a + si
+        for b in range(max(0, -sj), min(size, size - sj)):
+            ob = b + sj
+            same = (
+                (count[a, b] == old_count[oa, ob])
+                & (mean[a, b] == old_mean[oa, ob])
+                & (m2[a, b] == old_m2[oa, ob])
+            )
+            changed[a, b] = 0 if same else 1
+    # changed cells within ``half`` cells along j, then along i: running sums over the box
+    rows = np.zeros((size, size), np.int32)
+    for a in range(size):
+        run = 0
+        for b in range(min(half, size)):
+            run += changed[a, b]
+        for b in range(size):
+            if b + half < size:
+                run += changed[a, b + half]
+            if b - half - 1 >= 0:
+                run -= changed[a, b - half - 1]
+            rows[a, b] = run
+    n = size - 2 * r
+    grown = np.zeros((n, n), np.int32)
+    for a in range(n):
+        lo, hi = max(0, a + r - half), min(size, a + r + half + 1)
+        for t in range(lo, hi):
+            for b in range(n):
+                grown[a, b] += rows[t, b + r]
+    need = np.zeros((n, n), np.bool_)
+    mu = np.zeros((n, n))
+    var = np.zeros((n, n))
+    ok = np.zeros((n, n), np.bool_)
+    for a in range(n):
+        oa = a + si
+        for b in range(n):
+            ob = b + sj
+            if grown[a, b] > 0 or not (0 <= oa < n and 0 <= ob < n):
+                need[a, b] = True
+            else:
+                mu[a, b] = old_mu[oa, ob]
+                var[a, b] = old_var[oa, ob]
+                ok[a, b] = old_ok[oa, ob]
+    return need, (mu, var, ok)
 
 
 def ground_point(lidar_pose: np.ndarray, t_body_lidar: np.ndarray) -> np.ndarray:
