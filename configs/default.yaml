@@ -44,6 +44,7 @@ terrain:
   min_weight: 0.001
   fill_value: 0.0
   store_float16: false
+  compress_maps: false
 labels:
   past_frames: 300
   future_frames: 300

@@ -126,3 +126,14 @@ def test_margin_must_cover_the_kernel():
     z = np.zeros((10, 10))
     with pytest.raises(ValueError, match="margin"):
         bgk_predict(z, z, z > 0, CELL, L, S0, 0.15, 1e-3, 2)
+
+
+def test_runs_join_rows_across_short_gaps():
+    from terracld.mapping.bgk_kernels import runs
+
+    mask = np.array([[1, 1, 0, 1, 0, 0, 0, 1], [0, 0, 0, 0, 0, 0, 0, 0], [1, 0, 0, 0, 0, 0, 0, 1]])
+    mask = mask.astype(bool)
+    plain = [tuple(map(int, r)) for r in zip(*runs(mask), strict=True)]
+    assert plain == [(0, 0, 2), (0, 3, 4), (0, 7, 8), (2, 0, 1), (2, 7, 8)]
+    joined = [tuple(map(int, r)) for r in zip(*runs(mask, 2), strict=True)]
+    assert joined == [(0, 0, 4), (0, 7, 8), (2, 0, 1), (2, 7, 8)]  # never across rows

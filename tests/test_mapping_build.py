@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -99,6 +100,20 @@ def test_cli_build_maps(tmp_path: Path):
     assert result.returncode == 0, result.stderr
     assert "wrote 2 m_bev maps" in result.stderr
     assert load_feature_map(out / "F_000002.npz").kind == "m_bev"
+    packed = tmp_path / "packed"
+    result = subprocess.run(
+        [*cmd, "--frames", "2", "--out", str(packed), "--kind", "m_bev", "--compress", "-q", *sets],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode == 0, result.stderr
+    with (
+        zipfile.ZipFile(packed / "F_000002.npz") as zp,
+        zipfile.ZipFile(out / "F_000002.npz") as zs,
+    ):
+        assert {i.compress_type for i in zp.infolist()} == {zipfile.ZIP_DEFLATED}
+        assert {i.compress_type for i in zs.infolist()} == {zipfile.ZIP_STORED}  # the default
     bad = subprocess.run(
         [*cmd, "--frames", "9", "--out", str(out)], capture_output=True, text=True, timeout=120
     )

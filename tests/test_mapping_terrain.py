@@ -111,6 +111,22 @@ def test_store_round_trip(tmp_path: Path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["F_000007.npz", "h.npz"]  # no temp left
 
 
+def test_store_deflates_only_when_asked(tmp_path: Path):
+    import zipfile
+
+    pts = cell_points(lambda x, y: np.sin(x), half=6.0, per_cell=4)
+    model = make_terrain_model("full", **SMALL)
+    model.update(pts, plane_pose(0.0, 0.0, 1.4))
+    fm = model.feature_map(np.zeros(3))
+    plain = save_feature_map(tmp_path / "F_000001.npz", fm, "full", 1, np.eye(4))
+    packed = save_feature_map(tmp_path / "F_000002.npz", fm, "full", 2, np.eye(4), compress=True)
+    for path, method in ((plain, zipfile.ZIP_STORED), (packed, zipfile.ZIP_DEFLATED)):
+        with zipfile.ZipFile(path) as zf:
+            assert {i.compress_type for i in zf.infolist()} == {method}
+        np.testing.assert_array_equal(load_feature_map(path).features, fm.features)
+    assert packed.stat().st_size < plain.stat().st_size
+
+
 def test_store_rejects_other_files(tmp_path: Path):
     bad = tmp_path / "x.npz"
     np.savez(bad, a=np.zeros(3))

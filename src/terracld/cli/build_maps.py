@@ -28,6 +28,13 @@ def build_maps(
             help="A PNG of the channels of every map too (matplotlib, ~2 s a map: off by default).",
         ),
     ] = False,
+    compress: Annotated[
+        bool | None,
+        typer.Option(
+            "--compress/--no-compress",
+            help="Deflate the maps (terrain.compress_maps): 22 % smaller, 15-30 ms more a map.",
+        ),
+    ] = None,
     reader: ReaderOption = None,
     config: ConfigOption = None,
     set_: SetOption = None,
@@ -56,6 +63,8 @@ def build_maps(
     overrides = list(set_ or [])
     if kind is not None:
         overrides.append(f"terrain.kind={kind}")
+    if compress is not None:
+        overrides.append(f"terrain.compress_maps={str(compress).lower()}")
     cfg = resolve_config(config, overrides, reader)
     if out.exists() and not out.is_dir():
         raise InputError(out, "exists and is not a folder")

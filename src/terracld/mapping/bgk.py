@@ -115,7 +115,9 @@ def bgk_predict(
 
     # Observed cells: dense sums over the full stencil, reference their own μ̂.
     mu_obs, obsf, todo, hi, hj = K.split_cells(mu_obs, observed, need, m)
-    s0, s1, s2 = K.observed_sums(mu_obs, var_obs, obsf, di, dj, kw, inv, m, *K.runs(todo))
+    s0, s1, s2 = K.observed_sums(
+        mu_obs, var_obs, obsf, di, dj, kw, inv, m, *K.runs(todo, K.RUN_GAP)
+    )
     K.finish_observed(s0, s1, s2, mu_obs, m, todo, mu, var, ok)
 
     # Holes within the kernel's support: range term about the weighted median, full stencil.

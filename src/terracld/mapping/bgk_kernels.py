@@ -33,17 +33,16 @@ def exp_neg(u):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True)
-def runs(mask):  # pragma: no cover - compiled
-    """Runs of True in each row of ``mask: (H, W)``: row ``(R,)``, first and end column ``(R,)``."""
+def runs(mask, gap=0):  # pragma: no cover - compiled
+    """Runs of True in each row of ``mask: (H, W)``: row ``(R,)``, first and end column ``(R,)``.
+
+    Runs of a row less than ``gap`` cells apart are joined into one (the cells between are
+    computed too, and ignored): a vector loop pays for each run it starts.
+    """
     h, w = mask.shape
-    n = 0
-    for i in range(h):
-        for j in range(w):
-            if mask[i, j] and (j == 0 or not mask[i, j - 1]):
-                n += 1
-    row = np.empty(n, np.int64)
-    first = np.empty(n, np.int64)
-    end = np.empty(n, np.int64)
+    row = np.empty(h * ((w + 1) // 2), np.int64)
+    first = np.empty_like(row)
+    end = np.empty_like(row)
     r = 0
     for i in range(h):
         j = 0
@@ -52,11 +51,17 @@ def runs(mask):  # pragma: no cover - compiled
                 a = j
                 while j < w and mask[i, j]:
                     j += 1
-                row[r], first[r], end[r] = i, a, j
-                r += 1
+                if r > 0 and row[r - 1] == i and a - end[r - 1] < gap:
+                    end[r - 1] = j
+                else:
+                    row[r], first[r], end[r] = i, a, j
+                    r += 1
             else:
                 j += 1
-    return row, first, end
+    return row[:r], first[:r], end[:r]
+
+
+RUN_GAP = 8  # cells: holes shorter than this inside a row of observed cells are summed through
 
 
 @nb.njit(**_VEC)

@@ -104,6 +104,7 @@ def build_maps(
     feed = frames_to_feed(list(sequence.indices), chosen, model.history, has_poses)
     t_body_lidar = config.vehicle.body_to_lidar()
     dtype = np.float16 if config.terrain.store_float16 else np.float32
+    compress = config.terrain.compress_maps
     wanted = set(chosen)
     out_dir.mkdir(parents=True, exist_ok=True)
     write_resolved_config(config, out_dir)
@@ -111,8 +112,9 @@ def build_maps(
     if on_start is not None:
         on_start(len(feed))
     start = time.perf_counter()
-    # Writing (zlib, which releases the GIL) overlaps the next frame's modelling; at most two
-    # maps wait, so memory stays bounded, and the first error stops the run.
+    # Writing (file I/O, and zlib with compress_maps: both release the GIL) overlaps the next
+    # frame's modelling; at most two maps wait, so memory stays bounded, and the first error
+    # stops the run.
     pending: deque[Future] = deque()
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="build-maps-writer") as writer:
         for frame in sequence.frames(feed):
@@ -121,11 +123,8 @@ def build_maps(
             if written:
                 fmap = _timed_map(model, frame, t_body_lidar, summary)
                 heading = yaw_of(_pose(frame) @ np.linalg.inv(t_body_lidar))
-                pending.append(
-                    writer.submit(
-                        _write, out_dir, fmap, kind, frame, dtype, png, sequence.name, heading
-                    )
-                )
+                job = (out_dir, fmap, kind, frame, (dtype, compress), png, sequence.name, heading)
+                pending.append(writer.submit(_write, *job))
                 summary.frames_written.append(frame.index)
                 while len(pending) > 2:
                     pending.popleft().result()
@@ -163,14 +162,16 @@ def _write(
     fmap,
     kind: str,
     frame: Any,
-    dtype,
+    storage: tuple[type[np.floating], bool],  # dtype, deflate
     png: bool,
     seq_name: str,
     heading: float,  # rad, the vehicle's world yaw
 ) -> None:
+    dtype, compress = storage
     save_feature_map(
-        out_dir / map_filename(frame.index), fmap, kind, frame.index, _pose(frame), dtype
-    )
+        out_dir / map_filename(frame.index), fmap, kind, frame.index, _pose(frame), dtype,
+        compress,
+    )  # fmt: skip
     if png:
         from terracld.mapping.render import render_feature_map
 

@@ -3,8 +3,9 @@
 A folder written by ``terracld build-maps`` holds ``config.yaml`` (the resolved configuration),
 ``F_NNNNNN.npz`` for each frame NNNNNN, and, with ``--png``, ``png/F_NNNNNN.png``.
 
-Each ``F_NNNNNN.npz`` (a zip of ``.npy`` arrays, deflated, as ``numpy.savez_compressed``
-writes; ``numpy.load`` reads it, no pickled objects) holds:
+Each ``F_NNNNNN.npz`` (a zip of ``.npy`` arrays, as ``numpy.savez`` writes, or deflated as
+``numpy.savez_compressed`` does with ``terrain.compress_maps``; ``numpy.load`` reads either, no
+pickled objects) holds:
 
 =============== =============== ==========================================================
 key             dtype, shape    meaning
@@ -24,6 +25,11 @@ key             dtype, shape    meaning
 
 ``float16`` storage (``dtype=np.float16``) halves the size; heights then keep ~3 significant
 digits and variances below 6e-5 m² lose precision, so float32 is the default.
+
+Stored, not deflated, by default: F_t's float mantissas hardly compress (deflate at level 1
+leaves 78 % of a 200 × 200 map's 1.28 MB) and deflating costs 15–30 ms a map, more than the
+terrain model itself; ``compress=True`` deflates at level 1 (the default level takes ~40 ms
+for 4 % less).
 """
 
 from __future__ import annotations
@@ -63,13 +69,16 @@ def save_feature_map(
     frame: int,
     pose: np.ndarray,
     dtype: type[np.floating] = np.float32,
+    compress: bool = False,
 ) -> Path:
-    """Write ``fmap`` atomically to ``path`` (a ``.npz``); returns the path."""
+    """Write ``fmap`` atomically to ``path`` (a ``.npz``, deflated with ``compress``); returns
+    the path."""
     path = Path(path)
     g = fmap.grid
     with atomic_path(path) as tmp:
         _write_npz(
             tmp,
+            compress,
             version=np.int64(FORMAT_VERSION),
             features=fmap.features.astype(dtype),
             channels=np.array(fmap.channels),
@@ -84,10 +93,10 @@ def save_feature_map(
     return path
 
 
-def _write_npz(path: Path, **arrays: np.ndarray) -> None:
-    """``numpy.savez_compressed`` at deflate level 1: F_t's float mantissas hardly compress, and
-    level 1 writes a frame in ~15 ms where the default level takes ~40 ms for 4 % less."""
-    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
+def _write_npz(path: Path, compress: bool, **arrays: np.ndarray) -> None:
+    """``numpy.savez``, or with ``compress`` ``numpy.savez_compressed`` at deflate level 1."""
+    method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
+    with zipfile.ZipFile(path, "w", method, compresslevel=1 if compress else None) as zf:
         for name, value in arrays.items():
             with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
                 np.lib.format.write_array(fh, np.asanyarray(value), allow_pickle=False)
