@@ -1,6 +1,7 @@
 """Speed of the terrain model on 131072-point scans (64 × 2048), on one core.
 
     .venv/bin/python benchmarks/terrain_speed.py [--scans 120] [--kind full] [--kitti DIR]
+        [--build-frames 40] [--passes 10]
 
 Prints, per scan: the median time of each stage of the full model (transform to world,
 fusion, window read-out, BGK, features) and of the whole per-scan update (fusion + BGK +
@@ -230,12 +231,13 @@ def main() -> None:
     parser.add_argument("--kind", default="full", choices=["full", "s_bev", "m_bev"])
     parser.add_argument("--build-frames", type=int, default=40)
     parser.add_argument("--kitti", type=Path, default=KITTI, help="real scans ('' to skip)")
-    parser.add_argument("--passes", type=int, default=3, help="over the real scans")
+    parser.add_argument("--passes", type=int, default=10, help="over the real scans")
     args = parser.parse_args()
     if args.scans:
         bench_model(args.scans, args.kind)
     if args.build_frames:
         bench_build_maps(args.build_frames)
+        os.sync()  # its files' write-back would otherwise run beside the next measurements
     if str(args.kitti) and args.kitti.is_dir():
         bench_real(args.kitti, args.passes)
 
