@@ -123,9 +123,14 @@ def bench_model(n_scans: int, kind: str, warmup: int = 10) -> None:
     print(
         f"kind={kind}  scans measured={n_scans} (after {warmup} warm-up)  points/scan={len(scan)}"
     )
+    print("  stage        median ms   p95 ms   (fractions of the 100 ms period)")
     for name, value in med.items():
         note = "  (breakdown pass, full recompute)" if name in ("window", "bgk", "features") else ""
-        print(f"  {name:12s} median {value:7.2f} ms{note}")
+        p95 = float(np.percentile(stages[name], 95))
+        print(
+            f"  {name:12s} {value:7.2f} {p95:8.2f}   ({value / PERIOD_MS:.3f} / "
+            f"{p95 / PERIOD_MS:.3f}){note}"
+        )
     print(
         f"  per-scan update (fusion + BGK + features), median {np.median(total):.2f} ms, "
         f"p90 {np.percentile(total, 90):.2f} ms = {np.median(total) / PERIOD_MS:.3f} of the "
@@ -230,7 +235,7 @@ def main() -> None:
     parser.add_argument("--scans", type=int, default=120)
     parser.add_argument("--kind", default="full", choices=["full", "s_bev", "m_bev"])
     parser.add_argument("--build-frames", type=int, default=40)
-    parser.add_argument("--kitti", type=Path, default=KITTI, help="real scans ('' to skip)")
+    parser.add_argument("--kitti", default=str(KITTI), help="real scans ('' to skip)")
     parser.add_argument("--passes", type=int, default=10, help="over the real scans")
     args = parser.parse_args()
     if args.scans:
@@ -238,8 +243,8 @@ def main() -> None:
     if args.build_frames:
         bench_build_maps(args.build_frames)
         os.sync()  # its files' write-back would otherwise run beside the next measurements
-    if str(args.kitti) and args.kitti.is_dir():
-        bench_real(args.kitti, args.passes)
+    if args.kitti and Path(args.kitti).is_dir():
+        bench_real(Path(args.kitti), args.passes)
 
 
 if __name__ == "__main__":
