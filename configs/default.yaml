@@ -84,7 +84,7 @@ learning:
   warmup_epochs: 14
   prototype_seed_epoch: 2
   reseed_after: 0
-  prototype_seeding: kmeans
+  prototype_seeding: kmeans_tokens
   assign: balanced
   sinkhorn_eps: 0.05
   tau: 0.07

@@ -65,3 +65,25 @@ def test_balanced_assignment_keeps_a_class_that_argmax_empties() -> None:
     pos = cand.clone()
     pos[:5] = torch.tensor([1.0, 0.0])  # positives keep their one candidate
     assert (m.assign_labels(z, pos, eps=0.05)[:5] == 0).all()
+
+
+def test_token_seeding_takes_the_partition_of_the_encoders_input() -> None:
+    # the queries do not tell the rare group apart (an untrained encoder), the tokens do
+    g = torch.Generator().manual_seed(3)
+    z = clusters([300, 630], spread=0.08)
+    tokens = torch.cat([torch.zeros(300, 5), torch.zeros(600, 5), torch.full((30, 5), 4.0)])
+    tokens = tokens + 0.1 * torch.randn(930, 5, generator=g)
+    tokens[300:900, 0] += 2.0  # a second ground look
+    cand = torch.ones(930, 3)
+    cand[:300] = torch.tensor([1.0, 0.0, 0.0])  # positives
+    m = learner(3)
+    m.seed_prototypes_by_token_kmeans(z, tokens, cand, torch.Generator().manual_seed(0))
+    assert bool(m.prototypes_seeded)
+    assert torch.allclose(m.prototypes.norm(dim=1), torch.ones(3))
+    prior = sorted(m.class_prior.tolist())
+    # the ambiguous queries' shares: 600 of the second look, 30 of the rare group, none of class 0
+    assert abs(prior[-1] - 600 / 630) < 0.02 and abs(prior[-2] - 30 / 630) < 0.02
+    assert float(m.class_prior[0]) < 0.02  # class 0 = the positives' own cluster
+    seeded = m.prototypes.clone()
+    m.seed_prototypes_by_token_kmeans(z, -tokens, cand, torch.Generator().manual_seed(0))
+    assert torch.equal(m.prototypes, seeded)  # first step only

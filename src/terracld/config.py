@@ -255,9 +255,10 @@ class LearningConfig(_Section):
     # steps without a query after which a prototype (class ≥ 1) is re-seeded at the query
     # least like every prototype (learning/pico.py); 0: never
     reseed_after: NonNegativeInt = 0
-    # How ψ is seeded at prototype_seed_epoch (learning/pico.py): "farthest" point, or
-    # "kmeans" (spherical k-means of the batch's queries, which also sets the class prior)
-    prototype_seeding: Literal["farthest", "kmeans"] = "kmeans"
+    # How ψ is seeded at prototype_seed_epoch (learning/pico.py): "farthest"
+    # point, "kmeans" (spherical k-means of the batch's queries, which also sets the class prior)
+    # or "kmeans_tokens" (the same partition found by k-means of the encoder's input tokens)
+    prototype_seeding: Literal["farthest", "kmeans", "kmeans_tokens"] = "kmeans_tokens"
     # ξ of eq. (8): "argmax" over the prototypes, or "balanced": the batch's ambiguous tokens
     # shared among the classes in the seeded proportions (Sinkhorn, learning/pico.py)
     assign: Literal["argmax", "balanced"] = "balanced"

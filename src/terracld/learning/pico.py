@@ -220,6 +220,58 @@ class LabelDisambiguation(nn.Module):
         self.prototypes_seeded.fill_(True)
 
     @torch.no_grad()
+    def seed_prototypes_by_token_kmeans(
+        self,
+        z: torch.Tensor,
+        tokens: torch.Tensor,
+        candidates: torch.Tensor,
+        generator: torch.Generator,
+        iters: int = 20,
+    ) -> None:
+        """First step only: the partition of k-means of the encoder's *input* tokens.
+
+        As :meth:`seed_prototypes_by_kmeans`, but the clusters are found among the tokens
+        ``(N, C·M·M)`` (relative heights, unit-scale channels: what the encoder sees), by
+        Euclidean k-means; ψ_c is then the normalised mean query of cluster c, and class 0 the
+        cluster of the positives (its centre starts at their mean token and keeps them).
+        Where the encoder, early in training, does not yet tell the rare tall geometry apart,
+        its input does (docs/learning.md)."""
+        if bool(self.prototypes_seeded) or len(z) == 0:
+            return
+        x = tokens.to(z.dtype)
+        x = torch.sign(x) * torch.log1p(x.abs())  # heavy tails (tree tops, Σ) compressed
+        positive = candidates.sum(dim=1) == 1  # (N,)
+        amb = ~positive if bool((~positive).any()) else torch.ones_like(positive)
+        xa = x[amb]
+        first = x[positive].mean(dim=0) if bool(positive.any()) else xa[0]
+        centres = [first]
+        for _ in range(1, self.k):
+            d2 = torch.cdist(xa, torch.stack(centres)).min(dim=1).values ** 2  # (A,)
+            pick = torch.multinomial(d2 + 1e-12, 1, generator=generator)  # (1,)
+            centres.append(xa[int(pick)])
+        mu = torch.stack(centres)  # (K, C·M·M)
+        for _ in range(iters):
+            lab = torch.cdist(xa, mu).argmin(dim=1)  # (A,)
+            sums = torch.zeros_like(mu).index_add_(0, lab, xa)
+            counts = torch.bincount(lab, minlength=self.k).to(mu.dtype)
+            if bool(positive.any()):
+                sums[0] += x[positive].sum(dim=0)
+                counts[0] += float(positive.sum())
+            keep = counts > 0  # an empty cluster keeps its centre
+            mu[keep] = sums[keep] / counts[keep, None]
+        lab = torch.cdist(xa, mu).argmin(dim=1)
+        psi = torch.zeros_like(self.prototypes).index_add_(0, lab, z[amb])
+        if bool(positive.any()):
+            psi[0] += z[positive].sum(dim=0)
+        empty = psi.norm(dim=1) == 0
+        psi[empty] = self.prototypes[empty]
+        self.prototypes.copy_(F.normalize(psi, dim=1))
+        share = torch.bincount(lab, minlength=self.k).to(psi.dtype) / max(len(xa), 1)
+        share = share.clamp_min(1.0 / (100 * self.k))  # no class is given nothing
+        self.class_prior.copy_(share / share.sum())
+        self.prototypes_seeded.fill_(True)
+
+    @torch.no_grad()
     def prototype_labels(self, z: torch.Tensor, candidates: torch.Tensor) -> torch.Tensor:
         """ξ of eq. (8) as an index: ``argmax_c z·ψ_c`` within the candidate set, ``(N,)``."""
         return masked_argmax(z @ self.prototypes.T, candidates)  # (N, K) -> (N,)

@@ -93,7 +93,8 @@ def train_step(
         tokenize = lambda v: patchify(v, p.patch)  # noqa: E731
     views = batch["views"]  # (B, 2, C, W*M, W*M)
     token_index = batch["token_index"]  # (B, 2, T)
-    z_q, logits = learner(tokenize(views[:, 0]))  # (B, T, D), (B, T, K)
+    tokens_q = tokenize(views[:, 0])  # (B, T, C*M*M)
+    z_q, logits = learner(tokens_q)  # (B, T, D), (B, T, K)
     z_q, logits = align(z_q, token_index[:, 0]), align(logits, token_index[:, 0])
     core.momentum_update_key_encoder(p.m_theta)
     z_k = align(core.encode_keys(tokenize(views[:, 1])), token_index[:, 1])
@@ -105,9 +106,13 @@ def train_step(
     cell_rows = rows[:, None].expand_as(valid)[valid]  # (N,)
 
     if p.seeded and not bool(core.prototypes_seeded):
+        draws = torch.Generator(device=q.device).manual_seed(p.seed)
         if p.seeding == "kmeans":
-            draws = torch.Generator(device=q.device).manual_seed(p.seed)
             core.seed_prototypes_by_kmeans(gather(q.detach()), gather(cand), draws)
+        elif p.seeding == "kmeans_tokens":
+            with torch.no_grad():
+                x = align(core.token_input(tokens_q), token_index[:, 0])[valid]  # (N, C*M*M)
+            core.seed_prototypes_by_token_kmeans(gather(q.detach()), gather(x), gather(cand), draws)
         else:
             core.seed_prototypes(gather(q.detach()), gather(cand))
 
