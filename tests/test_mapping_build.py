@@ -88,35 +88,25 @@ def test_build_maps_writes_maps_config_and_summary(tmp_path: Path):
 
 def test_cli_build_maps(tmp_path: Path):
     data = write_drive(tmp_path / "data", n_frames=3)
-    out = tmp_path / "maps"
+    out, packed = tmp_path / "maps", tmp_path / "packed"
     sets = [a for s in SMALL_MAP for a in ("--set", s)]
     cmd = [sys.executable, "-m", "terracld", "build-maps", str(data), "--seq", "00000"]
-    result = subprocess.run(
-        [*cmd, "--frames", "1-2", "--out", str(out), "--kind", "m_bev", "--no-png", "-q", *sets],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+
+    def run(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([*cmd, *args], capture_output=True, text=True, timeout=120)
+
+    result = run("--frames", "1-2", "--out", str(out), "--kind", "m_bev", "--no-png", "-q", *sets)
     assert result.returncode == 0, result.stderr
     assert "wrote 2 m_bev maps" in result.stderr
     assert load_feature_map(out / "F_000002.npz").kind == "m_bev"
-    packed = tmp_path / "packed"
-    result = subprocess.run(
-        [*cmd, "--frames", "2", "--out", str(packed), "--kind", "m_bev", "--compress", "-q", *sets],
-        capture_output=True,
-        text=True,
-        timeout=120,
+    result = run(
+        "--frames", "2", "--out", str(packed), "--kind", "m_bev", "--compress", "-q", *sets
     )
     assert result.returncode == 0, result.stderr
-    with (
-        zipfile.ZipFile(packed / "F_000002.npz") as zp,
-        zipfile.ZipFile(out / "F_000002.npz") as zs,
-    ):
-        assert {i.compress_type for i in zp.infolist()} == {zipfile.ZIP_DEFLATED}
-        assert {i.compress_type for i in zs.infolist()} == {zipfile.ZIP_STORED}  # the default
-    bad = subprocess.run(
-        [*cmd, "--frames", "9", "--out", str(out)], capture_output=True, text=True, timeout=120
-    )
+    for folder, method in ((out, zipfile.ZIP_STORED), (packed, zipfile.ZIP_DEFLATED)):
+        with zipfile.ZipFile(folder / "F_000002.npz") as zf:  # stored by default
+            assert {i.compress_type for i in zf.infolist()} == {method}
+    bad = run("--frames", "9", "--out", str(out))
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
 
 
