@@ -57,6 +57,20 @@ def test_recursive_fusion_equals_batch_statistics():
     np.testing.assert_array_equal(got.zmax, want.zmax)
 
 
+def test_bounded_gate_marks_the_same_tiles_as_the_unbounded_one():
+    """A finite range gate marks the tiles while binning (its box of tiles is known before);
+    an unbounded one finds the box first: the same cells either way."""
+    pose = np.eye(4)
+    pose[:3, 3] = (1.0, -2.0, 2500.0)  # every point within 15 m of the sensor
+    bounded, unbounded = FusedGrid(0.2, 1e3, max_range=50.0, tile=8), FusedGrid(0.2, 1e3, tile=8)
+    for scan in random_scans(3):
+        assert bounded.fuse(scan, pose) == unbounded.fuse(scan, pose) == len(scan)
+    assert bounded.slots.keys() == unbounded.slots.keys()  # no tile allocated without a point
+    a, b = bounded.window(-50, -50, 90, 90), unbounded.window(-50, -50, 90, 90)
+    for name in ("count", "mean", "m2", "zmin", "zmax"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+
+
 def test_fusion_order_of_scans_does_not_matter():
     scans = random_scans(4, seed=3)
     a, b = FusedGrid(0.2, 1e3), FusedGrid(0.2, 1e3)

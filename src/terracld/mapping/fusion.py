@@ -185,6 +185,7 @@ def _gather(pool, lut, shift, ti0, tj0, i0, j0, count, mean, m2, zmin, zmax):  #
                 zmax[a, b] = cell[4]
 
 
+_GATE_BOX_TILES = 256  # tiles a side up to which the range gate's box is marked while binning
 _EMPTY_CELL = np.array([0.0, 0.0, 0.0, np.inf, -np.inf])  # count, mean, m2, zmin, zmax
 
 
@@ -231,14 +232,14 @@ class FusedGrid:
         rot, trans = (pose[:3, :3], centre) if sensor_frame else (np.eye(3), np.zeros(3))
         pts = points if points.flags.c_contiguous else np.ascontiguousarray(points)
         sh, inv_cell = self._shift, 1.0 / self.cell_size
-        if math.isfinite(self.max_range):  # the gate's box of tiles, marked in the same pass
-            max_r2 = float(self.max_range) ** 2
+        max_r2 = float(self.max_range) ** 2 if math.isfinite(self.max_range) else np.inf
+        ti0, tj0, occ = 0, 0, np.zeros((0, 0), np.bool_)
+        side = 2.0 * self.max_range / (self.tile * self.cell_size) + 2  # tiles across the gate
+        if side <= _GATE_BOX_TILES:  # the gate's box of tiles, marked in the same pass
             lo = np.floor((centre[:2] - self.max_range) * inv_cell).astype(np.int64) >> sh
             hi = np.floor((centre[:2] + self.max_range) * inv_cell).astype(np.int64) >> sh
             ti0, tj0 = int(lo[0]), int(lo[1])
             occ = np.zeros((hi[0] - lo[0] + 1, hi[1] - lo[1] + 1), np.bool_)
-        else:
-            max_r2, ti0, tj0, occ = np.inf, 0, 0, np.zeros((0, 0), np.bool_)
         ci, cj, z, keep, lo_i, hi_i, lo_j, hi_j = _points_to_cells(
             pts, np.ascontiguousarray(rot), trans, centre, inv_cell,
             float(self.min_range) ** 2, max_r2, sh, occ, ti0, tj0,
