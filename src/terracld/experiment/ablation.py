@@ -2,7 +2,8 @@
 
 Every variant is the default configuration with one change, trained and scored by
 :func:`terracld.experiment.runner.run_experiment` exactly like the main method; the default
-itself (F, LW-Transformer, L_sum, K = 4) is run once and shared by all groups.
+itself (F, LW-Transformer, L_sum, K = 8; the paper's K = 4 is a row of the K group) is run
+once and shared by all groups.
 """
 
 from __future__ import annotations
