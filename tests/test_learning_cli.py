@@ -9,6 +9,7 @@ import torch
 from typer.testing import CliRunner
 
 from terracld.cli.main import app
+from terracld.config import TerraConfig
 from terracld.data.poses import write_poses
 
 TINY = [
@@ -78,7 +79,7 @@ def test_train_then_predict(tmp_path: Path) -> None:
         assert (run / name).exists(), name
     assert len((run / "log.csv").read_text().strip().splitlines()) == 3
     blob = torch.load(run / "model.pt", weights_only=False)
-    assert len(blob["levels"]) == 4 and blob["levels"][0] == 0
+    assert len(blob["levels"]) == TerraConfig().learning.k and blob["levels"][0] == 0
 
     pred = tmp_path / "pred"
     res = runner.invoke(

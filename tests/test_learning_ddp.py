@@ -90,7 +90,8 @@ def test_two_process_ddp_keeps_ranks_consistent(tmp_path: Path) -> None:
         assert torch.equal(value, r1["learner"][key]), key
     assert torch.equal(r0["store"], r1["store"])
     assert int((r0["learner"]["queue_labels"] >= 0).sum()) > 0
-    assert torch.allclose(r0["learner"]["prototypes"].norm(dim=1), torch.ones(4), atol=1e-5)
+    norms = r0["learner"]["prototypes"].norm(dim=1)
+    assert torch.allclose(norms, torch.ones_like(norms), atol=1e-5)
     # each rank drew half of the 6 windows an epoch; the log counts all of them
     assert [row["windows"] for row in r0["log"]] == [6.0, 6.0]
     assert (tmp_path / "checkpoint.pt").exists() and (tmp_path / "log.csv").exists()
