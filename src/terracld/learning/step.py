@@ -56,7 +56,7 @@ class StepParams:
     warmup: bool = False  # PiCO's epochs before prot_start: instance positives
     seeded: bool = True  # prototypes may be seeded / updated (False: early warm-up)
     reseed_after: int = 0  # steps without a query before a prototype is re-seeded (0: never)
-    seeding: str = "farthest"  # how the prototypes are seeded: "farthest" or "kmeans"
+    seeding: str = "farthest"  # prototype seeding: "farthest", "kmeans" or "kmeans_tokens"
     assign: str = "argmax"  # ξ: "argmax" (eq. 8) or "balanced" (Sinkhorn to class_prior)
     sinkhorn_eps: float = 0.05  # ε of the balanced assignment
     seed: int = 0  # k-means++ seeding's draws
