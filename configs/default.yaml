@@ -85,6 +85,9 @@ learning:
   prototype_seed_epoch: 2
   reseed_after: 0
   prototype_seeding: kmeans_tokens
+  seed_windows: 0
+  seed_centre_sigma: 0.0
+  anchor_tokens: false
   assign: balanced
   sinkhorn_eps: 0.05
   tau: 0.07
@@ -148,6 +151,7 @@ levels:
   stats_frames: 10
   driven_like: true
   flat_height: null
+  max_compliant_height: 2.0
 stream:
   rate: 10.0
   dense_stride: 6

@@ -105,3 +105,32 @@ def test_flat_height_defaults_to_the_platforms_step() -> None:
     assert levels_from_config(stats, low.vehicle, low.levels)[1] == Level.RISKY
     small = cfg.vehicle.model_copy(update={"max_step": 0.1})  # a smaller platform
     assert levels_from_config(stats, small, cfg.levels)[1] == Level.RISKY
+
+
+def test_compliant_brush_taller_than_the_push_height_is_risky() -> None:
+    # class 0 grass; 1 a bush of 1.1 m (returns through its height, steep foliage θ_n);
+    # 2 a tree of 4.5 m (compliant too, taller than any brush); 3 a rigid block of 1.1 m
+    feats = [
+        frame(0.05, 0.01, 0.05),
+        frame(1.1, 0.33, 0.7),
+        frame(4.5, 1.2, 0.8),
+        frame(1.1, 0.05, 0.7),
+    ]
+    stats = class_statistics(feats, [np.full((4, 4), c) for c in range(4)], CH, k=4)
+    brush = levels_from_statistics(stats, 0.25, 0.6, 0.35, 0.15, max_compliant_height=2.0)
+    assert brush == [
+        Level.TRAVERSABLE,
+        Level.RISKY,  # its steep θ_n is the foliage's: no slope test
+        Level.NON_TRAVERSABLE,
+        Level.NON_TRAVERSABLE,  # rigid: a step, however tall
+    ]
+    assert levels_from_statistics(stats, 0.25, 0.6, 0.35, 0.15, max_compliant_height=1.0)[1] == (
+        Level.NON_TRAVERSABLE
+    )
+    off = levels_from_statistics(stats, 0.25, 0.6, 0.35, 0.15)  # None: the rule without brush
+    assert off[1] == Level.NON_TRAVERSABLE
+    cfg = TerraConfig()
+    assert cfg.levels.max_compliant_height == 2.0
+    assert levels_from_config(stats, cfg.vehicle, cfg.levels) == brush
+    low = cfg.levels.model_copy(update={"max_compliant_height": None})
+    assert levels_from_config(stats, cfg.vehicle, low) == off

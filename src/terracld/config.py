@@ -261,6 +261,15 @@ class LearningConfig(_Section):
     # point, "kmeans" (spherical k-means of the batch's queries, which also sets the class prior)
     # or "kmeans_tokens" (the same partition found by k-means of the encoder's input tokens)
     prototype_seeding: Literal["farthest", "kmeans", "kmeans_tokens"] = "kmeans_tokens"
+    # windows of the seed epoch whose tokens the seeding sees, drawn before its first step
+    # (learning/trainer.py); 0: the first batch's alone (batch_size windows)
+    seed_windows: NonNegativeInt = 0
+    # kmeans_tokens: σ (cells) of the Gaussian weight of each cell by its distance from the
+    # patch centre in the k-means distance (learning/pico.py); 0: every cell alike
+    seed_centre_sigma: NonNegativeFloat = 0.0
+    # kmeans_tokens: through the rest of the warm-up ξ is each token's class in the seeding's
+    # token partition (nearest centre), not the prototype argmax (learning/step.py)
+    anchor_tokens: bool = False
     # ξ of eq. (8): "argmax" over the prototypes, or "balanced": the batch's ambiguous tokens
     # shared among the classes in the seeded proportions (Sinkhorn, learning/pico.py)
     assign: Literal["argmax", "balanced"] = "balanced"
@@ -336,6 +345,10 @@ class LevelsConfig(_Section):
     # over, traversable, however flat class 0 is; None: vehicle.max_step (chosen on the three
     # worlds' validation routes, docs/experiments.md); 0: off.
     flat_height: NonNegativeFloat | None = None
+    # m: a class taller (median δz) than vehicle.max_push_height but compliant (penetration ≥
+    # rigid_penetration) and no taller than this is brush, risky (learning/levels.py; chosen on
+    # the validation routes, docs/experiments.md); None: such classes are non-traversable.
+    max_compliant_height: NonNegativeFloat | None = 2.0
 
 
 def _check_grey(value: tuple[float, float]) -> tuple[float, float]:

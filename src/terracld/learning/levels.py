@@ -11,7 +11,9 @@ statistics of the cells it holds in the training frames, against the platform's 
   obstacle; returns bunched at a surface (ρ small) mean a rigid one;
 - θ_c, the median normal angle θ_n of the predicted surface (rad).
 
-    level(c) = non-traversable  if h_c > max_push_height          (too tall to push through)
+    level(c) = risky            if ρ_c ≥ rigid_penetration and
+                                max_push_height < h_c ≤ max_compliant_height   (brush)
+               non-traversable  elif h_c > max_push_height         (too tall to push through)
                                 or ρ_c < rigid_penetration and h_c > max_step  (rigid step)
                                 or θ_c > max_slope                 (too steep)
                traversable      elif ``driven_like`` and h_c ≤ max(h_0, flat_height)
@@ -19,6 +21,14 @@ statistics of the cells it holds in the training frames, against the platform's 
                                 to the platform: more of the same ground, e.g. flat grass or
                                 gravel the prototypes split off the track)
                risky            otherwise (not the driven terrain, but passable with care)
+
+The first line (``levels.max_compliant_height``, 2 m by default; None: ``max_push_height``,
+i.e. off) is the brush: vegetation taller than the platform pushes through, but compliant and
+no taller than the tallest a vehicle may drive into with care, so risky (the paper's bushes);
+its θ_n is the slope of the foliage, not of the ground, so the slope test does not apply to it.
+Trees (a median δz of 3–6 m on the simulated worlds) stay non-traversable. Without it every
+bush class of the meadow (median δz 1.0–1.3 m, ρ ≈ 0.30) was non-traversable and the risky
+IoU 0 (chosen on validation routes, docs/experiments.md).
 
 ``flat_height`` (``levels.flat_height``; by default ``vehicle.max_step``) is the median δz
 up to which a class is ground the platform drives over, whatever class 0 is: without it a
@@ -99,11 +109,18 @@ def levels_from_statistics(
     rigid_penetration: float,
     driven_like: bool = True,
     flat_height: float = 0.0,
+    max_compliant_height: float | None = None,
 ) -> list[Level]:
-    """The rule of the module docstring: a level per class, class 0 traversable."""
+    """The rule of the module docstring: a level per class, class 0 traversable.
+    ``max_compliant_height`` None: no brush line (compliant classes taller than
+    ``max_push_height`` are non-traversable)."""
+    brush_top = max_push_height if max_compliant_height is None else max_compliant_height
     levels = [Level.TRAVERSABLE]
     for c in range(1, len(stats.cells)):
         h, rho, theta = stats.height[c], stats.penetration[c], stats.slope[c]
+        if rho >= rigid_penetration and max_push_height < h <= brush_top:  # NaN: False
+            levels.append(Level.RISKY)
+            continue
         blocked = (
             (h > max_push_height)
             or (rho < rigid_penetration and h > max_step)
@@ -129,6 +146,7 @@ def levels_from_config(stats: ClassStatistics, vehicle: Any, levels: Any) -> lis
         levels.rigid_penetration,
         levels.driven_like,
         flat,
+        levels.max_compliant_height,
     )
 
 

@@ -91,6 +91,16 @@ class LabelDisambiguation(nn.Module):
         # (K,) the share of the ambiguous tokens each class is given by the balanced
         # assignment (``assign_labels``): uniform, or the seeding partition's shares
         self.register_buffer("class_prior", torch.full((k,), 1.0 / k))
+        # kmeans_tokens seeding: the token partition's centres (K, F) and the per-entry weights
+        # (F,) of its distance, kept to label tokens by it (``token_labels``); empty before
+        self.register_buffer("token_centres", torch.zeros(0))
+        self.register_buffer("token_weights", torch.zeros(0))
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):  # type: ignore[no-untyped-def]
+        for name in ("token_centres", "token_weights"):  # sized at seeding; absent in old models
+            value = state_dict.setdefault(prefix + name, torch.zeros(0))
+            self._buffers[name] = torch.zeros_like(value, device=self.class_prior.device)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def forward(self, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Query path: ``(B, T, C*M*M) -> z_q (B, T, D), classifier logits (B, T, K)``."""
@@ -227,6 +237,8 @@ class LabelDisambiguation(nn.Module):
         candidates: torch.Tensor,
         generator: torch.Generator,
         iters: int = 20,
+        centre_sigma: float = 0.0,
+        patch: int = 1,
     ) -> None:
         """First step only: the partition of k-means of the encoder's *input* tokens.
 
@@ -235,11 +247,21 @@ class LabelDisambiguation(nn.Module):
         Euclidean k-means; ψ_c is then the normalised mean query of cluster c, and class 0 the
         cluster of the positives (its centre starts at their mean token and keeps them).
         Where the encoder, early in training, does not yet tell the rare tall geometry apart,
-        its input does (docs/learning.md)."""
+        its input does (docs/learning.md).
+
+        ``centre_sigma`` > 0 (tokens of ``patch`` × ``patch`` cells) weighs each cell's squared
+        differences by exp(−d² / 2σ²), d its distance in cells from the patch centre: the class
+        is the centre cell's, and without the weights the 120 cells around it outweigh it (a
+        grass cell beside a tree and the tree's own cell share most of their patch). The
+        centres and weights are kept (``token_centres``, ``token_weights``): ``token_labels``
+        labels tokens by the partition afterwards."""
         if bool(self.prototypes_seeded) or len(z) == 0:
             return
-        x = tokens.to(z.dtype)
-        x = torch.sign(x) * torch.log1p(x.abs())  # heavy tails (tree tops, Σ) compressed
+        weights = torch.ones(tokens.shape[1], dtype=z.dtype, device=z.device)
+        if centre_sigma > 0:
+            weights = centre_weights(tokens.shape[1], patch, centre_sigma).to(weights)
+        self.token_weights = weights
+        x = self.token_space(tokens.to(z.dtype))
         positive = candidates.sum(dim=1) == 1  # (N,)
         amb = ~positive if bool((~positive).any()) else torch.ones_like(positive)
         xa = x[amb]
@@ -266,10 +288,28 @@ class LabelDisambiguation(nn.Module):
         empty = psi.norm(dim=1) == 0
         psi[empty] = self.prototypes[empty]
         self.prototypes.copy_(F.normalize(psi, dim=1))
+        self.token_centres = mu
         share = torch.bincount(lab, minlength=self.k).to(psi.dtype) / max(len(xa), 1)
         share = share.clamp_min(1.0 / (100 * self.k))  # no class is given nothing
         self.class_prior.copy_(share / share.sum())
         self.prototypes_seeded.fill_(True)
+
+    def token_space(self, tokens: torch.Tensor) -> torch.Tensor:
+        """Input tokens ``(N, F)`` in the space of the token k-means: weighted by
+        ``token_weights``, heavy tails (tree tops, Σ) compressed by sign(x)·log(1 + |x|)."""
+        x = tokens * self.token_weights.to(tokens)
+        return torch.sign(x) * torch.log1p(x.abs())
+
+    @property
+    def has_token_partition(self) -> bool:
+        return self.token_centres.numel() > 0
+
+    @torch.no_grad()
+    def token_labels(self, tokens: torch.Tensor, candidates: torch.Tensor) -> torch.Tensor:
+        """The class of the seeding's token partition, ``(N,)``: the nearest token centre
+        within the candidate set (a positive stays class 0). Requires ``kmeans_tokens``."""
+        d = torch.cdist(self.token_space(tokens.to(self.token_centres)), self.token_centres)
+        return masked_argmax(-d, candidates)
 
     @torch.no_grad()
     def prototype_labels(self, z: torch.Tensor, candidates: torch.Tensor) -> torch.Tensor:
@@ -292,6 +332,15 @@ class LabelDisambiguation(nn.Module):
         plan = sinkhorn(z[amb] @ self.prototypes.T, candidates[amb], self.class_prior, eps, iters)
         labels[amb] = masked_argmax(plan, candidates[amb])
         return labels
+
+
+def centre_weights(size: int, m: int, sigma: float) -> torch.Tensor:
+    """√w per entry of a flattened ``(C, M, M)`` token of ``size`` = C·M·M entries, w the
+    Gaussian exp(−d² / 2σ²) of a cell's distance d (in cells) from the patch centre."""
+    r = torch.arange(m, dtype=torch.float64) - m // 2
+    d2 = r[:, None] ** 2 + r[None, :] ** 2  # (M, M)
+    w = torch.exp(-d2 / (4.0 * sigma**2))  # √ of exp(−d² / 2σ²)
+    return w.repeat(size // (m * m), 1, 1).reshape(-1)  # (C·M·M,)
 
 
 def sinkhorn(

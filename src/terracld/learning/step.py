@@ -23,13 +23,19 @@ prototypes are seeded L_cls fits f_c to the prototype argmax ξ instead of y_n, 
 first y_n update after the warm-up takes ξ outright (``PseudoLabelStore.update``): at
 ``prot_start`` f_c and y_n agree with the prototypes instead of predicting class 0 everywhere.
 
+The seed step's sample is this batch, or, with ``learning.seed_windows``, the trainer's draw
+of that many windows before the epoch's first step (:func:`seed_from_batches`). With
+``learning.anchor_tokens`` (``kmeans_tokens`` only) ξ is, for the rest of the warm-up, each
+token's class in the seeding's token partition instead of the prototype argmax. Both are off by
+default (docs/learning.md: measured on validation routes, neither helped).
+
 With ``loss="cont"`` no classifier is trained, so the predicted labels of step 2 are the
 prototype argmax instead (and prediction uses the prototypes); ``loss="cls"`` skips L_cont.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import torch
@@ -60,6 +66,8 @@ class StepParams:
     assign: str = "argmax"  # ξ: "argmax" (eq. 8) or "balanced" (Sinkhorn to class_prior)
     sinkhorn_eps: float = 0.05  # ε of the balanced assignment
     seed: int = 0  # k-means++ seeding's draws
+    seed_centre_sigma: float = 0.0  # token k-means: cells weighted by a Gaussian of σ cells
+    anchor: bool = False  # kmeans_tokens: ξ is the token partition's label during the warm-up
 
 
 def align(z: torch.Tensor, token_index: torch.Tensor) -> torch.Tensor:
@@ -69,6 +77,62 @@ def align(z: torch.Tensor, token_index: torch.Tensor) -> torch.Tensor:
     """
     inverse = token_index.argsort(dim=1)  # (B, T): view position of each original patch
     return z.gather(1, inverse[..., None].expand(-1, -1, z.shape[-1]))  # (B, T, D)
+
+
+def seed_prototypes(
+    core: LabelDisambiguation,
+    q: torch.Tensor,
+    x: torch.Tensor | None,
+    cand: torch.Tensor,
+    p: StepParams,
+    gather: Gather = lambda t: t,
+) -> None:
+    """Seed ψ (and the class prior) from this rank's queries ``q: (N, D)``, their input tokens
+    ``x: (N, C*M*M)`` (``kmeans_tokens`` only) and candidate sets, gathered over ranks."""
+    draws = torch.Generator(device=q.device).manual_seed(p.seed)
+    if p.seeding == "kmeans":
+        core.seed_prototypes_by_kmeans(gather(q), gather(cand), draws)
+    elif p.seeding == "kmeans_tokens":
+        assert x is not None
+        core.seed_prototypes_by_token_kmeans(
+            gather(q),
+            gather(x),
+            gather(cand),
+            draws,
+            centre_sigma=p.seed_centre_sigma,
+            patch=p.patch,
+        )
+    else:
+        core.seed_prototypes(gather(q), gather(cand))
+
+
+@torch.no_grad()
+def seed_from_batches(
+    core: LabelDisambiguation,
+    batches: Iterable[dict[str, torch.Tensor]],
+    p: StepParams,
+    gather: Gather = lambda t: t,
+    tokenize: Callable[[torch.Tensor], torch.Tensor] | None = None,
+) -> int:
+    """Seed ψ from the first views of several batches at once (``learning.seed_windows``):
+    the queries, input tokens and candidate sets of every valid token, as
+    :func:`train_step` would see them one batch at a time. Returns the tokens used."""
+    if tokenize is None:
+        tokenize = lambda v: patchify(v, p.patch)  # noqa: E731
+    qs, xs, cands = [], [], []
+    for batch in batches:
+        tokens = tokenize(batch["views"][:, 0])  # (B, T, C*M*M)
+        order, valid = batch["token_index"][:, 0], batch["valid"]
+        z, _ = core(tokens)
+        qs.append(align(z, order)[valid])
+        if p.seeding == "kmeans_tokens":
+            xs.append(align(core.token_input(tokens), order)[valid])
+        cands.append(batch["candidates"][valid])
+    if not qs:
+        return 0
+    x = torch.cat(xs) if xs else None
+    seed_prototypes(core, torch.cat(qs), x, torch.cat(cands), p, gather)
+    return sum(len(q) for q in qs)
 
 
 def train_step(
@@ -105,18 +169,17 @@ def train_step(
     cells = batch["centres"][valid]  # (N, 2)
     cell_rows = rows[:, None].expand_as(valid)[valid]  # (N,)
 
-    if p.seeded and not bool(core.prototypes_seeded):
-        draws = torch.Generator(device=q.device).manual_seed(p.seed)
-        if p.seeding == "kmeans":
-            core.seed_prototypes_by_kmeans(gather(q.detach()), gather(cand), draws)
-        elif p.seeding == "kmeans_tokens":
-            with torch.no_grad():
-                x = align(core.token_input(tokens_q), token_index[:, 0])[valid]  # (N, C*M*M)
-            core.seed_prototypes_by_token_kmeans(gather(q.detach()), gather(x), gather(cand), draws)
-        else:
-            core.seed_prototypes(gather(q.detach()), gather(cand))
+    anchored = p.anchor and p.warmup and p.seeding == "kmeans_tokens"
+    x = None
+    if p.seeded and (anchored or (p.seeding == "kmeans_tokens" and not core.prototypes_seeded)):
+        with torch.no_grad():
+            x = align(core.token_input(tokens_q), token_index[:, 0])[valid]  # (N, C*M*M)
+    if p.seeded and not bool(core.prototypes_seeded):  # the trainer seeds first if asked to
+        seed_prototypes(core, q.detach(), x, cand, p, gather)
 
     def prototype_labels() -> torch.Tensor:  # (N,) ξ as an index, eq. (8) or balanced
+        if anchored and x is not None and core.has_token_partition:
+            return core.token_labels(x, cand)  # the seeding's partition, until the warm-up ends
         if p.assign == "balanced":
             return core.assign_labels(q.detach(), cand, p.sinkhorn_eps)
         return core.prototype_labels(q.detach(), cand)

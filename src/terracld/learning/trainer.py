@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -38,7 +39,7 @@ from terracld.learning.checkpoint import (
 from terracld.learning.pico import LabelDisambiguation
 from terracld.learning.pseudo_labels import PseudoLabelStore
 from terracld.learning.schedule import key_momentum, lr_at, m_l_at
-from terracld.learning.step import StepParams, train_step
+from terracld.learning.step import StepParams, seed_from_batches, train_step
 
 LOG_FIELDS = (
     "epoch",
@@ -85,6 +86,9 @@ class TrainSettings:
     reseed_after: int
     prototype_seed_epoch: int
     seeding: str
+    seed_windows: int
+    seed_centre_sigma: float
+    anchor_tokens: bool
     assign: str
     sinkhorn_eps: float
     tau: float
@@ -115,6 +119,9 @@ def settings_from_config(learning: Any, patch: Any) -> TrainSettings:
         reseed_after=learning.reseed_after,
         prototype_seed_epoch=learning.prototype_seed_epoch,
         seeding=learning.prototype_seeding,
+        seed_windows=learning.seed_windows,
+        seed_centre_sigma=learning.seed_centre_sigma,
+        anchor_tokens=learning.anchor_tokens,
         assign=learning.assign,
         sinkhorn_eps=learning.sinkhorn_eps,
         tau=learning.tau,
@@ -233,7 +240,18 @@ class Trainer:
             assign=s.assign,
             sinkhorn_eps=s.sinkhorn_eps,
             seed=s.seed,
+            seed_centre_sigma=s.seed_centre_sigma,
+            anchor=s.anchor_tokens,
         )
+
+    def seed_prototypes(self, loader: DataLoader, params: StepParams) -> None:
+        """Seed ψ from up to ``seed_windows`` windows of this epoch's draw (every rank its
+        share), before the epoch's first step: one batch of 32 windows holds a few dozen tokens
+        of a class of 1 % of the cells, too few for k-means to find reliably."""
+        share = -(-self.s.seed_windows // dist.world_size())  # windows of this rank
+        batches = itertools.islice(loader, max(-(-share // self.s.batch_size), 1))
+        moved = ({k: v.to(self.device) for k, v in b.items()} for b in batches)
+        seed_from_batches(self.core, moved, params, gather=dist.all_gather_cat)
 
     def run_epoch(self, epoch: int) -> dict[str, float]:
         lr = lr_at(epoch, self.s.lr, self.s.lr_gamma)
@@ -242,6 +260,8 @@ class Trainer:
         params = self.step_params(epoch)
         loader = self._loader(epoch)
         self.learner.train()
+        if params.seeded and self.s.seed_windows > 0 and not bool(self.core.prototypes_seeded):
+            self.seed_prototypes(self._loader(epoch), params)  # the same draw as the epoch
         sums: dict[str, float] = {}
         counts: dict[str, int] = {}
         steps, windows = 0, 0
