@@ -152,6 +152,7 @@ levels:
   driven_like: true
   flat_height: null
   max_compliant_height: 2.0
+  driven_slope_quantile: 0.95
 stream:
   rate: 10.0
   dense_stride: 6

@@ -8,6 +8,7 @@ from terracld.config import TerraConfig
 from terracld.data.ontology import Level
 from terracld.learning.levels import (
     class_statistics,
+    driven_slope,
     explicit_levels,
     level_map,
     levels_from_config,
@@ -134,3 +135,32 @@ def test_compliant_brush_taller_than_the_push_height_is_risky() -> None:
     assert levels_from_config(stats, cfg.vehicle, cfg.levels) == brush
     low = cfg.levels.model_copy(update={"max_compliant_height": None})
     assert levels_from_config(stats, cfg.vehicle, low) == off
+
+
+def test_a_class_no_steeper_than_the_driven_cells_is_not_too_steep() -> None:
+    # class 0 the track; 1 grass on a hillside (θ_n 0.42 rad, above max_slope 0.35)
+    feats = [frame(0.05, 0.01, 0.1), frame(0.1, 0.02, 0.42)]
+    stats = class_statistics(feats, [np.full((4, 4), c) for c in range(2)], CH, k=2)
+    assert levels_from_statistics(stats, 0.25, 0.6, 0.35, 0.15)[1] == Level.NON_TRAVERSABLE
+    # the vehicle drove cells as steep: by its own driving the class is ground
+    driven = levels_from_statistics(stats, 0.25, 0.6, 0.35, 0.15, driven_slope=0.45)
+    assert driven[1] == Level.RISKY  # not blocked; taller than the track, flat_height 0 here
+    flat = levels_from_statistics(stats, 0.25, 0.6, 0.35, 0.15, driven_slope=0.1)  # flat world
+    assert flat[1] == Level.NON_TRAVERSABLE
+    # θ_driven: the quantile of θ_n over the observed driven cells only
+    f = frame(0.05, 0.01, 0.0)
+    f[3, 0, :] = [0.1, 0.2, 0.3, 0.4]  # the driven row
+    f[3, 1, :] = 1.5  # a wall beside the track, not driven
+    driven_cells = np.zeros((4, 4), bool)
+    driven_cells[0] = True
+    assert np.isclose(driven_slope([f], [driven_cells], CH, 1.0), 0.4)
+    assert np.isclose(driven_slope([f], [driven_cells], CH, 0.0), 0.1)
+    f[-1, 0, 3] = 0.0  # an unobserved driven cell does not count
+    assert np.isclose(driven_slope([f], [driven_cells], CH, 1.0), 0.3)
+    assert np.isnan(driven_slope([f], [np.zeros((4, 4), bool)], CH, 0.95))
+    assert np.isnan(driven_slope([f[[0, 1, 2, 4]]], [driven_cells], CH[:3] + CH[4:], 0.95))
+    cfg = TerraConfig()
+    assert cfg.levels.driven_slope_quantile == 0.95
+    assert levels_from_config(stats, cfg.vehicle, cfg.levels, 0.45)[1] == Level.TRAVERSABLE
+    off = cfg.levels.model_copy(update={"driven_slope_quantile": None})
+    assert levels_from_config(stats, cfg.vehicle, off, 0.45)[1] == Level.NON_TRAVERSABLE

@@ -349,6 +349,10 @@ class LevelsConfig(_Section):
     # rigid_penetration) and no taller than this is brush, risky (learning/levels.py; chosen on
     # the validation routes, docs/experiments.md); None: such classes are non-traversable.
     max_compliant_height: NonNegativeFloat | None = 2.0
+    # The slope test's limit is max(vehicle.max_slope, this quantile of θ_n over the driven
+    # cells of the key frames): no class is too steep that is no steeper than the cells the
+    # vehicle drove (learning/levels.py; chosen on validation routes); None: vehicle.max_slope.
+    driven_slope_quantile: float | None = Field(default=0.95, ge=0.0, le=1.0)
 
 
 def _check_grey(value: tuple[float, float]) -> tuple[float, float]:

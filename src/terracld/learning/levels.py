@@ -15,7 +15,7 @@ statistics of the cells it holds in the training frames, against the platform's 
                                 max_push_height < h_c ≤ max_compliant_height   (brush)
                non-traversable  elif h_c > max_push_height         (too tall to push through)
                                 or ρ_c < rigid_penetration and h_c > max_step  (rigid step)
-                                or θ_c > max_slope                 (too steep)
+                                or θ_c > θ_max                     (too steep)
                traversable      elif ``driven_like`` and h_c ≤ max(h_0, flat_height)
                                 (no taller than the driven class 0's cells, or flat ground
                                 to the platform: more of the same ground, e.g. flat grass or
@@ -29,6 +29,16 @@ its θ_n is the slope of the foliage, not of the ground, so the slope test does 
 Trees (a median δz of 3–6 m on the simulated worlds) stay non-traversable. Without it every
 bush class of the meadow (median δz 1.0–1.3 m, ρ ≈ 0.30) was non-traversable and the risky
 IoU 0 (chosen on validation routes, docs/experiments.md).
+
+θ_max = max(``max_slope``, θ_driven), θ_driven the ``levels.driven_slope_quantile`` (0.95)
+of θ_n over the cells the vehicle drove (the positives of the key frames; None: θ_max =
+``max_slope``). ``max_slope`` limits the tilt of the whole vehicle, while θ_n is a cell's
+(0.2 m, the surface of what stands in it): on the hills the driven cells' θ_n reached 0.45 rad
+at their 95th percentile, so classes of grass on slopes the vehicle had driven (median θ_n
+0.40–0.42) were called too steep. A class no steeper than what was driven is not blocked by
+slope, as a class no taller than the driven one is ground (``driven_like``). On flat worlds
+θ_driven is ~0.1 rad and θ_max stays ``max_slope`` (chosen on validation routes,
+docs/experiments.md).
 
 ``flat_height`` (``levels.flat_height``; by default ``vehicle.max_step``) is the median δz
 up to which a class is ground the platform drives over, whatever class 0 is: without it a
@@ -110,11 +120,13 @@ def levels_from_statistics(
     driven_like: bool = True,
     flat_height: float = 0.0,
     max_compliant_height: float | None = None,
+    driven_slope: float = float("nan"),
 ) -> list[Level]:
     """The rule of the module docstring: a level per class, class 0 traversable.
     ``max_compliant_height`` None: no brush line (compliant classes taller than
-    ``max_push_height`` are non-traversable)."""
+    ``max_push_height`` are non-traversable); ``driven_slope`` NaN: θ_max = ``max_slope``."""
     brush_top = max_push_height if max_compliant_height is None else max_compliant_height
+    max_slope = float(np.fmax(max_slope, driven_slope))
     levels = [Level.TRAVERSABLE]
     for c in range(1, len(stats.cells)):
         h, rho, theta = stats.height[c], stats.penetration[c], stats.slope[c]
@@ -134,9 +146,29 @@ def levels_from_statistics(
     return levels
 
 
-def levels_from_config(stats: ClassStatistics, vehicle: Any, levels: Any) -> list[Level]:
+def driven_slope(
+    features: Sequence[np.ndarray],  # each (C, n, n), last channel the observed mask
+    positives: Sequence[np.ndarray],  # each (n, n) bool, the driven cells
+    channels: Sequence[str],
+    quantile: float,
+) -> float:
+    """θ_driven of the module docstring: the ``quantile`` of θ_n over the observed driven cells
+    (NaN without the channel or without such cells)."""
+    names = list(channels)
+    if "normal_angle" not in names:
+        return float("nan")
+    c = names.index("normal_angle")
+    theta = np.concatenate(
+        [f[c][np.asarray(p, bool) & (f[-1] > 0)] for f, p in zip(features, positives, strict=True)]
+    )
+    return float(np.quantile(theta, quantile)) if len(theta) else float("nan")
+
+
+def levels_from_config(
+    stats: ClassStatistics, vehicle: Any, levels: Any, driven: float = float("nan")
+) -> list[Level]:
     """The rule with the platform's limits (``vehicle``) and the ``levels`` section's settings;
-    ``levels.flat_height`` None is ``vehicle.max_step``."""
+    ``levels.flat_height`` None is ``vehicle.max_step``; ``driven`` is θ_driven (NaN: none)."""
     flat = vehicle.max_step if levels.flat_height is None else levels.flat_height
     return levels_from_statistics(
         stats,
@@ -147,6 +179,7 @@ def levels_from_config(stats: ClassStatistics, vehicle: Any, levels: Any) -> lis
         levels.driven_like,
         flat,
         levels.max_compliant_height,
+        driven if levels.driven_slope_quantile is not None else float("nan"),
     )
 
 

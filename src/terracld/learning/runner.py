@@ -22,6 +22,7 @@ from terracld.learning.checkpoint import save_model
 from terracld.learning.inputs import FrameInputs, spread_key_frames
 from terracld.learning.levels import (
     class_statistics,
+    driven_slope,
     explicit_levels,
     level_map,
     levels_from_config,
@@ -128,18 +129,22 @@ def fit_token_scale(core: torch.nn.Module, features: list[np.ndarray], m: int) -
 
 def fit_levels(
     core: torch.nn.Module, meta: dict[str, Any], inputs: FrameInputs, cfg: Any
-) -> tuple[list[int], dict[str, list[float]]]:
+) -> tuple[list[int], dict[str, Any]]:
     """The K -> level table: the user's, or the rule on the classes of some key frames."""
     k = cfg.learning.k
     picks = spread_key_frames(range(len(inputs.frames)), cfg.levels.stats_frames)
     feats = [inputs.features[i] for i in picks]
     classes = [predict_frame(core, meta, f, cfg)[0] for f in feats]
     stats = class_statistics(feats, classes, inputs.channels, k)
+    q = cfg.levels.driven_slope_quantile
+    driven = float("nan")
+    if q is not None:
+        driven = driven_slope(inputs.features, inputs.positives, inputs.channels, q)
     if cfg.levels.mapping is not None:
         levels = explicit_levels(cfg.levels.mapping, k)
     else:
-        levels = levels_from_config(stats, cfg.vehicle, cfg.levels)
-    return [int(x) for x in levels], stats.as_dict()
+        levels = levels_from_config(stats, cfg.vehicle, cfg.levels, driven)
+    return [int(x) for x in levels], {**stats.as_dict(), "driven_slope": driven}
 
 
 def predict_frame(
