@@ -9,20 +9,11 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
-from torch import nn
+from tests.test_learning_state import Unit
 
 from terracld.learning.pico import LabelDisambiguation, centre_weights
 from terracld.learning.pseudo_labels import PseudoLabelStore
 from terracld.learning.step import StepParams, seed_from_batches, train_step
-
-
-class Unit(nn.Module):
-    def __init__(self, d_in: int, d: int) -> None:
-        super().__init__()
-        self.lin = nn.Linear(d_in, d)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return F.normalize(self.lin(x), dim=-1)
 
 
 def learner(k: int = 3, f: int = 5, d: int = 4) -> LabelDisambiguation:
