@@ -85,7 +85,7 @@ learning:
   prototype_seed_epoch: 2
   reseed_after: 0
   prototype_seeding: kmeans_tokens
-  seed_windows: 0
+  seed_windows: 512
   seed_centre_sigma: 0.0
   anchor_tokens: false
   assign: balanced

@@ -262,8 +262,9 @@ class LearningConfig(_Section):
     # or "kmeans_tokens" (the same partition found by k-means of the encoder's input tokens)
     prototype_seeding: Literal["farthest", "kmeans", "kmeans_tokens"] = "kmeans_tokens"
     # windows of the seed epoch whose tokens the seeding sees, drawn before its first step
-    # (learning/trainer.py); 0: the first batch's alone (batch_size windows)
-    seed_windows: NonNegativeInt = 0
+    # (learning/trainer.py; 512: all 400 of a default epoch; chosen on validation routes,
+    # docs/experiments.md); 0: the first batch's alone (batch_size windows)
+    seed_windows: NonNegativeInt = 512
     # kmeans_tokens: σ (cells) of the Gaussian weight of each cell by its distance from the
     # patch centre in the k-means distance (learning/pico.py); 0: every cell alike
     seed_centre_sigma: NonNegativeFloat = 0.0

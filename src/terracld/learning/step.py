@@ -23,11 +23,11 @@ prototypes are seeded L_cls fits f_c to the prototype argmax ξ instead of y_n, 
 first y_n update after the warm-up takes ξ outright (``PseudoLabelStore.update``): at
 ``prot_start`` f_c and y_n agree with the prototypes instead of predicting class 0 everywhere.
 
-The seed step's sample is this batch, or, with ``learning.seed_windows``, the trainer's draw
-of that many windows before the epoch's first step (:func:`seed_from_batches`). With
-``learning.anchor_tokens`` (``kmeans_tokens`` only) ξ is, for the rest of the warm-up, each
-token's class in the seeding's token partition instead of the prototype argmax. Both are off by
-default (docs/learning.md: measured on validation routes, neither helped).
+The seed step's sample is, with ``learning.seed_windows`` (512 by default), the trainer's draw
+of that many windows of the seed epoch before its first step (:func:`seed_from_batches`), or
+with 0 the step's own batch. With ``learning.anchor_tokens`` (``kmeans_tokens`` only; off) ξ
+is, for the rest of the warm-up, each token's class in the seeding's token partition instead
+of the prototype argmax (docs/learning.md: measured on validation routes).
 
 With ``loss="cont"`` no classifier is trained, so the predicted labels of step 2 are the
 prototype argmax instead (and prediction uses the prototypes); ``loss="cls"`` skips L_cont.
