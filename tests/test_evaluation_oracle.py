@@ -89,6 +89,22 @@ def test_a_class_given_two_levels_is_an_error():
         acc.update(bad, GT, features(), CHANNELS)
 
 
+def test_cells_set_per_cell_keep_their_class_level_and_are_counted():
+    # the table of the prediction file gives each class's level; a cell set non-traversable
+    # beyond the drive (learning/levels.py) is counted apart, not taken for a second level
+    acc = OracleAccumulator(k=3)
+    pred = prediction() | {"levels": np.asarray(GIVEN, np.uint8)}
+    pred["level"] = pred["level"].copy()
+    pred["level"][0, 0] = N  # a class-0 cell
+    acc.update(pred, GT, features(), CHANNELS)
+    out = acc.result()
+    assert out["levels_given"] == ["traversable", "traversable", "non_traversable"]
+    assert out["classes"][0]["share_set_per_cell"] == pytest.approx(1 / 6)
+    assert out["classes"][1]["share_set_per_cell"] == 0.0
+    assert out["share_set_per_cell"] == pytest.approx(1 / 15)
+    assert out["oracle_levels"] == ["traversable", "risky", "non_traversable"]  # classes alone
+
+
 def test_the_report_labels_the_oracle_as_using_ground_truth():
     from terracld.experiment.report import methods_table, oracle_section
 
@@ -104,6 +120,9 @@ def test_the_report_labels_the_oracle_as_using_ground_truth():
     text = "\n".join(oracle_section({"cld": m, "rule": m}))
     assert "uses ground truth" in text and "never a result" in text
     assert "| Ours (CLD) | 0.4000 | 0.7000 |" in text
-    assert "| 1 | 0.267 | 0.5000 | 0.1000 | 0.0500 | trav. | risky | 0.00 / 0.75 / 0.25 |" in text
+    assert (
+        "| 1 | 0.267 | 0.5000 | 0.1000 | 0.0500 | trav. | 0.000 | risky | 0.00 / 0.75 / 0.25 |"
+        in text
+    )
     assert text.count("per learned class") == 1  # the baseline's partition is its levels
     assert "oracle mIoU (uses GT)" in methods_table({"cld": m})

@@ -80,6 +80,8 @@ def test_train_then_predict(tmp_path: Path) -> None:
     assert len((run / "log.csv").read_text().strip().splitlines()) == 3
     blob = torch.load(run / "model.pt", weights_only=False)
     assert len(blob["levels"]) == TerraConfig().learning.k and blob["levels"][0] == 0
+    limit = blob["drive_limit"]  # the driven cells' cost scales, for cells beyond the drive
+    assert limit["quantile"] == 0.99 and limit["threshold"] > 0 and len(limit["scales"]) == 3
 
     pred = tmp_path / "pred"
     res = runner.invoke(
@@ -108,3 +110,29 @@ def test_train_then_predict(tmp_path: Path) -> None:
         assert z["confidence"].dtype == np.float32
         assert float(z["cell_size"]) == 0.2
     assert (pred / "png" / "level_000005.png").exists()
+
+
+def test_predict_blocks_cells_beyond_the_drive(tmp_path: Path) -> None:
+    """A class table that calls everything traversable still leaves the box non-traversable;
+    with ``levels.beyond_drive_factor=null`` the table alone is the map."""
+    write_sequence(tmp_path / "data")
+    sets = [a for s in TINY for a in ("--set", s)]
+    runner = CliRunner()
+    run = tmp_path / "run"
+    train = ["train", str(tmp_path / "data"), "--seq", "00000", "--out", str(run)]
+    res = runner.invoke(app, [*train, "--epochs", "1", "-q", *sets])
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    table = "levels.mapping=[" + ",".join(["traversable"] * TerraConfig().learning.k) + "]"
+    levels = {}
+    for name, factor in (("on", "4.0"), ("off", "null")):
+        predict = ["predict", str(tmp_path / "data"), "--seq", "00000", "--frames", "3"]
+        where = ["--model", str(run / "model.pt"), "--out", str(tmp_path / name), "--no-png"]
+        limit = ["--set", table, "--set", f"levels.beyond_drive_factor={factor}"]
+        res = runner.invoke(app, [*predict, *where, "-q", *sets, *limit])
+        assert res.exit_code == 0, res.output + repr(res.exception)
+        with np.load(tmp_path / name / "P_000003.npz") as z:
+            levels[name] = z["level"]
+    assert set(np.unique(levels["off"])) <= {0, 255}
+    changed = levels["on"] != levels["off"]
+    assert changed.any() and (levels["on"][changed] == 2).all()
+    assert changed.sum() < 0.2 * (levels["off"] == 0).sum()  # the box's cells, not the ground

@@ -354,6 +354,12 @@ class LevelsConfig(_Section):
     # cells of the key frames): no class is too steep that is no steeper than the cells the
     # vehicle drove (learning/levels.py; chosen on validation routes); None: vehicle.max_slope.
     driven_slope_quantile: float | None = Field(default=0.95, ge=0.0, le=1.0)
+    # Per cell, after the class table: a cell whose travel cost (the rule baseline's, each term
+    # scaled by its beyond_drive_quantile over the key frames' driven cells) exceeds this
+    # multiple of that quantile of the cost over the driven cells is non-traversable, whatever
+    # its class (learning/levels.py; chosen on validation routes); None: the class table alone.
+    beyond_drive_factor: PositiveFloat | None = 4.0
+    beyond_drive_quantile: float = Field(default=0.99, gt=0.0, le=1.0)
 
 
 def _check_grey(value: tuple[float, float]) -> tuple[float, float]:

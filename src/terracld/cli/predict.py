@@ -40,7 +40,12 @@ def predict(
     from terracld.learning.checkpoint import load_model
     from terracld.learning.inputs import frame_inputs, open_sequence
     from terracld.learning.render import class_legend, colour_classes, colour_levels, write_png
-    from terracld.learning.runner import levels_of, predict_frame, prediction_arrays
+    from terracld.learning.runner import (
+        frame_levels,
+        levels_of,
+        predict_frame,
+        prediction_arrays,
+    )
     from terracld.picture import yaw_of
 
     setup_logging()
@@ -64,7 +69,8 @@ def predict(
         items = track(items, total=len(chosen), description="predicting", console=console)
     for frame, features, grid in items:
         cls, conf = predict_frame(core, meta, features, cfg)
-        arrays = prediction_arrays(cls, conf, levels, grid, frame)
+        level = frame_levels(cls, levels, features, meta, cfg)
+        arrays = prediction_arrays(cls, conf, levels, grid, frame, level)
         atomic_write_with(
             out / f"P_{frame:06d}.npz", lambda t, a=arrays: np.savez_compressed(t, **a)
         )

@@ -15,7 +15,10 @@ prediction writes (``class``, ``level``: the arrays of ``P_*.npz``,
   own, e.g. a baseline whose ``risky`` output holds mostly traversable cells);
 - per class: its share of the classified cells, the medians over its observed cells of δz,
   penetration √Σ̂ / δz and slope θ_n (the statistics of the level rule, learning/levels.py), the
-  level it was given, and the ground-truth levels of its cells.
+  level it was given, the share of its cells given another level per cell (cells beyond the
+  drive, learning/levels.py), and the ground-truth levels of its cells.
+
+The oracle maps classes alone: the per-cell levels are not part of it.
 
 The oracle mapping is chosen with the ground truth of the very frames it is scored on: it is a
 diagnostic, never a result, and is labelled so wherever it is shown. A method without learned
@@ -87,12 +90,14 @@ class OracleAccumulator:
     counts: np.ndarray = field(init=False)  # (k + 1, 3) scored cells, class x ground truth
     cells: np.ndarray = field(init=False)  # (k,) classified cells of each class
     given: np.ndarray = field(init=False)  # (k,) level given to each class, -1: not seen
+    overridden: np.ndarray = field(init=False)  # (k,) cells whose level is not their class's
     samples: dict[str, list[list[np.ndarray]]] = field(init=False)
 
     def __post_init__(self) -> None:
         self.counts = np.zeros((self.k + 1, N_LEVELS), np.int64)
         self.cells = np.zeros(self.k, np.int64)
         self.given = np.full(self.k, -1, np.int64)
+        self.overridden = np.zeros(self.k, np.int64)
         self.samples = {name: [[] for _ in range(self.k)] for name in ("dz", "pen", "slope")}
 
     def update(
@@ -103,7 +108,12 @@ class OracleAccumulator:
         channels: Sequence[str],
     ) -> None:
         """One frame: ``prediction["class"]``, ``prediction["level"]`` ``(n, n)`` (as written
-        by ``terracld predict``), ground-truth levels ``gt: (n, n)``, F_t ``(C, n, n)``."""
+        by ``terracld predict``), ground-truth levels ``gt: (n, n)``, F_t ``(C, n, n)``.
+
+        A class's level is ``prediction["levels"][c]`` (the class table) where the prediction
+        has one; its cells whose level differs (set per cell, e.g. beyond the drive,
+        learning/levels.py) are counted apart. Without a table each class must have one level.
+        """
         classes = np.asarray(prediction["class"])
         levels = np.asarray(prediction["level"])
         if classes.shape != gt.shape or levels.shape != gt.shape:
@@ -117,9 +127,14 @@ class OracleAccumulator:
         flat_cls = classes.ravel()
         classified = flat_cls != UNCLASSIFIED
         self.cells += np.bincount(flat_cls[classified].astype(np.int64), minlength=self.k)[: self.k]
+        table = prediction.get("levels")
         for c in np.unique(flat_cls[classified]):
             sel = flat_cls == c
-            given = np.unique(levels.ravel()[sel])
+            if table is not None:
+                given = np.asarray(table).ravel()[c : c + 1]
+                self.overridden[c] += int((levels.ravel()[sel] != given[0]).sum())
+            else:
+                given = np.unique(levels.ravel()[sel])
             if len(given) != 1 or (self.given[c] >= 0 and self.given[c] != given[0]):
                 raise ValueError(f"class {c} is given more than one level")
             self.given[c] = int(given[0])
@@ -154,6 +169,7 @@ class OracleAccumulator:
                     "penetration": _median(self.samples["pen"][c]),
                     "slope": _median(self.samples["slope"][c]),
                     "level_given": _level_name(given[c]),
+                    "share_set_per_cell": float(self.overridden[c] / max(int(self.cells[c]), 1)),
                     "oracle_level": _level_name(oracle[c]) if scored else None,
                     "scored_cells": scored,
                     "ground_truth": {
@@ -173,6 +189,7 @@ class OracleAccumulator:
                 "non_traversable": scores.non_traversable,
             },
             "levels_given": [_level_name(g) for g in given],
+            "share_set_per_cell": float(self.overridden.sum() / total),
             "oracle_levels": [_level_name(g) for g in oracle],
             "unclassified_scored_cells": int(self.counts[self.k].sum()),
             "classes": classes,

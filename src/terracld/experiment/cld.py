@@ -16,7 +16,8 @@ class CldMethod:
 
     The training run (checkpoints, ``log.csv``, ``model.pt``) is written to ``work_dir``. The
     K → level table comes from the model's own classes on the key frames and the platform
-    parameters (``learning/levels.py``), never from ground truth.
+    parameters (``learning/levels.py``), never from ground truth; cells far beyond what the
+    vehicle drove are then non-traversable (``levels.beyond_drive_factor``).
     """
 
     name = "cld"
@@ -65,10 +66,11 @@ class CldMethod:
 
     def predict_arrays(self, frame: FrameData) -> dict[str, np.ndarray]:
         """The arrays ``terracld predict`` writes (``class``, ``level``, ``confidence``, grid)."""
-        from terracld.learning.runner import prediction_arrays
+        from terracld.learning.runner import frame_levels, prediction_arrays
 
         cls, conf = self.classes(frame)
-        return prediction_arrays(cls, conf, self.levels, frame.grid, frame.index)
+        level = frame_levels(cls, self.levels, frame.features, self.meta, self.config)
+        return prediction_arrays(cls, conf, self.levels, frame.grid, frame.index, level)
 
     def predict(self, frame: FrameData) -> np.ndarray:
         return self.predict_arrays(frame)["level"]

@@ -36,7 +36,6 @@ from terracld.experiment.inputs import iter_feature_maps, iter_frame_inputs
 from terracld.experiment.runner import Progress, no_progress
 from terracld.io import atomic_write_text
 from terracld.learning.distill import DistillSet, DistillSettings, channel_scale, train_student
-from terracld.learning.levels import level_map
 from terracld.learning.student_model import (
     STUDENT_FILE,
     StudentPredictor,
@@ -152,7 +151,7 @@ def score_on_test(
 ) -> dict[str, dict[str, Any]]:
     """PA / mIoU of the teacher at each dense stride of ``strides`` and of the student."""
     from terracld.learning.checkpoint import load_model
-    from terracld.learning.runner import levels_of
+    from terracld.learning.runner import frame_levels, levels_of
 
     core, meta = load_model(model_path)
     levels = levels_of(meta, cfg)
@@ -174,7 +173,8 @@ def score_on_test(
             else:
                 cls, _ = fast(frame.features, known)
             ms[name].append((time.perf_counter() - tic) * 1e3)
-            confusion[name].update(frame.levels, level_map(cls, levels))
+            level = frame_levels(cls, levels, frame.features, meta, cfg)
+            confusion[name].update(frame.levels, level)
     return {
         name: confusion[name].scores().as_dict()
         | {"frames": len(test_frames), "predict_ms_median": float(np.median(ms[name]))}

@@ -26,6 +26,10 @@ def _f(value: float | None) -> str:
     )
 
 
+def _share(value: float | None) -> str:
+    return "–" if value is None else f"{value:.3f}"
+
+
 def method_order(metrics: dict[str, Any]) -> list[str]:
     order = [m for m in ("rule", "ordae", "cld", "supervised") if m in metrics]
     return order + [m for m in metrics if m not in order]
@@ -69,12 +73,13 @@ SHORT_LEVEL = {"traversable": "trav.", "risky": "risky", "non_traversable": "non
 
 
 def class_table(oracle: dict[str, Any]) -> str:
-    """Per learned class: share, statistics of the level rule, level given, oracle level, and
-    the ground-truth levels of its cells."""
+    """Per learned class: share, statistics of the level rule, level given, the share of its
+    cells set non-traversable per cell (beyond the drive), oracle level, and the ground-truth
+    levels of its cells."""
     lines = [
         "| class | cell share | median δz (m) | penetration | slope (rad) | level given "
-        "| oracle level (uses GT) | GT trav. / risky / non-trav. |",
-        "|---|---|---|---|---|---|---|---|",
+        "| set non-trav. per cell | oracle level (uses GT) | GT trav. / risky / non-trav. |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for c in oracle["classes"]:
         gt = c["ground_truth"]
@@ -85,6 +90,7 @@ def class_table(oracle: dict[str, Any]) -> str:
         lines.append(
             f"| {c['class']} | {c['share']:.3f} | {_f(c['median_dz'])} | {_f(c['penetration'])} "
             f"| {_f(c['slope'])} | {SHORT_LEVEL[c['level_given']]} "
+            f"| {_share(c.get('share_set_per_cell'))} "
             f"| {SHORT_LEVEL[c['oracle_level']]} | {mix} |"
         )
     return "\n".join(lines)

@@ -48,6 +48,18 @@ classes the grass of 0.06–0.10 m did (docs/learning.md, chosen on validation r
 
 A statistic whose channel the feature map lacks (e.g. θ_n in BEV inputs) is left out of the
 rule. ``mapping`` in the configuration overrides the rule with an explicit level per class.
+
+**Cells beyond the drive** (``levels.beyond_drive_factor``, 4 by default; None: off). The
+table gives a level per class; a class learnt from the training route holds only the terrain
+that route showed. After the table, a cell whose travel cost c (the rule baseline's: slope,
+step and roughness, each scaled by its ``levels.beyond_drive_quantile`` (0.99) over the driven
+cells of the key frames) exceeds ``factor`` times the same quantile of c over those cells is
+non-traversable, whatever its class (:func:`cell_levels`). The scales are fitted once, at
+training, from the key frames' positives, and saved in ``model.pt`` (``drive_limit``); a model
+written without them gets the table alone. Why: the hills' training route passed almost no
+obstacles (0.3 % of its key frames' cells beyond the rule's non-traversable threshold, against
+9 % on the validation route), so no class learnt there holds trees, rocks or scree (chosen on
+validation routes, docs/experiments.md, fifth pass).
 """
 
 from __future__ import annotations
@@ -58,6 +70,7 @@ from typing import Any
 
 import numpy as np
 
+from terracld.baselines.rule import RuleModel, fit_rule
 from terracld.data.ontology import Level
 
 LEVEL_BY_NAME = {
@@ -196,4 +209,63 @@ def level_map(classes: np.ndarray, levels: Sequence[int], unknown: int = 255) ->
     lut[: len(levels)] = np.asarray(levels, np.uint8)
     out = lut[np.clip(classes, 0, 255).astype(np.int64)]
     out[classes == unknown] = Level.UNKNOWN
+    return out
+
+
+@dataclass(frozen=True)
+class DriveLimit:
+    """The travel cost of the rule baseline (``baselines/rule.py``), scaled on the driven cells.
+
+    ``scales`` are the ``quantile`` of the slope, step and roughness terms over the driven cells
+    of the key frames, ``threshold`` the ``quantile`` of the summed cost over them. A cell whose
+    cost exceeds ``factor · threshold`` lies far past anything the vehicle drove.
+    """
+
+    scales: tuple[float, float, float]  # q_θ (rad), q_s (m), q_r (m)
+    quantile: float
+    threshold: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"scales": list(self.scales), "quantile": self.quantile, "threshold": self.threshold}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> DriveLimit:
+        scales = tuple(float(s) for s in d["scales"])
+        return cls(scales, float(d["quantile"]), float(d["threshold"]))  # type: ignore[arg-type]
+
+    def beyond(self, features: np.ndarray, channels: Sequence[str], factor: float) -> np.ndarray:
+        """``(n, n)`` bool: the cells of ``features (C, n, n)`` whose cost exceeds
+        ``factor · threshold``."""
+        rule = RuleModel(self.scales, self.threshold, factor * self.threshold)
+        return rule.cost(features, tuple(channels)) > factor * self.threshold
+
+
+def drive_limit(
+    features: Sequence[np.ndarray],  # each (C, n, n)
+    positives: Sequence[np.ndarray],  # each (n, n) bool, the driven cells
+    channels: Sequence[str],
+    quantile: float,
+) -> DriveLimit | None:
+    """The :class:`DriveLimit` of the driven cells (None when no driven cell has an elevation)."""
+    try:
+        rule = fit_rule(list(features), list(positives), tuple(channels), quantile, 1.0)
+    except ValueError:
+        return None
+    return DriveLimit(rule.scales, quantile, rule.t_traversable)
+
+
+def cell_levels(
+    classes: np.ndarray,  # (n, n) uint8, 255 = unknown
+    levels: Sequence[int],
+    features: np.ndarray | None = None,  # (C, n, n), for the per-cell limit
+    channels: Sequence[str] = (),
+    limit: DriveLimit | None = None,
+    factor: float | None = None,
+) -> np.ndarray:
+    """Per-cell level ``(n, n)`` uint8: the class table (:func:`level_map`), then, with a
+    ``limit`` and a ``factor``, every known cell beyond the drive non-traversable."""
+    out = level_map(classes, levels)
+    if limit is None or factor is None or features is None:
+        return out
+    out[(out != Level.UNKNOWN) & limit.beyond(features, channels, factor)] = Level.NON_TRAVERSABLE
     return out

@@ -21,10 +21,12 @@ from terracld.learning.build import learner_args, make_learner, make_store
 from terracld.learning.checkpoint import save_model
 from terracld.learning.inputs import FrameInputs, spread_key_frames
 from terracld.learning.levels import (
+    DriveLimit,
+    cell_levels,
     class_statistics,
+    drive_limit,
     driven_slope,
     explicit_levels,
-    level_map,
     levels_from_config,
 )
 from terracld.learning.predict import classes_and_confidence, predict_probabilities
@@ -91,6 +93,10 @@ def run_training(
     }
     levels, stats = fit_levels(core, meta, inputs, cfg)
     meta.update(levels=[int(v) for v in levels], class_statistics=stats)
+    limit = drive_limit(
+        inputs.features, inputs.positives, inputs.channels, cfg.levels.beyond_drive_quantile
+    )
+    meta["drive_limit"] = None if limit is None else limit.as_dict()
     if dist.rank() == 0:
         save_model(out_dir / "model.pt", core, meta)
     return core, meta
@@ -201,13 +207,36 @@ def levels_of(meta: dict[str, Any], cfg: Any) -> list[int]:
     return list(meta["levels"])
 
 
+def drive_limit_of(meta: dict[str, Any], cfg: Any) -> tuple[DriveLimit | None, float | None]:
+    """The model's per-cell limit (learning/levels.py, cells beyond the drive) and the factor
+    the configuration applies it with; ``(None, None)`` when off or for a model without one."""
+    factor, saved = cfg.levels.beyond_drive_factor, meta.get("drive_limit")
+    if factor is None or saved is None:
+        return None, None
+    return DriveLimit.from_dict(saved), float(factor)
+
+
+def frame_levels(
+    cls: np.ndarray, levels: list[int], features: np.ndarray, meta: dict[str, Any], cfg: Any
+) -> np.ndarray:
+    """``(n, n)`` uint8 levels of one F_t's classes: the class table, then the per-cell limit."""
+    limit, factor = drive_limit_of(meta, cfg)
+    return cell_levels(cls, levels, features, meta["channels"], limit, factor)
+
+
 def prediction_arrays(
-    cls: np.ndarray, conf: np.ndarray, levels: list[int], grid: Any, frame: int
+    cls: np.ndarray,
+    conf: np.ndarray,
+    levels: list[int],
+    grid: Any,
+    frame: int,
+    level: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
-    """The arrays of a prediction file (``class``, ``level``, ``confidence``, the grid)."""
+    """The arrays of a prediction file (``class``, ``level``, ``confidence``, the grid);
+    ``level`` default: the class table of ``cls``."""
     return {
         "class": cls,
-        "level": level_map(cls, levels),
+        "level": cell_levels(cls, levels) if level is None else level,
         "confidence": conf,
         "x0": np.float64(grid.x0),
         "y0": np.float64(grid.y0),

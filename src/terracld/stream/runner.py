@@ -92,8 +92,7 @@ class StreamPredictor:
     def step(self, frame: Any) -> StreamResult:
         """Fuse ``frame``'s scan, build F_t, predict: the map of this frame."""
         from terracld.baselines.rule import valid_cells
-        from terracld.learning.levels import level_map
-        from terracld.learning.runner import predict_frame
+        from terracld.learning.runner import frame_levels, predict_frame
 
         pose, fuse_ms = self.fuse(frame)
         tic = time.perf_counter()
@@ -114,7 +113,7 @@ class StreamPredictor:
             frame=frame.index,
             grid=fmap.grid,
             cls=cls,
-            level=level_map(cls, self.levels),
+            level=frame_levels(cls, self.levels, features, self.meta, self.predict_config),
             confidence=conf,
             pose=pose,
             timings={"fuse": fuse_ms, "features": features_ms, "predict": predict_ms},

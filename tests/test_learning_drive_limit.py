@@ -1,0 +1,86 @@
+"""Cells beyond the drive (learning/levels.py): non-traversable whatever their class."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from terracld.config import TerraConfig
+from terracld.data.ontology import Level
+from terracld.learning.levels import DriveLimit, cell_levels, drive_limit
+from terracld.learning.runner import drive_limit_of, frame_levels
+from terracld.mapping.features import CHANNELS
+
+N = 12
+
+
+def ground(seed: int = 0) -> np.ndarray:
+    """A flat, slightly rough F_t ``(C, N, N)`` with every cell observed and predicted."""
+    rng = np.random.default_rng(seed)
+    f = np.zeros((len(CHANNELS), N, N), np.float32)
+    layer = {name: i for i, name in enumerate(CHANNELS)}
+    f[layer["mu"]] = rng.normal(0.0, 0.005, (N, N))
+    f[layer["mu_obs"]] = f[layer["mu"]]
+    f[layer["var"]] = 1e-4
+    f[layer["var_obs"]] = rng.uniform(0.5e-4, 1.5e-4, (N, N))
+    f[layer["dz"]] = rng.uniform(0.01, 0.04, (N, N))
+    f[layer["normal_angle"]] = rng.uniform(0.0, 0.05, (N, N))
+    f[layer["observed"]] = 1.0
+    return f
+
+
+def driven() -> np.ndarray:
+    track = np.zeros((N, N), bool)
+    track[:, 2:5] = True
+    return track
+
+
+def test_a_cell_far_beyond_the_drive_is_non_traversable_whatever_its_class() -> None:
+    limit = drive_limit([ground(0), ground(1)], [driven(), driven()], CHANNELS, 0.99)
+    assert limit is not None and limit.quantile == 0.99 and limit.threshold > 0
+    f = ground(2)
+    mu = CHANNELS.index("mu")
+    f[mu, 8, 8] += 0.5  # a rock: a 0.5 m step to its neighbours
+    classes = np.zeros((N, N), np.uint8)  # the partition calls every cell ground
+    classes[0, 0] = 255  # a cell with no class stays unknown
+    table = cell_levels(classes, [Level.TRAVERSABLE], f, CHANNELS)  # no limit: the table
+    assert set(np.unique(table)) == {Level.TRAVERSABLE, Level.UNKNOWN}
+    out = cell_levels(classes, [Level.TRAVERSABLE], f, CHANNELS, limit, 4.0)
+    blocked = out == Level.NON_TRAVERSABLE
+    assert blocked[7:10, 7:10].all()  # the rock and the cells stepping down from it
+    assert blocked.sum() == 9  # plain ground, however it differs from the track, is not
+    assert out[0, 0] == Level.UNKNOWN
+    f[mu, 0, 0] += 0.5  # beyond the drive but unknown: stays unknown
+    assert cell_levels(classes, [Level.TRAVERSABLE], f, CHANNELS, limit, 4.0)[0, 0] == 255
+    # the factor: a 0.3 m step is past 4x the driven quantile of the cost, not past 1000x
+    g = ground(3)
+    g[mu, 5, 5] += 0.3
+    assert (cell_levels(classes, [0], g, CHANNELS, limit, 4.0) == 2).any()
+    assert not (cell_levels(classes, [0], g, CHANNELS, limit, 1000.0) == 2).any()
+
+
+def test_the_limit_round_trips_and_is_off_without_one() -> None:
+    limit = drive_limit([ground(0)], [driven()], CHANNELS, 0.95)
+    assert DriveLimit.from_dict(limit.as_dict()) == limit
+    assert drive_limit([ground(0)], [np.zeros((N, N), bool)], CHANNELS, 0.95) is None
+    cfg = TerraConfig()
+    assert cfg.levels.beyond_drive_factor == 4.0 and cfg.levels.beyond_drive_quantile == 0.99
+    meta = {"channels": list(CHANNELS), "drive_limit": limit.as_dict()}
+    assert drive_limit_of(meta, cfg) == (limit, 4.0)
+    # a model written before the limit (no drive_limit), or the option off: the table alone
+    assert drive_limit_of({"channels": list(CHANNELS)}, cfg) == (None, None)
+    off = cfg.model_copy(deep=True)
+    off.levels.beyond_drive_factor = None
+    assert drive_limit_of(meta, off) == (None, None)
+    f = ground(2)
+    f[CHANNELS.index("mu"), 6, 6] += 1.0
+    classes = np.zeros((N, N), np.uint8)
+    assert (frame_levels(classes, [0], f, meta, cfg) == 2).sum() == 9
+    assert (frame_levels(classes, [0], f, meta, off) == 0).all()
+
+
+@pytest.mark.parametrize("value", [0.0, -1.0])
+def test_a_factor_must_be_positive(value: float) -> None:
+    with pytest.raises(ValidationError):
+        TerraConfig.model_validate({"levels": {"beyond_drive_factor": value}})
