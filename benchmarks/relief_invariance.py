@@ -31,8 +31,7 @@ from terracld.data.factory import open_from_config
 from terracld.data.selection import parse_selection
 from terracld.experiment.inputs import iter_frame_inputs
 from terracld.learning.checkpoint import load_model
-from terracld.learning.levels import level_map
-from terracld.learning.runner import levels_of, predict_frame
+from terracld.learning.runner import frame_levels, levels_of, predict_frame
 
 
 def overlap(grid_a, grid_b) -> tuple[tuple[slice, slice], tuple[slice, slice]]:
@@ -76,7 +75,8 @@ def main() -> None:
         out, of_class = {}, {}
         for f in frames:
             cls, _ = predict_frame(core, meta, f.features, cfg, valid_cells(f.features, f.channels))
-            out[f.index], of_class[f.index] = level_map(cls, levels), cls
+            out[f.index] = frame_levels(cls, levels, f.features, meta, cfg)
+            of_class[f.index] = cls
         maps[str(path)], classes[str(path)] = out, of_class
 
     print(f"{len(pairs)} pairs {args.gap} frames apart on {args.data}:{args.seq}")
