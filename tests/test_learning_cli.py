@@ -124,7 +124,7 @@ def test_predict_blocks_cells_beyond_the_drive(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output + repr(res.exception)
     table = "levels.mapping=[" + ",".join(["traversable"] * TerraConfig().learning.k) + "]"
     levels = {}
-    for name, factor in (("on", "4.0"), ("off", "null")):
+    for name, factor in (("on", "2.0"), ("off", "null")):
         predict = ["predict", str(tmp_path / "data"), "--seq", "00000", "--frames", "3"]
         where = ["--model", str(run / "model.pt"), "--out", str(tmp_path / name), "--no-png"]
         limit = ["--set", table, "--set", f"levels.beyond_drive_factor={factor}"]

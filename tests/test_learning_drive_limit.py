@@ -8,7 +8,7 @@ from pydantic import ValidationError
 
 from terracld.config import TerraConfig
 from terracld.data.ontology import Level
-from terracld.learning.levels import DriveLimit, cell_levels, drive_limit
+from terracld.learning.levels import DriveLimit, brush_cells, cell_levels, drive_limit
 from terracld.learning.runner import drive_limit_of, frame_levels
 from terracld.mapping.features import CHANNELS
 
@@ -65,9 +65,9 @@ def test_the_limit_round_trips_and_is_off_without_one() -> None:
     assert DriveLimit.from_dict(limit.as_dict()) == limit
     assert drive_limit([ground(0)], [np.zeros((N, N), bool)], CHANNELS, 0.95) is None
     cfg = TerraConfig()
-    assert cfg.levels.beyond_drive_factor == 4.0 and cfg.levels.beyond_drive_quantile == 0.99
+    assert cfg.levels.beyond_drive_factor == 2.0 and cfg.levels.beyond_drive_quantile == 0.99
     meta = {"channels": list(CHANNELS), "drive_limit": limit.as_dict()}
-    assert drive_limit_of(meta, cfg) == (limit, 4.0)
+    assert drive_limit_of(meta, cfg) == (limit, 2.0)
     # a model written before the limit (no drive_limit), or the option off: the table alone
     assert drive_limit_of({"channels": list(CHANNELS)}, cfg) == (None, None)
     off = cfg.model_copy(deep=True)
@@ -78,6 +78,37 @@ def test_the_limit_round_trips_and_is_off_without_one() -> None:
     classes = np.zeros((N, N), np.uint8)
     assert (frame_levels(classes, [0], f, meta, cfg) == 2).sum() == 9
     assert (frame_levels(classes, [0], f, meta, off) == 0).all()
+
+
+def test_brush_of_a_risky_class_stays_risky_beyond_the_drive() -> None:
+    limit = drive_limit([ground(0), ground(1)], [driven(), driven()], CHANNELS, 0.99)
+    layer = {name: i for i, name in enumerate(CHANNELS)}
+    f = ground(2)
+    f[layer["mu"], 3:6, 8:11] += 0.8  # a bush: 0.8 m of foliage, returns spread through it
+    f[layer["dz"], 3:6, 8:11] = 0.8
+    f[layer["var_obs"], 3:6, 8:11] = 0.22**2  # √Σ̂ / δz = 0.275: compliant
+    f[layer["mu"], 8, 3] += 0.8  # a rock as tall: returns bunched at its top
+    f[layer["dz"], 8, 3] = 0.8
+    f[layer["var_obs"], 8, 3] = 0.03**2  # 0.04: rigid
+    brush = brush_cells(f, CHANNELS, 0.15, 2.0)
+    assert brush[3:6, 8:11].all() and not brush[8, 3]
+    classes = np.zeros((N, N), np.uint8)
+    classes[2:7, 7:12] = 1  # the bush's class, which the table calls risky
+    classes[8, 3] = 1  # the rock shares it
+    table = [Level.TRAVERSABLE, Level.RISKY]
+    out = cell_levels(classes, table, f, CHANNELS, limit, 2.0, (0.15, 2.0))
+    assert (out[3:6, 8:11] == Level.RISKY).all()  # brush of a risky class: as the table says
+    assert out[8, 3] == Level.NON_TRAVERSABLE  # rigid: beyond the drive, blocked
+    # without the brush line, or in a class called traversable, the bush is blocked too
+    assert (cell_levels(classes, table, f, CHANNELS, limit, 2.0)[3:6, 8:11] == 2).all()
+    out = cell_levels(classes, [0, 0], f, CHANNELS, limit, 2.0, (0.15, 2.0))
+    assert (out[3:6, 8:11] == Level.NON_TRAVERSABLE).all()
+    # the configuration's brush line reaches it through frame_levels
+    meta = {"channels": list(CHANNELS), "drive_limit": limit.as_dict()}
+    cfg = TerraConfig()
+    assert (frame_levels(classes, table, f, meta, cfg)[3:6, 8:11] == Level.RISKY).all()
+    cfg.levels.max_compliant_height = None
+    assert (frame_levels(classes, table, f, meta, cfg)[3:6, 8:11] == 2).all()
 
 
 @pytest.mark.parametrize("value", [0.0, -1.0])

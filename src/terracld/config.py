@@ -358,7 +358,7 @@ class LevelsConfig(_Section):
     # scaled by its beyond_drive_quantile over the key frames' driven cells) exceeds this
     # multiple of that quantile of the cost over the driven cells is non-traversable, whatever
     # its class (learning/levels.py; chosen on validation routes); None: the class table alone.
-    beyond_drive_factor: PositiveFloat | None = 4.0
+    beyond_drive_factor: PositiveFloat | None = 2.0
     beyond_drive_quantile: float = Field(default=0.99, gt=0.0, le=1.0)
 
 

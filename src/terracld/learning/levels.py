@@ -49,12 +49,14 @@ classes the grass of 0.06–0.10 m did (docs/learning.md, chosen on validation r
 A statistic whose channel the feature map lacks (e.g. θ_n in BEV inputs) is left out of the
 rule. ``mapping`` in the configuration overrides the rule with an explicit level per class.
 
-**Cells beyond the drive** (``levels.beyond_drive_factor``, 4 by default; None: off). The
+**Cells beyond the drive** (``levels.beyond_drive_factor``, 2 by default; None: off). The
 table gives a level per class; a class learnt from the training route holds only the terrain
 that route showed. After the table, a cell whose travel cost c (the rule baseline's: slope,
 step and roughness, each scaled by its ``levels.beyond_drive_quantile`` (0.99) over the driven
 cells of the key frames) exceeds ``factor`` times the same quantile of c over those cells is
-non-traversable, whatever its class (:func:`cell_levels`). The scales are fitted once, at
+non-traversable, whatever its class, but for the brush cells of a risky class: compliant
+(√Σ̂ / δz ≥ ``rigid_penetration``) and no taller than ``max_compliant_height``, the brush line
+cell by cell (:func:`cell_levels`; off with the brush line). The scales are fitted once, at
 training, from the key frames' positives, and saved in ``model.pt`` (``drive_limit``); a model
 written without them gets the table alone. Why: the hills' training route passed almost no
 obstacles (0.3 % of its key frames' cells beyond the rule's non-traversable threshold, against
@@ -254,6 +256,20 @@ def drive_limit(
     return DriveLimit(rule.scales, quantile, rule.t_traversable)
 
 
+def brush_cells(
+    features: np.ndarray, channels: Sequence[str], rigid_penetration: float, top: float
+) -> np.ndarray:
+    """``(n, n)`` bool: observed cells that are brush by the rule's brush line, cell by cell:
+    compliant (√Σ̂ / δz ≥ ``rigid_penetration``) and no taller than ``top`` (δz, m). All False
+    without the δz or Σ̂ channel."""
+    names = list(channels)
+    if "dz" not in names or "var_obs" not in names:
+        return np.zeros(features.shape[1:], bool)
+    dz = features[names.index("dz")]
+    rho = np.sqrt(np.maximum(features[names.index("var_obs")], 0.0)) / np.maximum(dz, 1e-3)
+    return (features[-1] > 0) & (rho >= rigid_penetration) & (dz <= top)
+
+
 def cell_levels(
     classes: np.ndarray,  # (n, n) uint8, 255 = unknown
     levels: Sequence[int],
@@ -261,11 +277,16 @@ def cell_levels(
     channels: Sequence[str] = (),
     limit: DriveLimit | None = None,
     factor: float | None = None,
+    brush: tuple[float, float] | None = None,  # (rigid_penetration, max_compliant_height)
 ) -> np.ndarray:
     """Per-cell level ``(n, n)`` uint8: the class table (:func:`level_map`), then, with a
-    ``limit`` and a ``factor``, every known cell beyond the drive non-traversable."""
+    ``limit`` and a ``factor``, every known cell beyond the drive non-traversable, except,
+    with ``brush``, the brush cells (:func:`brush_cells`) of classes the table calls risky."""
     out = level_map(classes, levels)
     if limit is None or factor is None or features is None:
         return out
-    out[(out != Level.UNKNOWN) & limit.beyond(features, channels, factor)] = Level.NON_TRAVERSABLE
+    beyond = (out != Level.UNKNOWN) & limit.beyond(features, channels, factor)
+    if brush is not None:
+        beyond &= ~((out == Level.RISKY) & brush_cells(features, channels, *brush))
+    out[beyond] = Level.NON_TRAVERSABLE
     return out

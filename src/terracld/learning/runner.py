@@ -221,7 +221,9 @@ def frame_levels(
 ) -> np.ndarray:
     """``(n, n)`` uint8 levels of one F_t's classes: the class table, then the per-cell limit."""
     limit, factor = drive_limit_of(meta, cfg)
-    return cell_levels(cls, levels, features, meta["channels"], limit, factor)
+    top = cfg.levels.max_compliant_height
+    brush = None if top is None else (cfg.levels.rigid_penetration, top)
+    return cell_levels(cls, levels, features, meta["channels"], limit, factor, brush)
 
 
 def prediction_arrays(
