@@ -147,7 +147,7 @@ baselines:
     - 0.5
 levels:
   mapping: null
-  rigid_penetration: 0.15
+  rigid_penetration: 0.12
   stats_frames: 10
   driven_like: true
   flat_height: null

@@ -338,7 +338,9 @@ class LevelsConfig(_Section):
 
     # Explicit level per class (traversable | risky | non_traversable), K entries; None: the rule.
     mapping: list[Literal["traversable", "risky", "non_traversable"]] | None = None
-    rigid_penetration: float = 0.15  # std(z)/δz below this: little LiDAR penetration, rigid
+    # std(z)/δz below this: little LiDAR penetration, rigid (0.12: chosen on validation routes,
+    # docs/experiments.md, fifth pass; 0.15 before)
+    rigid_penetration: float = 0.12
     stats_frames: int = 10  # key frames (spread) whose predicted classes give the statistics
     # A class no taller (median δz) than class 0's cells and not blocked is traversable, not risky.
     driven_like: bool = True
