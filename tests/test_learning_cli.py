@@ -82,6 +82,8 @@ def test_train_then_predict(tmp_path: Path) -> None:
     assert len(blob["levels"]) == TerraConfig().learning.k and blob["levels"][0] == 0
     limit = blob["drive_limit"]  # the driven cells' cost scales, for cells beyond the drive
     assert limit["quantile"] == 0.99 and limit["threshold"] > 0 and len(limit["scales"]) == 3
+    stats = blob["class_statistics"]  # what the wheels drove, for the K -> level rule
+    assert stats["driven_height"] > 0 and np.isfinite(stats["driven_slope"])
 
     pred = tmp_path / "pred"
     res = runner.invoke(

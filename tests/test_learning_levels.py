@@ -8,7 +8,7 @@ from terracld.config import TerraConfig
 from terracld.data.ontology import Level
 from terracld.learning.levels import (
     class_statistics,
-    driven_slope,
+    driven_quantile,
     explicit_levels,
     level_map,
     levels_from_config,
@@ -153,14 +153,53 @@ def test_a_class_no_steeper_than_the_driven_cells_is_not_too_steep() -> None:
     f[3, 1, :] = 1.5  # a wall beside the track, not driven
     driven_cells = np.zeros((4, 4), bool)
     driven_cells[0] = True
-    assert np.isclose(driven_slope([f], [driven_cells], CH, 1.0), 0.4)
-    assert np.isclose(driven_slope([f], [driven_cells], CH, 0.0), 0.1)
+    assert np.isclose(driven_quantile([f], [driven_cells], CH, "normal_angle", 1.0), 0.4)
+    assert np.isclose(driven_quantile([f], [driven_cells], CH, "normal_angle", 0.0), 0.1)
     f[-1, 0, 3] = 0.0  # an unobserved driven cell does not count
-    assert np.isclose(driven_slope([f], [driven_cells], CH, 1.0), 0.3)
-    assert np.isnan(driven_slope([f], [np.zeros((4, 4), bool)], CH, 0.95))
-    assert np.isnan(driven_slope([f[[0, 1, 2, 4]]], [driven_cells], CH[:3] + CH[4:], 0.95))
+    assert np.isclose(driven_quantile([f], [driven_cells], CH, "normal_angle", 1.0), 0.3)
+    assert np.isnan(driven_quantile([f], [np.zeros((4, 4), bool)], CH, "normal_angle", 0.95))
+    assert np.isnan(
+        driven_quantile([f[[0, 1, 2, 4]]], [driven_cells], CH[:3] + CH[4:], "normal_angle", 0.95)
+    )
     cfg = TerraConfig()
     assert cfg.levels.driven_slope_quantile == 0.95
     assert levels_from_config(stats, cfg.vehicle, cfg.levels, 0.45)[1] == Level.TRAVERSABLE
     off = cfg.levels.model_copy(update={"driven_slope_quantile": None})
     assert levels_from_config(stats, cfg.vehicle, off, 0.45)[1] == Level.NON_TRAVERSABLE
+
+
+def test_a_class_no_taller_than_the_driven_cells_is_ground() -> None:
+    # class 0 the track's grass (δz 0.26 m); 1 taller grass beside it (0.48 m, compliant, under
+    # max_push_height): risky by the rule alone, ground once the wheels drove grass as tall
+    feats = [frame(0.26, 0.05, 0.1), frame(0.48, 0.1, 0.1), frame(0.58, 0.15, 0.1)]
+    stats = class_statistics(feats, [np.full((4, 4), c) for c in range(3)], CH, k=3)
+    alone = levels_from_statistics(stats, 0.25, 0.6, 0.35, 0.15, flat_height=0.25)
+    assert alone[1:] == [Level.RISKY, Level.RISKY]
+    driven = levels_from_statistics(
+        stats, 0.25, 0.6, 0.35, 0.15, flat_height=0.25, driven_height=0.5
+    )
+    assert driven[1:] == [Level.TRAVERSABLE, Level.RISKY]  # 0.58 m: taller than what was driven
+    off = levels_from_statistics(stats, 0.25, 0.6, 0.35, 0.15, False, 0.25, driven_height=0.5)
+    assert off[1:] == [Level.RISKY, Level.RISKY]  # driven_like off: no ground but class 0
+    # never past the platform: a rigid step or a tall class stays blocked whatever was driven
+    rigid = class_statistics(
+        [frame(0.26, 0.05, 0.1), frame(0.4, 0.01, 0.1)],
+        [np.full((4, 4), c) for c in range(2)],
+        CH,
+        2,
+    )
+    assert levels_from_statistics(rigid, 0.25, 0.6, 0.35, 0.15, driven_height=0.5)[1] == (
+        Level.NON_TRAVERSABLE
+    )
+    # h_driven: the quantile of δz over the observed driven cells only
+    f = frame(0.05, 0.01, 0.0)
+    f[2, 0, :] = [0.1, 0.2, 0.3, 0.4]  # the driven row
+    f[2, 1, :] = 3.0  # a tree beside the track, not driven
+    driven_cells = np.zeros((4, 4), bool)
+    driven_cells[0] = True
+    assert np.isclose(driven_quantile([f], [driven_cells], CH, "dz", 1.0), 0.4)
+    cfg = TerraConfig()
+    assert cfg.levels.driven_height_quantile == 0.95
+    assert levels_from_config(stats, cfg.vehicle, cfg.levels, driven_h=0.5)[1] == Level.TRAVERSABLE
+    none = cfg.levels.model_copy(update={"driven_height_quantile": None})
+    assert levels_from_config(stats, cfg.vehicle, none, driven_h=0.5)[1] == Level.RISKY

@@ -356,6 +356,10 @@ class LevelsConfig(_Section):
     # cells of the key frames): no class is too steep that is no steeper than the cells the
     # vehicle drove (learning/levels.py; chosen on validation routes); None: vehicle.max_slope.
     driven_slope_quantile: float | None = Field(default=0.95, ge=0.0, le=1.0)
+    # With driven_like, a class no taller (median δz) than this quantile of δz over the driven
+    # cells of the key frames is traversable ground, not risky: the wheels drove over the like
+    # of it (learning/levels.py; chosen on validation routes, sixth pass); None: not used.
+    driven_height_quantile: float | None = Field(default=0.95, ge=0.0, le=1.0)
     # Per cell, after the class table: a cell whose travel cost (the rule baseline's, each term
     # scaled by its beyond_drive_quantile over the key frames' driven cells) exceeds this
     # multiple of that quantile of the cost over the driven cells is non-traversable, whatever

@@ -16,10 +16,11 @@ statistics of the cells it holds in the training frames, against the platform's 
                non-traversable  elif h_c > max_push_height         (too tall to push through)
                                 or ρ_c < rigid_penetration and h_c > max_step  (rigid step)
                                 or θ_c > θ_max                     (too steep)
-               traversable      elif ``driven_like`` and h_c ≤ max(h_0, flat_height)
-                                (no taller than the driven class 0's cells, or flat ground
-                                to the platform: more of the same ground, e.g. flat grass or
-                                gravel the prototypes split off the track)
+               traversable      elif ``driven_like`` and h_c ≤ max(h_0, flat_height, h_driven)
+                                (no taller than the driven class 0's cells, flat ground to
+                                the platform, or what the wheels drove over: more of the same
+                                ground, e.g. flat grass or gravel the prototypes split off the
+                                track)
                risky            otherwise (not the driven terrain, but passable with care)
 
 The first line (``levels.max_compliant_height``, 2 m by default; None: ``max_push_height``,
@@ -45,6 +46,15 @@ up to which a class is ground the platform drives over, whatever class 0 is: wit
 ground class a few millimetres taller than the track's own cells became risky (the gobi
 world: class 0 at h_0 = 0.024 m, a class of plain gravel at 0.027 m), and with balanced
 classes the grass of 0.06–0.10 m did (docs/learning.md, chosen on validation routes).
+
+h_driven is the ``levels.driven_height_quantile`` (0.95, the slope's quantile) of δz over the
+driven cells (None: not used). Class 0's median is the typical track cell; on the hills the
+wheels drove through grass of varying height (δz of 0.26 m at the median of the driven cells,
+0.56 m at their 95th percentile), so the classes of the taller grass beside the track (median
+δz 0.4–0.5 m, compliant) were risky, though the vehicle had driven the like of them and the
+ground truth calls them traversable. On the meadow and the gobi the quantile (0.24 m, 0.05 m)
+is below ``flat_height`` and changes nothing (chosen on validation routes,
+docs/experiments.md, sixth pass).
 
 A statistic whose channel the feature map lacks (e.g. θ_n in BEV inputs) is left out of the
 rule. ``mapping`` in the configuration overrides the rule with an explicit level per class.
@@ -136,10 +146,12 @@ def levels_from_statistics(
     flat_height: float = 0.0,
     max_compliant_height: float | None = None,
     driven_slope: float = float("nan"),
+    driven_height: float = float("nan"),
 ) -> list[Level]:
     """The rule of the module docstring: a level per class, class 0 traversable.
     ``max_compliant_height`` None: no brush line (compliant classes taller than
-    ``max_push_height`` are non-traversable); ``driven_slope`` NaN: θ_max = ``max_slope``."""
+    ``max_push_height`` are non-traversable); ``driven_slope`` NaN: θ_max = ``max_slope``;
+    ``driven_height`` NaN: h_driven is not used."""
     brush_top = max_push_height if max_compliant_height is None else max_compliant_height
     max_slope = float(np.fmax(max_slope, driven_slope))
     levels = [Level.TRAVERSABLE]
@@ -153,7 +165,8 @@ def levels_from_statistics(
             or (rho < rigid_penetration and h > max_step)
             or (theta > max_slope)
         )  # NaN compares False: a missing statistic never blocks
-        like_driven = driven_like and bool(h <= np.fmax(stats.height[0], flat_height))  # NaN h: no
+        ground = np.fmax(np.fmax(stats.height[0], flat_height), driven_height)
+        like_driven = driven_like and bool(h <= ground)  # NaN h: no
         if blocked:
             levels.append(Level.NON_TRAVERSABLE)
         else:
@@ -161,30 +174,38 @@ def levels_from_statistics(
     return levels
 
 
-def driven_slope(
+def driven_quantile(
     features: Sequence[np.ndarray],  # each (C, n, n), last channel the observed mask
     positives: Sequence[np.ndarray],  # each (n, n) bool, the driven cells
     channels: Sequence[str],
+    channel: str,
     quantile: float,
 ) -> float:
-    """θ_driven of the module docstring: the ``quantile`` of θ_n over the observed driven cells
-    (NaN without the channel or without such cells)."""
+    """The ``quantile`` of ``channel`` over the observed driven cells (NaN without the channel
+    or without such cells): θ_driven (``normal_angle``) and h_driven (``dz``) of the module
+    docstring."""
     names = list(channels)
-    if "normal_angle" not in names:
+    if channel not in names:
         return float("nan")
-    c = names.index("normal_angle")
-    theta = np.concatenate(
+    c = names.index(channel)
+    values = np.concatenate(
         [f[c][np.asarray(p, bool) & (f[-1] > 0)] for f, p in zip(features, positives, strict=True)]
     )
-    return float(np.quantile(theta, quantile)) if len(theta) else float("nan")
+    return float(np.quantile(values, quantile)) if len(values) else float("nan")
 
 
 def levels_from_config(
-    stats: ClassStatistics, vehicle: Any, levels: Any, driven: float = float("nan")
+    stats: ClassStatistics,
+    vehicle: Any,
+    levels: Any,
+    driven: float = float("nan"),
+    driven_h: float = float("nan"),
 ) -> list[Level]:
     """The rule with the platform's limits (``vehicle``) and the ``levels`` section's settings;
-    ``levels.flat_height`` None is ``vehicle.max_step``; ``driven`` is θ_driven (NaN: none)."""
+    ``levels.flat_height`` None is ``vehicle.max_step``; ``driven`` is θ_driven and
+    ``driven_h`` h_driven (NaN: none; each ignored when its quantile setting is None)."""
     flat = vehicle.max_step if levels.flat_height is None else levels.flat_height
+    nan = float("nan")
     return levels_from_statistics(
         stats,
         vehicle.max_step,
@@ -194,7 +215,8 @@ def levels_from_config(
         levels.driven_like,
         flat,
         levels.max_compliant_height,
-        driven if levels.driven_slope_quantile is not None else float("nan"),
+        driven if levels.driven_slope_quantile is not None else nan,
+        driven_h if levels.driven_height_quantile is not None else nan,
     )
 
 

@@ -25,7 +25,7 @@ from terracld.learning.levels import (
     cell_levels,
     class_statistics,
     drive_limit,
-    driven_slope,
+    driven_quantile,
     explicit_levels,
     levels_from_config,
 )
@@ -142,15 +142,21 @@ def fit_levels(
     feats = [inputs.features[i] for i in picks]
     classes = [predict_frame(core, meta, f, cfg)[0] for f in feats]
     stats = class_statistics(feats, classes, inputs.channels, k)
-    q = cfg.levels.driven_slope_quantile
-    driven = float("nan")
-    if q is not None:
-        driven = driven_slope(inputs.features, inputs.positives, inputs.channels, q)
+    driven = {"driven_slope": float("nan"), "driven_height": float("nan")}
+    for key, channel, q in (
+        ("driven_slope", "normal_angle", cfg.levels.driven_slope_quantile),
+        ("driven_height", "dz", cfg.levels.driven_height_quantile),
+    ):
+        if q is not None:
+            feats, pos = inputs.features, inputs.positives
+            driven[key] = driven_quantile(feats, pos, inputs.channels, channel, q)
     if cfg.levels.mapping is not None:
         levels = explicit_levels(cfg.levels.mapping, k)
     else:
-        levels = levels_from_config(stats, cfg.vehicle, cfg.levels, driven)
-    return [int(x) for x in levels], {**stats.as_dict(), "driven_slope": driven}
+        levels = levels_from_config(
+            stats, cfg.vehicle, cfg.levels, driven["driven_slope"], driven["driven_height"]
+        )
+    return [int(x) for x in levels], {**stats.as_dict(), **driven}
 
 
 def predict_frame(
