@@ -153,6 +153,7 @@ levels:
   flat_height: null
   max_compliant_height: 2.0
   driven_slope_quantile: 0.95
+  driven_height_quantile: 0.95
   beyond_drive_factor: 2.0
   beyond_drive_quantile: 0.99
 stream:

@@ -24,6 +24,24 @@ def frame(dz: float, std: float, slope: float) -> np.ndarray:
     return f
 
 
+def one_class_per_frame(*feats: np.ndarray):
+    """The statistics of frames each holding one class: class c is ``feats[c]``."""
+    return class_statistics(
+        list(feats), [np.full((4, 4), c) for c in range(len(feats))], CH, len(feats)
+    )
+
+
+def a_track(channel: int, driven: list[float], beside: float) -> tuple[np.ndarray, np.ndarray]:
+    """A frame whose first row the wheels drove (``driven`` in ``channel``) beside a row of
+    ``beside`` that was not driven, and the driven cells."""
+    f = frame(0.05, 0.01, 0.0)
+    f[channel, 0, :] = driven
+    f[channel, 1, :] = beside
+    driven_cells = np.zeros((4, 4), bool)
+    driven_cells[0] = True
+    return f, driven_cells
+
+
 def test_rule_on_four_classes() -> None:
     # class 0 grass, 1 low bush (compliant, low), 2 tall bush, 3 tree trunk (rigid, tall)
     feats = [
@@ -139,8 +157,7 @@ def test_compliant_brush_taller_than_the_push_height_is_risky() -> None:
 
 def test_a_class_no_steeper_than_the_driven_cells_is_not_too_steep() -> None:
     # class 0 the track; 1 grass on a hillside (θ_n 0.42 rad, above max_slope 0.35)
-    feats = [frame(0.05, 0.01, 0.1), frame(0.1, 0.02, 0.42)]
-    stats = class_statistics(feats, [np.full((4, 4), c) for c in range(2)], CH, k=2)
+    stats = one_class_per_frame(frame(0.05, 0.01, 0.1), frame(0.1, 0.02, 0.42))
     assert levels_from_statistics(stats, 0.25, 0.6, 0.35, 0.15)[1] == Level.NON_TRAVERSABLE
     # the vehicle drove cells as steep: by its own driving the class is ground
     driven = levels_from_statistics(stats, 0.25, 0.6, 0.35, 0.15, driven_slope=0.45)
@@ -148,11 +165,7 @@ def test_a_class_no_steeper_than_the_driven_cells_is_not_too_steep() -> None:
     flat = levels_from_statistics(stats, 0.25, 0.6, 0.35, 0.15, driven_slope=0.1)  # flat world
     assert flat[1] == Level.NON_TRAVERSABLE
     # θ_driven: the quantile of θ_n over the observed driven cells only
-    f = frame(0.05, 0.01, 0.0)
-    f[3, 0, :] = [0.1, 0.2, 0.3, 0.4]  # the driven row
-    f[3, 1, :] = 1.5  # a wall beside the track, not driven
-    driven_cells = np.zeros((4, 4), bool)
-    driven_cells[0] = True
+    f, driven_cells = a_track(3, [0.1, 0.2, 0.3, 0.4], beside=1.5)  # a wall beside the track
     assert np.isclose(driven_quantile([f], [driven_cells], CH, "normal_angle", 1.0), 0.4)
     assert np.isclose(driven_quantile([f], [driven_cells], CH, "normal_angle", 0.0), 0.1)
     f[-1, 0, 3] = 0.0  # an unobserved driven cell does not count
@@ -171,8 +184,9 @@ def test_a_class_no_steeper_than_the_driven_cells_is_not_too_steep() -> None:
 def test_a_class_no_taller_than_the_driven_cells_is_ground() -> None:
     # class 0 the track's grass (δz 0.26 m); 1 taller grass beside it (0.48 m, compliant, under
     # max_push_height): risky by the rule alone, ground once the wheels drove grass as tall
-    feats = [frame(0.26, 0.05, 0.1), frame(0.48, 0.1, 0.1), frame(0.58, 0.15, 0.1)]
-    stats = class_statistics(feats, [np.full((4, 4), c) for c in range(3)], CH, k=3)
+    stats = one_class_per_frame(
+        frame(0.26, 0.05, 0.1), frame(0.48, 0.1, 0.1), frame(0.58, 0.15, 0.1)
+    )
     alone = levels_from_statistics(stats, 0.25, 0.6, 0.35, 0.15, flat_height=0.25)
     assert alone[1:] == [Level.RISKY, Level.RISKY]
     driven = levels_from_statistics(
@@ -182,21 +196,12 @@ def test_a_class_no_taller_than_the_driven_cells_is_ground() -> None:
     off = levels_from_statistics(stats, 0.25, 0.6, 0.35, 0.15, False, 0.25, driven_height=0.5)
     assert off[1:] == [Level.RISKY, Level.RISKY]  # driven_like off: no ground but class 0
     # never past the platform: a rigid step or a tall class stays blocked whatever was driven
-    rigid = class_statistics(
-        [frame(0.26, 0.05, 0.1), frame(0.4, 0.01, 0.1)],
-        [np.full((4, 4), c) for c in range(2)],
-        CH,
-        2,
-    )
+    rigid = one_class_per_frame(frame(0.26, 0.05, 0.1), frame(0.4, 0.01, 0.1))
     assert levels_from_statistics(rigid, 0.25, 0.6, 0.35, 0.15, driven_height=0.5)[1] == (
         Level.NON_TRAVERSABLE
     )
     # h_driven: the quantile of δz over the observed driven cells only
-    f = frame(0.05, 0.01, 0.0)
-    f[2, 0, :] = [0.1, 0.2, 0.3, 0.4]  # the driven row
-    f[2, 1, :] = 3.0  # a tree beside the track, not driven
-    driven_cells = np.zeros((4, 4), bool)
-    driven_cells[0] = True
+    f, driven_cells = a_track(2, [0.1, 0.2, 0.3, 0.4], beside=3.0)  # a tree beside the track
     assert np.isclose(driven_quantile([f], [driven_cells], CH, "dz", 1.0), 0.4)
     cfg = TerraConfig()
     assert cfg.levels.driven_height_quantile == 0.95
