@@ -208,3 +208,17 @@ def test_a_class_no_taller_than_the_driven_cells_is_ground() -> None:
     assert levels_from_config(stats, cfg.vehicle, cfg.levels, driven_h=0.5)[1] == Level.TRAVERSABLE
     none = cfg.levels.model_copy(update={"driven_height_quantile": None})
     assert levels_from_config(stats, cfg.vehicle, none, driven_h=0.5)[1] == Level.RISKY
+
+
+def test_the_slope_test_skips_vegetation_taller_than_a_step() -> None:
+    # class 0 the track; 1 low bushes whose foliage reads θ_n 0.5 rad (compliant, 0.41 m);
+    # 2 grass on ground as steep (compliant, 0.1 m: no taller than a step, the ground's slope);
+    # 3 a rigid 0.2 m slab as steep
+    stats = one_class_per_frame(
+        frame(0.05, 0.01, 0.1), frame(0.41, 0.11, 0.5), frame(0.1, 0.03, 0.5), frame(0.2, 0.01, 0.5)
+    )
+    levels = levels_from_statistics(stats, 0.25, 0.6, 0.35, 0.12, flat_height=0.25)
+    assert levels[1:] == [Level.RISKY, Level.NON_TRAVERSABLE, Level.NON_TRAVERSABLE]
+    # taller than max_push_height it is blocked by height, brush line off
+    tall = one_class_per_frame(frame(0.05, 0.01, 0.1), frame(0.9, 0.25, 0.5))
+    assert levels_from_statistics(tall, 0.25, 0.6, 0.35, 0.12)[1] == Level.NON_TRAVERSABLE

@@ -15,7 +15,8 @@ statistics of the cells it holds in the training frames, against the platform's 
                                 max_push_height < h_c ≤ max_compliant_height   (brush)
                non-traversable  elif h_c > max_push_height         (too tall to push through)
                                 or ρ_c < rigid_penetration and h_c > max_step  (rigid step)
-                                or θ_c > θ_max                     (too steep)
+                                or θ_c > θ_max, unless ρ_c ≥ rigid_penetration and
+                                h_c > max_step                     (too steep)
                traversable      elif ``driven_like`` and h_c ≤ max(h_0, flat_height, h_driven)
                                 (no taller than the driven class 0's cells, flat ground to
                                 the platform, or what the wheels drove over: more of the same
@@ -27,6 +28,13 @@ The first line (``levels.max_compliant_height``, 2 m by default; None: ``max_pus
 i.e. off) is the brush: vegetation taller than the platform pushes through, but compliant and
 no taller than the tallest a vehicle may drive into with care, so risky (the paper's bushes);
 its θ_n is the slope of the foliage, not of the ground, so the slope test does not apply to it.
+For the same reason the slope test skips compliant classes taller than ``max_step`` (low
+bushes and tall grass the platform pushes through): a meadow with dense low bushes (a check
+world of issue 12's sixth pass, seed 7) had its bush class (median δz 0.41 m, ρ 0.27)
+called too steep by the slope of its foliage, and so no risky cell; on the three worlds'
+validation routes and the six reduced-setting runs no table changes (docs/experiments.md,
+sixth pass). A compliant class no taller than ``max_step`` is
+ground, and the slope test reads the ground's slope there.
 Trees (a median δz of 3–6 m on the simulated worlds) stay non-traversable. Without it every
 bush class of the meadow (median δz 1.0–1.3 m, ρ ≈ 0.30) was non-traversable and the risky
 IoU 0 (chosen on validation routes, docs/experiments.md).
@@ -160,10 +168,11 @@ def levels_from_statistics(
         if rho >= rigid_penetration and max_push_height < h <= brush_top:  # NaN: False
             levels.append(Level.RISKY)
             continue
+        vegetation = rho >= rigid_penetration and h > max_step  # θ_n: the foliage's slope
         blocked = (
             (h > max_push_height)
             or (rho < rigid_penetration and h > max_step)
-            or (theta > max_slope)
+            or (theta > max_slope and not vegetation)
         )  # NaN compares False: a missing statistic never blocks
         ground = np.fmax(np.fmax(stats.height[0], flat_height), driven_height)
         like_driven = driven_like and bool(h <= ground)  # NaN h: no
