@@ -31,10 +31,10 @@ its θ_n is the slope of the foliage, not of the ground, so the slope test does 
 For the same reason the slope test skips compliant classes taller than ``max_step`` (low
 bushes and tall grass the platform pushes through): a meadow with dense low bushes (a check
 world of issue 12's sixth pass, seed 7) had its bush class (median δz 0.41 m, ρ 0.27)
-called too steep by the slope of its foliage, and so no risky cell; on the three worlds'
-validation routes and the six reduced-setting runs no table changes (docs/experiments.md,
-sixth pass). A compliant class no taller than ``max_step`` is
-ground, and the slope test reads the ground's slope there.
+called too steep by the slope of its foliage, and so no risky cell; no table of the three
+worlds' benchmark models or of the six reduced-setting runs changes (docs/experiments.md,
+sixth pass). A compliant class no taller than ``max_step`` is ground, and the slope test
+reads the ground's slope there.
 Trees (a median δz of 3–6 m on the simulated worlds) stay non-traversable. Without it every
 bush class of the meadow (median δz 1.0–1.3 m, ρ ≈ 0.30) was non-traversable and the risky
 IoU 0 (chosen on validation routes, docs/experiments.md).
