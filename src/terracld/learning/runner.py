@@ -147,9 +147,10 @@ def fit_levels(
         ("driven_slope", "normal_angle", cfg.levels.driven_slope_quantile),
         ("driven_height", "dz", cfg.levels.driven_height_quantile),
     ):
-        if q is not None:
-            feats, pos = inputs.features, inputs.positives
-            driven[key] = driven_quantile(feats, pos, inputs.channels, channel, q)
+        if q is not None:  # over every key frame's driven cells, not only the picks above
+            driven[key] = driven_quantile(
+                inputs.features, inputs.positives, inputs.channels, channel, q
+            )
     if cfg.levels.mapping is not None:
         levels = explicit_levels(cfg.levels.mapping, k)
     else:
