@@ -19,6 +19,32 @@ def real_data() -> Path:
     return REAL_DATA
 
 
+def tiny_settings(**learning: object) -> list[str]:
+    """``--set`` overrides of a model and a training small enough for a test (a 24-cell map,
+    3×3 patches, windows of 4×4 patches, D = 8, one block); ``learning`` adds or replaces
+    ``learning.*`` values (``queue=64`` gives ``learning.queue=64``)."""
+    base = {
+        "queue": 128,
+        "workers": 0,
+        "batch_size": 4,
+        "windows_per_frame": 2,
+        "warmup_epochs": 1,
+        "prototype_seed_epoch": 1,
+    }
+    base.update(learning)
+    return [
+        "grid.size=4.8",
+        "patch.m=3",
+        "patch.w=4",
+        "patch.border_pad=0",
+        "model.dim=8",
+        "model.depth=1",
+        "model.heads=2",
+        "model.classifier_hidden=8",
+        *(f"learning.{key}={value}" for key, value in base.items()),
+    ]
+
+
 def straight_poses(n: int, step: float = 0.5) -> np.ndarray:
     poses = np.tile(np.eye(4), (n, 1, 1))
     poses[:, 0, 3] = np.arange(n) * step

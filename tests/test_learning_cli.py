@@ -8,26 +8,13 @@ import numpy as np
 import torch
 from typer.testing import CliRunner
 
+from conftest import tiny_settings
 from terracld.cli.main import app
 from terracld.config import TerraConfig
 from terracld.data.poses import write_poses
 
 TINY = [
-    "grid.size=4.8",
-    "patch.m=3",
-    "patch.w=4",
-    "patch.border_pad=0",
-    "model.dim=8",
-    "model.depth=1",
-    "model.heads=2",
-    "model.classifier_hidden=8",
-    "learning.queue=128",
-    "learning.workers=0",
-    "learning.batch_size=4",
-    "learning.windows_per_frame=2",
-    "learning.key_frames=3",
-    "learning.warmup_epochs=1",
-    "learning.prototype_seed_epoch=1",
+    *tiny_settings(key_frames=3),
     "levels.stats_frames=2",
     "labels.past_frames=3",
     "labels.future_frames=3",

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import torch
 
+from conftest import tiny_settings
+
 WORKER = textwrap.dedent(
     """
     import sys
@@ -48,23 +50,7 @@ WORKER = textwrap.dedent(
     """
 )
 
-TINY = [
-    "grid.size=4.8",
-    "patch.m=3",
-    "patch.w=4",
-    "patch.border_pad=0",
-    "model.dim=8",
-    "model.depth=1",
-    "model.heads=2",
-    "model.classifier_hidden=8",
-    "learning.queue=64",
-    "learning.workers=0",
-    "learning.batch_size=2",
-    "learning.windows_per_frame=2",
-    "learning.epochs=2",
-    "learning.warmup_epochs=1",
-    "learning.prototype_seed_epoch=0",
-]
+TINY = tiny_settings(queue=64, batch_size=2, epochs=2, prototype_seed_epoch=0)
 
 
 def test_two_process_ddp_keeps_ranks_consistent(tmp_path: Path) -> None:

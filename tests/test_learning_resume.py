@@ -8,29 +8,13 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import tiny_settings
 from terracld.config import load_config
 from terracld.labels.dataset import make_window_dataset
 from terracld.learning.build import learner_args, make_learner, make_store
 from terracld.learning.trainer import Trainer, settings_from_config
 
-TINY = [
-    "grid.size=4.8",  # 24 cells
-    "patch.m=3",
-    "patch.w=4",
-    "patch.border_pad=0",
-    "model.dim=8",
-    "model.depth=1",
-    "model.heads=2",
-    "model.classifier_hidden=8",
-    "learning.queue=96",
-    "learning.workers=0",
-    "learning.batch_size=3",
-    "learning.windows_per_frame=2",
-    "learning.epochs=3",
-    "learning.warmup_epochs=1",
-    "learning.prototype_seed_epoch=1",
-    "learning.m_l_decay_start=1",
-]
+TINY = tiny_settings(queue=96, batch_size=3, epochs=3, m_l_decay_start=1)
 
 
 def tiny_frames(n: int = 24, frames: int = 3, seed: int = 0):
