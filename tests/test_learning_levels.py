@@ -58,7 +58,8 @@ def test_rule_on_four_classes() -> None:
         stats, max_step=0.25, max_push_height=0.6, max_slope=0.35, rigid_penetration=0.15
     )
     assert levels == [Level.TRAVERSABLE, Level.RISKY, Level.NON_TRAVERSABLE, Level.NON_TRAVERSABLE]
-    steep = class_statistics([frame(0.05, 0.01, 0.5)], [np.ones((4, 4), int)], CH, k=2)
+    # a rigid surface (returns bunched: ρ 0.04) steeper than max_slope
+    steep = class_statistics([frame(0.05, 0.002, 0.5)], [np.ones((4, 4), int)], CH, k=2)
     assert levels_from_statistics(steep, 0.25, 0.6, 0.35, 0.15)[1] == Level.NON_TRAVERSABLE
 
 
@@ -92,7 +93,7 @@ def test_a_class_no_taller_than_the_driven_one_is_traversable() -> None:
     assert levels_from_statistics(stats, 0.25, 0.6, 0.35, 0.15, driven_like=False)[1] == (
         Level.RISKY
     )
-    steep = class_statistics([feats[0], frame(0.03, 0.01, 0.5)], classes[:2], CH, k=2)
+    steep = class_statistics([feats[0], frame(0.03, 0.001, 0.5)], classes[:2], CH, k=2)
     assert levels_from_statistics(steep, 0.25, 0.6, 0.35, 0.15)[1] == Level.NON_TRAVERSABLE
 
 
@@ -156,8 +157,9 @@ def test_compliant_brush_taller_than_the_push_height_is_risky() -> None:
 
 
 def test_a_class_no_steeper_than_the_driven_cells_is_not_too_steep() -> None:
-    # class 0 the track; 1 grass on a hillside (θ_n 0.42 rad, above max_slope 0.35)
-    stats = one_class_per_frame(frame(0.05, 0.01, 0.1), frame(0.1, 0.02, 0.42))
+    # class 0 the track; 1 a rigid surface on a hillside (ρ 0.05; θ_n 0.42 rad, above
+    # max_slope 0.35): the slope test reads rigid classes only
+    stats = one_class_per_frame(frame(0.05, 0.01, 0.1), frame(0.1, 0.005, 0.42))
     assert levels_from_statistics(stats, 0.25, 0.6, 0.35, 0.15)[1] == Level.NON_TRAVERSABLE
     # the vehicle drove cells as steep: by its own driving the class is ground
     driven = levels_from_statistics(stats, 0.25, 0.6, 0.35, 0.15, driven_slope=0.45)
@@ -210,15 +212,24 @@ def test_a_class_no_taller_than_the_driven_cells_is_ground() -> None:
     assert levels_from_config(stats, cfg.vehicle, none, driven_h=0.5)[1] == Level.RISKY
 
 
-def test_the_slope_test_skips_vegetation_taller_than_a_step() -> None:
+def test_the_slope_test_skips_compliant_classes() -> None:
     # class 0 the track; 1 low bushes whose foliage reads θ_n 0.5 rad (compliant, 0.41 m);
-    # 2 grass on ground as steep (compliant, 0.1 m: no taller than a step, the ground's slope);
-    # 3 a rigid 0.2 m slab as steep
+    # 2 grass of 0.1 m as steep (compliant: θ_n is the grass tops', not the ground's);
+    # 3 a rigid 0.2 m slab as steep (returns bunched at its surface: the slope is the slab's)
     stats = one_class_per_frame(
         frame(0.05, 0.01, 0.1), frame(0.41, 0.11, 0.5), frame(0.1, 0.03, 0.5), frame(0.2, 0.01, 0.5)
     )
     levels = levels_from_statistics(stats, 0.25, 0.6, 0.35, 0.12, flat_height=0.25)
-    assert levels[1:] == [Level.RISKY, Level.NON_TRAVERSABLE, Level.NON_TRAVERSABLE]
+    assert levels[1:] == [Level.RISKY, Level.TRAVERSABLE, Level.NON_TRAVERSABLE]
+    # a platform that climbs 0.30 rad on a grassy hillside (issue 12's second check world): two
+    # classes of short grass (δz 0.12–0.15 m, ρ 0.27–0.30) read θ_n 0.36–0.41 rad, above
+    # θ_max = max(0.30, θ_driven 0.317); they are ground, not too steep
+    check = one_class_per_frame(
+        frame(0.36, 0.07, 0.16), frame(0.145, 0.039, 0.41), frame(0.118, 0.035, 0.36)
+    )
+    platform = dict(flat_height=0.30, driven_slope=0.317, driven_height=0.53)
+    levels = levels_from_statistics(check, 0.30, 0.8, 0.30, 0.12, **platform)
+    assert levels[1:] == [Level.TRAVERSABLE, Level.TRAVERSABLE]
     # taller than max_push_height it is blocked by height, brush line off
     tall = one_class_per_frame(frame(0.05, 0.01, 0.1), frame(0.9, 0.25, 0.5))
     assert levels_from_statistics(tall, 0.25, 0.6, 0.35, 0.12)[1] == Level.NON_TRAVERSABLE

@@ -15,8 +15,8 @@ statistics of the cells it holds in the training frames, against the platform's 
                                 max_push_height < h_c ≤ max_compliant_height   (brush)
                non-traversable  elif h_c > max_push_height         (too tall to push through)
                                 or ρ_c < rigid_penetration and h_c > max_step  (rigid step)
-                                or θ_c > θ_max, unless ρ_c ≥ rigid_penetration and
-                                h_c > max_step                     (too steep)
+                                or θ_c > θ_max and ρ_c < rigid_penetration
+                                                                   (too steep, rigid)
                traversable      elif ``driven_like`` and h_c ≤ max(h_0, flat_height, h_driven)
                                 (no taller than the driven class 0's cells, flat ground to
                                 the platform, or what the wheels drove over: more of the same
@@ -28,13 +28,15 @@ The first line (``levels.max_compliant_height``, 2 m by default; None: ``max_pus
 i.e. off) is the brush: vegetation taller than the platform pushes through, but compliant and
 no taller than the tallest a vehicle may drive into with care, so risky (the paper's bushes);
 its θ_n is the slope of the foliage, not of the ground, so the slope test does not apply to it.
-For the same reason the slope test skips compliant classes taller than ``max_step`` (low
-bushes and tall grass the platform pushes through): a meadow with dense low bushes (a check
-world of issue 12's sixth pass, seed 7) had its bush class (median δz 0.41 m, ρ 0.27)
-called too steep by the slope of its foliage, and so no risky cell; no table of the three
-worlds' benchmark models or of the six reduced-setting runs changes (docs/experiments.md,
-sixth pass). A compliant class no taller than ``max_step`` is ground, and the slope test
-reads the ground's slope there.
+For the same reason the slope test reads rigid classes only (ρ_c < ``rigid_penetration``):
+a compliant class's θ_n is the slope of the tops of what stands in its cells, grass or
+bushes, not of the ground the wheels would roll on. Two check worlds found it: a meadow with
+dense low bushes (issue 12's sixth pass, seed 7: its bush class, δz 0.41 m, ρ 0.27, called
+too steep by its foliage, so no risky cell), and grassy hills driven by a platform that climbs
+0.30 rad (seventh pass: two classes of short grass, δz 0.12–0.15 m, ρ 0.27–0.30, θ_n
+0.36–0.41 rad, 95 % traversable, called too steep, validation mIoU 0.20 against 0.42
+without). No table of the three worlds' benchmark models, of the six reduced-setting runs or
+of the bushy check world changes (docs/experiments.md, sixth and seventh passes).
 Trees (a median δz of 3–6 m on the simulated worlds) stay non-traversable. Without it every
 bush class of the meadow (median δz 1.0–1.3 m, ρ ≈ 0.30) was non-traversable and the risky
 IoU 0 (chosen on validation routes, docs/experiments.md).
@@ -168,11 +170,11 @@ def levels_from_statistics(
         if rho >= rigid_penetration and max_push_height < h <= brush_top:  # NaN: False
             levels.append(Level.RISKY)
             continue
-        vegetation = rho >= rigid_penetration and h > max_step  # θ_n: the foliage's slope
+        compliant = rho >= rigid_penetration  # θ_n: the slope of what stands, not the ground's
         blocked = (
             (h > max_push_height)
             or (rho < rigid_penetration and h > max_step)
-            or (theta > max_slope and not vegetation)
+            or (theta > max_slope and not compliant)
         )  # NaN compares False: a missing statistic never blocks
         ground = np.fmax(np.fmax(stats.height[0], flat_height), driven_height)
         like_driven = driven_like and bool(h <= ground)  # NaN h: no
