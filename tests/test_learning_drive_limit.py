@@ -8,7 +8,14 @@ from pydantic import ValidationError
 
 from terracld.config import TerraConfig
 from terracld.data.ontology import Level
-from terracld.learning.levels import DriveLimit, brush_cells, cell_levels, drive_limit
+from terracld.learning.levels import (
+    BEYOND_WARN_SHARE,
+    DriveLimit,
+    brush_cells,
+    cell_levels,
+    drive_limit,
+    drive_limit_problem,
+)
 from terracld.learning.runner import drive_limit_of, frame_levels
 from terracld.mapping.features import CHANNELS
 
@@ -115,3 +122,27 @@ def test_brush_of_a_risky_class_stays_risky_beyond_the_drive() -> None:
 def test_a_factor_must_be_positive(value: float) -> None:
     with pytest.raises(ValidationError):
         TerraConfig.model_validate({"levels": {"beyond_drive_factor": value}})
+
+
+def test_a_drive_far_smoother_than_its_terrain_is_said() -> None:
+    # the wheels drove a perfectly flat pad (issue 12's third check world: 23 m on concrete,
+    # scales of a few mm); the rest of the map is ordinary rough ground
+    frames = [ground(s) for s in range(3)]
+    layer = {name: i for i, name in enumerate(CHANNELS)}
+    for f in frames:
+        pad = driven()
+        f[layer["mu"]][pad] = 0.0
+        f[layer["mu_obs"]][pad] = 0.0
+        f[layer["var_obs"]][pad] = 1e-8
+        f[layer["dz"]][pad] = 1e-3
+        f[layer["normal_angle"]][pad] = 1e-3
+    limit = drive_limit(frames, [driven()] * 3, CHANNELS, 0.99)
+    assert limit is not None
+    problem = drive_limit_problem(limit, frames, CHANNELS, 2.0)
+    assert problem is not None and "beyond_drive_factor=null" in problem
+    share = float(problem.split("sets ")[1].split("%")[0]) / 100
+    assert share > BEYOND_WARN_SHARE
+    # a drive over the same rough ground as the rest: nothing to say
+    rough = [ground(s) for s in range(3)]
+    plain = drive_limit(rough, [driven()] * 3, CHANNELS, 0.99)
+    assert plain is not None and drive_limit_problem(plain, rough, CHANNELS, 2.0) is None

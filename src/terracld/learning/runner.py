@@ -25,6 +25,7 @@ from terracld.learning.levels import (
     cell_levels,
     class_statistics,
     drive_limit,
+    drive_limit_problem,
     driven_quantile,
     explicit_levels,
     levels_from_config,
@@ -97,6 +98,13 @@ def run_training(
         inputs.features, inputs.positives, inputs.channels, cfg.levels.beyond_drive_quantile
     )
     meta["drive_limit"] = None if limit is None else limit.as_dict()
+    factor = cfg.levels.beyond_drive_factor
+    if limit is not None and factor is not None and dist.rank() == 0:
+        problem = drive_limit_problem(limit, inputs.features, inputs.channels, factor)
+        if problem is not None:
+            import logging
+
+            logging.getLogger("terracld.learning").warning("%s: %s", out_dir, problem)
     if dist.rank() == 0:
         save_model(out_dir / "model.pt", core, meta)
     return core, meta
