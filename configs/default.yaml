@@ -156,6 +156,7 @@ levels:
   driven_height_quantile: 0.95
   beyond_drive_factor: 2.0
   beyond_drive_quantile: 0.99
+  beyond_drive_max_share: 0.5
 stream:
   rate: 10.0
   dense_stride: 6

@@ -8,15 +8,15 @@ from pydantic import ValidationError
 
 from terracld.config import TerraConfig
 from terracld.data.ontology import Level
+from terracld.learning.inputs import FrameInputs
 from terracld.learning.levels import (
-    BEYOND_WARN_SHARE,
     DriveLimit,
     brush_cells,
     cell_levels,
     drive_limit,
     drive_limit_problem,
 )
-from terracld.learning.runner import drive_limit_of, frame_levels
+from terracld.learning.runner import drive_limit_of, fit_drive_limit, frame_levels
 from terracld.mapping.features import CHANNELS
 
 N = 12
@@ -124,7 +124,7 @@ def test_a_factor_must_be_positive(value: float) -> None:
         TerraConfig.model_validate({"levels": {"beyond_drive_factor": value}})
 
 
-def test_a_drive_far_smoother_than_its_terrain_is_said() -> None:
+def test_a_drive_far_smoother_than_its_terrain_leaves_the_limit_off() -> None:
     # the wheels drove a perfectly flat pad (issue 12's third check world: 23 m on concrete,
     # scales of a few mm); the rest of the map is ordinary rough ground
     frames = [ground(s) for s in range(3)]
@@ -138,11 +138,23 @@ def test_a_drive_far_smoother_than_its_terrain_is_said() -> None:
         f[layer["normal_angle"]][pad] = 1e-3
     limit = drive_limit(frames, [driven()] * 3, CHANNELS, 0.99)
     assert limit is not None
-    problem = drive_limit_problem(limit, frames, CHANNELS, 2.0)
-    assert problem is not None and "beyond_drive_factor=null" in problem
-    share = float(problem.split("sets ")[1].split("%")[0]) / 100
-    assert share > BEYOND_WARN_SHARE
-    # a drive over the same rough ground as the rest: nothing to say
+    problem = drive_limit_problem(limit, frames, CHANNELS, 2.0, 0.5)
+    assert problem is not None and "leaves it off" in problem
+    share = float(problem.split("set ")[1].split("%")[0]) / 100
+    assert 0.5 < share < 1.0  # the pad's own cells are not beyond
+    assert drive_limit_problem(limit, frames, CHANNELS, 2.0, 0.99) is None  # a looser bound
+    # the runner: the model gets no limit, and says why; off by config: the limit is kept
+    inputs = FrameInputs([0, 1, 2], frames, [driven()] * 3, CHANNELS, [None] * 3)
+    cfg = TerraConfig()
+    assert cfg.levels.beyond_drive_max_share == 0.5
+    kept, why = fit_drive_limit(inputs, cfg)
+    assert kept is None and why == problem
+    never = cfg.model_copy(
+        update={"levels": cfg.levels.model_copy(update={"beyond_drive_max_share": None})}
+    )
+    kept, why = fit_drive_limit(inputs, never)
+    assert kept == limit and why is None
+    # a drive over the same rough ground as the rest: the limit stays
     rough = [ground(s) for s in range(3)]
-    plain = drive_limit(rough, [driven()] * 3, CHANNELS, 0.99)
-    assert plain is not None and drive_limit_problem(plain, rough, CHANNELS, 2.0) is None
+    plain, why = fit_drive_limit(FrameInputs([0, 1, 2], rough, [driven()] * 3, CHANNELS, []), cfg)
+    assert plain is not None and why is None

@@ -289,36 +289,32 @@ def drive_limit(
     return DriveLimit(rule.scales, quantile, rule.t_traversable)
 
 
-# Share of the key frames' observed cells past the per-cell limit above which the drive is
-# said to show too little of the terrain (a warning; it changes no level).
-BEYOND_WARN_SHARE = 0.5
-
-
 def drive_limit_problem(
     limit: DriveLimit,
     features: Sequence[np.ndarray],  # each (C, n, n), the key frames
     channels: Sequence[str],
     factor: float,
+    max_share: float,
 ) -> str | None:
-    """A one-line warning when the per-cell limit would set most of the key frames' own
-    observed cells non-traversable (more than ``BEYOND_WARN_SHARE``): the driven cells are far
-    smoother than the ground around them (a drive on a flat pad gives scales of a few mm), so
-    "beyond the drive" is most of the map. None when the share is lower."""
+    """Why the per-cell limit should stay off, or None: it would set more than ``max_share``
+    of the key frames' own observed cells non-traversable, i.e. the driven cells are far
+    smoother than the ground around them (a drive on a flat pad gives scales of a few mm) and
+    "beyond the drive" is most of the map."""
     beyond = observed = 0
     for f in features:
         seen = f[-1] > 0
         beyond += int((limit.beyond(f, channels, factor) & seen).sum())
         observed += int(seen.sum())
     share = beyond / max(observed, 1)
-    if share <= BEYOND_WARN_SHARE:
+    if share <= max_share:
         return None
     q_theta, q_step, q_rough = limit.scales
     return (
-        f"the per-cell limit sets {share:.0%} of the key frames' observed cells "
-        f"non-traversable: the driven cells are far smoother than the terrain around them "
-        f"(their {limit.quantile:g} quantiles: slope {q_theta:.3g} rad, step {q_step:.3g} m, "
-        f"roughness {q_rough:.3g} m); train on a drive over the terrain to map, or turn the "
-        f"limit off with --set levels.beyond_drive_factor=null"
+        f"the per-cell limit would set {share:.0%} of the key frames' observed cells "
+        f"non-traversable (over levels.beyond_drive_max_share {max_share:g}): the driven cells "
+        f"are far smoother than the terrain around them (their {limit.quantile:g} quantiles: "
+        f"slope {q_theta:.3g} rad, step {q_step:.3g} m, roughness {q_rough:.3g} m), so the "
+        f"model leaves it off; train on a drive over the terrain to map"
     )
 
 

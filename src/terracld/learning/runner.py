@@ -94,20 +94,31 @@ def run_training(
     }
     levels, stats = fit_levels(core, meta, inputs, cfg)
     meta.update(levels=[int(v) for v in levels], class_statistics=stats)
-    limit = drive_limit(
-        inputs.features, inputs.positives, inputs.channels, cfg.levels.beyond_drive_quantile
-    )
+    limit, problem = fit_drive_limit(inputs, cfg)
     meta["drive_limit"] = None if limit is None else limit.as_dict()
-    factor = cfg.levels.beyond_drive_factor
-    if limit is not None and factor is not None and dist.rank() == 0:
-        problem = drive_limit_problem(limit, inputs.features, inputs.channels, factor)
-        if problem is not None:
+    if problem is not None:
+        meta["drive_limit_off"] = problem
+        if dist.rank() == 0:
             import logging
 
             logging.getLogger("terracld.learning").warning("%s: %s", out_dir, problem)
     if dist.rank() == 0:
         save_model(out_dir / "model.pt", core, meta)
     return core, meta
+
+
+def fit_drive_limit(inputs: FrameInputs, cfg: Any) -> tuple[DriveLimit | None, str | None]:
+    """The per-cell limit of the key frames' driven cells, or None with the reason it stays
+    off (``levels.beyond_drive_max_share``, ``levels.drive_limit_problem``)."""
+    lv = cfg.levels
+    q = lv.beyond_drive_quantile
+    limit = drive_limit(inputs.features, inputs.positives, inputs.channels, q)
+    if limit is None or lv.beyond_drive_factor is None or lv.beyond_drive_max_share is None:
+        return limit, None
+    problem = drive_limit_problem(
+        limit, inputs.features, inputs.channels, lv.beyond_drive_factor, lv.beyond_drive_max_share
+    )
+    return (None, problem) if problem is not None else (limit, None)
 
 
 def check_positives(cfg: Any, inputs: FrameInputs, out_dir: Path) -> None:
