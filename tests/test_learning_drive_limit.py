@@ -126,35 +126,43 @@ def test_a_factor_must_be_positive(value: float) -> None:
 
 def test_a_drive_far_smoother_than_its_terrain_leaves_the_limit_off() -> None:
     # the wheels drove a perfectly flat pad (issue 12's third check world: 23 m on concrete,
-    # scales of a few mm); the rest of the map is ordinary rough ground
+    # scales of a few mm); the rest of the map is ordinary rough ground, a class of its own
     frames = [ground(s) for s in range(3)]
     layer = {name: i for i, name in enumerate(CHANNELS)}
+    pad = driven()
     for f in frames:
-        pad = driven()
         f[layer["mu"]][pad] = 0.0
         f[layer["mu_obs"]][pad] = 0.0
         f[layer["var_obs"]][pad] = 1e-8
         f[layer["dz"]][pad] = 1e-3
         f[layer["normal_angle"]][pad] = 1e-3
-    limit = drive_limit(frames, [driven()] * 3, CHANNELS, 0.99)
+    classes = [np.where(pad, 0, 1).astype(np.uint8)] * 3
+    ground_table = [Level.TRAVERSABLE, Level.TRAVERSABLE]  # the table: both are ground
+    limit = drive_limit(frames, [pad] * 3, CHANNELS, 0.99)
     assert limit is not None
-    problem = drive_limit_problem(limit, frames, CHANNELS, 2.0, 0.5)
+    problem = drive_limit_problem(limit, frames, classes, ground_table, CHANNELS, 2.0, 0.5)
     assert problem is not None and "leaves it off" in problem
     share = float(problem.split("set ")[1].split("%")[0]) / 100
     assert 0.5 < share < 1.0  # the pad's own cells are not beyond
-    assert drive_limit_problem(limit, frames, CHANNELS, 2.0, 0.99) is None  # a looser bound
+    loose = drive_limit_problem(limit, frames, classes, ground_table, CHANNELS, 2.0, 0.99)
+    assert loose is None
+    # where the table itself calls the rough class risky, the limit contradicts no ground
+    risky_table = [Level.TRAVERSABLE, Level.RISKY]
+    assert drive_limit_problem(limit, frames, classes, risky_table, CHANNELS, 2.0, 0.5) is None
     # the runner: the model gets no limit, and says why; off by config: the limit is kept
-    inputs = FrameInputs([0, 1, 2], frames, [driven()] * 3, CHANNELS, [None] * 3)
+    inputs = FrameInputs([0, 1, 2], frames, [pad] * 3, CHANNELS, [None] * 3)
     cfg = TerraConfig()
     assert cfg.levels.beyond_drive_max_share == 0.5
-    kept, why = fit_drive_limit(inputs, cfg)
+    kept, why = fit_drive_limit(inputs, cfg, frames, classes, ground_table)
     assert kept is None and why == problem
     never = cfg.model_copy(
         update={"levels": cfg.levels.model_copy(update={"beyond_drive_max_share": None})}
     )
-    kept, why = fit_drive_limit(inputs, never)
+    kept, why = fit_drive_limit(inputs, never, frames, classes, ground_table)
     assert kept == limit and why is None
     # a drive over the same rough ground as the rest: the limit stays
     rough = [ground(s) for s in range(3)]
-    plain, why = fit_drive_limit(FrameInputs([0, 1, 2], rough, [driven()] * 3, CHANNELS, []), cfg)
+    plain, why = fit_drive_limit(
+        FrameInputs([0, 1, 2], rough, [pad] * 3, CHANNELS, []), cfg, rough, classes, ground_table
+    )
     assert plain is not None and why is None

@@ -366,9 +366,10 @@ class LevelsConfig(_Section):
     # its class (learning/levels.py; chosen on validation routes); None: the class table alone.
     beyond_drive_factor: PositiveFloat | None = 2.0
     beyond_drive_quantile: float = Field(default=0.99, gt=0.0, le=1.0)
-    # A model leaves that limit off (and the log says why) when it would set more than this
-    # share of the key frames' own observed cells non-traversable: the drive was far smoother
-    # than the terrain (a flat pad), so "beyond the drive" is most of the map; None: never.
+    # A model leaves that limit off (and the log says why) when, on its key frames, it would
+    # set more than this share of the cells of traversable classes non-traversable: the drive
+    # was far smoother than the terrain (a flat pad) and the limit contradicts the table on
+    # most of its ground; None: never.
     beyond_drive_max_share: float | None = Field(default=0.5, gt=0.0, le=1.0)
 
 

@@ -291,30 +291,35 @@ def drive_limit(
 
 def drive_limit_problem(
     limit: DriveLimit,
-    features: Sequence[np.ndarray],  # each (C, n, n), the key frames
+    features: Sequence[np.ndarray],  # each (C, n, n), key frames
+    classes: Sequence[np.ndarray],  # each (n, n), their classes (255 = none)
+    levels: Sequence[int],  # the class table
     channels: Sequence[str],
     factor: float,
     max_share: float,
 ) -> str | None:
-    """Why the per-cell limit should stay off, or None: it would set more than ``max_share``
-    of the key frames' own observed cells non-traversable, i.e. the driven cells are far
-    smoother than the ground around them (a drive on a flat pad gives scales of a few mm) and
-    "beyond the drive" is most of the map."""
-    beyond = observed = 0
-    for f in features:
-        seen = f[-1] > 0
-        beyond += int((limit.beyond(f, channels, factor) & seen).sum())
-        observed += int(seen.sum())
-    share = beyond / max(observed, 1)
+    """Why the per-cell limit should stay off, or None: on the key frames it would set more
+    than ``max_share`` of the observed cells the class table calls traversable non-traversable.
+    The limit then contradicts the table on most of its ground: the driven cells are far
+    smoother than the ground around them (a drive on a flat pad gives scales of a few mm)."""
+    table = np.full(256, Level.UNKNOWN, np.uint8)
+    table[: len(levels)] = levels
+    beyond = ground = 0
+    for f, c in zip(features, classes, strict=True):
+        trav = (f[-1] > 0) & (table[np.asarray(c, np.intp)] == Level.TRAVERSABLE)
+        beyond += int((limit.beyond(f, channels, factor) & trav).sum())
+        ground += int(trav.sum())
+    share = beyond / max(ground, 1)
     if share <= max_share:
         return None
     q_theta, q_step, q_rough = limit.scales
     return (
-        f"the per-cell limit would set {share:.0%} of the key frames' observed cells "
-        f"non-traversable (over levels.beyond_drive_max_share {max_share:g}): the driven cells "
-        f"are far smoother than the terrain around them (their {limit.quantile:g} quantiles: "
-        f"slope {q_theta:.3g} rad, step {q_step:.3g} m, roughness {q_rough:.3g} m), so the "
-        f"model leaves it off; train on a drive over the terrain to map"
+        f"the per-cell limit would set {share:.0%} of the key frames' cells of traversable "
+        f"classes non-traversable (over levels.beyond_drive_max_share {max_share:g}): the "
+        f"driven cells are far smoother than the terrain around them (their "
+        f"{limit.quantile:g} quantiles: slope {q_theta:.3g} rad, step {q_step:.3g} m, "
+        f"roughness {q_rough:.3g} m), so the model leaves it off; train on a drive over the "
+        f"terrain to map"
     )
 
 

@@ -92,9 +92,9 @@ def run_training(
         "key_frames": inputs.frames,
         "log": log,
     }
-    levels, stats = fit_levels(core, meta, inputs, cfg)
+    levels, stats, picked = fit_levels(core, meta, inputs, cfg)
     meta.update(levels=[int(v) for v in levels], class_statistics=stats)
-    limit, problem = fit_drive_limit(inputs, cfg)
+    limit, problem = fit_drive_limit(inputs, cfg, *picked, levels)
     meta["drive_limit"] = None if limit is None else limit.as_dict()
     if problem is not None:
         meta["drive_limit_off"] = problem
@@ -107,7 +107,13 @@ def run_training(
     return core, meta
 
 
-def fit_drive_limit(inputs: FrameInputs, cfg: Any) -> tuple[DriveLimit | None, str | None]:
+def fit_drive_limit(
+    inputs: FrameInputs,
+    cfg: Any,
+    features: list[np.ndarray],  # some key frames (fit_levels' picks)
+    classes: list[np.ndarray],  # their classes
+    levels: list[int],  # the class table
+) -> tuple[DriveLimit | None, str | None]:
     """The per-cell limit of the key frames' driven cells, or None with the reason it stays
     off (``levels.beyond_drive_max_share``, ``levels.drive_limit_problem``)."""
     lv = cfg.levels
@@ -115,9 +121,8 @@ def fit_drive_limit(inputs: FrameInputs, cfg: Any) -> tuple[DriveLimit | None, s
     limit = drive_limit(inputs.features, inputs.positives, inputs.channels, q)
     if limit is None or lv.beyond_drive_factor is None or lv.beyond_drive_max_share is None:
         return limit, None
-    problem = drive_limit_problem(
-        limit, inputs.features, inputs.channels, lv.beyond_drive_factor, lv.beyond_drive_max_share
-    )
+    factor, share = lv.beyond_drive_factor, lv.beyond_drive_max_share
+    problem = drive_limit_problem(limit, features, classes, levels, inputs.channels, factor, share)
     return (None, problem) if problem is not None else (limit, None)
 
 
@@ -154,8 +159,9 @@ def fit_token_scale(core: torch.nn.Module, features: list[np.ndarray], m: int) -
 
 def fit_levels(
     core: torch.nn.Module, meta: dict[str, Any], inputs: FrameInputs, cfg: Any
-) -> tuple[list[int], dict[str, Any]]:
-    """The K -> level table: the user's, or the rule on the classes of some key frames."""
+) -> tuple[list[int], dict[str, Any], tuple[list[np.ndarray], list[np.ndarray]]]:
+    """The K -> level table: the user's, or the rule on the classes of some key frames; its
+    class statistics; and those key frames with their classes."""
     k = cfg.learning.k
     picks = spread_key_frames(range(len(inputs.frames)), cfg.levels.stats_frames)
     feats = [inputs.features[i] for i in picks]
@@ -176,7 +182,7 @@ def fit_levels(
         levels = levels_from_config(
             stats, cfg.vehicle, cfg.levels, driven["driven_slope"], driven["driven_height"]
         )
-    return [int(x) for x in levels], {**stats.as_dict(), **driven}
+    return [int(x) for x in levels], {**stats.as_dict(), **driven}, (feats, classes)
 
 
 def predict_frame(
