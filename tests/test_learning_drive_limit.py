@@ -143,8 +143,16 @@ def test_a_drive_far_smoother_than_its_terrain_leaves_the_limit_off() -> None:
     problem = drive_limit_problem(limit, frames, classes, ground_table, CHANNELS, 2.0, 0.5)
     assert problem is not None and "leaves it off" in problem
     share = float(problem.split("set ")[1].split("%")[0]) / 100
-    assert 0.5 < share < 1.0  # the pad's own cells are not beyond
-    loose = drive_limit_problem(limit, frames, classes, ground_table, CHANNELS, 2.0, 0.99)
+    assert share > 0.9  # of the rough class's cells; the pad's class 0 does not count
+    # a key frame mostly pad (as near a vehicle parked on it): the rough ground is still
+    # most of the ground beyond class 0, however little of the frame it covers
+    wide = driven()
+    wide[:, :9] = True
+    big = [np.where(wide[None], frames[0], ground(9))]
+    assert drive_limit_problem(
+        limit, big, [np.where(wide, 0, 1).astype(np.uint8)], ground_table, CHANNELS, 2.0, 0.5
+    )
+    loose = drive_limit_problem(limit, frames, classes, ground_table, CHANNELS, 2.0, 1.0)
     assert loose is None
     # where the table itself calls the rough class risky, the limit contradicts no ground
     risky_table = [Level.TRAVERSABLE, Level.RISKY]

@@ -299,11 +299,14 @@ def drive_limit_problem(
     max_share: float,
 ) -> str | None:
     """Why the per-cell limit should stay off, or None: on the key frames it would set more
-    than ``max_share`` of the observed cells the class table calls traversable non-traversable.
-    The limit then contradicts the table on most of its ground: the driven cells are far
-    smoother than the ground around them (a drive on a flat pad gives scales of a few mm)."""
+    than ``max_share`` of the observed cells of the traversable classes other than class 0
+    non-traversable. Class 0 is the driven terrain, the cells the limit is fitted on; the other
+    ground classes are where the table and the limit can disagree. When the limit overrides the
+    table on most of that ground, the driven cells are far smoother than the terrain around
+    them (a drive on a flat pad gives scales of a few mm)."""
     table = np.full(256, Level.UNKNOWN, np.uint8)
     table[: len(levels)] = levels
+    table[0] = Level.UNKNOWN  # class 0: the driven terrain itself
     beyond = ground = 0
     for f, c in zip(features, classes, strict=True):
         trav = (f[-1] > 0) & (table[np.asarray(c, np.intp)] == Level.TRAVERSABLE)
@@ -315,11 +318,11 @@ def drive_limit_problem(
     q_theta, q_step, q_rough = limit.scales
     return (
         f"the per-cell limit would set {share:.0%} of the key frames' cells of traversable "
-        f"classes non-traversable (over levels.beyond_drive_max_share {max_share:g}): the "
-        f"driven cells are far smoother than the terrain around them (their "
-        f"{limit.quantile:g} quantiles: slope {q_theta:.3g} rad, step {q_step:.3g} m, "
-        f"roughness {q_rough:.3g} m), so the model leaves it off; train on a drive over the "
-        f"terrain to map"
+        f"classes other than the driven one non-traversable (over "
+        f"levels.beyond_drive_max_share {max_share:g}): the driven cells are far smoother than "
+        f"the terrain around them (their {limit.quantile:g} quantiles: slope {q_theta:.3g} "
+        f"rad, step {q_step:.3g} m, roughness {q_rough:.3g} m), so the model leaves it off; "
+        f"train on a drive over the terrain to map"
     )
 
 
