@@ -368,9 +368,8 @@ class LevelsConfig(_Section):
     beyond_drive_quantile: float = Field(default=0.99, gt=0.0, le=1.0)
     # A model leaves that limit off (and the log says why) when, on its key frames, it would
     # set more than this share of the cells of traversable classes other than class 0 (the
-    # driven one) non-traversable: the drive
-    # was far smoother than the terrain (a flat pad) and the limit contradicts the table on
-    # most of its ground; None: never.
+    # driven one) non-traversable: the drive was far smoother than the terrain (a flat pad)
+    # and the limit contradicts the table on most of its ground; None: never.
     beyond_drive_max_share: float | None = Field(default=0.5, gt=0.0, le=1.0)
 
 
