@@ -7,6 +7,7 @@ statistics behind it). ``predict_frame`` turns one F_t into class, level and con
 
 from __future__ import annotations
 
+import logging
 import weakref
 from pathlib import Path
 from typing import Any
@@ -35,6 +36,8 @@ from terracld.learning.trainer import Progress, Trainer, settings_from_config
 from terracld.model.transformer import LWTransformer
 
 _COMPILED: weakref.WeakKeyDictionary[torch.nn.Module, Any] = weakref.WeakKeyDictionary()
+
+logger = logging.getLogger("terracld.learning")
 
 
 def resolve_device(name: str) -> torch.device:
@@ -99,9 +102,7 @@ def run_training(
     if problem is not None:
         meta["drive_limit_off"] = problem
         if dist.rank() == 0:
-            import logging
-
-            logging.getLogger("terracld.learning").warning("%s: %s", out_dir, problem)
+            logger.warning("%s: %s", out_dir, problem)
     if dist.rank() == 0:
         save_model(out_dir / "model.pt", core, meta)
     return core, meta
@@ -129,8 +130,6 @@ def fit_drive_limit(
 def check_positives(cfg: Any, inputs: FrameInputs, out_dir: Path) -> None:
     """Refuse (or with ``learning.positives_check=warn``, warn) when the key frames hold too
     few valid positive tokens to learn class 0 from (learning/preflight.py)."""
-    import logging
-
     from terracld.learning.preflight import count_positives, positives_problem
 
     count = count_positives(inputs.features, inputs.positives, cfg.patch.require_observed_centre)
@@ -139,7 +138,7 @@ def check_positives(cfg: Any, inputs: FrameInputs, out_dir: Path) -> None:
         return
     source = inputs.source or out_dir
     if cfg.learning.positives_check == "warn":
-        logging.getLogger("terracld.learning").warning("%s: %s", source, problem)
+        logger.warning("%s: %s", source, problem)
         return
     raise InputError(source, problem + " (--allow-few-positives to train anyway)")
 
