@@ -107,22 +107,33 @@ def test_cells_set_per_cell_keep_their_class_level_and_are_counted():
 
 def test_the_report_labels_the_oracle_as_using_ground_truth():
     from terracld.experiment.report import methods_table, oracle_section
+    from terracld.experiment.runner import with_key_frame_statistics
 
     acc = OracleAccumulator(k=3)
     acc.update(prediction(), GT, features(), CHANNELS)
+    # the key frames the table was made from: class 1 was rare and short there
+    trained = {
+        "cells": [90.0, 2.0, 8.0],
+        "height": [0.02, 0.37, float("nan")],
+        "penetration": [0.2, 0.2, 0.2],
+        "slope": [0.1, 0.1, 0.1],
+    }
     m = {
         "pa": 0.5,
         "miou": 0.4,
         "coverage": 1.0,
         "iou": {"traversable": 0.5, "risky": 0.0, "non_traversable": 0.7},
-        "oracle": acc.result(),
+        "oracle": with_key_frame_statistics(acc.result(), trained),
     }
     text = "\n".join(oracle_section({"cld": m, "rule": m}))
     assert "uses ground truth" in text and "never a result" in text
     assert "| Ours (CLD) | 0.4000 | 0.7000 |" in text
     assert (
-        "| 1 | 0.267 | 0.5000 | 0.1000 | 0.0500 | trav. | 0.000 | risky | 0.00 / 0.75 / 0.25 |"
-        in text
+        "| 1 | 0.267 | 0.5000 | 0.1000 | 0.0500 | trav. | 0.020 / 0.3700 | 0.000 | risky "
+        "| 0.00 / 0.75 / 0.25 |" in text
     )
+    assert "| 2 | 0.333 | 3.0000 | 0.1000 | 0.4000 | non-trav. | 0.080 / – |" in text
+    bare = "\n".join(oracle_section({"cld": m | {"oracle": acc.result()}}))
+    assert "| trav. | – | 0.000 | risky |" in bare  # a method without key-frame statistics
     assert text.count("per learned class") == 1  # the baseline's partition is its levels
     assert "oracle mIoU (uses GT)" in methods_table({"cld": m})

@@ -64,6 +64,12 @@ class CldMethod:
     def n_classes(self) -> int:
         return len(self.levels)
 
+    @property
+    def class_statistics(self) -> dict[str, list[float]] | None:
+        """The statistics the K → level table was made from (the key frames' cells of each
+        class, ``model.pt``'s ``class_statistics``)."""
+        return self.meta.get("class_statistics")
+
     def predict_arrays(self, frame: FrameData) -> dict[str, np.ndarray]:
         """The arrays ``terracld predict`` writes (``class``, ``level``, ``confidence``, grid)."""
         from terracld.learning.runner import frame_levels, prediction_arrays

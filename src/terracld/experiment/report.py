@@ -73,13 +73,15 @@ SHORT_LEVEL = {"traversable": "trav.", "risky": "risky", "non_traversable": "non
 
 
 def class_table(oracle: dict[str, Any]) -> str:
-    """Per learned class: share, statistics of the level rule, level given, the share of its
-    cells set non-traversable per cell (beyond the drive), oracle level, and the ground-truth
-    levels of its cells."""
+    """Per learned class: share, statistics of the level rule, level given, the share and
+    median δz its cells had on the training key frames (what the level was given from), the
+    share of its cells set non-traversable per cell (beyond the drive), oracle level, and the
+    ground-truth levels of its cells."""
     lines = [
         "| class | cell share | median δz (m) | penetration | slope (rad) | level given "
-        "| set non-trav. per cell | oracle level (uses GT) | GT trav. / risky / non-trav. |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| key frames: share / δz (m) | set non-trav. per cell | oracle level (uses GT) "
+        "| GT trav. / risky / non-trav. |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in oracle["classes"]:
         gt = c["ground_truth"]
@@ -90,10 +92,17 @@ def class_table(oracle: dict[str, Any]) -> str:
         lines.append(
             f"| {c['class']} | {c['share']:.3f} | {_f(c['median_dz'])} | {_f(c['penetration'])} "
             f"| {_f(c['slope'])} | {SHORT_LEVEL[c['level_given']]} "
+            f"| {_key_frames(c.get('key_frames'))} "
             f"| {_share(c.get('share_set_per_cell'))} "
             f"| {SHORT_LEVEL[c['oracle_level']]} | {mix} |"
         )
     return "\n".join(lines)
+
+
+def _key_frames(stats: dict[str, Any] | None) -> str:
+    if not stats:
+        return "–"
+    return f"{stats['share']:.3f} / {_f(stats['median_dz'])}"
 
 
 def oracle_section(metrics: dict[str, dict[str, Any]]) -> list[str]:
@@ -128,7 +137,10 @@ def oracle_section(metrics: dict[str, dict[str, Any]]) -> list[str]:
         "reach with this partition (majority, not the mIoU optimum: the oracle mIoU can fall "
         "below a method's own when a class that holds a rare level also holds more of a common "
         "one). A baseline's partition is its three levels. If the oracle mIoU is far above the "
-        "mIoU, the mapping loses; if both are low, the partition does.",
+        "mIoU, the mapping loses; if both are low, the partition does. Per learned class, "
+        "the level was given from the class's cells on the training key frames (their share "
+        "and median δz beside): a class the key frames hardly held can take in, on the test "
+        "route, terrain the training drive never showed.",
         "",
         "| method | mIoU | oracle mIoU | oracle PA | levels given | oracle levels |",
         "|---|---|---|---|---|---|",

@@ -53,6 +53,7 @@ class MethodResult:
     fit_s: float = 0.0
     predict_ms: list[float] = field(default_factory=list)
     oracle: OracleAccumulator | None = None  # the diagnostic that uses ground truth
+    trained: dict[str, Any] | None = None  # the statistics the class table was made from
 
     def score(self, method: Any, frame: FrameData) -> np.ndarray:
         """Predict ``frame``, add it to the confusion matrix and the oracle diagnostic; the
@@ -63,12 +64,15 @@ class MethodResult:
         self.confusion.update(frame.levels, arrays["level"])
         if self.oracle is None:
             self.oracle = OracleAccumulator(k=int(getattr(method, "n_classes", N_LEVELS)))
+            self.trained = getattr(method, "class_statistics", None)
         self.oracle.update(arrays, frame.levels, frame.features, frame.channels)
         return arrays["level"]
 
     def metrics(self, frames: list[int]) -> dict[str, Any]:
         s = self.confusion.scores()
-        oracle = {"oracle": self.oracle.result()} if self.oracle is not None else {}
+        oracle = {}
+        if self.oracle is not None:
+            oracle = {"oracle": with_key_frame_statistics(self.oracle.result(), self.trained)}
         return {
             "method": self.name,
             "pa": s.pa,
@@ -86,6 +90,37 @@ class MethodResult:
             "predict_ms_median": float(np.median(self.predict_ms)) if self.predict_ms else None,
             **oracle,
         }
+
+
+def with_key_frame_statistics(
+    oracle: dict[str, Any], stats: dict[str, Any] | None
+) -> dict[str, Any]:
+    """``oracle`` with, per class, the statistics of the training key frames that the level
+    table was made from (``key_frames``: share, median δz, penetration, slope; None for a
+    method without them). A class's cells on the scored route may differ from them: a class
+    that the key frames hardly held can take in terrain the training drive never showed."""
+    if not stats:
+        return oracle
+    cells = np.asarray(stats["cells"], float)
+    total = max(float(cells.sum()), 1.0)
+
+    def of(k: int) -> dict[str, float | None]:
+        return {
+            "share": float(cells[k] / total),
+            "median_dz": _finite(stats["height"][k]),
+            "penetration": _finite(stats["penetration"][k]),
+            "slope": _finite(stats["slope"][k]),
+        }
+
+    classes = [
+        c | {"key_frames": of(c["class"])} if c["class"] < len(cells) else c
+        for c in oracle["classes"]
+    ]
+    return oracle | {"classes": classes}
+
+
+def _finite(value: float) -> float | None:
+    return float(value) if np.isfinite(value) else None
 
 
 def predict_arrays(method: Any, frame: FrameData) -> dict[str, np.ndarray]:
