@@ -72,7 +72,7 @@ model:
   token_input: true
   relative_heights: true
 learning:
-  k: 8
+  k: 12
   queue: 81920
   m_theta: 0.999
   m_theta_horizon: 0.05

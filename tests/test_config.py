@@ -14,7 +14,7 @@ def test_defaults_are_the_papers_values():
     assert (cfg.model.dim, cfg.model.depth) == (32, 8)
     lc = cfg.learning
     assert (lc.queue, lc.m_theta, lc.m_p, lc.m_l) == (81920, 0.999, 0.99, 0.99)
-    assert lc.k == 8  # the one default that is not the paper's (4): chosen on validation routes
+    assert lc.k == 12  # the one default that is not the paper's (4): chosen on validation routes
     assert (lc.tau, lc.lam, lc.lr, lc.momentum, lc.weight_decay) == (0.07, 0.5, 0.02, 0.9, 1e-5)
     assert (lc.epochs, lc.key_frames, lc.m_l_decay_start) == (50, 50, 10)
 

@@ -93,7 +93,7 @@ def test_ablations_share_the_default_run(tmp_path: Path):
         return {"pa": 0.5, "miou": 0.25}
 
     table = run_ablations(load_config(), ["input", "encoder", "loss", "k"], fake, tmp_path)
-    assert len(calls) == len(set(calls)) == 2 + 2 + 2 + 1 + 6  # the default once, K=4 shared
+    assert len(calls) == len(set(calls)) == 2 + 2 + 2 + 1 + 7  # the default once, K=12 shared
     assert set(table) == {"input", "encoder", "loss", "k"}
     assert list(table["k"]) == [name for name, _ in GROUPS["k"]]
     assert json.loads((tmp_path / "ablation.json").read_text()) == table

@@ -235,9 +235,10 @@ class ModelConfig(_Section):
 class LearningConfig(_Section):
     """Prototype-based contrastive label disambiguation (paper III-D, IV-C)."""
 
-    # K, traversability classes / prototypes: 8, chosen on the validation routes of the three
-    # worlds with the token seeding (docs/experiments.md, issue 12 third pass); the paper's is 4
-    k: int = 8
+    # K, traversability classes / prototypes: 12, chosen on the validation routes of the three
+    # worlds and six check worlds (docs/experiments.md, issue 12 eighth pass; 8 from the third
+    # pass to the seventh); the paper's is 4
+    k: int = 12
     queue: CountInt = 81920  # Q, length of the embedding and predicted-label queues
     m_theta: float = 0.999  # momentum of the key encoder (the paper's, for its long runs)
     # Fraction of the run's steps S within which the key encoder forgets its past to 1/e: the

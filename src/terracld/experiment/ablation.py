@@ -2,7 +2,7 @@
 
 Every variant is the default configuration with one change, trained and scored by
 :func:`terracld.experiment.runner.run_experiment` exactly like the main method; the default
-itself (F, LW-Transformer, L_sum, K = 8; the paper's K = 4 is a row of the K group) is run
+itself (F, LW-Transformer, L_sum, K = 12; the paper's K = 4 is a row of the K group) is run
 once and shared by all groups.
 """
 
@@ -25,7 +25,8 @@ GROUPS: dict[str, list[tuple[str, list[str]]]] = {
         ("lw_transformer", []),
     ],
     "loss": [("cont", ["learning.loss=cont"]), ("cls", ["learning.loss=cls"]), ("sum", [])],
-    "k": [(f"k{k}", [f"learning.k={k}"]) for k in range(2, 9)],
+    # K = 2 … 8 (the paper's Fig. 5) and 12, the default (docs/learning.md)
+    "k": [(f"k{k}", [f"learning.k={k}"]) for k in (*range(2, 9), 12)],
 }
 
 
@@ -67,7 +68,7 @@ def read_ablation(folder: Path) -> dict[str, dict[str, dict[str, Any]]]:
             if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in figures):
                 raise InputError(path, f"{group}/{name}: no PA and mIoU figures")
             if group == "k" and not (name[:1] == "k" and name[1:].isdigit()):
-                raise InputError(path, f"k/{name}: a K variant is named k2 … k8")
+                raise InputError(path, f"k/{name}: a K variant is named kN, N its K (k2 … k8, k12)")
     return table
 
 

@@ -41,14 +41,15 @@ def render_tsne(
     from terracld.io import atomic_write_with
 
     fig, ax = plt.subplots(figsize=(5.5, 5), dpi=110)
-    cmap = plt.get_cmap("tab10")
-    for k, c in enumerate(np.unique(classes)):
+    present = np.unique(classes)
+    cmap = plt.get_cmap("tab10" if len(present) <= 10 else "tab20")  # K = 12 by default
+    for k, c in enumerate(present):
         sel = classes == c
         ax.scatter(
             *xy[sel].T,
             s=4,
             alpha=0.6,
-            color=cmap(k % 10),
+            color=cmap(k % cmap.N),
             label=f"{class_names.get(int(c), c)} ({sel.sum()})",
         )
     ax.scatter(*prototypes_xy.T, marker="*", s=260, color="black", edgecolor="white", zorder=3)

@@ -8,6 +8,7 @@ PIL, a few milliseconds a picture.
 
 from __future__ import annotations
 
+import colorsys
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +26,15 @@ CLASS_COLOURS = [
     (120, 80, 40),
     (0, 170, 170),
     (200, 200, 200),
-]
+]  # classes 0-7; further classes get hues spread by the golden ratio (class_colour)
+
+
+def class_colour(c: int) -> tuple[int, int, int]:
+    """The colour of class ``c``: the fixed eight first, then distinct hues for any K."""
+    if c < len(CLASS_COLOURS):
+        return CLASS_COLOURS[c]
+    r, g, b = colorsys.hsv_to_rgb((0.13 + 0.618034 * c) % 1.0, 0.75, 0.9)
+    return (round(r * 255), round(g * 255), round(b * 255))
 
 
 LEVEL_NAMES = {0: "traversable", 1: "risky", 2: "non-traversable", 255: "unknown"}
@@ -38,7 +47,7 @@ def level_legend() -> list[tuple[tuple[int, int, int], str]]:
 def class_legend(k: int) -> list[tuple[tuple[int, int, int], str]]:
     """The legend of ``k`` classes (class 0: the driven terrain) and of unknown cells."""
     names = [f"class {c}" + (" (driven)" if c == 0 else "") for c in range(k)]
-    return [*zip(CLASS_COLOURS[:k], names, strict=True), (LEVEL_COLOURS[255], "unknown")]
+    return [*((class_colour(c), n) for c, n in enumerate(names)), (LEVEL_COLOURS[255], "unknown")]
 
 
 def colour_levels(level: np.ndarray) -> np.ndarray:
@@ -50,8 +59,8 @@ def colour_levels(level: np.ndarray) -> np.ndarray:
 
 def colour_classes(cls: np.ndarray) -> np.ndarray:
     out = np.full((*cls.shape, 3), LEVEL_COLOURS[255], np.uint8)
-    for c, colour in enumerate(CLASS_COLOURS):
-        out[cls == c] = colour
+    for c in np.unique(cls[cls != 255]):
+        out[cls == c] = class_colour(int(c))
     return out
 
 
