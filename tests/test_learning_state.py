@@ -188,7 +188,7 @@ def test_pseudo_labels_are_not_updated_during_the_warm_up() -> None:
         loss, _ = train_step(
             m, m, store, batch, rows, StepParams(**common, warmup=True), tokenize=lambda v: v
         )
-        assert float(loss) > 0.0
+        assert float(loss.detach()) > 0.0
     assert torch.equal(store.labels, before)
     train_step(m, m, store, batch, rows, StepParams(**common, warmup=False), tokenize=lambda v: v)
     assert not torch.equal(store.labels, before)
