@@ -191,3 +191,30 @@ def test_simulated_worlds_are_not_levelled() -> None:
 
     for style in ("meadow", "gobi", "hills"):
         assert load_config(world_config_path(style)).data.level_world == "never"
+
+
+@pytest.mark.parametrize("style", ["meadow", "gobi", "hills"])
+def test_the_scoring_config_carries_the_simulated_vehicle(style: str, tmp_path: Path) -> None:
+    """``world_config.yaml`` names the vehicle that drove: an experiment run with it as its
+    ``--config`` finds that vehicle's wheel tracks and limits, not the defaults'."""
+    from terracld.config import VehicleConfig, load_config
+    from terracld.sim.runner import scoring_config_text
+    from terracld.sim.worlds import world_config_path
+
+    vehicle = VehicleConfig(
+        length=3.0, width=2.0, wheelbase=2.2, track=1.7, lidar_xyz=(0.0, 0.0, 2.0), max_step=0.3
+    )
+    config = quick_config(seed=1, style=style).model_copy(update={"vehicle": vehicle})
+    path = tmp_path / "world_config.yaml"
+    path.write_text(scoring_config_text(config))
+    loaded = load_config(path)
+    assert loaded.vehicle == vehicle and loaded.vehicle != VehicleConfig()
+    assert loaded.ground_truth == load_config(world_config_path(style)).ground_truth
+    assert loaded.data.level_world == "never"
+
+
+def test_the_written_scoring_config_names_the_default_vehicle(dataset: Path) -> None:
+    from terracld.config import load_config
+
+    written = load_config(dataset / "world_config.yaml")
+    assert written.vehicle == quick_config(seed=7, frames=FRAMES).vehicle

@@ -182,6 +182,22 @@ def _check_out_dir(out_dir: Path) -> None:
         raise InputError(out_dir, "is a file; the simulator writes a folder here")
 
 
+def scoring_config_text(config: SimConfig) -> str:
+    """``world_config.yaml``: the world's scoring fragment (``sim/worlds/``) and the vehicle
+    that drove the routes, so that ``terracld experiment --config DATA/world_config.yaml``
+    finds the wheel tracks and the platform limits of the vehicle that made the data."""
+    import yaml
+
+    from terracld.sim.worlds import world_config_path
+
+    vehicle = yaml.safe_dump({"vehicle": config.vehicle.model_dump(mode="json")}, sort_keys=False)
+    return (
+        world_config_path(config.world.style).read_text().rstrip("\n")
+        + "\n# The vehicle that drove the routes (sim_config.yaml's): its wheel contacts give the\n"
+        "# positive cells, its limits the level rule's (docs/platform.md).\n" + vehicle
+    )
+
+
 def simulate_dataset(config: SimConfig, out_dir: str | Path, progress: bool = True) -> Path:
     """Write a whole simulated RELLIS-3D dataset to ``out_dir``; returns it.
 
@@ -189,18 +205,16 @@ def simulate_dataset(config: SimConfig, out_dir: str | Path, progress: bool = Tr
     routes, each on its own strip of the world (with ``sequences`` = 2: training and test);
     ``out_dir/truth`` the world and true poses; ``world.png``, ``scan.png`` previews;
     ``sim_config.yaml`` the resolved configuration; ``world_config.yaml`` the configuration
-    fragment the world is scored with (its ground-truth class table, ``sim/worlds/``).
+    fragment the world is scored with (its ground-truth class table, ``sim/worlds/``, and the
+    simulated vehicle, :func:`scoring_config_text`).
     """
     from terracld.config import config_to_yaml
-    from terracld.sim.worlds import world_config_path
 
     out_dir = Path(out_dir)
     _check_out_dir(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out_dir / "sim_config.yaml", config_to_yaml(config))
-    atomic_write_text(
-        out_dir / "world_config.yaml", world_config_path(config.world.style).read_text()
-    )
+    atomic_write_text(out_dir / "world_config.yaml", scoring_config_text(config))
     world = make_world(config)
     write_world_truth(out_dir, world, config.seed)
     sequences = plan_sequences(config, world)
