@@ -109,6 +109,10 @@ learning:
   predict_chunk: 128
   predict_compile: false
   predict_class_from: auto
+  refit: kmeans
+  refit_frames: 16
+  refit_iters: 20
+  refit_restarts: 5
   min_positives: 20
   positives_check: error
 ground_truth:

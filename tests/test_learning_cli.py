@@ -70,6 +70,10 @@ def test_train_then_predict(tmp_path: Path) -> None:
     limit = blob["drive_limit"]  # the driven cells' cost scales, for cells beyond the drive
     assert limit["quantile"] == 0.99 and limit["threshold"] > 0 and len(limit["scales"]) == 3
     stats = blob["class_statistics"]  # what the wheels drove, for the K -> level rule
+    # learning.refit: the prototypes refitted to the trained encoder, the map predicted by them
+    assert blob["class_from"] == "prototypes"
+    trained = torch.load(run / "checkpoint.pt", weights_only=False)["learner"]["prototypes"]
+    assert not torch.equal(blob["state_dict"]["prototypes"], trained)
     assert stats["driven_height"] > 0 and np.isfinite(stats["driven_slope"])
 
     pred = tmp_path / "pred"

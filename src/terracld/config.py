@@ -297,6 +297,14 @@ class LearningConfig(_Section):
     predict_chunk: int = 128  # windows a forward pass of dense prediction
     predict_compile: bool = False  # torch.compile the transformer blocks for prediction
     predict_class_from: Literal["auto", "classifier", "prototypes"] = "auto"  # auto: by loss
+    # After the last epoch (learning/refit.py): "kmeans" refits the prototypes to the trained
+    # encoder (eqs. 7–8 to their fixed point over the key frames' embeddings, unbalanced,
+    # positives fixed to class 0) and the map is predicted from them; "none": as trained
+    refit: Literal["none", "kmeans"] = "kmeans"
+    refit_frames: CountInt = 16  # key frames (spread) whose token embeddings the refit sees
+    refit_iters: NonNegativeInt = 20  # Lloyd iterations of the refit
+    # draws of the refit; the one agreeing best with the others is kept (1: the first draw)
+    refit_restarts: CountInt = 5
     # Training refuses to start (error) or warns (warn) when the key frames hold fewer valid
     # positive tokens (observed wheel-track cells) than this (learning/preflight.py).
     min_positives: NonNegativeInt = 20

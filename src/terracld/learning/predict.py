@@ -149,6 +149,25 @@ def predict_probabilities(
     ``blocks`` replaces ``encoder.forward_embedded`` on the fast path (e.g. its
     ``torch.compile``'d version).
     """
+    z, geo = token_embeddings(core, features, m, w, stride, chunk, fast, blocks)
+    probs = token_probabilities(core, z, class_from, tau)  # (B, W*W, K)
+    return scatter_to_map(probs, geo)
+
+
+@torch.no_grad()
+def token_embeddings(
+    core: LabelDisambiguation,
+    features: torch.Tensor,
+    m: int,
+    w: int,
+    stride: int = 1,
+    chunk: int = 128,
+    fast: bool = True,
+    blocks: Callable[[torch.Tensor], torch.Tensor] | None = None,
+) -> tuple[torch.Tensor, TilingGeometry]:
+    """Unit embeddings ``(B, W*W, D)`` of every token of the dense tiling of ``features:
+    (C, n, n)`` at ``stride``, and the tiling (``TilingGeometry.token_centres`` gives each
+    token's cell)."""
     core.eval()
     x = features.to(next(core.parameters()).device, torch.float32)
     geo = tiling_geometry(x.shape[-1], m, w, stride, x.device)
@@ -160,8 +179,7 @@ def predict_probabilities(
     else:
         crops = window_crops(x, geo)  # (B, C, WM, WM)
         z = torch.cat([core.embed(patchify(c, m)) for c in crops.split(chunk)])  # (B, W*W, D)
-    probs = token_probabilities(core, z, class_from, tau)  # (B, W*W, K)
-    return scatter_to_map(probs, geo)
+    return z, geo
 
 
 def scatter_to_map(values: torch.Tensor, geo: TilingGeometry) -> torch.Tensor:

@@ -49,7 +49,7 @@ def resolve_device(name: str) -> torch.device:
 def class_from(learning: Any) -> str:
     if learning.predict_class_from != "auto":
         return learning.predict_class_from
-    return "prototypes" if learning.loss == "cont" else "classifier"
+    return "prototypes" if learning.loss == "cont" or learning.refit != "none" else "classifier"
 
 
 def run_training(
@@ -85,6 +85,8 @@ def run_training(
     if resume:
         trainer.resume(out_dir / "checkpoint.pt")
     log = trainer.run()
+    if cfg.learning.refit == "kmeans":
+        refit(core, inputs, cfg)
     meta: dict[str, Any] = {
         "learner_args": args,
         "channels": list(inputs.channels),
@@ -106,6 +108,32 @@ def run_training(
     if dist.rank() == 0:
         save_model(out_dir / "model.pt", core, meta)
     return core, meta
+
+
+def refit(core: torch.nn.Module, inputs: FrameInputs, cfg: Any) -> None:
+    """``learning.refit = kmeans``: the prototypes refitted to the trained encoder over
+    ``learning.refit_frames`` key frames (learning/refit.py); every rank the same."""
+    from terracld.learning.refit import consensus_refit, key_frame_tokens
+
+    picks = spread_key_frames(range(len(inputs.frames)), cfg.learning.refit_frames)
+    z, positive = key_frame_tokens(
+        core,
+        [inputs.features[i] for i in picks],
+        [inputs.positives[i] for i in picks],
+        cfg.patch.m,
+        cfg.patch.w,
+        cfg.patch.dense_stride,
+        cfg.learning.predict_chunk,
+    )
+    if len(z) < cfg.learning.k:
+        k = cfg.learning.k
+        logger.warning("prototypes kept as trained: %d key-frame tokens for %d classes", len(z), k)
+        return
+    generator = torch.Generator().manual_seed(cfg.learning.seed)
+    lc = cfg.learning
+    psi = consensus_refit(z, positive, lc.k, generator, lc.refit_iters, lc.refit_restarts)
+    core.prototypes.copy_(psi.to(core.prototypes))
+    logger.info("prototypes refitted to the trained encoder over %d tokens", len(z))
 
 
 def fit_drive_limit(
