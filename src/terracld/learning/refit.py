@@ -17,7 +17,7 @@ predicted from the prototypes (``class_from = "prototypes"``).
 k-means of a few rare kinds of terrain among much ground depends on its draws: one draw in six
 merged the bushes of a check world into the ground (docs/experiments.md, tenth pass). So
 ``consensus_refit`` runs ``restarts`` draws and keeps the *medoid* partition, the one that
-agrees best with the others (mean adjusted Rand index over a sample of the tokens): a typical
+agrees best with the others (summed adjusted Rand index over a sample of the tokens): a typical
 draw, not the one with the best k-means objective, which did not follow the partition's worth.
 """
 
@@ -107,7 +107,7 @@ def consensus_refit(
     sample: int = 20_000,
 ) -> torch.Tensor:
     """The medoid of ``restarts`` draws of :func:`refit_prototypes` (module docstring): the
-    draw whose partition of ``sample`` tokens has the largest mean adjusted Rand index with
+    draw whose partition of ``sample`` tokens has the largest summed adjusted Rand index with
     the other draws' (ties: the first)."""
     draws = [refit_prototypes(z, positive, k, generator, iters) for _ in range(restarts)]
     if restarts < 3:

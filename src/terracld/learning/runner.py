@@ -115,7 +115,8 @@ def refit(core: torch.nn.Module, inputs: FrameInputs, cfg: Any) -> None:
     ``learning.refit_frames`` key frames (learning/refit.py); every rank the same."""
     from terracld.learning.refit import consensus_refit, key_frame_tokens
 
-    picks = spread_key_frames(range(len(inputs.frames)), cfg.learning.refit_frames)
+    lc = cfg.learning
+    picks = spread_key_frames(range(len(inputs.frames)), lc.refit_frames)
     z, positive = key_frame_tokens(
         core,
         [inputs.features[i] for i in picks],
@@ -123,14 +124,12 @@ def refit(core: torch.nn.Module, inputs: FrameInputs, cfg: Any) -> None:
         cfg.patch.m,
         cfg.patch.w,
         cfg.patch.dense_stride,
-        cfg.learning.predict_chunk,
+        lc.predict_chunk,
     )
-    if len(z) < cfg.learning.k:
-        k = cfg.learning.k
-        logger.warning("prototypes kept as trained: %d key-frame tokens for %d classes", len(z), k)
+    if len(z) < lc.k:
+        logger.warning("prototypes kept as trained: %d key-frame tokens, K = %d", len(z), lc.k)
         return
-    generator = torch.Generator().manual_seed(cfg.learning.seed)
-    lc = cfg.learning
+    generator = torch.Generator().manual_seed(lc.seed)
     psi = consensus_refit(z, positive, lc.k, generator, lc.refit_iters, lc.refit_restarts)
     core.prototypes.copy_(psi.to(core.prototypes))
     logger.info("prototypes refitted to the trained encoder over %d tokens", len(z))
