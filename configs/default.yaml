@@ -161,6 +161,7 @@ levels:
   beyond_drive_factor: 2.0
   beyond_drive_quantile: 0.99
   beyond_drive_max_share: 0.5
+  risky_cells: without_risky_class
 stream:
   rate: 10.0
   dense_stride: 6

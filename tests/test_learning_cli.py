@@ -107,7 +107,8 @@ def test_train_then_predict(tmp_path: Path) -> None:
 
 def test_predict_blocks_cells_beyond_the_drive(tmp_path: Path) -> None:
     """A class table that calls everything traversable still leaves the box non-traversable;
-    with ``levels.beyond_drive_factor=null`` the table alone is the map."""
+    with ``levels.beyond_drive_factor=null`` (and ``levels.risky_cells=never``) the table
+    alone is the map."""
     write_sequence(tmp_path / "data")
     sets = [a for s in TINY for a in ("--set", s)]
     runner = CliRunner()
@@ -121,6 +122,7 @@ def test_predict_blocks_cells_beyond_the_drive(tmp_path: Path) -> None:
         predict = ["predict", str(tmp_path / "data"), "--seq", "00000", "--frames", "3"]
         where = ["--model", str(run / "model.pt"), "--out", str(tmp_path / name), "--no-png"]
         limit = ["--set", table, "--set", f"levels.beyond_drive_factor={factor}"]
+        limit += ["--set", "levels.risky_cells=never"]
         res = runner.invoke(app, [*predict, *where, "-q", *sets, *limit])
         assert res.exit_code == 0, res.output + repr(res.exception)
         with np.load(tmp_path / name / "P_000003.npz") as z:

@@ -380,6 +380,13 @@ class LevelsConfig(_Section):
     # driven one) non-traversable: the drive was far smoother than the terrain (a flat pad)
     # and the limit contradicts the table on most of its ground; None: never.
     beyond_drive_max_share: float | None = Field(default=0.5, gt=0.0, le=1.0)
+    # Per cell, after the limit: where the class table has no risky class (the partition set
+    # no class of bushes apart, e.g. a drive that passed few), a cell still traversable that
+    # is brush (penetration ≥ rigid_penetration, δz ≤ max_compliant_height) and taller than
+    # the rule's ground line max(h_0, flat_height, h_driven) is risky, as a class of such
+    # cells would be (learning/levels.py; chosen on validation routes, eleventh pass);
+    # "always": whatever the table; "never": off. Off with max_compliant_height None.
+    risky_cells: Literal["without_risky_class", "always", "never"] = "without_risky_class"
 
 
 def _check_grey(value: tuple[float, float]) -> tuple[float, float]:

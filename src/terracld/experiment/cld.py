@@ -17,7 +17,8 @@ class CldMethod:
     The training run (checkpoints, ``log.csv``, ``model.pt``) is written to ``work_dir``. The
     K → level table comes from the model's own classes on the key frames and the platform
     parameters (``learning/levels.py``), never from ground truth; cells far beyond what the
-    vehicle drove are then non-traversable (``levels.beyond_drive_factor``).
+    vehicle drove are then non-traversable (``levels.beyond_drive_factor``), and, where no
+    class is risky, brush taller than the driven ground risky (``levels.risky_cells``).
     """
 
     name = "cld"

@@ -75,11 +75,11 @@ SHORT_LEVEL = {"traversable": "trav.", "risky": "risky", "non_traversable": "non
 def class_table(oracle: dict[str, Any]) -> str:
     """Per learned class: share, statistics of the level rule, level given, the share and
     median δz its cells had on the training key frames (what the level was given from), the
-    share of its cells set non-traversable per cell (beyond the drive), oracle level, and the
-    ground-truth levels of its cells."""
+    share of its cells given another level per cell (non-traversable beyond the drive, or
+    risky by ``levels.risky_cells``), oracle level, and the ground-truth levels of its cells."""
     lines = [
         "| class | cell share | median δz (m) | penetration | slope (rad) | level given "
-        "| key frames: share / δz (m) | set non-trav. per cell | oracle level (uses GT) "
+        "| key frames: share / δz (m) | set per cell | oracle level (uses GT) "
         "| GT trav. / risky / non-trav. |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]

@@ -176,13 +176,19 @@ def levels_from_statistics(
             or (rho < rigid_penetration and h > max_step)
             or (theta > max_slope and not compliant)
         )  # NaN compares False: a missing statistic never blocks
-        ground = np.fmax(np.fmax(stats.height[0], flat_height), driven_height)
+        ground = ground_line(stats.height[0], flat_height, driven_height)
         like_driven = driven_like and bool(h <= ground)  # NaN h: no
         if blocked:
             levels.append(Level.NON_TRAVERSABLE)
         else:
             levels.append(Level.TRAVERSABLE if like_driven else Level.RISKY)
     return levels
+
+
+def ground_line(h0: float, flat_height: float, driven_height: float) -> float:
+    """m: the rule's ground line max(h_0, flat_height, h_driven), NaNs left out: a compliant
+    class (or, with ``levels.risky_cells``, a brush cell) no taller than it is ground."""
+    return float(np.fmax(np.fmax(h0, flat_height), driven_height))
 
 
 def driven_quantile(
@@ -205,6 +211,11 @@ def driven_quantile(
     return float(np.quantile(values, quantile)) if len(values) else float("nan")
 
 
+def flat_height_of(vehicle: Any, levels: Any) -> float:
+    """m: ``levels.flat_height``, None meaning ``vehicle.max_step``."""
+    return float(vehicle.max_step if levels.flat_height is None else levels.flat_height)
+
+
 def levels_from_config(
     stats: ClassStatistics,
     vehicle: Any,
@@ -215,7 +226,7 @@ def levels_from_config(
     """The rule with the platform's limits (``vehicle``) and the ``levels`` section's settings;
     ``levels.flat_height`` None is ``vehicle.max_step``; ``driven`` is θ_driven and
     ``driven_h`` h_driven (NaN: none; each ignored when its quantile setting is None)."""
-    flat = vehicle.max_step if levels.flat_height is None else levels.flat_height
+    flat = flat_height_of(vehicle, levels)
     nan = float("nan")
     return levels_from_statistics(
         stats,
@@ -348,15 +359,24 @@ def cell_levels(
     limit: DriveLimit | None = None,
     factor: float | None = None,
     brush: tuple[float, float] | None = None,  # (rigid_penetration, max_compliant_height)
+    risky_above: float | None = None,  # m, the ground line, for the risky cells
 ) -> np.ndarray:
     """Per-cell level ``(n, n)`` uint8: the class table (:func:`level_map`), then, with a
     ``limit`` and a ``factor``, every known cell beyond the drive non-traversable, except,
-    with ``brush``, the brush cells (:func:`brush_cells`) of classes the table calls risky."""
+    with ``brush``, the brush cells (:func:`brush_cells`) of classes the table calls risky;
+    then, with ``risky_above`` and ``brush``, the cells still traversable that are brush
+    taller (δz) than ``risky_above`` risky (``levels.risky_cells``, module docstring)."""
     out = level_map(classes, levels)
-    if limit is None or factor is None or features is None:
+    if features is None:
         return out
-    beyond = (out != Level.UNKNOWN) & limit.beyond(features, channels, factor)
-    if brush is not None:
-        beyond &= ~((out == Level.RISKY) & brush_cells(features, channels, *brush))
-    out[beyond] = Level.NON_TRAVERSABLE
+    if limit is not None and factor is not None:
+        beyond = (out != Level.UNKNOWN) & limit.beyond(features, channels, factor)
+        if brush is not None:
+            beyond &= ~((out == Level.RISKY) & brush_cells(features, channels, *brush))
+        out[beyond] = Level.NON_TRAVERSABLE
+    if risky_above is not None and brush is not None and "dz" in channels:
+        tall = features[list(channels).index("dz")] > risky_above
+        out[(out == Level.TRAVERSABLE) & tall & brush_cells(features, channels, *brush)] = (
+            Level.RISKY
+        )
     return out

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from terracld.config import config_to_yaml, write_resolved_config
+from terracld.data.ontology import Level
 from terracld.errors import InputError, TerraError
 from terracld.learning import distributed as dist
 from terracld.learning.build import learner_args, make_learner, make_store
@@ -29,6 +30,8 @@ from terracld.learning.levels import (
     drive_limit_problem,
     driven_quantile,
     explicit_levels,
+    flat_height_of,
+    ground_line,
     levels_from_config,
 )
 from terracld.learning.predict import classes_and_confidence, predict_probabilities
@@ -277,11 +280,27 @@ def drive_limit_of(meta: dict[str, Any], cfg: Any) -> tuple[DriveLimit | None, f
 def frame_levels(
     cls: np.ndarray, levels: list[int], features: np.ndarray, meta: dict[str, Any], cfg: Any
 ) -> np.ndarray:
-    """``(n, n)`` uint8 levels of one F_t's classes: the class table, then the per-cell limit."""
+    """``(n, n)`` uint8 levels of one F_t's classes: the class table, then the per-cell limit
+    and the risky cells (``levels.risky_cells``)."""
     limit, factor = drive_limit_of(meta, cfg)
     top = cfg.levels.max_compliant_height
     brush = None if top is None else (cfg.levels.rigid_penetration, top)
-    return cell_levels(cls, levels, features, meta["channels"], limit, factor, brush)
+    risky_above = risky_cells_line(levels, meta, cfg)
+    return cell_levels(cls, levels, features, meta["channels"], limit, factor, brush, risky_above)
+
+
+def risky_cells_line(levels: list[int], meta: dict[str, Any], cfg: Any) -> float | None:
+    """m, the ground line above which brush cells of traversable level are risky, or None when
+    ``levels.risky_cells`` leaves them be (``without_risky_class``: a class is risky already)."""
+    mode = cfg.levels.risky_cells
+    if mode == "never" or (mode == "without_risky_class" and Level.RISKY in levels):
+        return None
+    stats = meta.get("class_statistics") or {}
+    nan = float("nan")
+    heights = stats.get("height") or [nan]
+    driven = nan if cfg.levels.driven_height_quantile is None else stats.get("driven_height", nan)
+    line = ground_line(heights[0], flat_height_of(cfg.vehicle, cfg.levels), driven)
+    return None if np.isnan(line) else line
 
 
 def prediction_arrays(
