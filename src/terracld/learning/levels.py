@@ -82,6 +82,17 @@ written without them gets the table alone. Why: the hills' training route passed
 obstacles (0.3 % of its key frames' cells beyond the rule's non-traversable threshold, against
 9 % on the validation route), so no class learnt there holds trees, rocks or scree (chosen on
 validation routes, docs/experiments.md, fifth pass).
+
+**Risky cells where no class is risky** (``levels.risky_cells``, ``without_risky_class`` by
+default; ``always``; ``never``). When the table has no risky class, the partition set no class
+of bushes apart (a drive that passed few: the hills', check worlds 2, 5 and 8), and they sit in
+ground classes as a minority. Then, after the limit, a cell still traversable that is brush
+(:func:`brush_cells`) and taller than the rule's ground line max(h_0, flat_height, h_driven)
+(:func:`ground_line`) is risky: the compliant lines of the rule above, read cell by cell.
+Where a class is risky the table decides (cell by cell the rule would add the tall grass and
+bush edges the partition put with the ground: validation lower by up to 0.014 on seven worlds).
+Chosen on the validation routes of eleven worlds at three refit seeds: +0.18 summed, no world
+lower by more than 0.0001 (docs/experiments.md, eleventh pass).
 """
 
 from __future__ import annotations
