@@ -108,6 +108,14 @@ def run_training(
         meta["drive_limit_off"] = problem
         if dist.rank() == 0:
             logger.warning("%s: %s", out_dir, problem)
+    line = risky_cells_line(meta["levels"], meta, cfg)
+    if line is not None and dist.rank() == 0:
+        logger.info(
+            "brush cells of traversable classes taller than %.2f m are risky per cell "
+            "(levels.risky_cells=%s)",
+            line,
+            cfg.levels.risky_cells,
+        )
     if dist.rank() == 0:
         save_model(out_dir / "model.pt", core, meta)
     return core, meta
