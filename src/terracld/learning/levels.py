@@ -378,16 +378,17 @@ def cell_levels(
     then, with ``risky_above`` and ``brush``, the cells still traversable that are brush
     taller (δz) than ``risky_above`` risky (``levels.risky_cells``, module docstring)."""
     out = level_map(classes, levels)
-    if features is None:
+    use_limit = limit is not None and factor is not None
+    use_risky = risky_above is not None and brush is not None and "dz" in channels
+    if features is None or not (use_limit or use_risky):
         return out
-    if limit is not None and factor is not None:
+    is_brush = None if brush is None else brush_cells(features, channels, *brush)  # (n, n)
+    if use_limit:
         beyond = (out != Level.UNKNOWN) & limit.beyond(features, channels, factor)
-        if brush is not None:
-            beyond &= ~((out == Level.RISKY) & brush_cells(features, channels, *brush))
+        if is_brush is not None:
+            beyond &= ~((out == Level.RISKY) & is_brush)
         out[beyond] = Level.NON_TRAVERSABLE
-    if risky_above is not None and brush is not None and "dz" in channels:
+    if use_risky:
         tall = features[list(channels).index("dz")] > risky_above
-        out[(out == Level.TRAVERSABLE) & tall & brush_cells(features, channels, *brush)] = (
-            Level.RISKY
-        )
+        out[(out == Level.TRAVERSABLE) & tall & is_brush] = Level.RISKY
     return out
