@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from terracld.experiment.benchmark import QUICK, finished_run, run_key, world_settings
+from terracld.experiment.benchmark import QUICK, finished_run, run_key, world_run, world_settings
 
 
 def terracld(*args: object) -> subprocess.CompletedProcess:
@@ -47,13 +47,86 @@ def test_quick_benchmark_writes_the_table_and_resumes(tmp_path: Path):
     # Another setting is another run.
     config = world_settings("hills", QUICK, None)
     data = out / "hills" / "data"
-    assert finished_run(out / "hills" / "rule", run_key(config, data, QUICK, "rule"))
+    assert finished_run(
+        out / "hills" / "rule", run_key(config, data, world_run("hills", QUICK), "rule")
+    )
     other = world_settings("hills", QUICK.__class__(**{**QUICK.__dict__, "overrides": ()}), None)
-    assert finished_run(out / "hills" / "rule", run_key(other, data, QUICK, "rule")) is None
+    assert (
+        finished_run(
+            out / "hills" / "rule", run_key(other, data, world_run("hills", QUICK), "rule")
+        )
+        is None
+    )
 
 
 def test_benchmark_rejects_unknown_worlds_and_methods(tmp_path: Path):
-    for bad in (["--worlds", "desert"], ["--methods", "magic"]):
+    for bad in (["--worlds", "desert"], ["--worlds", "checks,moon"], ["--methods", "magic"]):
         result = terracld("benchmark", "--quick", "--out", tmp_path / "b", *bad)
         assert result.returncode == 2 and "terracld: error:" in result.stderr
         assert "Traceback" not in result.stderr
+
+
+def test_check_worlds_carry_their_simulation_vehicle_and_table(tmp_path: Path):
+    import yaml
+
+    from terracld.experiment.benchmark import BenchmarkSettings, world_names, world_run
+    from terracld.sim.config import load_sim_config
+    from terracld.sim.worlds import check_worlds
+
+    checks = tuple(check_worlds())
+    assert world_names("checks") == checks and len(checks) == 8
+    assert world_names("all") == ("meadow", "gobi", "hills", *checks)
+    assert world_names("check8, meadow,check8") == ("check8", "meadow")
+    settings = BenchmarkSettings()
+    run = world_run("check8", settings)
+    # The simulation is what `terracld simulate --world meadow --seed 47 --frames 300 --config
+    # FILE` gives with the entry's sections in FILE: a user can re-make it by hand.
+    entry = check_worlds()["check8"]
+    path = tmp_path / "check8.yaml"
+    path.write_text(yaml.safe_dump(entry.sim))
+    by_hand = load_sim_config(path, seed=47, frames=300, world={"style": "meadow"})
+    assert run.sim == by_hand.model_copy(update={"sequences": 3})
+    assert (run.sim.lidar.beams, run.sim.lidar.columns, run.sim.vehicle.length) == (40, 2048, 2.4)
+    assert (run.val_frames, run.test_frames) == ("0:300:15", "0:300:6")
+    config = world_settings("check8", settings, None)
+    assert config.vehicle.length == 2.4 and config.vehicle.max_slope == 0.40
+    assert "mud" in config.ground_truth.traversable and "bush" in config.ground_truth.risky
+    # --seed moves a check world off its own seed; the three worlds keep their settings.
+    assert world_run("check8", BenchmarkSettings(seed=2)).sim.seed == 49
+    meadow = world_run("meadow", settings)
+    assert (meadow.sim.seed, meadow.sim.frames, meadow.sim.lidar.columns) == (0, 300, 1024)
+    assert (meadow.val_frames, meadow.test_frames) == ("0:100000:15", "0:100000:3")
+    assert world_settings("meadow", settings, None).vehicle.length == 1.52
+
+
+def test_quick_benchmark_on_a_check_world(tmp_path: Path):
+    out = tmp_path / "bench"
+    args = ["benchmark", "--quick", "--worlds", "check8", "--methods", "rule", "--out", out]
+    result = terracld(*args, "-q")
+    assert result.returncode == 0, result.stderr
+    table = json.loads((out / "benchmark.json").read_text())
+    sim = table["worlds"]["check8"]["simulation"]
+    assert (sim["seed"], sim["beams"], sim["frames"]) == (47, 40, 16)
+    saved = (out / "check8" / "rule" / "config.yaml").read_text()
+    assert "- mud" in saved and "length: 2.4" in saved
+    assert "check8**: meadow style, seed 47" in (out / "benchmark.md").read_text()
+
+
+def test_benchmark_table_sets_ours_against_the_rule():
+    from terracld.experiment.report import against_rule
+
+    def method(test: float, val: float) -> dict:
+        return {"miou": test, "validation": {"miou": val}}
+
+    table = {
+        "worlds": {
+            "a": {"methods": {"cld": method(0.5, 0.6), "rule": method(0.4, 0.7)}},
+            "b": {"methods": {"cld": method(0.3, 0.3), "rule": method(0.1, 0.2)}},
+            "c": {"methods": {"rule": method(0.1, 0.2)}},
+        }
+    }
+    text = "\n".join(against_rule(table))
+    assert "| a | -0.1000 | +0.1000 |" in text and "| b | +0.1000 | +0.2000 |" in text
+    assert "| c |" not in text
+    assert "(1 of 2 above on validation) | +0.0000 | +0.3000 |" in text
+    assert against_rule({"worlds": {"c": table["worlds"]["c"]}}) == []

@@ -13,19 +13,37 @@ from terracld.cli.common import ConfigOption, QuietOption, SetOption
 def benchmark(
     out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")],
     worlds: Annotated[
-        str, typer.Option("--worlds", help="Comma-separated: meadow, gobi, hills.")
+        str,
+        typer.Option(
+            "--worlds",
+            help="Comma-separated: meadow, gobi, hills; the check worlds bushy, check2 ... "
+            "check8 (src/terracld/sim/worlds/checks.yaml); checks (all eight); all (all eleven).",
+        ),
     ] = "meadow,gobi,hills",
     methods: Annotated[
         str, typer.Option("--methods", help="Comma-separated: cld, rule, ordae, supervised.")
     ] = "cld,rule,ordae,supervised",
-    seed: Annotated[int, typer.Option(help="Seed of the worlds, routes and scans.")] = 0,
-    frames: Annotated[int | None, typer.Option(help="Scans a route (default 300).")] = None,
-    columns: Annotated[int | None, typer.Option(help="LiDAR columns (default 1024).")] = None,
+    seed: Annotated[
+        int,
+        typer.Option(help="Seed of the worlds, routes and scans (added to a check world's own)."),
+    ] = 0,
+    frames: Annotated[
+        int | None, typer.Option(help="Scans a route (default 300; a check world its own).")
+    ] = None,
+    columns: Annotated[
+        int | None, typer.Option(help="LiDAR columns (default 1024; a check world its own).")
+    ] = None,
     val_frames: Annotated[
-        str | None, typer.Option("--val-frames", help="Validation frames (default every 15th).")
+        str | None,
+        typer.Option(
+            "--val-frames", help="Validation frames (default every 15th; a check world its own)."
+        ),
     ] = None,
     test_frames: Annotated[
-        str | None, typer.Option("--test-frames", help="Test frames (default every 3rd).")
+        str | None,
+        typer.Option(
+            "--test-frames", help="Test frames (default every 3rd; a check world its own)."
+        ),
     ] = None,
     quick: Annotated[
         bool,
@@ -41,6 +59,8 @@ def benchmark(
 
     Each world's data go to OUT/WORLD/data, each run to OUT/WORLD/METHOD (its own report.md);
     a finished run with the same settings is reused, so an interrupted benchmark resumes.
+    --worlds checks runs the check worlds instead: other terrain, sensors and vehicles, each
+    with its own seed, routes, frames, vehicle and class table (sim/worlds/checks.yaml).
     """
     from dataclasses import replace
 
@@ -50,23 +70,22 @@ def benchmark(
     from terracld.experiment.benchmark import (
         METHODS,
         QUICK,
-        WORLDS,
         BenchmarkSettings,
         run_benchmark,
+        world_names,
     )
 
     setup_logging()
     if out.exists() and not out.is_dir():
         raise InputError(out, "exists and is not a folder")
-    chosen_worlds = tuple(w.strip() for w in worlds.split(",") if w.strip())
+    try:
+        chosen_worlds = world_names(worlds)
+    except ValueError as exc:
+        raise ConfigError(f"--worlds: {exc}") from None
     chosen_methods = tuple(m.strip() for m in methods.split(",") if m.strip())
-    for kind, names, known in (
-        ("world", chosen_worlds, WORLDS),
-        ("method", chosen_methods, METHODS),
-    ):
-        bad = [n for n in names if n not in known]
-        if bad or not names:
-            raise ConfigError(f"--{kind}s: unknown {kind} {bad[:1]!r}; known: {', '.join(known)}")
+    bad = [n for n in chosen_methods if n not in METHODS]
+    if bad or not chosen_methods:
+        raise ConfigError(f"--methods: unknown method {bad[:1]!r}; known: {', '.join(METHODS)}")
     for name, value in (("--frames", frames), ("--columns", columns)):
         if value is not None and value < 1:
             raise ConfigError(f"{name} must be >= 1, got {value}")

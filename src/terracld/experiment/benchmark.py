@@ -7,6 +7,9 @@ oracle diagnostic beside), each method into its own folder ``OUT/WORLD/METHOD``.
 and a method's run are reused when their folder holds a finished run of the very same settings
 (an interrupted benchmark continues where it stopped). ``OUT/benchmark.md`` and
 ``OUT/benchmark.json`` gather the table.
+
+The check worlds (``sim/worlds/checks.yaml``: other terrain, sensors and vehicles) run the same
+way, each with its own seed, routes, frames, vehicle and class table: ``--worlds checks``.
 """
 
 from __future__ import annotations
@@ -25,6 +28,8 @@ from terracld.io import atomic_write_text
 WORLDS = ("meadow", "gobi", "hills")
 METHODS = ("cld", "rule", "ordae", "supervised")
 TRAIN, VAL, TEST = "00000", "00001", "00002"
+# The three worlds' routes and frames; a check world has its own (checks.yaml).
+FRAMES, COLUMNS, VAL_FRAMES, TEST_FRAMES = 300, 1024, "0:100000:15", "0:100000:3"
 
 
 @dataclass(frozen=True)
@@ -33,11 +38,12 @@ class BenchmarkSettings:
 
     worlds: tuple[str, ...] = WORLDS
     methods: tuple[str, ...] = METHODS
-    seed: int = 0
-    frames: int = 300  # scans a route, 10 Hz
-    columns: int = 1024
-    val_frames: str = "0:100000:15"
-    test_frames: str = "0:100000:3"
+    seed: int = 0  # of the three worlds; added to a check world's own
+    # None: the world's own (the three: FRAMES, COLUMNS, VAL_FRAMES, TEST_FRAMES)
+    frames: int | None = None  # scans a route, 10 Hz
+    columns: int | None = None
+    val_frames: str | None = None
+    test_frames: str | None = None
     sim: dict[str, Any] = field(default_factory=dict)  # further SimConfig overrides
     overrides: tuple[str, ...] = ()  # --set of every world, after the world's own table
 
@@ -71,33 +77,92 @@ QUICK = BenchmarkSettings(
 )
 
 
+def world_names(spec: str) -> tuple[str, ...]:
+    """The worlds of ``--worlds``: names, ``checks`` (every check world) or ``all``; a
+    ValueError naming the first unknown one."""
+    from terracld.sim.worlds import check_worlds
+
+    checks = tuple(check_worlds())
+    names: list[str] = []
+    for name in (n.strip() for n in spec.split(",")):
+        if not name:
+            continue
+        group = {"checks": checks, "all": (*WORLDS, *checks)}.get(name, (name,))
+        for world in group:
+            if world not in WORLDS and world not in checks:
+                known = ", ".join((*WORLDS, *checks, "checks", "all"))
+                raise ValueError(f"unknown world {world!r}; known: {known}")
+            if world not in names:
+                names.append(world)
+    if not names:
+        raise ValueError("no world given")
+    return tuple(names)
+
+
+@dataclass(frozen=True)
+class WorldRun:
+    """What one world of a benchmark runs on: its simulation, frames and configuration base."""
+
+    sim: Any  # SimConfig
+    val_frames: str
+    test_frames: str
+    base: dict[str, Any]  # configuration sections under the user's file and --set
+
+
+def world_run(world: str, settings: BenchmarkSettings) -> WorldRun:
+    """The simulation (training, validation and test routes), the scored frames and the
+    configuration base (ground-truth table, vehicle) of ``world``."""
+    import yaml
+
+    from terracld.sim.config import load_sim_config
+    from terracld.sim.runner import scoring_config_text
+    from terracld.sim.worlds import check_worlds, world_config
+
+    check = check_worlds().get(world)
+    own = {k: dict(v) for k, v in (check.sim if check else {}).items()}
+    for section, values in settings.sim.items():  # --quick's, over the world's own
+        own[section] = {**own.get(section, {}), **values}
+    own.setdefault("world", {})["style"] = check.style if check else world
+    columns = settings.columns or (None if check else COLUMNS)
+    if columns is not None:
+        own.setdefault("lidar", {})["columns"] = columns
+    seed = settings.seed + (check.seed if check else 0)
+    frames = settings.frames or (check.frames if check else FRAMES)
+    sim = load_sim_config(seed=seed, frames=frames, sequences=3, **own)
+    if check is None:
+        base = world_config(world)
+    else:  # the style's table and the simulated vehicle, as the data's world_config.yaml
+        base = dict(yaml.safe_load(scoring_config_text(sim)))
+        base["ground_truth"] = {**base.get("ground_truth", {}), **check.ground_truth}
+    return WorldRun(
+        sim=sim,
+        val_frames=settings.val_frames or (check.val_frames if check else VAL_FRAMES),
+        test_frames=settings.test_frames or (check.test_frames if check else TEST_FRAMES),
+        base=base,
+    )
+
+
 def sim_config(world: str, settings: BenchmarkSettings) -> Any:
     """The simulation of ``world``: training, validation and test routes."""
-    from terracld.sim.config import load_sim_config
-
-    sim = {k: dict(v) for k, v in settings.sim.items()}
-    sim.setdefault("world", {})["style"] = world
-    sim.setdefault("lidar", {})["columns"] = settings.columns
-    return load_sim_config(seed=settings.seed, frames=settings.frames, sequences=3, **sim)
+    return world_run(world, settings).sim
 
 
 def world_settings(
     world: str, settings: BenchmarkSettings, config_file: Path | None
 ) -> TerraConfig:
-    """The configuration of one world: its ground-truth table, the user's file, then --set."""
-    from terracld.sim.worlds import world_config
+    """The configuration of one world: its ground-truth table (and a check world's vehicle),
+    the user's file, then --set."""
+    return load_config(config_file, list(settings.overrides), base=world_run(world, settings).base)
 
-    return load_config(config_file, list(settings.overrides), base=world_config(world))
 
-
-def run_key(config: TerraConfig, data: Path, settings: BenchmarkSettings, method: str) -> str:
+def run_key(config: TerraConfig, data: Path, run: WorldRun, method: str) -> str:
     """A digest of everything a method's run depends on (configuration, data, frames)."""
     parts = [
         config_to_yaml(config),
         (data / "sim_config.yaml").read_text(),
         method,
-        settings.val_frames,
-        settings.test_frames,
+        run.val_frames,
+        run.test_frames,
     ]
     return hashlib.sha256("\n--\n".join(parts).encode()).hexdigest()
 
@@ -132,17 +197,30 @@ def run_benchmark(
     from terracld.sim.runner import simulate_once
 
     table: dict[str, Any] = {"settings": _settings_dict(settings), "worlds": {}}
+    runs = {w: world_run(w, settings) for w in settings.worlds}
     configs = {w: world_settings(w, settings, config_file) for w in settings.worlds}  # fail early
     start = time.perf_counter()
     for world in settings.worlds:
-        config = configs[world]
+        config, run = configs[world], runs[world]
         tic = time.perf_counter()
-        data, reused = simulate_once(sim_config(world, settings), out / world / "data", not quiet)
+        data, reused = simulate_once(run.sim, out / world / "data", not quiet)
         echo(f"{world}: {'reused' if reused else 'simulated'} {data}")
-        row: dict[str, Any] = {"simulation_seconds": time.perf_counter() - tic, "methods": {}}
+        row: dict[str, Any] = {
+            "simulation_seconds": time.perf_counter() - tic,
+            "simulation": {
+                "style": run.sim.world.style,
+                "seed": run.sim.seed,
+                "frames": run.sim.frames,
+                "beams": run.sim.lidar.beams,
+                "columns": run.sim.lidar.columns,
+                "val_frames": run.val_frames,
+                "test_frames": run.test_frames,
+            },
+            "methods": {},
+        }
         for method in settings.methods:
             folder = out / world / method
-            key = run_key(config, data, settings, method)
+            key = run_key(config, data, run, method)
             metrics = finished_run(folder, key)
             if metrics is not None:
                 echo(f"{world}/{method}: reusing the finished run in {folder}")
@@ -156,8 +234,8 @@ def run_benchmark(
                     [method],
                     folder,
                     val_seq=VAL,
-                    val_frames=settings.val_frames,
-                    test_frames=settings.test_frames,
+                    val_frames=run.val_frames,
+                    test_frames=run.test_frames,
                     progress=progress or no_progress,
                     tsne=False,
                     title=f"terracld benchmark: {world}, {method}",

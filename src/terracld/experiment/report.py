@@ -315,13 +315,20 @@ def benchmark_markdown(table: dict[str, Any]) -> str:
     parts = [
         "# terracld benchmark: the simulated worlds",
         "",
-        f"- **settings**: seed {settings['seed']}, 3 routes × {settings['frames']} scans "
-        f"(64 × {settings['columns']} LiDAR) a world; training 00000, validation 00001 "
-        f"(frames `{settings['val_frames']}`: choices and val. mIoU), test 00002 (frames "
-        f"`{settings['test_frames']}`: scored only)",
+        "- **routes**: training 00000, validation 00001 (choices and val. mIoU), test 00002 "
+        "(scored only); each world's simulation below",
         f"- **overrides**: {', '.join(settings['overrides']) or 'none'} "
-        "(each world's ground-truth table from `src/terracld/sim/worlds/WORLD.yaml`)",
+        "(each world's ground-truth table from `src/terracld/sim/worlds/WORLD.yaml`; a check "
+        "world's simulation, vehicle and table from `src/terracld/sim/worlds/checks.yaml`)",
     ]
+    for world, row in table["worlds"].items():
+        sim = row.get("simulation")
+        if sim:
+            parts.append(
+                f"- **{world}**: {sim['style']} style, seed {sim['seed']}, 3 routes × "
+                f"{sim['frames']} scans, {sim['beams']} × {sim['columns']} LiDAR; validation "
+                f"frames `{sim['val_frames']}`, test frames `{sim['test_frames']}`"
+            )
     if "seconds" in table:
         parts.append(f"- **wall time**: {table['seconds']:.0f} s (reused runs count as 0)")
     parts += [
@@ -353,5 +360,38 @@ def benchmark_markdown(table: dict[str, Any]) -> str:
                     class_table(m["oracle"]),
                     "",
                 ]
-    parts += ["", *details]
+    parts += ["", *against_rule(table), *details]
     return "\n".join(parts)
+
+
+def against_rule(table: dict[str, Any]) -> list[str]:
+    """Lines of the benchmark's comparison of ours with the rule-based baseline, world by
+    world: mIoU differences on the validation route (where choices are made) and the test one."""
+    rows = []
+    for world, row in table["worlds"].items():
+        methods = row["methods"]
+        if "cld" in methods and "rule" in methods:
+            ours, rule = methods["cld"], methods["rule"]
+            rows.append(
+                (
+                    world,
+                    ours["validation"]["miou"] - rule["validation"]["miou"],
+                    ours["miou"] - rule["miou"],
+                )
+            )
+    if not rows:
+        return []
+    lines = [
+        "Ours against the rule-based baseline (mIoU, ours − rule):",
+        "",
+        "| world | validation route | test route |",
+        "|---|---|---|",
+        *(f"| {w} | {v:+.4f} | {t:+.4f} |" for w, v, t in rows),
+    ]
+    if len(rows) > 1:
+        above = sum(v > 0 for _, v, _ in rows)
+        lines.append(
+            f"| **sum** ({above} of {len(rows)} above on validation) "
+            f"| {sum(v for _, v, _ in rows):+.4f} | {sum(t for _, _, t in rows):+.4f} |"
+        )
+    return [*lines, ""]

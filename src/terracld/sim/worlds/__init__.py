@@ -3,11 +3,13 @@
 ``WORLD.yaml`` is a fragment of the terracld configuration (the ``ground_truth`` section) that
 ``terracld demo`` and ``terracld benchmark`` apply under the user's ``--config`` / ``--set``, and
 that ``terracld simulate`` copies beside the data as ``OUT/world_config.yaml`` for
-``terracld experiment --config``.
+``terracld experiment --config``. ``checks.yaml`` holds the check worlds: simulations on other
+terrain, sensors and vehicles that ``terracld benchmark --worlds checks`` runs.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,3 +26,37 @@ def world_config_path(style: str) -> Path:
 def world_config(style: str) -> dict[str, Any]:
     """The fragment of ``style`` as a mapping of configuration sections."""
     return dict(yaml.safe_load(world_config_path(style).read_text()) or {})
+
+
+@dataclass(frozen=True)
+class CheckWorld:
+    """One of the check worlds of ``checks.yaml``: a simulation and how it is scored."""
+
+    name: str
+    made: str
+    style: str
+    seed: int
+    frames: int
+    val_frames: str
+    test_frames: str
+    sim: dict[str, Any]  # simulator sections over the style's defaults
+    ground_truth: dict[str, Any]  # where its table differs from its style's
+
+
+def check_worlds() -> dict[str, CheckWorld]:
+    """The check worlds (``sim/worlds/checks.yaml``), by name, in the file's order."""
+    entries = yaml.safe_load((FOLDER / "checks.yaml").read_text()) or {}
+    return {
+        name: CheckWorld(
+            name=name,
+            made=str(e["made"]),
+            style=str(e["style"]),
+            seed=int(e["seed"]),
+            frames=int(e["frames"]),
+            val_frames=str(e["val_frames"]),
+            test_frames=str(e["test_frames"]),
+            sim=dict(e.get("sim") or {}),
+            ground_truth=dict(e.get("ground_truth") or {}),
+        )
+        for name, e in entries.items()
+    }
