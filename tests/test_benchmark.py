@@ -109,7 +109,11 @@ def test_quick_benchmark_on_a_check_world(tmp_path: Path):
     assert (sim["seed"], sim["beams"], sim["frames"]) == (47, 40, 16)
     saved = (out / "check8" / "rule" / "config.yaml").read_text()
     assert "- mud" in saved and "length: 2.4" in saved
-    assert "check8**: meadow style, seed 47" in (out / "benchmark.md").read_text()
+    text = (out / "benchmark.md").read_text()
+    assert "check8**: meadow style, seed 47" in text
+    # The machine is on record: trained methods give other digits on another CPU.
+    assert table["machine"]["cores"] >= 1 and table["machine"]["torch"].startswith("2.")
+    assert f"torch {table['machine']['torch']}" in text
 
 
 def test_benchmark_table_sets_ours_against_the_rule():

@@ -196,7 +196,11 @@ def run_benchmark(
     from terracld.experiment.runner import no_progress
     from terracld.sim.runner import simulate_once
 
-    table: dict[str, Any] = {"settings": _settings_dict(settings), "worlds": {}}
+    table: dict[str, Any] = {
+        "settings": _settings_dict(settings),
+        "machine": machine(),
+        "worlds": {},
+    }
     runs = {w: world_run(w, settings) for w in settings.worlds}
     configs = {w: world_settings(w, settings, config_file) for w in settings.worlds}  # fail early
     start = time.perf_counter()
@@ -259,6 +263,33 @@ def run_benchmark(
     table["seconds"] = time.perf_counter() - start
     _write(out, table)
     return table
+
+
+def machine() -> dict[str, Any]:
+    """What the trained methods' figures depend on besides the settings: the same run gives
+    other digits on another CPU (its vector kernels) or torch (docs/experiments.md)."""
+    import os
+    import platform
+
+    import torch
+
+    return {
+        "cpu": _cpu_name() or platform.processor() or platform.machine(),
+        "cores": os.cpu_count(),
+        "torch": torch.__version__,
+        "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "torch_threads": torch.get_num_threads(),
+    }
+
+
+def _cpu_name() -> str | None:
+    """The CPU's model name from ``/proc/cpuinfo`` (Linux), else None."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        return None
+    names = [line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")]
+    return names[0] if names else None
 
 
 def _settings_dict(settings: BenchmarkSettings) -> dict[str, Any]:

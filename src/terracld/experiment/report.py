@@ -329,6 +329,13 @@ def benchmark_markdown(table: dict[str, Any]) -> str:
                 f"{sim['frames']} scans, {sim['beams']} × {sim['columns']} LiDAR; validation "
                 f"frames `{sim['val_frames']}`, test frames `{sim['test_frames']}`"
             )
+    if "machine" in table:
+        m = table["machine"]
+        parts.append(
+            f"- **machine**: {m['cpu']}, {m['cores']} cores; torch {m['torch']} "
+            f"({m['torch_cpu_capability']}, {m['torch_threads']} threads): trained methods give "
+            "other digits on another CPU"
+        )
     if "seconds" in table:
         parts.append(f"- **wall time**: {table['seconds']:.0f} s (reused runs count as 0)")
     parts += [
