@@ -142,11 +142,6 @@ def world_run(world: str, settings: BenchmarkSettings) -> WorldRun:
     )
 
 
-def sim_config(world: str, settings: BenchmarkSettings) -> Any:
-    """The simulation of ``world``: training, validation and test routes."""
-    return world_run(world, settings).sim
-
-
 def world_settings(
     world: str, settings: BenchmarkSettings, config_file: Path | None
 ) -> TerraConfig:
