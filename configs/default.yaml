@@ -155,6 +155,7 @@ levels:
   stats_frames: 10
   driven_like: true
   flat_height: null
+  push_through: true
   max_compliant_height: 2.0
   driven_slope_quantile: 0.95
   driven_height_quantile: 0.95

@@ -15,6 +15,9 @@ from terracld.learning.levels import (
     levels_from_statistics,
 )
 
+# The configuration without ``levels.push_through``: the other lines, read alone.
+PLAIN = TerraConfig.model_validate({"levels": {"push_through": False}})
+
 CH = ("mu_obs", "var_obs", "dz", "normal_angle", "observed")
 
 
@@ -114,7 +117,7 @@ def test_flat_height_defaults_to_the_platforms_step() -> None:
     # class 0 the track (2 cm), 1 grass of 20 cm (under max_step 0.25 m), 2 a 40 cm bush
     feats = [frame(0.02, 0.005, 0.05), frame(0.2, 0.06, 0.1), frame(0.4, 0.12, 0.1)]
     stats = class_statistics(feats, [np.full((4, 4), c) for c in range(3)], CH, k=3)
-    cfg = TerraConfig()
+    cfg = PLAIN
     assert cfg.levels.flat_height is None
     assert levels_from_config(stats, cfg.vehicle, cfg.levels) == [
         Level.TRAVERSABLE,
@@ -205,7 +208,7 @@ def test_a_class_no_taller_than_the_driven_cells_is_ground() -> None:
     # h_driven: the quantile of δz over the observed driven cells only
     f, driven_cells = a_track(2, [0.1, 0.2, 0.3, 0.4], beside=3.0)  # a tree beside the track
     assert np.isclose(driven_quantile([f], [driven_cells], CH, "dz", 1.0), 0.4)
-    cfg = TerraConfig()
+    cfg = PLAIN
     assert cfg.levels.driven_height_quantile == 0.95
     assert levels_from_config(stats, cfg.vehicle, cfg.levels, driven_h=0.5)[1] == Level.TRAVERSABLE
     none = cfg.levels.model_copy(update={"driven_height_quantile": None})
@@ -233,3 +236,26 @@ def test_the_slope_test_skips_compliant_classes() -> None:
     # taller than max_push_height it is blocked by height, brush line off
     tall = one_class_per_frame(frame(0.05, 0.01, 0.1), frame(0.9, 0.25, 0.5))
     assert levels_from_statistics(tall, 0.25, 0.6, 0.35, 0.12)[1] == Level.NON_TRAVERSABLE
+
+
+def test_compliant_vegetation_under_the_push_height_is_driven_through() -> None:
+    # check world 3's small UGV (max_step 0.15 m, max_push_height 0.4 m): class 0 the track
+    # (δz 0.013 m); 1 its common grass (0.165 m, ρ 0.23), just over the ground line 0.15 m;
+    # 2 a rigid slab as tall (ρ 0.03): a step; 3 a bush of 0.59 m (brush, risky)
+    stats = one_class_per_frame(
+        frame(0.013, 0.003, 0.03),
+        frame(0.165, 0.038, 0.26),
+        frame(0.165, 0.005, 0.05),
+        frame(0.59, 0.15, 0.33),
+    )
+    ugv = (0.15, 0.4, 0.40, 0.12)
+    line = dict(flat_height=0.15, max_compliant_height=2.0)
+    before = levels_from_statistics(stats, *ugv, **line)
+    assert before[1:] == [Level.RISKY, Level.NON_TRAVERSABLE, Level.RISKY]
+    after = levels_from_statistics(stats, *ugv, **line, push_through=True)
+    assert after[1:] == [Level.TRAVERSABLE, Level.NON_TRAVERSABLE, Level.RISKY]
+    # the configuration's default is on; off gives the rule of the earlier passes
+    small = TerraConfig().vehicle.model_copy(update={"max_step": 0.15, "max_push_height": 0.4})
+    assert TerraConfig().levels.push_through is True
+    assert levels_from_config(stats, small, TerraConfig().levels)[1:] == after[1:]
+    assert levels_from_config(stats, small, PLAIN.levels)[1:] == before[1:]

@@ -357,6 +357,11 @@ class LevelsConfig(_Section):
     # over, traversable, however flat class 0 is; None: vehicle.max_step (chosen on the three
     # worlds' validation routes, docs/experiments.md); 0: off.
     flat_height: NonNegativeFloat | None = None
+    # A compliant class (penetration ≥ rigid_penetration) no taller (median δz) than
+    # vehicle.max_push_height and not blocked is traversable: the platform drives through it
+    # (learning/levels.py; chosen on eleven worlds' validation routes, thirteenth pass);
+    # False: risky when taller than the ground line (the rule of passes 1–12).
+    push_through: bool = True
     # m: a class taller (median δz) than vehicle.max_push_height but compliant (penetration ≥
     # rigid_penetration) and no taller than this is brush, risky (learning/levels.py; chosen on
     # the validation routes, docs/experiments.md); None: such classes are non-traversable.

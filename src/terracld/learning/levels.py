@@ -22,6 +22,8 @@ statistics of the cells it holds in the training frames, against the platform's 
                                 the platform, or what the wheels drove over: more of the same
                                 ground, e.g. flat grass or gravel the prototypes split off the
                                 track)
+                                or ``push_through`` and ρ_c ≥ rigid_penetration and
+                                h_c ≤ max_push_height   (vegetation the platform drives through)
                risky            otherwise (not the driven terrain, but passable with care)
 
 The first line (``levels.max_compliant_height``, 2 m by default; None: ``max_push_height``,
@@ -66,6 +68,17 @@ ground truth calls them traversable. On the meadow and the gobi the quantile (0.
 is below ``flat_height`` and changes nothing (chosen on validation routes,
 docs/experiments.md, sixth pass).
 
+``push_through`` (``levels.push_through``, on by default) reads ``max_push_height`` as its
+definition: the tallest compliant vegetation the platform drives through. A compliant class no
+taller than it is traversable, not risky, however short the driven terrain was. Without it the
+rule set a compliant class taller than the ground line (which follows ``max_step``) risky, and
+the class split at the step: a check world with a small UGV (``max_step`` 0.15 m, check world
+3) had its common grass class, median δz 0.165 m, ρ 0.23, 90 % traversable, called risky, and
+242 818 of its validation route's 341 888 traversable cells with it (validation mIoU 0.27 →
+0.47 with it; on the bushy check world a class of grass and bush edges, 0.39 m, 69 %
+traversable, 0.45 → 0.47; no other table of the eleven worlds changes; chosen on their
+validation routes, docs/experiments.md, thirteenth pass). Rigid classes keep the step line.
+
 A statistic whose channel the feature map lacks (e.g. θ_n in BEV inputs) is left out of the
 rule. ``mapping`` in the configuration overrides the rule with an explicit level per class.
 
@@ -89,6 +102,9 @@ of bushes apart (a drive that passed few: the hills', check worlds 2, 5 and 8), 
 ground classes as a minority. Then, after the limit, a cell still traversable that is brush
 (:func:`brush_cells`) and taller than the rule's ground line max(h_0, flat_height, h_driven)
 (:func:`ground_line`) is risky: the compliant lines of the rule above, read cell by cell.
+Its line stays the ground line with ``push_through``: a cell is one patch of what stands in
+it, not a class's median, and the line at ``max_push_height`` lost 0.033 validation mIoU on
+check world 5 (its risky cells all gone) for at most +0.006 elsewhere (thirteenth pass).
 Where a class is risky the table decides (cell by cell the rule would add the tall grass and
 bush edges the partition put with the ground: validation lower by up to 0.014 on seven worlds).
 Chosen on the validation routes of eleven worlds at three refit seeds: +0.18 summed, no world
@@ -168,11 +184,14 @@ def levels_from_statistics(
     max_compliant_height: float | None = None,
     driven_slope: float = float("nan"),
     driven_height: float = float("nan"),
+    push_through: bool = False,
 ) -> list[Level]:
     """The rule of the module docstring: a level per class, class 0 traversable.
     ``max_compliant_height`` None: no brush line (compliant classes taller than
     ``max_push_height`` are non-traversable); ``driven_slope`` NaN: θ_max = ``max_slope``;
-    ``driven_height`` NaN: h_driven is not used."""
+    ``driven_height`` NaN: h_driven is not used; ``push_through`` False (each line off by default
+    here, on in the configuration): a compliant class over the ground line is risky up to
+    ``max_push_height``."""
     brush_top = max_push_height if max_compliant_height is None else max_compliant_height
     max_slope = float(np.fmax(max_slope, driven_slope))
     levels = [Level.TRAVERSABLE]
@@ -189,10 +208,11 @@ def levels_from_statistics(
         )  # NaN compares False: a missing statistic never blocks
         ground = ground_line(stats.height[0], flat_height, driven_height)
         like_driven = driven_like and bool(h <= ground)  # NaN h: no
+        pushed = push_through and compliant and bool(h <= max_push_height)
         if blocked:
             levels.append(Level.NON_TRAVERSABLE)
         else:
-            levels.append(Level.TRAVERSABLE if like_driven else Level.RISKY)
+            levels.append(Level.TRAVERSABLE if like_driven or pushed else Level.RISKY)
     return levels
 
 
@@ -250,6 +270,7 @@ def levels_from_config(
         levels.max_compliant_height,
         driven if levels.driven_slope_quantile is not None else nan,
         driven_h if levels.driven_height_quantile is not None else nan,
+        levels.push_through,
     )
 
 
