@@ -104,7 +104,8 @@ ground classes as a minority. Then, after the limit, a cell still traversable th
 (:func:`ground_line`) is risky: the compliant lines of the rule above, read cell by cell.
 Its line stays the ground line with ``push_through``: a cell is one patch of what stands in
 it, not a class's median, and the line at ``max_push_height`` lost 0.033 validation mIoU on
-check world 5 (its risky cells all gone) for at most +0.006 elsewhere (thirteenth pass).
+check world 5 (its risky cells all gone) for at most +0.012 elsewhere (check world 8;
+thirteenth pass).
 Where a class is risky the table decides (cell by cell the rule would add the tall grass and
 bush edges the partition put with the ground: validation lower by up to 0.014 on seven worlds).
 Chosen on the validation routes of eleven worlds at three refit seeds: +0.18 summed, no world
