@@ -78,6 +78,9 @@ the class split at the step: a check world with a small UGV (``max_step`` 0.15 m
 0.47 with it; on the bushy check world a class of grass and bush edges, 0.39 m, 69 %
 traversable, 0.45 → 0.47; no other table of the eleven worlds changes; chosen on their
 validation routes, docs/experiments.md, thirteenth pass). Rigid classes keep the step line.
+Its price: a class of bushes under the push height is traversable too (check world 7's bushes,
+0.34 m under a 3 m vehicle's 0.8 m, at one refit seed of three: −0.056 there, +0.20 to +0.22
+summed over the eleven worlds at each seed; fourteenth pass).
 
 A statistic whose channel the feature map lacks (e.g. θ_n in BEV inputs) is left out of the
 rule. ``mapping`` in the configuration overrides the rule with an explicit level per class.
