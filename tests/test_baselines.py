@@ -89,3 +89,44 @@ def test_supervised_upper_bound_learns_the_levels():
     level = model.predict(other, CHANNELS)
     known = (gt != Level.UNKNOWN) & (level != Level.UNKNOWN)
     assert (level[known] == gt[known]).mean() > 0.95
+
+
+def test_supervised_network_learns_the_levels():
+    """Our encoder and classifier trained on ground truth (the second upper bound) recover the
+    rough patch, the ground and the block's rim on a map they were not trained on. The block's
+    flat top reads as ground through the relative heights of its tokens, for our method too."""
+    from terracld.baselines.supervised_net import fit_supervised_net
+    from terracld.config import load_config
+
+    cfg = load_config(
+        overrides=[
+            "patch.m=5",
+            "patch.w=4",
+            "patch.border_pad=2",
+            "patch.dense_stride=1",
+            "model.dim=16",
+            "model.depth=1",
+            "model.heads=2",
+            "learning.epochs=12",
+            "learning.windows_per_frame=32",
+            "learning.batch_size=8",
+            "learning.lr=0.05",
+        ]
+    )
+    features, _ = scene()
+    gt = np.full((N, N), Level.TRAVERSABLE, np.uint8)
+    gt[25:35, 5:15] = Level.NON_TRAVERSABLE
+    gt[25:35, 25:35] = Level.RISKY
+    gt[:3, :3] = Level.UNKNOWN
+    model = fit_supervised_net([features], [gt], CHANNELS, cfg)
+    other, _ = scene(seed=1)
+    level = model.predict(other, CHANNELS)
+    assert level[0, 0] == Level.UNKNOWN  # no elevation: no level
+    assert (level[27:33, 27:33] == Level.RISKY).mean() > 0.9
+    assert (level[5:22, :] == Level.TRAVERSABLE).mean() > 0.95
+    rim = np.zeros((N, N), bool)
+    rim[25:35, 5:15] = True
+    rim[26:34, 6:14] = False
+    assert (level[rim] == Level.NON_TRAVERSABLE).mean() > 0.5
+    with pytest.raises(ValueError, match="no cell with a known ground truth"):
+        fit_supervised_net([features], [np.full((N, N), Level.UNKNOWN, np.uint8)], CHANNELS, cfg)

@@ -81,8 +81,9 @@ def test_ground_truth_reaches_only_the_upper_bound(tiny_world: Path, tmp_path: P
     run_experiment(config, tiny_world, "00000", "00001", ["spy"], test_frames="0")
     assert all(levels is None for levels in seen["levels"])
     assert any(p.any() for p in seen["positive"])
-    run_experiment(config, tiny_world, "00000", "00001", ["spy", "supervised"], test_frames="0")
-    assert all(levels is None for levels in seen["levels"])  # even beside the upper bound
+    for bound in ("supervised", "supervised_net"):
+        run_experiment(config, tiny_world, "00000", "00001", ["spy", bound], test_frames="0")
+        assert all(levels is None for levels in seen["levels"])  # even beside an upper bound
 
 
 def test_ablations_share_the_default_run(tmp_path: Path):

@@ -69,6 +69,7 @@ def taint_test_route(monkeypatch):
         ("terracld.baselines.rule", "fit_rule"),
         ("terracld.baselines.ordae", "fit_ordae"),
         ("terracld.baselines.supervised", "fit_supervised"),
+        ("terracld.baselines.supervised_net", "fit_supervised_net"),
         ("terracld.learning.runner", "run_training"),
         ("terracld.learning.runner", "class_statistics"),  # the K -> level rule's statistics
     ):
@@ -107,14 +108,21 @@ def test_a_test_routes_frames_never_reach_a_fit(
         tiny_world_3,
         "00000",
         "00002",
-        ["rule", "ordae", "supervised", "cld"],
+        ["rule", "ordae", "supervised", "supervised_net", "cld"],
         test_frames="0:16:8",
         work_dir=tmp_path / "runs",
         val_seq="00001",
         val_frames="0:16:8",
     )
     names = {c[0] for c in calls}
-    assert {"fit_rule", "fit_ordae", "fit_supervised", "run_training", "class_statistics"} <= names
+    assert {
+        "fit_rule",
+        "fit_ordae",
+        "fit_supervised",
+        "fit_supervised_net",
+        "run_training",
+        "class_statistics",
+    } <= names
     assert {"RuleMethod.select", "OrdaeMethod.select"} <= names
     for name, tainted, seqs in calls:
         assert not tainted, f"{name} saw a frame of the test route"

@@ -21,7 +21,10 @@ def benchmark(
         ),
     ] = "meadow,gobi,hills",
     methods: Annotated[
-        str, typer.Option("--methods", help="Comma-separated: cld, rule, ordae, supervised.")
+        str,
+        typer.Option(
+            "--methods", help="Comma-separated: cld, rule, ordae, supervised, supervised_net."
+        ),
     ] = "cld,rule,ordae,supervised",
     seed: Annotated[
         int,
@@ -68,12 +71,12 @@ def benchmark(
     from terracld.cli.experiment import rich_progress
     from terracld.errors import ConfigError, InputError
     from terracld.experiment.benchmark import (
-        METHODS,
         QUICK,
         BenchmarkSettings,
         run_benchmark,
         world_names,
     )
+    from terracld.experiment.methods import METHOD_NAMES
 
     setup_logging()
     if out.exists() and not out.is_dir():
@@ -83,9 +86,11 @@ def benchmark(
     except ValueError as exc:
         raise ConfigError(f"--worlds: {exc}") from None
     chosen_methods = tuple(m.strip() for m in methods.split(",") if m.strip())
-    bad = [n for n in chosen_methods if n not in METHODS]
+    bad = [n for n in chosen_methods if n not in METHOD_NAMES]
     if bad or not chosen_methods:
-        raise ConfigError(f"--methods: unknown method {bad[:1]!r}; known: {', '.join(METHODS)}")
+        raise ConfigError(
+            f"--methods: unknown method {bad[:1]!r}; known: {', '.join(METHOD_NAMES)}"
+        )
     for name, value in (("--frames", frames), ("--columns", columns)):
         if value is not None and value < 1:
             raise ConfigError(f"{name} must be >= 1, got {value}")

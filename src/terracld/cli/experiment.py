@@ -77,7 +77,9 @@ def experiment(
     method: Annotated[
         list[str] | None,
         typer.Option(
-            "--method", "-m", help="cld, rule, ordae or supervised (repeatable); default cld."
+            "--method",
+            "-m",
+            help="cld, rule, ordae, supervised or supervised_net (repeatable); default cld.",
         ),
     ] = None,
     upper_bound: Annotated[
@@ -99,6 +101,7 @@ def experiment(
     """
     from terracld.cli.common import setup_logging
     from terracld.errors import TerraError
+    from terracld.experiment.methods import METHOD_NAMES
     from terracld.experiment.pipeline import run_experiment_command
 
     setup_logging()
@@ -106,9 +109,9 @@ def experiment(
     methods = list(dict.fromkeys(method or ["cld"]))
     if upper_bound and "supervised" not in methods:
         methods.append("supervised")
-    bad = [m for m in methods if m not in ("cld", "rule", "ordae", "supervised")]
+    bad = [m for m in methods if m not in METHOD_NAMES]
     if bad:
-        raise TerraError(f"unknown method {bad[0]!r} (cld, rule, ordae, supervised)")
+        raise TerraError(f"unknown method {bad[0]!r} ({', '.join(METHOD_NAMES)})")
     metrics = run_experiment_command(
         cfg,
         data,

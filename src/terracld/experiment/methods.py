@@ -141,6 +141,37 @@ class SupervisedMethod:
         return self.model.predict(frame.features, frame.channels)
 
 
+class SupervisedNetMethod:
+    """The upper bound with our network (``baselines/supervised_net.py``): our encoder and
+    classifier trained on the ground truth of the training frames (never the test's)."""
+
+    name = "supervised_net"
+
+    def __init__(self, config: TerraConfig) -> None:
+        self.config = config
+        self.model = None
+
+    def fit(self, frames: list[FrameData]) -> None:
+        from terracld.baselines.supervised_net import fit_supervised_net
+
+        if any(f.levels is None for f in frames):
+            raise ValueError("the supervised network needs the training frames' ground truth")
+        self.model = fit_supervised_net(
+            [f.features for f in frames],
+            [f.levels for f in frames],
+            frames[0].channels,
+            self.config,
+        )
+
+    def predict(self, frame: FrameData) -> np.ndarray:
+        return self.model.predict(frame.features, frame.channels)
+
+
+# Every method, and those that are given the training frames' ground truth (upper bounds).
+METHOD_NAMES = ("cld", "rule", "ordae", "supervised", "supervised_net")
+GROUND_TRUTH_METHODS = ("supervised", "supervised_net")
+
+
 def make_method(name: str, config: TerraConfig, work_dir: Path | None = None) -> Method:
     """The method called ``name`` with its parameters from the configuration.
 
@@ -160,10 +191,12 @@ def make_method(name: str, config: TerraConfig, work_dir: Path | None = None) ->
         )
     if name == "supervised":
         return SupervisedMethod(b.supervised_max_cells, config.learning.seed)
+    if name == "supervised_net":
+        return SupervisedNetMethod(config)
     if name == "cld":
         from terracld.experiment.cld import CldMethod
 
         if work_dir is None:
             raise ValueError("the cld method needs a work_dir for its training run")
         return CldMethod(config, work_dir)
-    raise ValueError(f"unknown method {name!r} (cld, rule, ordae, supervised)")
+    raise ValueError(f"unknown method {name!r} ({', '.join(METHOD_NAMES)})")

@@ -30,6 +30,7 @@ METHOD_NAMES = {
     "rule": "Rule-based",
     "ordae": "ORDAE-Net-style",
     "supervised": "Supervised upper bound",
+    "supervised_net": "Supervised upper bound, our network",
 }
 INPUT_NAMES = {"s_bev": "S-BEV", "m_bev": "M-BEV", "full": "F"}
 ENCODER_NAMES = {"lw_transformer": "LW-Transformer", "resnet18": "ResNet-18", "alexnet": "AlexNet"}

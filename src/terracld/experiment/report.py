@@ -31,7 +31,7 @@ def _share(value: float | None) -> str:
 
 
 def method_order(metrics: dict[str, Any]) -> list[str]:
-    order = [m for m in ("rule", "ordae", "cld", "supervised") if m in metrics]
+    order = [m for m in ("rule", "ordae", "cld", "supervised", "supervised_net") if m in metrics]
     return order + [m for m in metrics if m not in order]
 
 
@@ -68,7 +68,8 @@ def methods_table(metrics: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-BASELINES = ("rule", "ordae", "supervised")  # methods whose partition is their three levels
+# methods whose partition is their three levels
+BASELINES = ("rule", "ordae", "supervised", "supervised_net")
 SHORT_LEVEL = {"traversable": "trav.", "risky": "risky", "non_traversable": "non-trav.", None: "–"}
 
 
@@ -268,8 +269,9 @@ def write_report(
         "",
         "## Methods (like the paper's Table II)",
         "",
-        "Ours and the baselines learn from the training drive alone; the supervised upper bound "
-        "is trained on the training sequence's ground truth and shows what the features allow. "
+        "Ours and the baselines learn from the training drive alone; the supervised upper bounds "
+        "(a tree ensemble on per-cell features; our network) are trained on the training "
+        "sequence's ground truth and show what the features allow. "
         "PA, mIoU, IoU and coverage are the test route's; the validation route's (val.) are "
         "beside where there is one. "
         "The paper's columns are its RELLIS-3D figures, for the ordering, not the values.",

@@ -32,7 +32,7 @@ from terracld.data.selection import parse_selection
 from terracld.evaluation.metrics import N_LEVELS, ConfusionMatrix
 from terracld.evaluation.oracle import OracleAccumulator
 from terracld.experiment.inputs import FrameData, iter_frame_inputs
-from terracld.experiment.methods import make_method
+from terracld.experiment.methods import GROUND_TRUTH_METHODS, make_method
 from terracld.io import atomic_write_text
 from terracld.learning.inputs import spread_key_frames
 from terracld.picture import yaw_of
@@ -202,7 +202,7 @@ def run_experiment(
     keys = choose_frames(train.indices, train_frames, config.learning.key_frames)
     tests = choose_frames(test.indices, test_frames, None)
     vals = choose_frames(val.indices, val_frames, None, VAL_STEP) if val is not None else []
-    need_train_gt = "supervised" in methods
+    need_train_gt = any(m in GROUND_TRUTH_METHODS for m in methods)
     fitted = {
         name: make_method(name, config, None if work_dir is None else work_dir / name)
         for name in methods
@@ -223,10 +223,10 @@ def run_experiment(
     for name, method in fitted.items():
         tic = time.perf_counter()
         log.info("fitting %s", name)
-        # Ground truth goes to the supervised upper bound alone, never to a learner of ours.
+        # Ground truth goes to the supervised upper bounds alone, never to a learner of ours.
         frames = (
             train_inputs
-            if name == "supervised"
+            if name in GROUND_TRUTH_METHODS
             else [replace(f, levels=None) for f in train_inputs]
         )
         try:

@@ -1,0 +1,135 @@
+"""The supervised upper bound with our network: our encoder and classifier trained on ground truth.
+
+Not a method of the paper. Beside the per-cell tree ensemble (``supervised.py``) it asks what
+the very network that our method trains could reach on the same feature map F_t if it were
+given the labels: the LW-Transformer behind the same token input (relative heights, unit-scale
+channels), the same classifier f_c with three outputs (the levels), trained with cross-entropy
+on the ground-truth level of every token's centre cell of the *training* frames. Same windows,
+augmentation, optimiser and schedule as ours (paper IV-C: SGD, lr 0.02 decayed by
+``learning.lr_gamma`` an epoch, momentum 0.9, weight decay 1e-5, ``learning.epochs`` passes of
+``learning.windows_per_frame`` windows a key frame); one view a window, no key encoder, queue
+or prototypes. Unweighted, as the tree ensemble: a rare level is learned only as far as its
+cells weigh in the training route. Prediction is the dense tiling of ``terracld predict``
+(``learning/predict.py``); the classifier's argmax is the level.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch.utils.data import DataLoader, RandomSampler
+
+from terracld.baselines.rule import valid_cells
+from terracld.data.ontology import Level
+from terracld.evaluation.metrics import N_LEVELS
+from terracld.labels.dataset import WindowDataset, make_window_dataset
+from terracld.labels.windows import centre_values
+from terracld.learning.build import learner_args, make_learner
+from terracld.learning.pico import LabelDisambiguation
+from terracld.learning.predict import predict_probabilities
+from terracld.learning.schedule import lr_at
+from terracld.learning.step import align
+from terracld.model.windows import patchify
+
+
+class LevelWindows(torch.utils.data.Dataset):
+    """The windows of ``WindowDataset`` with each token's ground-truth level (255: none)."""
+
+    def __init__(self, windows: WindowDataset, levels: Sequence[np.ndarray]) -> None:
+        if len(levels) != len(windows.features):
+            raise ValueError(f"{len(levels)} ground-truth maps for {len(windows.features)} frames")
+        self.windows = windows
+        self.levels = [np.asarray(g, np.int64) for g in levels]
+
+    def set_epoch(self, epoch: int) -> None:
+        self.windows.set_epoch(epoch)
+
+    def __len__(self) -> int:
+        return len(self.windows)
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        item = self.windows[index]
+        frame = int(item["frame"])
+        level = centre_values(self.levels[frame], item["centres"].numpy(), fill=Level.UNKNOWN)
+        item["level"] = torch.from_numpy(level)  # (W·W,) int64, original patch order
+        return item
+
+
+@dataclass
+class SupervisedNet:
+    core: LabelDisambiguation
+    m: int
+    w: int
+    stride: int
+
+    def predict(self, features: np.ndarray, channels: tuple[str, ...]) -> np.ndarray:
+        """Level map ``(n, n)`` uint8; cells with no elevation get no level."""
+        probs = predict_probabilities(
+            self.core,
+            torch.from_numpy(np.asarray(features, np.float32)),
+            self.m,
+            self.w,
+            self.stride,
+        )  # (n, n, 3)
+        level = probs.argmax(dim=-1).to(torch.uint8).numpy()
+        level[~valid_cells(features, channels)] = Level.UNKNOWN
+        return level
+
+
+def fit_supervised_net(
+    maps: list[np.ndarray],
+    ground_truth: list[np.ndarray],
+    channels: Sequence[str],
+    cfg: Any,
+    progress: Any = None,
+) -> SupervisedNet:
+    """Train on the key frames ``maps`` (each ``(C, n, n)``) and their level maps.
+
+    ``cfg`` is a ``TerraConfig`` (its ``patch``, ``model`` and ``learning`` sections).
+    """
+    from terracld.learning.runner import fit_token_scale
+
+    if not any((g != Level.UNKNOWN).any() for g in ground_truth):
+        raise ValueError("no cell with a known ground truth to train the supervised network")
+    lc = cfg.learning
+    torch.manual_seed(lc.seed)
+    args = learner_args(cfg, maps[0].shape[0], channels)
+    args.update(k=N_LEVELS, queue=1)
+    core = make_learner(**args)
+    fit_token_scale(core, maps, cfg.patch.m)
+    positives = [np.zeros(g.shape, bool) for g in ground_truth]  # unused: no candidate sets
+    data = LevelWindows(make_window_dataset(maps, positives, channels, cfg), ground_truth)
+    params = [p for p in core.parameters() if p.requires_grad]
+    optimizer = torch.optim.SGD(
+        params, lr=lc.lr, momentum=lc.momentum, weight_decay=lc.weight_decay
+    )
+    core.train()
+    for epoch in range(lc.epochs):
+        data.set_epoch(epoch)
+        for group in optimizer.param_groups:
+            group["lr"] = lr_at(epoch, lc.lr, lc.lr_gamma)
+        gen = torch.Generator().manual_seed(lc.seed * 100_003 + epoch)
+        loader = DataLoader(
+            data, batch_size=lc.batch_size, sampler=RandomSampler(data, generator=gen)
+        )
+        for batch in loader:
+            tokens = patchify(batch["views"][:, 0], cfg.patch.m)  # (B, T, C·M·M)
+            _, logits = core(tokens)
+            logits = align(logits, batch["token_index"][:, 0])  # (B, T, 3)
+            level = batch["level"]  # (B, T)
+            keep = batch["valid"] & (level != Level.UNKNOWN)
+            if not bool(keep.any()):
+                continue
+            loss = F.cross_entropy(logits[keep], level[keep])
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+        if progress is not None:
+            progress(epoch)
+    core.eval()
+    return SupervisedNet(core, cfg.patch.m, cfg.patch.w, cfg.patch.dense_stride)
