@@ -128,5 +128,11 @@ def test_supervised_network_learns_the_levels():
     rim[25:35, 5:15] = True
     rim[26:34, 6:14] = False
     assert (level[rim] == Level.NON_TRAVERSABLE).mean() > 0.5
+    assert model.prior.argmax() == Level.TRAVERSABLE and abs(model.prior.sum() - 1) < 1e-9
+    # the prior correction: 0.6 / 0.4 for a common / a rare level turns to the rare one at α = 1
+    probs = np.zeros((N, N, 3))
+    probs[..., 0], probs[..., 1] = 0.6, 0.4
+    assert (model.levels(probs, other, CHANNELS, 0.0)[5:10] == Level.TRAVERSABLE).all()
+    assert (model.levels(probs, other, CHANNELS, 1.0)[5:10] == Level.RISKY).all()
     with pytest.raises(ValueError, match="no cell with a known ground truth"):
         fit_supervised_net([features], [np.full((N, N), Level.UNKNOWN, np.uint8)], CHANNELS, cfg)

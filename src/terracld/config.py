@@ -410,6 +410,9 @@ class BaselineConfig(_Section):
     ordae_lr: float = 1e-3
     ordae_grey: tuple[float, float] = (0.3, 0.7)  # p(drivable) below: obstacle; above: drivable
     supervised_max_cells: int = 200_000  # training cells of the supervised upper bound
+    # supervised_net: level = argmax(log p + α · log(1 / prior)), prior the training cells'
+    # level shares; α = 1 undoes the training route's imbalance (mIoU weighs levels alike)
+    supervised_net_prior_alpha: float = Field(0.0, ge=0.0)
     # With a validation route (experiment --val-seq), the value above and these are tried and
     # the one of best validation mIoU kept (the value above wins a tie); []: keep the value above.
     rule_risky_factor_choices: list[float] = Field(
@@ -418,6 +421,7 @@ class BaselineConfig(_Section):
     ordae_grey_choices: list[tuple[float, float]] = Field(
         default_factory=lambda: [(0.3, 0.7), (0.2, 0.8), (0.1, 0.9), (0.4, 0.6), (0.5, 0.5)]
     )
+    supervised_net_prior_alpha_choices: list[float] = Field(default_factory=lambda: [0.5, 1.0])
 
     @field_validator("rule_quantile")
     @classmethod

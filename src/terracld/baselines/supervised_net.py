@@ -9,8 +9,12 @@ augmentation, optimiser and schedule as ours (paper IV-C: SGD, lr 0.02 decayed b
 ``learning.lr_gamma`` an epoch, momentum 0.9, weight decay 1e-5, ``learning.epochs`` passes of
 ``learning.windows_per_frame`` windows a key frame); one view a window, no key encoder, queue
 or prototypes. Unweighted, as the tree ensemble: a rare level is learned only as far as its
-cells weigh in the training route. Prediction is the dense tiling of ``terracld predict``
-(``learning/predict.py``); the classifier's argmax is the level.
+cells weigh in the training route; the level is then ``argmax(log p + α · log(1 / prior))``
+with the training cells' level shares as the prior, α (0 = the plain argmax, 1 = as if the
+levels had been balanced) chosen on the validation route among
+``baselines.supervised_net_prior_alpha`` and its ``_choices``, since mIoU weighs the rare levels
+as much as the common one. Prediction is the dense tiling of ``terracld predict``
+(``learning/predict.py``).
 """
 
 from __future__ import annotations
@@ -66,19 +70,26 @@ class SupervisedNet:
     m: int
     w: int
     stride: int
+    prior: np.ndarray  # (3,) the training cells' level shares
+    alpha: float = 0.0  # level = argmax(log p + α · log(1 / prior))
 
-    def predict(self, features: np.ndarray, channels: tuple[str, ...]) -> np.ndarray:
-        """Level map ``(n, n)`` uint8; cells with no elevation get no level."""
-        probs = predict_probabilities(
-            self.core,
-            torch.from_numpy(np.asarray(features, np.float32)),
-            self.m,
-            self.w,
-            self.stride,
-        )  # (n, n, 3)
-        level = probs.argmax(dim=-1).to(torch.uint8).numpy()
+    def probabilities(self, features: np.ndarray) -> np.ndarray:
+        """``(n, n, 3)`` level probabilities of every cell of ``features: (C, n, n)``."""
+        x = torch.from_numpy(np.asarray(features, np.float32))
+        return predict_probabilities(self.core, x, self.m, self.w, self.stride).numpy()
+
+    def levels(
+        self, probs: np.ndarray, features: np.ndarray, channels: tuple[str, ...], alpha: float
+    ) -> np.ndarray:
+        """Level map ``(n, n)`` uint8 of ``probabilities``' output at ``alpha``; cells with no
+        elevation get no level."""
+        score = np.log(np.maximum(probs, 1e-12)) - alpha * np.log(np.maximum(self.prior, 1e-12))
+        level = score.argmax(axis=-1).astype(np.uint8)
         level[~valid_cells(features, channels)] = Level.UNKNOWN
         return level
+
+    def predict(self, features: np.ndarray, channels: tuple[str, ...]) -> np.ndarray:
+        return self.levels(self.probabilities(features), features, channels, self.alpha)
 
 
 def fit_supervised_net(
@@ -132,4 +143,8 @@ def fit_supervised_net(
         if progress is not None:
             progress(epoch)
     core.eval()
-    return SupervisedNet(core, cfg.patch.m, cfg.patch.w, cfg.patch.dense_stride)
+    counts = np.zeros(N_LEVELS)
+    for g in ground_truth:
+        counts += np.bincount(g[g != Level.UNKNOWN].ravel(), minlength=N_LEVELS)[:N_LEVELS]
+    prior = (counts + 1.0) / (counts.sum() + N_LEVELS)
+    return SupervisedNet(core, cfg.patch.m, cfg.patch.w, cfg.patch.dense_stride, prior)

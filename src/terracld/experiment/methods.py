@@ -149,6 +149,10 @@ class SupervisedNetMethod:
 
     def __init__(self, config: TerraConfig) -> None:
         self.config = config
+        b = config.baselines
+        self.alphas = distinct(
+            [b.supervised_net_prior_alpha, *b.supervised_net_prior_alpha_choices]
+        )
         self.model = None
 
     def fit(self, frames: list[FrameData]) -> None:
@@ -162,9 +166,23 @@ class SupervisedNetMethod:
             frames[0].channels,
             self.config,
         )
+        self.model.alpha = self.alphas[0]
 
     def predict(self, frame: FrameData) -> np.ndarray:
         return self.model.predict(frame.features, frame.channels)
+
+    def select(self, frames: list[FrameData]) -> dict[str, Any]:
+        """The prior correction α of best validation mIoU (the net is not retrained)."""
+        probs = {id(f): self.model.probabilities(f.features) for f in frames}
+        best, scores = best_on_validation(
+            frames,
+            [
+                lambda fr, a=a: self.model.levels(probs[id(fr)], fr.features, fr.channels, a)
+                for a in self.alphas
+            ],
+        )
+        self.model.alpha = self.alphas[best]
+        return {"baselines.supervised_net_prior_alpha": choice_record(self.alphas, scores, best)}
 
 
 # Every method, and those that are given the training frames' ground truth (upper bounds).
