@@ -89,6 +89,16 @@ def test_supervised_upper_bound_learns_the_levels():
     level = model.predict(other, CHANNELS)
     known = (gt != Level.UNKNOWN) & (level != Level.UNKNOWN)
     assert (level[known] == gt[known]).mean() > 0.95
+    # without the absolute heights (the experiment's default) the ground may lie anywhere
+    relative = fit_supervised([features], [gt], channels=CHANNELS, drop=("mu", "mu_obs"))
+    assert relative.keep == [i for i, c in enumerate(CHANNELS) if c not in ("mu", "mu_obs")]
+    lifted = other.copy()
+    lifted[[CHANNELS.index("mu"), CHANNELS.index("mu_obs")]] += 5.0
+    assert (relative.predict(lifted, CHANNELS) == relative.predict(other, CHANNELS)).all()
+    level = relative.predict(other, CHANNELS)
+    assert (level[known] == gt[known]).mean() > 0.95
+    with pytest.raises(ValueError, match="channels must be named"):
+        fit_supervised([features], [gt], drop=("mu",))
 
 
 def test_supervised_network_learns_the_levels():

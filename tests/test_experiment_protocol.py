@@ -74,7 +74,7 @@ def taint_test_route(monkeypatch):
         ("terracld.learning.runner", "class_statistics"),  # the K -> level rule's statistics
     ):
         spy(module, name)
-    for cls in ("RuleMethod", "OrdaeMethod", "SupervisedNetMethod"):
+    for cls in ("RuleMethod", "OrdaeMethod", "SupervisedMethod", "SupervisedNetMethod"):
         spy_select = getattr(__import__("terracld.experiment.methods", fromlist=[cls]), cls)
         original = spy_select.select
 
@@ -123,7 +123,12 @@ def test_a_test_routes_frames_never_reach_a_fit(
         "run_training",
         "class_statistics",
     } <= names
-    assert {"RuleMethod.select", "OrdaeMethod.select", "SupervisedNetMethod.select"} <= names
+    assert {
+        "RuleMethod.select",
+        "OrdaeMethod.select",
+        "SupervisedMethod.select",
+        "SupervisedNetMethod.select",
+    } <= names
     for name, tainted, seqs in calls:
         assert not tainted, f"{name} saw a frame of the test route"
         assert "00002" not in seqs, name

@@ -410,6 +410,8 @@ class BaselineConfig(_Section):
     ordae_lr: float = 1e-3
     ordae_grey: tuple[float, float] = (0.3, 0.7)  # p(drivable) below: obstacle; above: drivable
     supervised_max_cells: int = 200_000  # training cells of the supervised upper bound
+    # its trees see the absolute heights mu, mu_obs too (False: relative channels only)
+    supervised_absolute_heights: bool = False
     # supervised_net: level = argmax(log p + α · log(1 / prior)), prior the training cells'
     # level shares; α = 1 undoes the training route's imbalance (mIoU weighs levels alike)
     supervised_net_prior_alpha: float = Field(0.0, ge=0.0)
@@ -422,6 +424,7 @@ class BaselineConfig(_Section):
         default_factory=lambda: [(0.3, 0.7), (0.2, 0.8), (0.1, 0.9), (0.4, 0.6), (0.5, 0.5)]
     )
     supervised_net_prior_alpha_choices: list[float] = Field(default_factory=lambda: [0.5, 1.0])
+    supervised_absolute_heights_choices: list[bool] = Field(default_factory=lambda: [True])
 
     @field_validator("rule_quantile")
     @classmethod

@@ -5,6 +5,13 @@ at all when labels are free. Each cell is described by its channels and their me
 neighbourhoods of ``scales`` cells (a cheap stand-in for a patch's context); a gradient-boosted
 tree ensemble (scikit-learn's ``HistGradientBoostingClassifier``) learns the three levels from the
 ground truth of the *training* frames, and is scored on the test frames like every method.
+
+With ``drop`` (``ABSOLUTE_HEIGHTS`` by default in an experiment) channels are left out: the
+absolute heights ``mu`` and ``mu_obs`` are the height of the ground in the vehicle's frame,
+which tells where on the landscape a cell lies rather than what it is; our network sees
+heights relative to each patch (``model.relative_heights``, issue 12). Left in, the trees fit
+the training route's relief: on the meadow's and the gobi's validation routes they score
+0.057 and 0.066 mIoU lower with them (docs/experiments.md, sixteenth pass).
 """
 
 from __future__ import annotations
@@ -18,6 +25,8 @@ from sklearn.ensemble import HistGradientBoostingClassifier
 from terracld.baselines.rule import valid_cells
 from terracld.data.ontology import Level
 
+ABSOLUTE_HEIGHTS = ("mu", "mu_obs")  # channels of height in the vehicle's frame
+
 
 def cell_descriptors(features: np.ndarray, scales: tuple[int, ...] = (5, 11)) -> np.ndarray:
     """Per-cell descriptors ``(n·n, C·(1 + len(scales)))`` of a map ``(C, n, n)``."""
@@ -28,15 +37,26 @@ def cell_descriptors(features: np.ndarray, scales: tuple[int, ...] = (5, 11)) ->
     return stacked.reshape(len(stacked), -1).T  # (n·n, C·(1 + S))
 
 
+def kept_channels(channels: tuple[str, ...] | None, drop: tuple[str, ...]) -> list[int] | None:
+    """Indices of ``channels`` not in ``drop`` (None: every channel)."""
+    if not drop:
+        return None
+    if channels is None:
+        raise ValueError("channels must be named to drop some")
+    return [i for i, c in enumerate(channels) if c not in drop]
+
+
 @dataclass
 class SupervisedModel:
     classifier: HistGradientBoostingClassifier
     scales: tuple[int, ...]
+    keep: list[int] | None = None  # the channels the trees see (None: all)
 
     def predict(self, features: np.ndarray, channels: tuple[str, ...]) -> np.ndarray:
         """Level map ``(n, n)`` uint8; cells with no elevation get no level."""
         n = features.shape[-1]
-        level = self.classifier.predict(cell_descriptors(features, self.scales)).astype(np.uint8)
+        seen = features if self.keep is None else features[self.keep]
+        level = self.classifier.predict(cell_descriptors(seen, self.scales)).astype(np.uint8)
         level = level.reshape(n, n)
         level[~valid_cells(features, channels)] = Level.UNKNOWN
         return level
@@ -48,12 +68,17 @@ def fit_supervised(
     scales: tuple[int, ...] = (5, 11),
     max_cells: int = 200_000,
     seed: int = 0,
+    channels: tuple[str, ...] | None = None,
+    drop: tuple[str, ...] = (),
 ) -> SupervisedModel:
-    """Fit on the cells of ``maps`` (each ``(C, n, n)``) whose ground truth is known."""
+    """Fit on the cells of ``maps`` (each ``(C, n, n)``, channels named ``channels``) whose
+    ground truth is known, leaving out the channels named in ``drop``."""
+    kept = kept_channels(channels, drop)
     xs, ys = [], []
     for features, gt in zip(maps, ground_truth, strict=True):
         known = (gt != Level.UNKNOWN).ravel()
-        xs.append(cell_descriptors(features, scales)[known])
+        seen = features if kept is None else features[kept]
+        xs.append(cell_descriptors(seen, scales)[known])
         ys.append(gt.ravel()[known])
     x, y = np.concatenate(xs), np.concatenate(ys)
     if len(y) == 0:
@@ -64,4 +89,4 @@ def fit_supervised(
         x, y = x[keep], y[keep]
     classifier = HistGradientBoostingClassifier(max_iter=200, random_state=seed)
     classifier.fit(x, y)
-    return SupervisedModel(classifier, scales)
+    return SupervisedModel(classifier, scales, kept)

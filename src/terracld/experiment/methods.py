@@ -117,28 +117,51 @@ class OrdaeMethod:
 
 
 class SupervisedMethod:
-    """The upper bound: fitted on the ground truth of the training frames (never the test's)."""
+    """The upper bound: fitted on the ground truth of the training frames (never the test's).
+
+    One tree ensemble per candidate of ``baselines.supervised_absolute_heights`` (the
+    configured value first): with a validation route the one of best validation mIoU is kept,
+    else the configured one.
+    """
 
     name = "supervised"
 
-    def __init__(self, max_cells: int, seed: int) -> None:
+    def __init__(
+        self, max_cells: int, seed: int, absolute: bool = False, absolute_choices: list = ()
+    ) -> None:
         self.max_cells, self.seed = max_cells, seed
+        self.options = distinct([bool(absolute), *map(bool, absolute_choices)])
+        self.models: list[Any] = []
         self.model = None
 
     def fit(self, frames: list[FrameData]) -> None:
-        from terracld.baselines.supervised import fit_supervised
+        from terracld.baselines.supervised import ABSOLUTE_HEIGHTS, fit_supervised
 
         if any(f.levels is None for f in frames):
             raise ValueError("the supervised upper bound needs the training frames' ground truth")
-        self.model = fit_supervised(
-            [f.features for f in frames],
-            [f.levels for f in frames],
-            max_cells=self.max_cells,
-            seed=self.seed,
-        )
+        self.models = [
+            fit_supervised(
+                [f.features for f in frames],
+                [f.levels for f in frames],
+                max_cells=self.max_cells,
+                seed=self.seed,
+                channels=frames[0].channels,
+                drop=() if absolute else ABSOLUTE_HEIGHTS,
+            )
+            for absolute in self.options
+        ]
+        self.model = self.models[0]
 
     def predict(self, frame: FrameData) -> np.ndarray:
         return self.model.predict(frame.features, frame.channels)
+
+    def select(self, frames: list[FrameData]) -> dict[str, Any]:
+        """With or without the absolute heights, of best validation mIoU."""
+        best, scores = best_on_validation(
+            frames, [lambda fr, m=m: m.predict(fr.features, fr.channels) for m in self.models]
+        )
+        self.model = self.models[best]
+        return {"baselines.supervised_absolute_heights": choice_record(self.options, scores, best)}
 
 
 class SupervisedNetMethod:
@@ -208,7 +231,12 @@ def make_method(name: str, config: TerraConfig, work_dir: Path | None = None) ->
             b.ordae_grey_choices,
         )
     if name == "supervised":
-        return SupervisedMethod(b.supervised_max_cells, config.learning.seed)
+        return SupervisedMethod(
+            b.supervised_max_cells,
+            config.learning.seed,
+            b.supervised_absolute_heights,
+            b.supervised_absolute_heights_choices,
+        )
     if name == "supervised_net":
         return SupervisedNetMethod(config)
     if name == "cld":
