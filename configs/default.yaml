@@ -132,6 +132,8 @@ baselines:
   - 0.3
   - 0.7
   supervised_max_cells: 200000
+  supervised_absolute_heights: false
+  supervised_net_prior_alpha: 0.0
   rule_risky_factor_choices:
   - 1.5
   - 2.0
@@ -149,6 +151,11 @@ baselines:
     - 0.6
   - - 0.5
     - 0.5
+  supervised_net_prior_alpha_choices:
+  - 0.5
+  - 1.0
+  supervised_absolute_heights_choices:
+  - true
 levels:
   mapping: null
   rigid_penetration: 0.12
