@@ -101,7 +101,7 @@ def test_supervised_upper_bound_learns_the_levels():
         fit_supervised([features], [gt], drop=("mu",))
 
 
-def test_supervised_network_learns_the_levels():
+def test_supervised_network_learns_the_levels(caplog):
     """Our encoder and classifier trained on ground truth (the second upper bound) recover the
     rough patch, the ground and the block's rim on a map they were not trained on. The block's
     flat top reads as ground through the relative heights of its tokens, for our method too."""
@@ -128,7 +128,9 @@ def test_supervised_network_learns_the_levels():
     gt[25:35, 5:15] = Level.NON_TRAVERSABLE
     gt[25:35, 25:35] = Level.RISKY
     gt[:3, :3] = Level.UNKNOWN
-    model = fit_supervised_net([features], [gt], CHANNELS, cfg)
+    with caplog.at_level("INFO", logger="terracld.baselines"):
+        model = fit_supervised_net([features], [gt], CHANNELS, cfg)
+    assert "supervised_net: epoch 12/12" in caplog.text  # progress on a fit of minutes
     other, _ = scene(seed=1)
     level = model.predict(other, CHANNELS)
     assert level[0, 0] == Level.UNKNOWN  # no elevation: no level

@@ -19,6 +19,8 @@ as much as the common one. Prediction is the dense tiling of ``terracld predict`
 
 from __future__ import annotations
 
+import logging
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -39,6 +41,8 @@ from terracld.learning.predict import predict_probabilities
 from terracld.learning.schedule import lr_at
 from terracld.learning.step import align
 from terracld.model.windows import patchify
+
+log = logging.getLogger("terracld.baselines")
 
 
 class LevelWindows(torch.utils.data.Dataset):
@@ -97,11 +101,11 @@ def fit_supervised_net(
     ground_truth: list[np.ndarray],
     channels: Sequence[str],
     cfg: Any,
-    progress: Any = None,
 ) -> SupervisedNet:
     """Train on the key frames ``maps`` (each ``(C, n, n)``) and their level maps.
 
-    ``cfg`` is a ``TerraConfig`` (its ``patch``, ``model`` and ``learning`` sections).
+    ``cfg`` is a ``TerraConfig`` (its ``patch``, ``model`` and ``learning`` sections). Logs a
+    line every tenth epoch (the fit takes minutes at the paper's settings).
     """
     from terracld.learning.runner import fit_token_scale
 
@@ -120,6 +124,7 @@ def fit_supervised_net(
         params, lr=lc.lr, momentum=lc.momentum, weight_decay=lc.weight_decay
     )
     core.train()
+    t0 = time.monotonic()
     for epoch in range(lc.epochs):
         data.set_epoch(epoch)
         for group in optimizer.param_groups:
@@ -140,8 +145,10 @@ def fit_supervised_net(
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
-        if progress is not None:
-            progress(epoch)
+        if (epoch + 1) % 10 == 0 or epoch + 1 == lc.epochs:
+            log.info(
+                "supervised_net: epoch %d/%d, %.0f s", epoch + 1, lc.epochs, time.monotonic() - t0
+            )
     core.eval()
     counts = np.zeros(N_LEVELS)
     for g in ground_truth:
