@@ -71,6 +71,7 @@ model:
   classifier_hidden: 64
   token_input: true
   relative_heights: true
+  log_scales: {}
 learning:
   k: 12
   queue: 81920

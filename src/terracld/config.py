@@ -224,6 +224,18 @@ class ModelConfig(_Section):
     # with relative_heights, heights relative to the patch's centre cell (DESIGN.md §11).
     token_input: bool = True
     relative_heights: bool = True
+    # Channels compressed per cell before the scaling, x -> sign(x)·log(1 + |x|/ε), ε the value
+    # (model/token_input.py): the tree tops set Σ's and δz's spread, so the ground's, the
+    # stones' and the rubble's values would reach the embedding as ~1e-4. Heights not allowed.
+    log_scales: dict[str, float] = Field(default_factory=dict)
+
+    @field_validator("log_scales")
+    @classmethod
+    def _positive_log_scales(cls, v: dict[str, float]) -> dict[str, float]:
+        bad = {k: e for k, e in v.items() if not e > 0}
+        if bad:
+            raise ValueError(f"every log scale must be > 0, got {bad}")
+        return v
 
     @model_validator(mode="after")
     def _heads_divide(self) -> ModelConfig:

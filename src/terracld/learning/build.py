@@ -47,6 +47,7 @@ def learner_args(
             "channels": list(channels),
             "m": cfg.patch.m,
             "relative_heights": cfg.model.relative_heights,
+            "log_scales": dict(cfg.model.log_scales),
         }
     return args
 

@@ -16,14 +16,21 @@ in θ_n. Then every channel is divided by its scale s_c (``scale``, fitted on th
 frames: the standard deviation over observed cells of the relative tokens), so that Σ (in m²,
 ~1e-4) weighs as much in the linear embedding as θ_n or δz do: x''_c = x'_c / s_c.
 
+Before both, channels named in ``log_scales`` (non-height channels only: Σ̂, Σ, δz) may be
+compressed cell by cell, x → sign(x)·log(1 + |x|/ε_c): their spread is set by the tree tops
+(Σ up to 10 m², δz up to 7 m) while ground, stones and rubble differ at 10⁻⁴–10⁻² m² and
+centimetres, which divided by the trees' spread reach the embedding as ~10⁻⁴. The compression
+is per cell and touches no height channel, so it commutes with the patches and the relative
+heights.
+
 Both steps are affine in the token, so the LW-Transformer's embedding of every token of a map
 is still one convolution plus a per-token correction (``learning/predict.py``):
-E(p) = conv(x / s, W)(p) + b − r_p · conv(v / s, W_h)(p).
+E(p) = conv(x' / s, W)(p) + b − r_p · conv(v / s, W_h)(p), x' the compressed map.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import torch
 from torch import nn
@@ -38,9 +45,26 @@ class TokenInput(nn.Module):
     scale: torch.Tensor
     height: torch.Tensor
 
-    def __init__(self, channels: Sequence[str], m: int, relative_heights: bool = True) -> None:
+    def __init__(
+        self,
+        channels: Sequence[str],
+        m: int,
+        relative_heights: bool = True,
+        log_scales: Mapping[str, float] | None = None,
+    ) -> None:
         super().__init__()
         names = list(channels)
+        scales = dict(log_scales or {})
+        for name, eps in scales.items():
+            if name not in names:
+                raise ValueError(f"log_scales names {name!r}, not a channel of {names}")
+            if name in OBSERVED_HEIGHTS or name == PREDICTED_HEIGHT or name == "observed":
+                raise ValueError(f"log_scales: {name!r} is a height or the mask, not compressible")
+            if not eps > 0:
+                raise ValueError(f"log_scales[{name!r}] must be > 0, got {eps}")
+        self.log_scales = {n: float(e) for n, e in scales.items()}
+        eps = torch.tensor([scales.get(n, 0.0) for n in names], dtype=torch.float32)
+        self.register_buffer("log_eps", eps, persistent=False)
         self.m, self.c = m, len(names)
         self.relative_heights = relative_heights
         self.observed = names.index("observed") if "observed" in names else len(names) - 1
@@ -71,13 +95,22 @@ class TokenInput(nn.Module):
             r = torch.where(centre[..., self.var] > 0, centre[..., self.mu], r)
         return r
 
+    def compress(self, x: torch.Tensor) -> torch.Tensor:
+        """The ``log_scales`` channels of ``x: (..., C, a, b)`` compressed, the rest as they are."""
+        if not self.log_scales:
+            return x
+        on = self.log_eps > 0  # (C,)
+        eps = torch.where(on, self.log_eps, torch.ones_like(self.log_eps))[:, None, None]
+        squashed = torch.sign(x) * torch.log1p(x.abs() / eps)  # (..., C, a, b)
+        return torch.where(on[:, None, None], squashed, x)
+
     def relative(self, tokens: torch.Tensor) -> torch.Tensor:
-        """Only the relative heights (no scaling), ``(B, T, C*M*M)``."""
+        """Compressed channels and relative heights (no scaling), ``(B, T, C*M*M)``."""
         b, t, _ = tokens.shape
         m, h = self.m, self.m // 2
-        p = tokens.reshape(b, t, self.c, m, m)  # (B, T, C, M, M)
+        p = self.compress(tokens.reshape(b, t, self.c, m, m))  # (B, T, C, M, M)
         if not self.relative_heights or not bool(self.height.any()):
-            return tokens
+            return p.reshape(b, t, -1)
         r = self.reference(p[..., h, h])  # (B, T)
         shift = torch.zeros_like(p)
         shift[:, :, self.height] = r[..., None, None, None] * self.validity(p)  # (B, T, H, M, M)
