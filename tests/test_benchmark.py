@@ -134,3 +134,17 @@ def test_benchmark_table_sets_ours_against_the_rule():
     assert "| c |" not in text
     assert "(1 of 2 above on validation) | +0.0000 | +0.3000 |" in text
     assert against_rule({"worlds": {"c": table["worlds"]["c"]}}) == []
+
+
+def test_benchmark_table_says_which_levels_the_classes_give():
+    """The table's class column: levels the K → level table gave the learned classes, and
+    the share of cells a per-cell rule set (where every class is traversable, those rules
+    alone give the map's other levels)."""
+    from terracld.experiment.report import class_levels_summary
+
+    oracle = {
+        "levels_given": ["traversable"] * 10 + ["non_traversable", "risky"],
+        "share_set_per_cell": 0.0434,
+    }
+    assert class_levels_summary(oracle) == "10 / 1 / 1 (4.3 %)"
+    assert class_levels_summary({"levels_given": ["traversable"] * 3}) == "3 / 0 / 0"

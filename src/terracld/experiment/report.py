@@ -26,6 +26,9 @@ def _f(value: float | None) -> str:
     )
 
 
+LEVEL_NAMES = ("traversable", "risky", "non_traversable")
+
+
 def _share(value: float | None) -> str:
     return "–" if value is None else f"{value:.3f}"
 
@@ -346,9 +349,14 @@ def benchmark_markdown(table: dict[str, Any]) -> str:
         "method's partition mapped to the level most of its cells have in the test route's "
         "ground truth; a diagnostic, never a result.",
         "",
+        "*Classes T / R / N*: how many learned classes the K → level table calls traversable, "
+        "risky and non-traversable, and the share of the test cells whose level a per-cell rule "
+        "set instead (cells beyond the drive, brush taller than the driven ground); where "
+        "every class is traversable the map's other levels come from those rules alone.",
+        "",
         "| world | method | PA | mIoU | IoU trav. | IoU risky | IoU non-trav. | val. mIoU "
-        "| oracle mIoU (uses GT) | run (s) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| oracle mIoU (uses GT) | classes T / R / N (set per cell) | run (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     details = []
     for world, row in table["worlds"].items():
@@ -359,7 +367,9 @@ def benchmark_markdown(table: dict[str, Any]) -> str:
                 f"| {world} | {METHOD_NAMES.get(name, name)} | {_f(m['pa'])} | {_f(m['miou'])} "
                 f"| {_f(iou['traversable'])} | {_f(iou['risky'])} "
                 f"| {_f(iou['non_traversable'])} | {_f(m['validation']['miou'])} "
-                f"| {_f(m['oracle']['oracle_miou'])} | {m.get('run_seconds', 0):.0f} |"
+                f"| {_f(m['oracle']['oracle_miou'])} "
+                f"| {'–' if name in BASELINES else class_levels_summary(m['oracle'])} "
+                f"| {m.get('run_seconds', 0):.0f} |"
             )
             if name not in BASELINES:
                 details += [
@@ -371,6 +381,16 @@ def benchmark_markdown(table: dict[str, Any]) -> str:
                 ]
     parts += ["", *against_rule(table), *details]
     return "\n".join(parts)
+
+
+def class_levels_summary(oracle: dict[str, Any]) -> str:
+    """``"12 / 0 / 0 (4.3 %)"``: the learned classes the K → level table gives each level, and
+    the share of the scored cells a per-cell rule set (no ground truth in either)."""
+    given = oracle.get("levels_given") or []
+    counts = [sum(g == level for g in given) for level in LEVEL_NAMES]
+    share = oracle.get("share_set_per_cell")
+    tail = "" if share is None else f" ({100 * share:.1f} %)"
+    return " / ".join(str(c) for c in counts) + tail
 
 
 def against_rule(table: dict[str, Any]) -> list[str]:
