@@ -140,7 +140,13 @@ def random_full_map(n: int = N) -> torch.Tensor:
 
 @pytest.mark.parametrize(
     ("stride", "relative", "log_scales"),
-    [(1, True, None), (2, True, None), (1, False, None), (1, True, LOG_SCALES), (2, True, LOG_SCALES)],
+    [
+        (1, True, None),
+        (2, True, None),
+        (1, False, None),
+        (1, True, LOG_SCALES),
+        (2, True, LOG_SCALES),
+    ],
 )
 def test_fast_path_equals_plain_path_through_the_token_input(
     stride: int, relative: bool, log_scales: dict | None
@@ -236,3 +242,15 @@ def test_log_scales_compress_the_named_channels_cell_by_cell() -> None:
         TokenInput(FULL, M, log_scales={"roughness": 0.1})
     with pytest.raises(ValueError, match="> 0"):
         TokenInput(FULL, M, log_scales={"var": 0.0})
+
+
+def test_log_scales_on_a_height_is_a_one_line_config_error() -> None:
+    from terracld.config import TerraConfig
+    from terracld.errors import ConfigError
+    from terracld.learning.build import learner_args
+
+    cfg = TerraConfig.model_validate({"model": {"log_scales": {"mu_obs": 0.1}}})
+    with pytest.raises(ConfigError, match=r"model\.log_scales: 'mu_obs' is a height"):
+        learner_args(cfg, len(FULL), FULL)
+    ok = TerraConfig.model_validate({"model": {"log_scales": {"var": 1e-4}}})
+    assert learner_args(ok, len(FULL), FULL)["token_input"]["log_scales"] == {"var": 1e-4}

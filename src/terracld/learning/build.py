@@ -8,10 +8,11 @@ from typing import Any
 import numpy as np
 import torch
 
+from terracld.errors import ConfigError
 from terracld.learning.pico import LabelDisambiguation
 from terracld.learning.pseudo_labels import PseudoLabelStore
 from terracld.model.factory import encoder_kwargs, make_encoder
-from terracld.model.token_input import TokenInput
+from terracld.model.token_input import TokenInput, log_scales_problem
 
 
 def make_learner(
@@ -43,6 +44,9 @@ def learner_args(
         "classifier_hidden": cfg.model.classifier_hidden,
     }
     if channels is not None and cfg.model.token_input:
+        problem = log_scales_problem(channels, cfg.model.log_scales)
+        if problem is not None:
+            raise ConfigError(f"model.{problem}")
         args["token_input"] = {
             "channels": list(channels),
             "m": cfg.patch.m,

@@ -39,6 +39,19 @@ OBSERVED_HEIGHTS = ("mu_obs", "z_min", "z_max")  # m, defined where the cell is 
 PREDICTED_HEIGHT = "mu"  # m, defined where Σ > 0 (BGK's prediction)
 
 
+def log_scales_problem(channels: Sequence[str], log_scales: Mapping[str, float]) -> str | None:
+    """Why ``log_scales`` cannot compress these ``channels``, or None."""
+    names = list(channels)
+    for name, eps in log_scales.items():
+        if name not in names:
+            return f"log_scales names {name!r}, not a channel of {names}"
+        if name in OBSERVED_HEIGHTS or name == PREDICTED_HEIGHT or name == "observed":
+            return f"log_scales: {name!r} is a height or the mask, not compressible"
+        if not eps > 0:
+            return f"log_scales[{name!r}] must be > 0, got {eps}"
+    return None
+
+
 class TokenInput(nn.Module):
     """Tokens ``(B, T, C*M*M)`` -> tokens of the same shape, relative heights, unit scale."""
 
@@ -55,13 +68,9 @@ class TokenInput(nn.Module):
         super().__init__()
         names = list(channels)
         scales = dict(log_scales or {})
-        for name, eps in scales.items():
-            if name not in names:
-                raise ValueError(f"log_scales names {name!r}, not a channel of {names}")
-            if name in OBSERVED_HEIGHTS or name == PREDICTED_HEIGHT or name == "observed":
-                raise ValueError(f"log_scales: {name!r} is a height or the mask, not compressible")
-            if not eps > 0:
-                raise ValueError(f"log_scales[{name!r}] must be > 0, got {eps}")
+        problem = log_scales_problem(names, scales)
+        if problem is not None:
+            raise ValueError(problem)
         self.log_scales = {n: float(e) for n, e in scales.items()}
         eps = torch.tensor([scales.get(n, 0.0) for n in names], dtype=torch.float32)
         self.register_buffer("log_eps", eps, persistent=False)
