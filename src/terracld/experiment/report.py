@@ -10,6 +10,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+from terracld.data.ontology import LEVEL_NAMES
 from terracld.experiment.paper import (
     ENCODER_NAMES,
     INPUT_NAMES,
@@ -24,9 +25,6 @@ def _f(value: float | None) -> str:
     return (
         "–" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.4f}"
     )
-
-
-LEVEL_NAMES = ("traversable", "risky", "non_traversable")
 
 
 def _share(value: float | None) -> str:
@@ -387,7 +385,7 @@ def class_levels_summary(oracle: dict[str, Any]) -> str:
     """``"12 / 0 / 0 (4.3 %)"``: the learned classes the K → level table gives each level, and
     the share of the scored cells a per-cell rule set (no ground truth in either)."""
     given = oracle.get("levels_given") or []
-    counts = [sum(g == level for g in given) for level in LEVEL_NAMES]
+    counts = [sum(g == level for g in given) for level in LEVEL_NAMES.values()]
     share = oracle.get("share_set_per_cell")
     tail = "" if share is None else f" ({100 * share:.1f} %)"
     return " / ".join(str(c) for c in counts) + tail
