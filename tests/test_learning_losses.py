@@ -56,6 +56,19 @@ def test_bank_logsumexp_chunks_agree() -> None:
     assert torch.allclose(small_tau, torch.logsumexp(q @ bank.T / 0.01, dim=1), atol=1e-4)
 
 
+def test_bank_logsumexp_gradient_over_tiles() -> None:
+    """The gradient formed in the forward pass is autograd's, for any tiling and both forms."""
+    torch.manual_seed(1)
+    q = F.normalize(torch.randn(9, 32), dim=1).requires_grad_(True)
+    bank = F.normalize(torch.randn(23, 32), dim=1)
+    w = torch.randn(9)  # a non-uniform upstream gradient
+    for tau in (0.07, 0.01):
+        (g_ref,) = torch.autograd.grad((torch.logsumexp(q @ bank.T / tau, dim=1) * w).sum(), q)
+        for chunk, block in ((2, 5), (9, 23), (4, 1000)):
+            (g,) = torch.autograd.grad((bank_logsumexp(q, bank, tau, chunk, block) * w).sum(), q)
+            assert torch.allclose(g, g_ref, rtol=1e-4, atol=1e-4 * float(g_ref.abs().max()))
+
+
 def test_classification_equals_hand_computation() -> None:
     logits = torch.tensor([[2.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
     y = torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.5, 0.5]])

@@ -30,6 +30,11 @@ from terracld.baselines.rule import valid_cells
 from terracld.data.ontology import Level
 
 
+# oneDNN's dilated convolutions, their weight gradient above all, run a fifth faster on a
+# channels-last layout than on NCHW at batch 1 (2-core CPU, 200 × 200 maps).
+_CHANNELS_LAST = torch.channels_last
+
+
 class OrdaeNet(nn.Module):
     """A dilated FCN: ``(B, C, n, n)`` → logits of p(drivable) ``(B, n, n)``."""
 
@@ -75,7 +80,8 @@ class OrdaeModel:
         x = (features - self.mean[:, None, None]) / self.std[:, None, None]
         self.net.eval()
         with torch.no_grad():
-            logits = self.net(torch.from_numpy(x.astype(np.float32))[None])  # (1, n, n)
+            x = torch.from_numpy(x.astype(np.float32))[None]  # (1, C, n, n)
+            logits = self.net(x.contiguous(memory_format=_CHANNELS_LAST))  # (1, n, n)
         return torch.sigmoid(logits)[0].numpy()
 
     def predict(self, features: np.ndarray, channels: tuple[str, ...]) -> np.ndarray:
@@ -113,7 +119,7 @@ def fit_ordae(
     mean, std = _standardisation(maps, channels)
     x = torch.from_numpy(
         np.stack([(m - mean[:, None, None]) / std[:, None, None] for m in maps]).astype(np.float32)
-    )  # (F, C, n, n)
+    ).contiguous(memory_format=_CHANNELS_LAST)  # (F, C, n, n)
     target = torch.from_numpy(np.stack(positives).astype(np.float32))  # (F, n, n)
     obstacles = np.stack(
         [
@@ -125,7 +131,7 @@ def fit_ordae(
     neg_w = torch.from_numpy(obstacles.astype(np.float32))
     # Balance the two label sets so that the many obstacle cells do not swamp the path.
     weight = pos_w / pos_w.sum().clamp(min=1) + neg_w / neg_w.sum().clamp(min=1)  # (F, n, n)
-    net = OrdaeNet(len(channels), width)
+    net = OrdaeNet(len(channels), width).to(memory_format=_CHANNELS_LAST)
     opt = torch.optim.Adam(net.parameters(), lr=lr)
     gen = torch.Generator().manual_seed(seed)
     for _ in range(epochs):

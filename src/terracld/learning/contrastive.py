@@ -20,16 +20,23 @@ from __future__ import annotations
 import torch
 
 
+_LOG2_E = 1.4426950408889634  # log₂(e): exp(x) = 2^(x log₂ e)
+
+
 class _BankLogSumExp(torch.autograd.Function):
     """``lse_i = logsumexp_j(q_i · b_j / τ)`` over tiles; gradient to ``q`` only.
 
     Rows of ``q`` and ``bank`` are unit vectors, so every logit lies in [−1/τ, 1/τ]: for
     τ = 0.07, exp(±14.3) and a sum over 10⁵ entries are comfortably finite float32, so no max
     pass is needed (a constant shift of 1/τ for very small τ). The gradient, softmax @ bank
-    / τ, is formed in the same pass while the exponentials are in memory, and the row sums
-    come out of that product too (a ones column on the bank): 3 sweeps over each tile
-    (write, exp, read) instead of ~8 for a forward and a recomputing backward. The
-    gradient is kept for ``backward``, which only scales it.
+    / τ, is formed in the same pass while the exponentials are in memory, and kept for
+    ``backward``, which only scales it: 3 sweeps over each tile (write, exp, read) instead of
+    ~8 for a forward and a recomputing backward.
+
+    Two things make the sweeps cheap on a CPU: the anchors are scaled by log₂(e)/τ so that
+    the exponential is ``exp2`` (the same numbers, half the time of ``exp`` in ATen's
+    vectorised kernels), and the row sums are a separate ``sum`` rather than a ones column
+    on the bank (a 33-column product runs at two thirds the speed of a 32-column one).
     """
 
     @staticmethod
@@ -39,21 +46,20 @@ class _BankLogSumExp(torch.autograd.Function):
         # exp(1/τ) · L must stay finite: unshifted up to 1/τ = 60 (exp(60) = 1e26), else
         # shifted by 1/τ (one more sweep).
         shift = 1.0 / tau if 1.0 / tau > 60.0 else 0.0
-        ones = torch.ones(bank.shape[0], 1, dtype=bank.dtype, device=bank.device)
-        bank1 = torch.cat([bank, ones], dim=1)  # (L, D + 1): p @ bank1 holds the row sums
         bank_t = bank.T.contiguous()  # (D, L)
         for s in range(0, q.shape[0], chunk):
-            qs = q[s : s + chunk] / tau  # (c, D)
-            acc = q.new_zeros(qs.shape[0], bank1.shape[1])  # (c, D + 1)
+            qs = q[s : s + chunk] * (_LOG2_E / tau)  # (c, D): logits in base 2
+            acc = q.new_zeros(qs.shape)  # (c, D): Σ_j p_j b_j
+            total = q.new_zeros(qs.shape[0])  # (c,): Σ_j p_j
             for t in range(0, bank.shape[0], block):  # (c, block) tiles stay in cache
-                p = qs @ bank_t[:, t : t + block]  # (c, b) logits
+                p = qs @ bank_t[:, t : t + block]  # (c, b)
                 if shift:
-                    p.sub_(shift)
-                p.exp_()
-                acc.addmm_(p, bank1[t : t + block])  # Σ_j p_j b_j and Σ_j p_j
-            total = acc[:, -1]  # (c,)
+                    p.sub_(shift * _LOG2_E)
+                p.exp2_()  # p_j = exp(q·b_j / τ − shift)
+                acc.addmm_(p, bank[t : t + block])
+                total += p.sum(dim=1)
             out[s : s + chunk] = total.log() + shift
-            grad[s : s + chunk] = acc[:, :-1] / (total[:, None] * tau)  # (c, D)
+            grad[s : s + chunk] = acc / (total[:, None] * tau)  # (c, D)
         ctx.save_for_backward(grad)
         return out
 
@@ -64,11 +70,11 @@ class _BankLogSumExp(torch.autograd.Function):
 
 
 def bank_logsumexp(
-    q: torch.Tensor, bank: torch.Tensor, tau: float, chunk: int = 512, block: int = 4096
+    q: torch.Tensor, bank: torch.Tensor, tau: float, chunk: int = 2048, block: int = 512
 ):
     """``(N,)`` log-sum-exp of unit ``q: (N, D)`` against unit ``bank: (L, D)`` at τ.
 
-    Tiles of ``chunk`` anchors × ``block`` bank entries (8 MB at the defaults): the sweeps
+    Tiles of ``chunk`` anchors × ``block`` bank entries (4 MB at the defaults): the sweeps
     over a tile run while it is in cache, twice as fast as whole rows on a 2-core CPU.
     """
     return _BankLogSumExp.apply(q, bank.detach(), tau, chunk, block)
@@ -81,7 +87,7 @@ def contrastive_loss(
     bank_labels: torch.Tensor,
     tau: float,
     num_classes: int,
-    chunk: int = 512,
+    chunk: int = 2048,
 ) -> torch.Tensor:
     """Mean of eq. (6) over the anchors that have at least one positive.
 
@@ -109,7 +115,7 @@ def contrastive_loss(
 
 
 def instance_contrastive_loss(
-    q: torch.Tensor, k: torch.Tensor, bank: torch.Tensor, tau: float, chunk: int = 512
+    q: torch.Tensor, k: torch.Tensor, bank: torch.Tensor, tau: float, chunk: int = 2048
 ) -> torch.Tensor:
     """The warm-up form (PiCO before ``prot_start``): each query's only positive is its key.
 
