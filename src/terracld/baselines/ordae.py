@@ -29,7 +29,6 @@ from torch import nn
 from terracld.baselines.rule import valid_cells
 from terracld.data.ontology import Level
 
-
 # oneDNN's dilated convolutions, their weight gradient above all, run a fifth faster on a
 # channels-last layout than on NCHW at batch 1 (2-core CPU, 200 × 200 maps).
 _CHANNELS_LAST = torch.channels_last

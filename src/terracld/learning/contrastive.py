@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import torch
 
-
 _LOG2_E = 1.4426950408889634  # log₂(e): exp(x) = 2^(x log₂ e)
 
 
