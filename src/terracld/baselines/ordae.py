@@ -29,10 +29,6 @@ from torch import nn
 from terracld.baselines.rule import valid_cells
 from terracld.data.ontology import Level
 
-# oneDNN's dilated convolutions, their weight gradient above all, run a fifth faster on a
-# channels-last layout than on NCHW at batch 1 (2-core CPU, 200 × 200 maps).
-_CHANNELS_LAST = torch.channels_last
-
 
 class OrdaeNet(nn.Module):
     """A dilated FCN: ``(B, C, n, n)`` → logits of p(drivable) ``(B, n, n)``."""
@@ -79,8 +75,7 @@ class OrdaeModel:
         x = (features - self.mean[:, None, None]) / self.std[:, None, None]
         self.net.eval()
         with torch.no_grad():
-            x = torch.from_numpy(x.astype(np.float32))[None]  # (1, C, n, n)
-            logits = self.net(x.contiguous(memory_format=_CHANNELS_LAST))  # (1, n, n)
+            logits = self.net(torch.from_numpy(x.astype(np.float32))[None])  # (1, n, n)
         return torch.sigmoid(logits)[0].numpy()
 
     def predict(self, features: np.ndarray, channels: tuple[str, ...]) -> np.ndarray:
@@ -118,7 +113,7 @@ def fit_ordae(
     mean, std = _standardisation(maps, channels)
     x = torch.from_numpy(
         np.stack([(m - mean[:, None, None]) / std[:, None, None] for m in maps]).astype(np.float32)
-    ).contiguous(memory_format=_CHANNELS_LAST)  # (F, C, n, n)
+    )  # (F, C, n, n)
     target = torch.from_numpy(np.stack(positives).astype(np.float32))  # (F, n, n)
     obstacles = np.stack(
         [
@@ -130,7 +125,7 @@ def fit_ordae(
     neg_w = torch.from_numpy(obstacles.astype(np.float32))
     # Balance the two label sets so that the many obstacle cells do not swamp the path.
     weight = pos_w / pos_w.sum().clamp(min=1) + neg_w / neg_w.sum().clamp(min=1)  # (F, n, n)
-    net = OrdaeNet(len(channels), width).to(memory_format=_CHANNELS_LAST)
+    net = OrdaeNet(len(channels), width)
     opt = torch.optim.Adam(net.parameters(), lr=lr)
     gen = torch.Generator().manual_seed(seed)
     for _ in range(epochs):
