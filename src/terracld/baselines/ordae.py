@@ -16,6 +16,9 @@ a usable form):
   binary cross-entropy on positive and obstacle cells only, balanced between the two.
 - Levels: p ≥ ``hi`` traversable, p ≤ ``lo`` non-traversable, in between (grey) risky;
   cells with no elevation get no level.
+
+The fit, one map a step, is fragile: another seed or other rounding (e.g. a channels-last
+layout) can land in another optimum and move the figures by ~0.1 mIoU (docs/experiments.md).
 """
 
 from __future__ import annotations
