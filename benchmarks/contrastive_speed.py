@@ -18,7 +18,7 @@ import time
 import torch
 import torch.nn.functional as F
 
-from terracld.learning.contrastive import bank_logsumexp
+from terracld.learning.contrastive import BLOCK, CHUNK, bank_logsumexp
 
 
 def best_of(reps: int, fn) -> float:
@@ -61,9 +61,9 @@ def main() -> None:
     print(f"tiled bank_logsumexp : {t_tiled:.3f} s (value and gradient)")
     print(f"plain autograd       : {t_plain:.3f} s")
     print(f"tiled / plain        : {t_tiled / t_plain:.2f}  (gradients agree to {err:.1e})")
-    tile = torch.rand(2048, 512) * 28 - 14  # one tile of logits, |q·b/τ| ≤ 1/τ
+    tile = torch.rand(CHUNK, BLOCK) * 28 - 14  # one tile of logits, |q·b/τ| ≤ 1/τ
     out = torch.empty_like(tile)
-    n = -(-a.anchors // 2048) * -(-a.bank // 512)  # tiles a step
+    n = -(-a.anchors // CHUNK) * -(-a.bank // BLOCK)  # tiles a step
     t_exp = best_of(a.reps, lambda: [torch.exp(tile, out=out) for _ in range(n)])
     t_exp2 = best_of(a.reps, lambda: [torch.exp2(tile, out=out) for _ in range(n)])
     print(f"exp2 / exp of a step's {n} tiles: {t_exp2 / t_exp:.2f} ({t_exp2:.3f} / {t_exp:.3f} s)")

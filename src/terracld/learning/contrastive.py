@@ -20,6 +20,7 @@ from __future__ import annotations
 import torch
 
 _LOG2_E = 1.4426950408889634  # log₂(e): exp(x) = 2^(x log₂ e)
+CHUNK, BLOCK = 2048, 512  # the default tile: anchors × bank entries (4 MB of float32)
 
 
 class _BankLogSumExp(torch.autograd.Function):
@@ -69,7 +70,7 @@ class _BankLogSumExp(torch.autograd.Function):
 
 
 def bank_logsumexp(
-    q: torch.Tensor, bank: torch.Tensor, tau: float, chunk: int = 2048, block: int = 512
+    q: torch.Tensor, bank: torch.Tensor, tau: float, chunk: int = CHUNK, block: int = BLOCK
 ):
     """``(N,)`` log-sum-exp of unit ``q: (N, D)`` against unit ``bank: (L, D)`` at τ.
 
@@ -86,7 +87,7 @@ def contrastive_loss(
     bank_labels: torch.Tensor,
     tau: float,
     num_classes: int,
-    chunk: int = 2048,
+    chunk: int = CHUNK,
 ) -> torch.Tensor:
     """Mean of eq. (6) over the anchors that have at least one positive.
 
@@ -114,7 +115,7 @@ def contrastive_loss(
 
 
 def instance_contrastive_loss(
-    q: torch.Tensor, k: torch.Tensor, bank: torch.Tensor, tau: float, chunk: int = 2048
+    q: torch.Tensor, k: torch.Tensor, bank: torch.Tensor, tau: float, chunk: int = CHUNK
 ) -> torch.Tensor:
     """The warm-up form (PiCO before ``prot_start``): each query's only positive is its key.
 
