@@ -132,6 +132,8 @@ baselines:
   ordae_grey:
   - 0.3
   - 0.7
+  ordae_heights: relative
+  ordae_surface_window: 4.0
   supervised_max_cells: 200000
   supervised_absolute_heights: false
   supervised_net_prior_alpha: 0.0

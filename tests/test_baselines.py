@@ -5,7 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from terracld.baselines.ordae import fit_ordae, obstacle_cells
+from terracld.baselines.ordae import (
+    fit_ordae,
+    local_surface,
+    obstacle_cells,
+    relative_heights,
+    surface_window_cells,
+)
 from terracld.baselines.rule import fit_rule, step_height
 from terracld.data.ontology import Level
 
@@ -73,6 +79,48 @@ def test_ordae_separates_path_from_obstacles():
     assert (level[6:11, 2:38] == Level.TRAVERSABLE).mean() > 0.9
     assert (level[27:33, 27:33] == Level.NON_TRAVERSABLE).mean() > 0.9
     assert level[0, 0] == Level.UNKNOWN
+
+
+def hillside(features: np.ndarray, slope: float, lift: float) -> np.ndarray:
+    """``features`` on a plane rising ``slope`` m a cell along the columns, lifted by ``lift`` m."""
+    out = features.copy()
+    ramp = slope * np.arange(N)[None, :] + lift  # (1, N)
+    holds = {"mu": features[CHANNELS.index("var")] > 0, "mu_obs": features[-1] > 0.5}
+    for name, where in holds.items():
+        out[CHANNELS.index(name)] += np.where(where, ramp, 0.0).astype(np.float32)
+    return out
+
+
+def test_ordae_relative_heights_do_not_depend_on_where_the_vehicle_stands():
+    features, positive = scene()
+    window = surface_window_cells(4.0, 0.2)  # the default: 21 cells, wider than the 2 m block
+    assert window == 21 and surface_window_cells(0.1, 0.2) == 3
+    flat = relative_heights(features, CHANNELS, window)
+    mu = CHANNELS.index("mu")
+    # lifted by 1 m: the same input everywhere
+    lifted = relative_heights(hillside(features, 0.0, 1.0), CHANNELS, window)
+    np.testing.assert_allclose(lifted, flat, atol=1e-5)
+    # up a hillside (0.06 m a 0.2 m cell, 17°): the same input away from the map's edge
+    tilted = relative_heights(hillside(features, 0.06, 1.0), CHANNELS, window)
+    inner = (slice(None), slice(11, N - 10), slice(11, N - 10))  # windows of valid cells
+    np.testing.assert_allclose(tilted[inner], flat[inner], atol=1e-4)
+    assert tilted[mu, 0, 0] == features[mu, 0, 0]  # a cell with no elevation keeps its fill
+    surface = local_surface(features, CHANNELS, window)
+    assert surface[30, 10] == pytest.approx(100 / 21**2, abs=0.05)  # the block in the mean
+    # absolute heights call the upper half of the hillside obstacles; relative ones do not
+    slope = hillside(features, 0.06, 0.0)
+    upper = np.zeros((N, N), bool)
+    upper[:, 20:] = True
+    assert obstacle_cells(slope, CHANNELS, 0.5)[15:22][upper[15:22]].all()
+    relative = relative_heights(slope, CHANNELS, window)
+    assert not obstacle_cells(relative, CHANNELS, 0.5)[15:22, 10 : N - 10].any()
+    assert obstacle_cells(relative, CHANNELS, 0.5)[26:34, 6:14].all()  # the block stays
+    # a fitted model gives the same map wherever the ground lies
+    model = fit_ordae([features], [positive], CHANNELS, epochs=5, seed=0, window=window)
+    p = model.probability(features, CHANNELS)
+    np.testing.assert_allclose(
+        model.probability(hillside(features, 0.0, 3.0), CHANNELS), p, atol=1e-5
+    )
 
 
 def test_supervised_upper_bound_learns_the_levels():

@@ -421,6 +421,11 @@ class BaselineConfig(_Section):
     ordae_epochs: int = 10  # passes over the key frames
     ordae_lr: float = 1e-3
     ordae_grey: tuple[float, float] = (0.3, 0.7)  # p(drivable) below: obstacle; above: drivable
+    # its heights (input and obstacle test) as in F_t, or relative to the local surface: the
+    # mean elevation over a square of ordae_surface_window m (baselines/ordae.py); relative
+    # chosen on the three benchmark worlds' validation routes, seeds 0-2 (nineteenth pass)
+    ordae_heights: Literal["absolute", "relative"] = "relative"
+    ordae_surface_window: float = Field(4.0, gt=0)  # m
     supervised_max_cells: int = 200_000  # training cells of the supervised upper bound
     # its trees see the absolute heights mu, mu_obs too (False: relative channels only)
     supervised_absolute_heights: bool = False

@@ -10,8 +10,16 @@ a usable form):
 
 - Input: the same feature map as our method (any channel layout), each channel standardised by
   the mean and standard deviation over observed training cells.
-- Obstacle negatives: observed cells whose height spread δz or height above the vehicle's ground
-  exceeds ``obstacle_height`` (m) and that are not driven.
+- Heights (``baselines.ordae_heights``): ``absolute`` as in F_t, relative to the vehicle's
+  ground point; or ``relative`` (the default) to the local surface, the mean elevation over a
+  square of ``baselines.ordae_surface_window`` m (4) around each cell (:func:`relative_heights`,
+  ``window`` cells here). Relative, a plane lifted by 1 m or the same ground up a hillside gives
+  the same input and the same obstacles; absolute, every cell 0.5 m above the vehicle's ground
+  point, a whole uphill slope, is an obstacle negative. Inside a flat-topped obstacle wider than
+  the window the surface is its top: 4 m is wider than the worlds' rocks. Chosen on the three
+  benchmark worlds' validation routes at seeds 0-2 (docs/experiments.md, nineteenth pass).
+- Obstacle negatives: observed cells whose height spread δz or height (above the vehicle's
+  ground, or above the local surface) exceeds ``obstacle_height`` (m) and that are not driven.
 - Net: a small dilated fully convolutional net (receptive field ~ 4 m), sigmoid output p(drivable),
   binary cross-entropy on positive and obstacle cells only, balanced between the two.
 - Levels: p ≥ ``hi`` traversable, p ≤ ``lo`` non-traversable, in between (grey) risky;
@@ -27,10 +35,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from scipy.ndimage import uniform_filter
 from torch import nn
 
 from terracld.baselines.rule import valid_cells
 from terracld.data.ontology import Level
+from terracld.labels.windows import HEIGHT_CHANNELS
 
 
 class OrdaeNet(nn.Module):
@@ -54,6 +64,44 @@ class OrdaeNet(nn.Module):
         return self.body(x)[:, 0]  # (B, n, n)
 
 
+def local_surface(features: np.ndarray, channels: tuple[str, ...], window: int) -> np.ndarray:
+    """The mean elevation over the ``window`` × ``window`` cells around each cell, ``(n, n)``.
+
+    The elevation is μ where it is predicted (Σ > 0), else μ̂ where observed; cells with none
+    in their window get 0 (the vehicle's ground).
+    """
+    layer = dict(zip(channels, features, strict=True))
+    observed = layer["observed"] > 0.5
+    if "mu" in layer and "var" in layer:
+        predicted = layer["var"] > 0
+        height = np.where(predicted, layer["mu"], layer["mu_obs"])
+        valid = predicted | observed
+    else:  # a BEV input: the observed mean only
+        height, valid = layer["mu_obs"], observed
+    weight = uniform_filter(valid.astype(np.float64), window, mode="constant")
+    total = uniform_filter(np.where(valid, height, 0.0).astype(np.float64), window, mode="constant")
+    return np.where(weight > 1e-9, total / np.maximum(weight, 1e-9), 0.0)
+
+
+def relative_heights(features: np.ndarray, channels: tuple[str, ...], window: int) -> np.ndarray:
+    """``features`` with each height channel less :func:`local_surface` where it holds a value."""
+    layer = dict(zip(channels, features, strict=True))
+    surface = local_surface(features, channels, window)
+    observed = layer["observed"] > 0.5
+    out = features.copy()
+    for c, name in enumerate(channels):
+        if name not in HEIGHT_CHANNELS:
+            continue
+        holds = (layer["var"] > 0) if name == "mu" and "var" in layer else observed
+        out[c] = np.where(holds, features[c] - surface, features[c])
+    return out
+
+
+def surface_window_cells(surface_window: float, cell_size: float) -> int:
+    """The odd number of cells nearest to ``surface_window`` m (at least 3)."""
+    return max(3, 2 * round(surface_window / cell_size / 2) + 1)
+
+
 def obstacle_cells(
     features: np.ndarray, channels: tuple[str, ...], obstacle_height: float
 ) -> np.ndarray:
@@ -73,9 +121,17 @@ class OrdaeModel:
     std: np.ndarray  # (C,)
     lo: float
     hi: float
+    window: int | None = None  # cells of the local surface; None: absolute heights
 
-    def probability(self, features: np.ndarray) -> np.ndarray:
-        x = (features - self.mean[:, None, None]) / self.std[:, None, None]
+    def inputs(self, features: np.ndarray, channels: tuple[str, ...]) -> np.ndarray:
+        """The map as the net sees it, before standardisation."""
+        if self.window is None:
+            return features
+        return relative_heights(features, channels, self.window)
+
+    def probability(self, features: np.ndarray, channels: tuple[str, ...]) -> np.ndarray:
+        x = self.inputs(features, channels)
+        x = (x - self.mean[:, None, None]) / self.std[:, None, None]
         self.net.eval()
         with torch.no_grad():
             logits = self.net(torch.from_numpy(x.astype(np.float32))[None])  # (1, n, n)
@@ -83,7 +139,7 @@ class OrdaeModel:
 
     def predict(self, features: np.ndarray, channels: tuple[str, ...]) -> np.ndarray:
         """Level map ``(n, n)`` uint8 (``Level`` codes)."""
-        p = self.probability(features)
+        p = self.probability(features, channels)
         level = np.full(p.shape, Level.RISKY, np.uint8)  # the grey region
         level[p >= self.hi] = Level.TRAVERSABLE
         level[p <= self.lo] = Level.NON_TRAVERSABLE
@@ -110,9 +166,15 @@ def fit_ordae(
     lo: float = 0.3,
     hi: float = 0.7,
     seed: int = 0,
+    window: int | None = None,
 ) -> OrdaeModel:
-    """Train the net on the key frames' positive and obstacle cells (one map a step)."""
+    """Train the net on the key frames' positive and obstacle cells (one map a step).
+
+    ``window``: cells of the local surface the heights are taken relative to; None: absolute.
+    """
     torch.manual_seed(seed)
+    if window is not None:
+        maps = [relative_heights(m, channels, window) for m in maps]
     mean, std = _standardisation(maps, channels)
     x = torch.from_numpy(
         np.stack([(m - mean[:, None, None]) / std[:, None, None] for m in maps]).astype(np.float32)
@@ -141,4 +203,4 @@ def fit_ordae(
             opt.zero_grad()
             loss.backward()
             opt.step()
-    return OrdaeModel(net, mean, std, lo, hi)
+    return OrdaeModel(net, mean, std, lo, hi, window)

@@ -78,6 +78,7 @@ class OrdaeMethod:
         grey: tuple[float, float],
         seed: int,
         grey_choices: list[tuple[float, float]] = (),
+        window: int | None = None,
     ) -> None:
         self.grey_choices = [tuple(g) for g in grey_choices]
         self.kwargs = {
@@ -87,6 +88,7 @@ class OrdaeMethod:
             "lo": grey[0],
             "hi": grey[1],
             "seed": seed,
+            "window": window,
         }
         self.model = None
 
@@ -222,6 +224,8 @@ def make_method(name: str, config: TerraConfig, work_dir: Path | None = None) ->
     if name == "rule":
         return RuleMethod(b.rule_quantile, b.rule_risky_factor, b.rule_risky_factor_choices)
     if name == "ordae":
+        from terracld.baselines.ordae import surface_window_cells
+
         return OrdaeMethod(
             b.ordae_obstacle_height,
             b.ordae_epochs,
@@ -229,6 +233,9 @@ def make_method(name: str, config: TerraConfig, work_dir: Path | None = None) ->
             b.ordae_grey,
             config.learning.seed,
             b.ordae_grey_choices,
+            None
+            if b.ordae_heights == "absolute"
+            else surface_window_cells(b.ordae_surface_window, config.grid.cell_size),
         )
     if name == "supervised":
         return SupervisedMethod(
