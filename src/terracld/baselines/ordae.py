@@ -20,8 +20,9 @@ a usable form):
   benchmark worlds' validation routes at seeds 0-2 (docs/experiments.md, nineteenth pass).
 - Obstacle negatives: observed cells whose height spread δz or height (above the vehicle's
   ground, or above the local surface) exceeds ``obstacle_height`` (m) and that are not driven.
-- Net: a small dilated fully convolutional net (receptive field ~ 4 m), sigmoid output p(drivable),
-  binary cross-entropy on positive and obstacle cells only, balanced between the two.
+- Net: a small dilated fully convolutional net (receptive field 31 cells, ~6 m), sigmoid output
+  p(drivable), binary cross-entropy on positive and obstacle cells only, balanced between the
+  two.
 - Levels: p ≥ ``hi`` traversable, p ≤ ``lo`` non-traversable, in between (grey) risky;
   cells with no elevation get no level.
 
