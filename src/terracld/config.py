@@ -248,7 +248,7 @@ class LearningConfig(_Section):
     """Prototype-based contrastive label disambiguation (paper III-D, IV-C)."""
 
     # K, traversability classes / prototypes: 12, chosen on the validation routes of the three
-    # worlds and six check worlds (docs/experiments.md, issue 12 eighth pass; 8 from the third
+    # worlds and six check worlds (docs/history.md, issue 12 eighth pass; 8 from the third
     # pass to the seventh); the paper's is 4
     k: int = 12
     queue: CountInt = 81920  # Q, length of the embedding and predicted-label queues
@@ -360,7 +360,7 @@ class LevelsConfig(_Section):
     # Explicit level per class (traversable | risky | non_traversable), K entries; None: the rule.
     mapping: list[Literal["traversable", "risky", "non_traversable"]] | None = None
     # std(z)/δz below this: little LiDAR penetration, rigid (0.12: chosen on validation routes,
-    # docs/experiments.md, fifth pass; 0.15 before)
+    # docs/history.md, fifth pass; 0.15 before)
     rigid_penetration: float = 0.12
     stats_frames: int = 10  # key frames (spread) whose predicted classes give the statistics
     # A class no taller (median δz) than class 0's cells and not blocked is traversable, not risky.

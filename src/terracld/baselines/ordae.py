@@ -17,7 +17,7 @@ a usable form):
   the same input and the same obstacles; absolute, every cell 0.5 m above the vehicle's ground
   point, a whole uphill slope, is an obstacle negative. Inside a flat-topped obstacle wider than
   the window the surface is its top: 4 m is wider than the worlds' rocks. Chosen on the three
-  benchmark worlds' validation routes at seeds 0-2 (docs/experiments.md, nineteenth pass).
+  benchmark worlds' validation routes at seeds 0-2 (docs/history.md, nineteenth pass).
 - Obstacle negatives: observed cells whose height spread δz or height (above the vehicle's
   ground, or above the local surface) exceeds ``obstacle_height`` (m) and that are not driven.
 - Net: a small dilated fully convolutional net (receptive field 31 cells, ~6 m), sigmoid output
@@ -27,7 +27,8 @@ a usable form):
   cells with no elevation get no level.
 
 The fit, one map a step, is fragile: another seed or other rounding (e.g. a channels-last
-layout) can land in another optimum and move the figures by ~0.1 mIoU (docs/experiments.md).
+layout) can land in another optimum and move the figures by ~0.1 mIoU (docs/history.md,
+eighteenth pass).
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ absolute heights ``mu`` and ``mu_obs`` are the height of the ground in the vehic
 which tells where on the landscape a cell lies rather than what it is; our network sees
 heights relative to each patch (``model.relative_heights``, issue 12). Left in, the trees fit
 the training route's relief: on the meadow's and the gobi's validation routes they score
-0.057 and 0.066 mIoU lower with them (docs/experiments.md, sixteenth pass).
+0.057 and 0.066 mIoU lower with them (docs/history.md, sixteenth pass).
 """
 
 from __future__ import annotations

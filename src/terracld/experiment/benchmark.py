@@ -262,7 +262,7 @@ def run_benchmark(
 
 def machine() -> dict[str, Any]:
     """What the trained methods' figures depend on besides the settings: the same run gives
-    other digits on another CPU (its vector kernels) or torch (docs/experiments.md)."""
+    other digits on another CPU (its vector kernels) or torch (docs/history.md, twelfth pass)."""
     import os
     import platform
 

@@ -38,7 +38,7 @@ too steep by its foliage, so no risky cell), and grassy hills driven by a platfo
 0.30 rad (seventh pass: two classes of short grass, δz 0.12–0.15 m, ρ 0.27–0.30, θ_n
 0.36–0.41 rad, 95 % traversable, called too steep, validation mIoU 0.20 against 0.42
 without). No table of the three worlds' benchmark models, of the six reduced-setting runs or
-of the bushy check world changes (docs/experiments.md, sixth and seventh passes).
+of the bushy check world changes (docs/history.md, sixth and seventh passes).
 Trees (a median δz of 3–6 m on the simulated worlds) stay non-traversable. Without it every
 bush class of the meadow (median δz 1.0–1.3 m, ρ ≈ 0.30) was non-traversable and the risky
 IoU 0 (chosen on validation routes, docs/experiments.md).
@@ -66,7 +66,7 @@ wheels drove through grass of varying height (δz of 0.26 m at the median of the
 δz 0.4–0.5 m, compliant) were risky, though the vehicle had driven the like of them and the
 ground truth calls them traversable. On the meadow and the gobi the quantile (0.24 m, 0.05 m)
 is below ``flat_height`` and changes nothing (chosen on validation routes,
-docs/experiments.md, sixth pass).
+docs/history.md, sixth pass).
 
 ``push_through`` (``levels.push_through``, on by default) reads ``max_push_height`` as its
 definition: the tallest compliant vegetation the platform drives through. A compliant class no
@@ -77,7 +77,7 @@ the class split at the step: a check world with a small UGV (``max_step`` 0.15 m
 242 818 of its validation route's 341 888 traversable cells with it (validation mIoU 0.27 →
 0.47 with it; on the bushy check world a class of grass and bush edges, 0.39 m, 69 %
 traversable, 0.45 → 0.47; no other table of the eleven worlds changes; chosen on their
-validation routes, docs/experiments.md, thirteenth pass). Rigid classes keep the step line.
+validation routes, docs/history.md, thirteenth pass). Rigid classes keep the step line.
 Its price: a class of bushes under the push height is traversable too (check world 7's bushes,
 0.34 m under a 3 m vehicle's 0.8 m, at one refit seed of three: −0.056 there, +0.20 to +0.22
 summed over the eleven worlds at each seed; fourteenth pass).
@@ -97,7 +97,7 @@ training, from the key frames' positives, and saved in ``model.pt`` (``drive_lim
 written without them gets the table alone. Why: the hills' training route passed almost no
 obstacles (0.3 % of its key frames' cells beyond the rule's non-traversable threshold, against
 9 % on the validation route), so no class learnt there holds trees, rocks or scree (chosen on
-validation routes, docs/experiments.md, fifth pass).
+validation routes, docs/history.md, fifth pass).
 
 **Risky cells where no class is risky** (``levels.risky_cells``, ``without_risky_class`` by
 default; ``always``; ``never``). When the table has no risky class, the partition set no class
@@ -112,7 +112,7 @@ thirteenth pass).
 Where a class is risky the table decides (cell by cell the rule would add the tall grass and
 bush edges the partition put with the ground: validation lower by up to 0.014 on seven worlds).
 Chosen on the validation routes of eleven worlds at three refit seeds: +0.18 summed, no world
-lower by more than 0.0001 (docs/experiments.md, eleventh pass).
+lower by more than 0.0001 (docs/history.md, eleventh pass).
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ k-means++ draws among the other tokens (generator seeded by ``learning.seed``). 
 predicted from the prototypes (``class_from = "prototypes"``).
 
 k-means of a few rare kinds of terrain among much ground depends on its draws: one draw in six
-merged the bushes of a check world into the ground (docs/experiments.md, tenth pass). So
+merged the bushes of a check world into the ground (docs/history.md, tenth pass). So
 ``consensus_refit`` runs ``restarts`` draws and keeps the *medoid* partition, the one that
 agrees best with the others (summed adjusted Rand index over a sample of the tokens): a typical
 draw, not the one with the best k-means objective, which did not follow the partition's worth.

@@ -7,6 +7,6 @@ ground_truth:
   ignored: [void]
 # The simulator writes its poses in a level world frame: never "level" it. A route along a
 # hillside tilts the drive's mean up vector (12–16° on the hills), which data.level_world=auto
-# would take for a tilted frame and rotate the whole world (docs/experiments.md).
+# would take for a tilted frame and rotate the whole world (docs/history.md, "Level world frame").
 data:
   level_world: never
