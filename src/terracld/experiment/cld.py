@@ -79,5 +79,20 @@ class CldMethod:
         level = frame_levels(cls, self.levels, frame.features, self.meta, self.config)
         return prediction_arrays(cls, conf, self.levels, frame.grid, frame.index, level)
 
+    def cell_table(self, frame: FrameData, arrays: dict[str, np.ndarray]):
+        """The scored cells of ``frame`` with their classes, evidence and ground truth
+        (``levels/evidence.py``), for relevelling without predicting again."""
+        from terracld.learning.levels import DriveLimit
+        from terracld.levels.evidence import frame_cells
+
+        saved = self.meta.get("drive_limit_fitted")
+        limit = None if saved is None else DriveLimit.from_dict(saved)
+        known = arrays["class"] != 255
+        if frame.levels is not None:
+            known &= frame.levels != 255
+        return frame_cells(
+            frame.features, frame.channels, arrays["class"], known, limit, None, frame.levels
+        )
+
     def predict(self, frame: FrameData) -> np.ndarray:
         return self.predict_arrays(frame)["level"]

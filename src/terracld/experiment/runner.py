@@ -54,6 +54,7 @@ class MethodResult:
     predict_ms: list[float] = field(default_factory=list)
     oracle: OracleAccumulator | None = None  # the diagnostic that uses ground truth
     trained: dict[str, Any] | None = None  # the statistics the class table was made from
+    cells: list[Any] = field(default_factory=list)  # CellTable per frame, methods with classes
 
     def score(self, method: Any, frame: FrameData) -> np.ndarray:
         """Predict ``frame``, add it to the confusion matrix and the oracle diagnostic; the
@@ -66,7 +67,17 @@ class MethodResult:
             self.oracle = OracleAccumulator(k=int(getattr(method, "n_classes", N_LEVELS)))
             self.trained = getattr(method, "class_statistics", None)
         self.oracle.update(arrays, frame.levels, frame.features, frame.channels)
+        table = getattr(method, "cell_table", None)
+        if table is not None:
+            self.cells.append(table(frame, arrays))
         return arrays["level"]
+
+    def save_cells(self, path: Path) -> None:
+        """The scored cells (``levels/evidence.py``), when the method has classes."""
+        from terracld.levels.evidence import CellTable
+
+        if self.cells:
+            CellTable.concat(self.cells).save(path)
 
     def metrics(self, frames: list[int]) -> dict[str, Any]:
         s = self.confusion.scores()
@@ -326,6 +337,9 @@ def write_experiment(
         metrics[name] = m
         target = out_dir if single else out_dir / name
         atomic_write_text(target / "metrics.json", json.dumps(m, indent=2) + "\n")
+        res.save_cells(target / "cells_test.npz")
+        if name in result.validation:
+            result.validation[name].save_cells(target / "cells_validation.npz")
     for index, maps in result.figure_frames.items():
         render_side_by_side(
             out_dir / "maps" / f"maps_{index:06d}.png",

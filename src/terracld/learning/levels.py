@@ -315,11 +315,16 @@ class DriveLimit:
         scales = tuple(float(s) for s in d["scales"])
         return cls(scales, float(d["quantile"]), float(d["threshold"]))  # type: ignore[arg-type]
 
+    def cost(self, features: np.ndarray, channels: Sequence[str]) -> np.ndarray:
+        """``(n, n)`` the travel cost of every cell of ``features (C, n, n)``."""
+        return RuleModel(self.scales, self.threshold, self.threshold).cost(
+            features, tuple(channels)
+        )
+
     def beyond(self, features: np.ndarray, channels: Sequence[str], factor: float) -> np.ndarray:
         """``(n, n)`` bool: the cells of ``features (C, n, n)`` whose cost exceeds
         ``factor · threshold``."""
-        rule = RuleModel(self.scales, self.threshold, factor * self.threshold)
-        return rule.cost(features, tuple(channels)) > factor * self.threshold
+        return self.cost(features, channels) > factor * self.threshold
 
 
 def drive_limit(

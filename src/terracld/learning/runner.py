@@ -104,6 +104,10 @@ def run_training(
     meta.update(levels=[int(v) for v in levels], class_statistics=stats)
     limit, problem = fit_drive_limit(inputs, cfg, *picked, levels)
     meta["drive_limit"] = None if limit is None else limit.as_dict()
+    fitted = drive_limit(
+        inputs.features, inputs.positives, inputs.channels, cfg.levels.beyond_drive_quantile
+    )
+    meta["drive_limit_fitted"] = None if fitted is None else fitted.as_dict()
     if problem is not None:
         meta["drive_limit_off"] = problem
         if dist.rank() == 0:
@@ -117,8 +121,38 @@ def run_training(
             cfg.levels.risky_cells,
         )
     if dist.rank() == 0:
+        save_key_cells(out_dir, inputs, cfg, *picked)
         save_model(out_dir / "model.pt", core, meta)
     return core, meta
+
+
+def save_key_cells(
+    out_dir: Path,
+    inputs: FrameInputs,
+    cfg: Any,
+    features: list[np.ndarray],  # the statistics' key frames
+    classes: list[np.ndarray],  # their classes
+) -> None:
+    """``OUT/key_cells.npz``: the observed cells of the statistics' key frames with their
+    classes; ``OUT/driven_cells.npz``: the observed driven cells of every key frame. Both carry
+    the travel cost over the drive's own threshold (``levels/evidence.py``)."""
+    from terracld.levels.evidence import CellTable, frame_cells
+
+    limit = drive_limit(
+        inputs.features, inputs.positives, inputs.channels, cfg.levels.beyond_drive_quantile
+    )
+    picks = spread_key_frames(range(len(inputs.frames)), cfg.levels.stats_frames)
+    key = [
+        frame_cells(f, inputs.channels, c, f[-1] > 0, limit, inputs.positives[i])
+        for f, c, i in zip(features, classes, picks, strict=True)
+    ]
+    none = np.full(inputs.features[0].shape[1:], 255, np.uint8)
+    driven = [
+        frame_cells(f, inputs.channels, none, np.asarray(p, bool) & (f[-1] > 0), limit, p)
+        for f, p in zip(inputs.features, inputs.positives, strict=True)
+    ]
+    CellTable.concat(key).save(out_dir / "key_cells.npz")
+    CellTable.concat(driven).save(out_dir / "driven_cells.npz")
 
 
 def refit(core: torch.nn.Module, inputs: FrameInputs, cfg: Any) -> None:

@@ -1,0 +1,1 @@
+"""The level policy: from a trained partition to traversable / risky / non-traversable."""
