@@ -30,7 +30,7 @@ vehicle:
   - 0.0
   - 0.0
   max_step: 0.25
-  max_push_height: 0.6
+  max_brush_height: 2.0
   max_slope: 0.35
 terrain:
   kind: full
@@ -162,17 +162,11 @@ baselines:
 levels:
   mapping: null
   rigid_penetration: 0.12
+  driven_quantile: 0.95
   stats_frames: 10
-  driven_like: true
-  flat_height: null
-  push_through: true
-  max_compliant_height: 2.0
-  driven_slope_quantile: 0.95
-  driven_height_quantile: 0.95
+  stages:
+  - beyond_drive
   beyond_drive_factor: 2.0
-  beyond_drive_quantile: 0.99
-  beyond_drive_max_share: 0.5
-  risky_cells: without_risky_class
 stream:
   rate: 10.0
   dense_stride: 6

@@ -14,7 +14,7 @@ vehicle:
   lidar_xyz: [0.0, 0.0, 1.73]   # m, LiDAR origin in {B} (origin on the ground, mid-wheelbase)
   lidar_rpy: [0.0, 0.0, 0.0]    # rad, LiDAR orientation in {B}
   max_step: 0.12        # m, tallest rigid step (a kerb) it climbs; ground clearance ~0.15 m
-  max_push_height: 0.15 # m, a road car does not push through vegetation taller than this
+  max_brush_height: 0.3 # m, a road car does not drive into vegetation taller than this
   max_slope: 0.26       # rad (15°, a 27 % grade), steepest slope it drives
 terrain:
   min_range: 3.0        # m, the car's own roof and bonnet return within ~2.6 m of the LiDAR

@@ -10,7 +10,7 @@ vehicle:
   lidar_xyz: [0.0, 0.0, 1.4]    # m, LiDAR origin in {B} (origin on the ground, mid-wheelbase)
   lidar_rpy: [0.0, 0.0, 0.0]    # rad, LiDAR orientation in {B}
   max_step: 0.25        # m, tallest rigid step it climbs
-  max_push_height: 0.6  # m, tallest compliant vegetation it drives through
+  max_brush_height: 2.0  # m, tallest vegetation it may enter with care
   max_slope: 0.35       # rad (20°), steepest slope it drives
 terrain:
   min_range: 1.0        # m, returns nearer the LiDAR (the vehicle itself) are not fused

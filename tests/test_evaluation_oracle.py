@@ -8,7 +8,7 @@ import pytest
 from terracld.data.ontology import Level
 from terracld.evaluation.metrics import ConfusionMatrix
 from terracld.evaluation.oracle import OracleAccumulator, class_level_counts, mapped_confusion
-from terracld.learning.levels import level_map
+from terracld.levels.policy import table_lut
 
 T, R, N, U = Level.TRAVERSABLE, Level.RISKY, Level.NON_TRAVERSABLE, Level.UNKNOWN
 CLASSES = np.array(
@@ -29,7 +29,7 @@ def features() -> np.ndarray:
 
 
 def prediction() -> dict[str, np.ndarray]:
-    return {"class": CLASSES, "level": level_map(CLASSES, GIVEN)}  # as P_*.npz holds them
+    return {"class": CLASSES, "level": table_lut(GIVEN)[CLASSES]}  # as P_*.npz holds them
 
 
 def test_counts_by_class_and_ground_truth():
@@ -91,7 +91,7 @@ def test_a_class_given_two_levels_is_an_error():
 
 def test_cells_set_per_cell_keep_their_class_level_and_are_counted():
     # the table of the prediction file gives each class's level; a cell set non-traversable
-    # beyond the drive (learning/levels.py) is counted apart, not taken for a second level
+    # beyond the drive (levels/policy.py) is counted apart, not taken for a second level
     acc = OracleAccumulator(k=3)
     pred = prediction() | {"levels": np.asarray(GIVEN, np.uint8)}
     pred["level"] = pred["level"].copy()

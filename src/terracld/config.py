@@ -95,7 +95,7 @@ class VehicleConfig(_Section):
     lidar_xyz: tuple[float, float, float] = (0.0, 0.0, 1.4)  # m, LiDAR origin in {B}
     lidar_rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)  # rad, LiDAR orientation in {B}
     max_step: float = 0.25  # m, the tallest rigid step the platform climbs
-    max_push_height: float = 0.6  # m, the tallest compliant vegetation it drives through
+    max_brush_height: PositiveFloat = 2.0  # m, the tallest vegetation it may enter with care
     max_slope: float = 0.35  # rad, the steepest slope it drives
 
     @field_validator("contacts")
@@ -352,58 +352,23 @@ class GroundTruthConfig(_Section):
 
 
 class LevelsConfig(_Section):
-    """K classes -> traversability levels (DESIGN.md §7, rule in learning/levels.py).
+    """K classes -> traversability levels (``levels/policy.py``); the platform's lines are
+    ``vehicle.max_step``, ``max_slope`` and ``max_brush_height`` (``docs/platform.md``)."""
 
-    The platform limits are ``vehicle.max_step``, ``max_push_height``, ``max_slope``.
-    """
-
-    # Explicit level per class (traversable | risky | non_traversable), K entries; None: the rule.
+    # Explicit level per class (traversable | risky | non_traversable), K entries, in place of
+    # the policy's class table (``--levels FILE`` sets it from a levels file); None: the policy.
     mapping: list[Literal["traversable", "risky", "non_traversable"]] | None = None
-    # std(z)/δz below this: little LiDAR penetration, rigid (0.12: chosen on validation routes,
-    # docs/history.md, fifth pass; 0.15 before)
-    rigid_penetration: float = 0.12
-    stats_frames: int = 10  # key frames (spread) whose predicted classes give the statistics
-    # A class no taller (median δz) than class 0's cells and not blocked is traversable, not risky.
-    driven_like: bool = True
-    # m: with driven_like, a class whose median δz is at most this is ground the platform drives
-    # over, traversable, however flat class 0 is; None: vehicle.max_step (chosen on the three
-    # worlds' validation routes, docs/experiments.md); 0: off.
-    flat_height: NonNegativeFloat | None = None
-    # A compliant class (penetration ≥ rigid_penetration) no taller (median δz) than
-    # vehicle.max_push_height and not blocked is traversable: the platform drives through it
-    # (learning/levels.py; chosen on eleven worlds' validation routes, thirteenth pass);
-    # False: risky when taller than the ground line (the rule of passes 1–12).
-    push_through: bool = True
-    # m: a class taller (median δz) than vehicle.max_push_height but compliant (penetration ≥
-    # rigid_penetration) and no taller than this is brush, risky (learning/levels.py; chosen on
-    # the validation routes, docs/experiments.md); None: such classes are non-traversable.
-    max_compliant_height: NonNegativeFloat | None = 2.0
-    # The slope test's limit is max(vehicle.max_slope, this quantile of θ_n over the driven
-    # cells of the key frames): no class is too steep that is no steeper than the cells the
-    # vehicle drove (learning/levels.py; chosen on validation routes); None: vehicle.max_slope.
-    driven_slope_quantile: float | None = Field(default=0.95, ge=0.0, le=1.0)
-    # With driven_like, a class no taller (median δz) than this quantile of δz over the driven
-    # cells of the key frames is traversable ground, not risky: the wheels drove over the like
-    # of it (learning/levels.py; chosen on validation routes, sixth pass); None: not used.
-    driven_height_quantile: float | None = Field(default=0.95, ge=0.0, le=1.0)
-    # Per cell, after the class table: a cell whose travel cost (the rule baseline's, each term
-    # scaled by its beyond_drive_quantile over the key frames' driven cells) exceeds this
-    # multiple of that quantile of the cost over the driven cells is non-traversable, whatever
-    # its class (learning/levels.py; chosen on validation routes); None: the class table alone.
-    beyond_drive_factor: PositiveFloat | None = 2.0
-    beyond_drive_quantile: float = Field(default=0.99, gt=0.0, le=1.0)
-    # A model leaves that limit off (and the log says why) when, on its key frames, it would
-    # set more than this share of the cells of traversable classes other than class 0 (the
-    # driven one) non-traversable: the drive was far smoother than the terrain (a flat pad)
-    # and the limit contradicts the table on most of its ground; None: never.
-    beyond_drive_max_share: float | None = Field(default=0.5, gt=0.0, le=1.0)
-    # Per cell, after the limit: where the class table has no risky class (the partition set
-    # no class of bushes apart, e.g. a drive that passed few), a cell still traversable that
-    # is brush (penetration ≥ rigid_penetration, δz ≤ max_compliant_height) and taller than
-    # the rule's ground line max(h_0, flat_height, h_driven) is risky, as a class of such
-    # cells would be (learning/levels.py; chosen on validation routes, eleventh pass);
-    # "always": whatever the table; "never": off. Off with max_compliant_height None.
-    risky_cells: Literal["without_risky_class", "always", "never"] = "without_risky_class"
+    # √Σ̂ / δz under this: returns bunched at a surface, a rigid cell (points spread uniformly
+    # through a cell's height give 0.29).
+    rigid_penetration: float = Field(default=0.12, ge=0.0)
+    # The quantile of δz and θ_n over the driven cells that gives the ground and slope lines.
+    driven_quantile: float = Field(default=0.95, gt=0.0, le=1.0)
+    stats_frames: CountInt = 10  # key frames (spread) whose cells judge each class
+    # Per-cell stages after the class table, each on a cell's own evidence (levels/policy.py).
+    stages: list[Literal["beyond_drive", "risky_cells"]] = ["beyond_drive"]
+    # beyond_drive: cost over the drive's own 0.99 quantile above which a cell is
+    # non-traversable.
+    beyond_drive_factor: PositiveFloat = 2.0
 
 
 def _check_grey(value: tuple[float, float]) -> tuple[float, float]:

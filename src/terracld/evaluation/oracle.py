@@ -14,9 +14,9 @@ prediction writes (``class``, ``level``: the arrays of ``P_*.npz``,
   of a common one is mapped to the common level, so the oracle mIoU can fall below a method's
   own, e.g. a baseline whose ``risky`` output holds mostly traversable cells);
 - per class: its share of the classified cells, the medians over its observed cells of δz,
-  penetration √Σ̂ / δz and slope θ_n (the statistics of the level rule, learning/levels.py), the
+  penetration √Σ̂ / δz and slope θ_n (the statistics of the level rule, levels/policy.py), the
   level it was given, the share of its cells given another level per cell (cells beyond the
-  drive, learning/levels.py), and the ground-truth levels of its cells.
+  drive, levels/policy.py), and the ground-truth levels of its cells.
 
 The oracle maps classes alone: the per-cell levels are not part of it.
 
@@ -112,7 +112,7 @@ class OracleAccumulator:
 
         A class's level is ``prediction["levels"][c]`` (the class table) where the prediction
         has one; its cells whose level differs (set per cell, e.g. beyond the drive,
-        learning/levels.py) are counted apart. Without a table each class must have one level.
+        levels/policy.py) are counted apart. Without a table each class must have one level.
         """
         classes = np.asarray(prediction["class"])
         levels = np.asarray(prediction["level"])

@@ -15,10 +15,9 @@ class CldMethod:
     """Contrastive label disambiguation (paper III): ``terracld train`` + ``predict`` in memory.
 
     The training run (checkpoints, ``log.csv``, ``model.pt``) is written to ``work_dir``. The
-    K → level table comes from the model's own classes on the key frames and the platform
-    parameters (``learning/levels.py``), never from ground truth; cells far beyond what the
-    vehicle drove are then non-traversable (``levels.beyond_drive_factor``), and, where no
-    class is risky, brush taller than the driven ground risky (``levels.risky_cells``).
+    K → level table and the per-cell stages come from the model's own classes on the key
+    frames, the drive and the platform's limits (``levels/policy.py``), never from ground
+    truth.
     """
 
     name = "cld"
@@ -82,10 +81,10 @@ class CldMethod:
     def cell_table(self, frame: FrameData, arrays: dict[str, np.ndarray]):
         """The scored cells of ``frame`` with their classes, evidence and ground truth
         (``levels/evidence.py``), for relevelling without predicting again."""
-        from terracld.learning.levels import DriveLimit
+        from terracld.levels.drive import DriveLimit
         from terracld.levels.evidence import frame_cells
 
-        saved = self.meta.get("drive_limit_fitted")
+        saved = self.meta.get("drive_limit")
         limit = None if saved is None else DriveLimit.from_dict(saved)
         known = arrays["class"] != 255
         if frame.levels is not None:

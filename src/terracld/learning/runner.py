@@ -16,26 +16,18 @@ import numpy as np
 import torch
 
 from terracld.config import config_to_yaml, write_resolved_config
-from terracld.data.ontology import Level
 from terracld.errors import InputError, TerraError
 from terracld.learning import distributed as dist
 from terracld.learning.build import learner_args, make_learner, make_store
 from terracld.learning.checkpoint import save_model
 from terracld.learning.inputs import FrameInputs, spread_key_frames
-from terracld.learning.levels import (
-    DriveLimit,
-    cell_levels,
-    class_statistics,
-    drive_limit,
-    drive_limit_problem,
-    driven_quantile,
-    explicit_levels,
-    flat_height_of,
-    ground_line,
-    levels_from_config,
-)
 from terracld.learning.predict import classes_and_confidence, predict_probabilities
 from terracld.learning.trainer import Progress, Trainer, settings_from_config
+from terracld.levels.drive import DriveLimit, drive_limit
+from terracld.levels.evidence import CellTable, frame_cells
+from terracld.levels.file import explicit_levels
+from terracld.levels.fit import LevelPolicy, fit_policy
+from terracld.levels.policy import Lines, table_lut
 from terracld.model.transformer import LWTransformer
 
 _COMPILED: weakref.WeakKeyDictionary[torch.nn.Module, Any] = weakref.WeakKeyDictionary()
@@ -100,59 +92,44 @@ def run_training(
         "key_frames": inputs.frames,
         "log": log,
     }
-    levels, stats, picked = fit_levels(core, meta, inputs, cfg)
-    meta.update(levels=[int(v) for v in levels], class_statistics=stats)
-    limit, problem = fit_drive_limit(inputs, cfg, *picked, levels)
-    meta["drive_limit"] = None if limit is None else limit.as_dict()
-    fitted = drive_limit(
-        inputs.features, inputs.positives, inputs.channels, cfg.levels.beyond_drive_quantile
+    key, driven, limit = key_cells(core, meta, inputs, cfg)
+    k = cfg.learning.k
+    mapping = None if cfg.levels.mapping is None else explicit_levels(cfg.levels.mapping, k)
+    fit = fit_policy(key, driven, k, cfg.vehicle, cfg.levels, limit, mapping)
+    meta.update(
+        levels=fit.policy.levels,
+        class_statistics=fit.statistics(),
+        level_policy=fit.policy.as_dict(),
+        drive_limit=None if limit is None else limit.as_dict(),
     )
-    meta["drive_limit_fitted"] = None if fitted is None else fitted.as_dict()
-    if problem is not None:
-        meta["drive_limit_off"] = problem
-        if dist.rank() == 0:
-            logger.warning("%s: %s", out_dir, problem)
-    line = risky_cells_line(meta["levels"], meta, cfg)
-    if line is not None and dist.rank() == 0:
-        logger.info(
-            "brush cells of traversable classes taller than %.2f m are risky per cell "
-            "(levels.risky_cells=%s)",
-            line,
-            cfg.levels.risky_cells,
-        )
+    if fit.policy.off is not None and dist.rank() == 0:
+        logger.warning("%s: %s", out_dir, fit.policy.off)
     if dist.rank() == 0:
-        save_key_cells(out_dir, inputs, cfg, *picked)
+        key.save(out_dir / "key_cells.npz")
+        driven.save(out_dir / "driven_cells.npz")
         save_model(out_dir / "model.pt", core, meta)
     return core, meta
 
 
-def save_key_cells(
-    out_dir: Path,
-    inputs: FrameInputs,
-    cfg: Any,
-    features: list[np.ndarray],  # the statistics' key frames
-    classes: list[np.ndarray],  # their classes
-) -> None:
-    """``OUT/key_cells.npz``: the observed cells of the statistics' key frames with their
-    classes; ``OUT/driven_cells.npz``: the observed driven cells of every key frame. Both carry
-    the travel cost over the drive's own threshold (``levels/evidence.py``)."""
-    from terracld.levels.evidence import CellTable, frame_cells
-
-    limit = drive_limit(
-        inputs.features, inputs.positives, inputs.channels, cfg.levels.beyond_drive_quantile
-    )
+def key_cells(
+    core: torch.nn.Module, meta: dict[str, Any], inputs: FrameInputs, cfg: Any
+) -> tuple[CellTable, CellTable, DriveLimit | None]:
+    """The observed cells of ``levels.stats_frames`` key frames (spread) with their predicted
+    classes, the observed driven cells of every key frame, and the drive limit; the cells carry
+    their cost over the drive's threshold (``levels/evidence.py``)."""
+    limit = drive_limit(inputs.features, inputs.positives, inputs.channels)
     picks = spread_key_frames(range(len(inputs.frames)), cfg.levels.stats_frames)
-    key = [
-        frame_cells(f, inputs.channels, c, f[-1] > 0, limit, inputs.positives[i])
-        for f, c, i in zip(features, classes, picks, strict=True)
-    ]
+    key = []
+    for i in picks:
+        f = inputs.features[i]
+        cls = predict_frame(core, meta, f, cfg)[0]
+        key.append(frame_cells(f, inputs.channels, cls, f[-1] > 0, limit, inputs.positives[i]))
     none = np.full(inputs.features[0].shape[1:], 255, np.uint8)
     driven = [
         frame_cells(f, inputs.channels, none, np.asarray(p, bool) & (f[-1] > 0), limit, p)
         for f, p in zip(inputs.features, inputs.positives, strict=True)
     ]
-    CellTable.concat(key).save(out_dir / "key_cells.npz")
-    CellTable.concat(driven).save(out_dir / "driven_cells.npz")
+    return CellTable.concat(key), CellTable.concat(driven), limit
 
 
 def refit(core: torch.nn.Module, inputs: FrameInputs, cfg: Any) -> None:
@@ -178,25 +155,6 @@ def refit(core: torch.nn.Module, inputs: FrameInputs, cfg: Any) -> None:
     psi = consensus_refit(z, positive, lc.k, generator, lc.refit_iters, lc.refit_restarts)
     core.prototypes.copy_(psi.to(core.prototypes))
     logger.info("prototypes refitted to the trained encoder over %d tokens", len(z))
-
-
-def fit_drive_limit(
-    inputs: FrameInputs,
-    cfg: Any,
-    features: list[np.ndarray],  # some key frames (fit_levels' picks)
-    classes: list[np.ndarray],  # their classes
-    levels: list[int],  # the class table
-) -> tuple[DriveLimit | None, str | None]:
-    """The per-cell limit of the key frames' driven cells, or None with the reason it stays
-    off (``levels.beyond_drive_max_share``, ``levels.drive_limit_problem``)."""
-    lv = cfg.levels
-    q = lv.beyond_drive_quantile
-    limit = drive_limit(inputs.features, inputs.positives, inputs.channels, q)
-    if limit is None or lv.beyond_drive_factor is None or lv.beyond_drive_max_share is None:
-        return limit, None
-    factor, share = lv.beyond_drive_factor, lv.beyond_drive_max_share
-    problem = drive_limit_problem(limit, features, classes, levels, inputs.channels, factor, share)
-    return (None, problem) if problem is not None else (limit, None)
 
 
 def check_positives(cfg: Any, inputs: FrameInputs, out_dir: Path) -> None:
@@ -226,34 +184,6 @@ def fit_token_scale(core: torch.nn.Module, features: list[np.ndarray], m: int) -
     n = features[0].shape[-1] // m * m
     x = torch.from_numpy(np.stack([f[:, :n, :n] for f in features]))  # (F, C, n', n')
     core.token_input.fit_scale(patchify(x, m))  # (F, (n'/M)², C·M·M)
-
-
-def fit_levels(
-    core: torch.nn.Module, meta: dict[str, Any], inputs: FrameInputs, cfg: Any
-) -> tuple[list[int], dict[str, Any], tuple[list[np.ndarray], list[np.ndarray]]]:
-    """The K -> level table: the user's, or the rule on the classes of some key frames; its
-    class statistics; and those key frames with their classes."""
-    k = cfg.learning.k
-    picks = spread_key_frames(range(len(inputs.frames)), cfg.levels.stats_frames)
-    feats = [inputs.features[i] for i in picks]
-    classes = [predict_frame(core, meta, f, cfg)[0] for f in feats]
-    stats = class_statistics(feats, classes, inputs.channels, k)
-    driven = {"driven_slope": float("nan"), "driven_height": float("nan")}
-    for key, channel, q in (
-        ("driven_slope", "normal_angle", cfg.levels.driven_slope_quantile),
-        ("driven_height", "dz", cfg.levels.driven_height_quantile),
-    ):
-        if q is not None:  # over every key frame's driven cells, not only the picks above
-            driven[key] = driven_quantile(
-                inputs.features, inputs.positives, inputs.channels, channel, q
-            )
-    if cfg.levels.mapping is not None:
-        levels = explicit_levels(cfg.levels.mapping, k)
-    else:
-        levels = levels_from_config(
-            stats, cfg.vehicle, cfg.levels, driven["driven_slope"], driven["driven_height"]
-        )
-    return [int(x) for x in levels], {**stats.as_dict(), **driven}, (feats, classes)
 
 
 def predict_frame(
@@ -310,39 +240,37 @@ def levels_of(meta: dict[str, Any], cfg: Any) -> list[int]:
     return list(meta["levels"])
 
 
-def drive_limit_of(meta: dict[str, Any], cfg: Any) -> tuple[DriveLimit | None, float | None]:
-    """The model's per-cell limit (learning/levels.py, cells beyond the drive) and the factor
-    the configuration applies it with; ``(None, None)`` when off or for a model without one."""
-    factor, saved = cfg.levels.beyond_drive_factor, meta.get("drive_limit")
-    if factor is None or saved is None:
-        return None, None
-    return DriveLimit.from_dict(saved), float(factor)
+def policy_of(meta: dict[str, Any], cfg: Any) -> LevelPolicy:
+    """The model's level policy (``levels/fit.py``); a model saved without one gets the
+    configuration's platform lines, the drive's quantiles it saved and its drive limit."""
+    saved = meta.get("level_policy")
+    if saved is not None:
+        return LevelPolicy.from_dict(saved)
+    stats = meta.get("class_statistics") or {}
+    nan, v = float("nan"), cfg.vehicle
+    lines = Lines.of(
+        v.max_step,
+        v.max_slope,
+        v.max_brush_height,
+        cfg.levels.rigid_penetration,
+        stats.get("driven_height", nan),
+        stats.get("driven_slope", nan),
+    )
+    limit = meta.get("drive_limit")
+    return LevelPolicy(
+        lines, list(meta["levels"]), None if limit is None else DriveLimit.from_dict(limit)
+    )
 
 
 def frame_levels(
     cls: np.ndarray, levels: list[int], features: np.ndarray, meta: dict[str, Any], cfg: Any
 ) -> np.ndarray:
-    """``(n, n)`` uint8 levels of one F_t's classes: the class table, then the per-cell limit
-    and the risky cells (``levels.risky_cells``)."""
-    limit, factor = drive_limit_of(meta, cfg)
-    top = cfg.levels.max_compliant_height
-    brush = None if top is None else (cfg.levels.rigid_penetration, top)
-    risky_above = risky_cells_line(levels, meta, cfg)
-    return cell_levels(cls, levels, features, meta["channels"], limit, factor, brush, risky_above)
-
-
-def risky_cells_line(levels: list[int], meta: dict[str, Any], cfg: Any) -> float | None:
-    """m, the ground line above which brush cells of traversable level are risky, or None when
-    ``levels.risky_cells`` leaves them be (``without_risky_class``: a class is risky already)."""
-    mode = cfg.levels.risky_cells
-    if mode == "never" or (mode == "without_risky_class" and Level.RISKY in levels):
-        return None
-    stats = meta.get("class_statistics") or {}
-    nan = float("nan")
-    heights = stats.get("height") or [nan]
-    driven = nan if cfg.levels.driven_height_quantile is None else stats.get("driven_height", nan)
-    line = ground_line(heights[0], flat_height_of(cfg.vehicle, cfg.levels), driven)
-    return None if np.isnan(line) else line
+    """``(n, n)`` uint8 levels of one F_t's classes: the class table ``levels``, then the
+    configuration's per-cell stages (``levels.stages``, ``levels/policy.py``)."""
+    policy = policy_of(meta, cfg).with_levels(levels)
+    return policy.cell_levels(
+        cls, features, meta["channels"], cfg.levels.stages, cfg.levels.beyond_drive_factor
+    )
 
 
 def prediction_arrays(
@@ -357,7 +285,7 @@ def prediction_arrays(
     ``level`` default: the class table of ``cls``."""
     return {
         "class": cls,
-        "level": cell_levels(cls, levels) if level is None else level,
+        "level": table_lut(levels)[np.asarray(cls, np.intp)] if level is None else level,
         "confidence": conf,
         "x0": np.float64(grid.x0),
         "y0": np.float64(grid.y0),

@@ -14,12 +14,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from terracld.io import atomic_write_with
-
-FLOATS = ("dz", "penetration", "slope", "cost")
 
 
 @dataclass(frozen=True)
@@ -65,12 +64,13 @@ def _savez(tmp: Path, arrays: dict[str, np.ndarray]) -> None:
 
 
 def empty_table() -> CellTable:
-    f = np.zeros(0, np.float32)
-    return CellTable(np.zeros(0, np.uint8), np.zeros(0, bool), f, f, f, f, np.zeros(0, bool),
-                     np.zeros(0, np.uint8))
+    f, b, u = np.zeros(0, np.float32), np.zeros(0, bool), np.zeros(0, np.uint8)
+    return CellTable(u, b, f, f, f, f, b, u)
 
 
-def cell_numbers(features: np.ndarray, channels: Sequence[str], limit=None) -> dict[str, np.ndarray]:
+def cell_numbers(
+    features: np.ndarray, channels: Sequence[str], limit: Any = None
+) -> dict[str, np.ndarray]:
     """``(n, n)`` float32 maps of δz, ρ, θ_n and cost / threshold of one F_t ``(C, n, n)``
     (NaN where the channel or the drive limit is missing)."""
     names = list(channels)
@@ -82,7 +82,7 @@ def cell_numbers(features: np.ndarray, channels: Sequence[str], limit=None) -> d
 
     dz, var = channel("dz"), channel("var_obs")
     pen = np.sqrt(np.maximum(var, 0.0)) / np.maximum(dz, 1e-3)
-    cost = nan if limit is None else (limit.cost(features, names) / limit.threshold)
+    cost = nan if limit is None else limit.ratio(features, names)
     return {
         "dz": dz,
         "penetration": pen.astype(np.float32),
@@ -96,7 +96,7 @@ def frame_cells(
     channels: Sequence[str],
     classes: np.ndarray,  # (n, n) uint8, 255 none
     mask: np.ndarray,  # (n, n) bool, the cells to keep
-    limit=None,  # DriveLimit or None
+    limit: Any = None,  # DriveLimit or None
     driven: np.ndarray | None = None,  # (n, n) bool
     truth: np.ndarray | None = None,  # (n, n) uint8 Level
 ) -> CellTable:

@@ -29,7 +29,7 @@ check2:
     lidar: {beams: 32, elevation_max: 22.5, elevation_min: -22.5, azimuth_offsets: [0.0],
             max_range: 100.0}
     vehicle: {length: 2.2, width: 1.6, wheelbase: 1.6, track: 1.3, lidar_xyz: [0.0, 0.0, 1.9],
-              max_step: 0.30, max_push_height: 0.8, max_slope: 0.30}
+              max_step: 0.30, max_slope: 0.30}
 check3:
   made: seventh pass; a small UGV (1.0 x 0.8 m) on a meadow of stronger relief, more bushes
   style: meadow
@@ -43,7 +43,7 @@ check3:
     lidar: {beams: 64, elevation_max: 22.5, elevation_min: -22.5, azimuth_offsets: [0.0]}
     route: {speed: 1.5}
     vehicle: {length: 1.0, width: 0.8, wheelbase: 0.7, track: 0.7, lidar_xyz: [0.0, 0.0, 0.9],
-              max_step: 0.15, max_push_height: 0.4, max_slope: 0.40}
+              max_step: 0.15, max_slope: 0.40}
 check4:
   made: seventh pass; the small UGV of check3 on the gobi
   style: gobi
@@ -55,7 +55,7 @@ check4:
     lidar: {beams: 64, elevation_max: 22.5, elevation_min: -22.5, azimuth_offsets: [0.0]}
     route: {speed: 1.5}
     vehicle: {length: 1.0, width: 0.8, wheelbase: 0.7, track: 0.7, lidar_xyz: [0.0, 0.0, 0.9],
-              max_step: 0.15, max_push_height: 0.4, max_slope: 0.40}
+              max_step: 0.15, max_slope: 0.40}
 check5:
   made: eighth pass; a 16-beam LiDAR on a gobi with more rocks and low bushes, driven at 3 m/s
   style: gobi
@@ -69,7 +69,7 @@ check5:
             azimuth_offsets: [0.0], max_range: 100.0}
     route: {speed: 3.0}
     vehicle: {length: 1.8, width: 1.2, wheelbase: 1.3, track: 1.0, lidar_xyz: [0.0, 0.0, 1.0],
-              max_step: 0.20, max_push_height: 0.5}
+              max_step: 0.20}
 check6:
   made: eighth pass; the hills on steep relief (std 2.5 m over 30 m)
   style: hills
@@ -91,7 +91,7 @@ check7:
     lidar: {beams: 32, columns: 1024, elevation_max: 10.0, elevation_min: -30.0,
             azimuth_offsets: [0.0], max_range: 100.0, body_height: 1.8}
     vehicle: {length: 3.0, width: 2.0, wheelbase: 2.2, track: 1.7, lidar_xyz: [0.0, 0.0, 2.0],
-              max_step: 0.30, max_push_height: 0.8, max_slope: 0.30}
+              max_step: 0.30, max_slope: 0.30}
 check8:
   made: eleventh pass; a steeper meadow, a 40-beam LiDAR, a vehicle that drives bare earth
   style: meadow
@@ -105,6 +105,6 @@ check8:
     lidar: {beams: 40, columns: 2048, elevation_max: 7.0, elevation_min: -16.0,
             azimuth_offsets: [0.0], max_range: 120.0, body_height: 1.4}
     vehicle: {length: 2.4, width: 1.8, wheelbase: 1.8, track: 1.5, lidar_xyz: [0.0, 0.0, 1.6],
-              max_step: 0.25, max_push_height: 0.7, max_slope: 0.40}
+              max_step: 0.25, max_slope: 0.40}
   ground_truth:
     traversable: [grass, puddle, asphalt, concrete, dirt, mud]
