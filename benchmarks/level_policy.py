@@ -1,0 +1,198 @@
+"""The level policy's settings, chosen leave-one-world-out, and what each part of it carries.
+
+Reads a ``terracld benchmark`` folder run with ``cld`` and ``rule`` (each world's
+``cld/runs/cld/{key_cells,driven_cells}.npz`` and ``cld/cells_{validation,test}.npz``) and
+relevels the recorded cells for every candidate setting of ``levels`` (``levels/choose.py``),
+without predicting again. Prints:
+
+1. the leave-one-world-out table: for each world, the candidate of the best summed validation
+   mIoU over the other worlds, its validation mIoU on the world left out, beside the oracle of
+   the world's partition and the rule-based baseline;
+2. for each setting, the sum over the left-out worlds of what moving it from the default
+   gains (a choice is kept only where that sum gains);
+3. attribution, per world on the validation and the test route: the class table alone, with
+   each per-cell stage, both, the rule-based baseline and the oracle of our partition.
+
+    .venv/bin/python benchmarks/level_policy.py BENCH_DIR [--json OUT.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+from pathlib import Path
+
+import numpy as np
+
+from terracld.config import TerraConfig
+from terracld.levels.choose import (
+    RecordedModel,
+    confusion_of,
+    fit_recorded,
+    leave_one_world_out,
+    relevel,
+)
+from terracld.levels.drive import DriveLimit
+from terracld.levels.evidence import CellTable
+
+DEFAULT = TerraConfig().levels
+GRID = {
+    "driven_quantile": (0.9, 0.95, 0.99),
+    "stages": (("beyond_drive",), (), ("risky_cells",), ("beyond_drive", "risky_cells")),
+    "beyond_drive_factor": (2.0, 3.0),
+    "rigid_penetration": (0.12, 0.08, 0.16),
+}
+
+
+def candidates() -> dict[str, dict]:
+    """Name -> settings; the defaults first; the factor only where beyond_drive is on."""
+    out = {}
+    for values in itertools.product(*GRID.values()):
+        s = dict(zip(GRID, values, strict=True))
+        if "beyond_drive" not in s["stages"] and s["beyond_drive_factor"] != 2.0:
+            continue
+        name = ",".join(
+            f"{k}={'+'.join(v) or 'none' if k == 'stages' else v}" for k, v in s.items()
+        )
+        out[name] = s
+    default = {k: (tuple(v) if k == "stages" else v) for k, v in DEFAULT.model_dump().items()}
+    first = next(n for n, s in out.items() if all(default[k] == v for k, v in s.items()))
+    return {first: out.pop(first), **out}
+
+
+def run_config(path: Path) -> TerraConfig:
+    """A run's configuration; the levels section (and vehicle settings of earlier versions)
+    are the defaults', as the candidates set them."""
+    import yaml
+
+    data = yaml.safe_load(path.read_text())
+    data.pop("levels", None)
+    data.get("vehicle", {}).pop("max_push_height", None)
+    return TerraConfig.model_validate(data)
+
+
+def world_record(folder: Path) -> tuple[RecordedModel, dict, dict, dict]:
+    run = folder / "cld" / "runs" / "cld"
+    cfg = run_config(folder / "cld" / "config.yaml")
+    blob = __import__("torch").load(run / "model.pt", map_location="cpu", weights_only=False)
+    saved = blob.get("drive_limit_fitted", blob.get("drive_limit"))
+    limit = None if saved is None else DriveLimit.from_dict(saved)
+    model = RecordedModel(
+        CellTable.load(run / "key_cells.npz"),
+        CellTable.load(run / "driven_cells.npz"),
+        cfg.learning.k,
+        cfg.vehicle,
+        limit,
+    )
+    cld = json.loads((folder / "cld" / "metrics.json").read_text())
+    rule = json.loads((folder / "rule" / "metrics.json").read_text())
+    cells = {r: CellTable.load(folder / "cld" / f"cells_{r}.npz") for r in ("validation", "test")}
+    return model, cld, rule, cells
+
+
+def score(model, cells, unpredicted, settings) -> dict:
+    levels = DEFAULT.model_copy(update={**settings, "stages": list(settings["stages"])})
+    fit = fit_recorded(model, levels)
+    s = confusion_of(cells, relevel(cells, fit, levels), unpredicted).scores()
+    return {"miou": s.miou, "pa": s.pa, "risky": s.risky, "levels": fit.policy.levels}
+
+
+def unpredicted_of(metrics: dict) -> list[int]:
+    return [int(row[3]) for row in metrics["confusion"]]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("bench", type=Path)
+    ap.add_argument("--json", type=Path)
+    args = ap.parse_args()
+    worlds = sorted(p.parent.parent.name for p in args.bench.glob("*/cld/cells_validation.npz"))
+    if not worlds:
+        raise SystemExit(f"{args.bench}: no world with recorded cells (cld/cells_validation.npz)")
+    cands = candidates()
+    records = {w: world_record(args.bench / w) for w in worlds}
+    val = {}
+    for w, (model, cld, _, cells) in records.items():
+        un = unpredicted_of(cld["validation"])
+        val[w] = {n: score(model, cells["validation"], un, s) for n, s in cands.items()}
+    chosen = leave_one_world_out({w: {n: r["miou"] for n, r in val[w].items()} for w in worlds})
+    default = next(iter(cands))
+    print(f"default: {default}\n")
+    print(
+        "| world | chosen on the other worlds | ours (left out) | default | oracle | rule "
+        "| − oracle | − rule | risky IoU | GT risky share |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    table = {}
+    for w in worlds:
+        _, cld, rule, cells = records[w]
+        name, miou = chosen[w]
+        oracle = cld["validation"]["oracle"]["oracle_miou"]
+        r = rule["validation"]["miou"]
+        truth = cells["validation"].truth
+        risky_share = float((truth == 1).mean())
+        res = val[w][name]
+        table[w] = {
+            "chosen": name,
+            "ours": miou,
+            "default": val[w][default]["miou"],
+            "oracle": oracle,
+            "rule": r,
+            "risky_iou": res["risky"],
+            "risky_share": risky_share,
+            "before": cld["validation"]["miou"],
+        }
+        diff = [
+            k.split("=")[1]
+            for k, d in zip(name.split(","), default.split(","), strict=True)
+            if k != d
+        ]
+        print(
+            f"| {w} | {'default' if not diff else ', '.join(diff)} | {miou:.4f} | "
+            f"{val[w][default]['miou']:.4f} | {oracle:.4f} | {r:.4f} | {miou - oracle:+.4f} | "
+            f"{miou - r:+.4f} | {res['risky']:.3f} | {risky_share:.3f} |"
+        )
+    tot = {k: sum(t[k] for t in table.values()) for k in ("ours", "default", "oracle", "rule")}
+    print(
+        f"| sum | | {tot['ours']:.4f} | {tot['default']:.4f} | {tot['oracle']:.4f} | "
+        f"{tot['rule']:.4f} | {tot['ours'] - tot['oracle']:+.4f} | {tot['ours'] - tot['rule']:+.4f} | | |"
+    )
+    print(
+        "\nEach setting moved alone from the default: validation mIoU gained, summed over the "
+        "worlds (each world scored as left out; a setting is not fitted per world)"
+    )
+    base = dict(cands[default])
+    for key, values in GRID.items():
+        for v in values:
+            s = {**base, key: v}
+            name = next((n for n, c in cands.items() if c == s), None)
+            if name is None or s == base:
+                continue
+            gain = sum(val[w][name]["miou"] - val[w][default]["miou"] for w in worlds)
+            worst = min(val[w][name]["miou"] - val[w][default]["miou"] for w in worlds)
+            print(f"  {key}={v}: {gain:+.4f} summed, worst world {worst:+.4f}")
+    print("\nAttribution (mIoU; default settings but the stages):")
+    print("| world | route | table alone | + beyond_drive | + risky_cells | both | rule | oracle |")
+    print("|---|---|---|---|---|---|---|---|")
+    attribution = {}
+    for w in worlds:
+        model, cld, rule, cells = records[w]
+        for route in ("validation", "test"):
+            m = cld["validation"] if route == "validation" else cld
+            un = unpredicted_of(m)
+            row = [
+                score(model, cells[route], un, {**base, "stages": st})["miou"]
+                for st in ((), ("beyond_drive",), ("risky_cells",), ("beyond_drive", "risky_cells"))
+            ]
+            r = (rule["validation"] if route == "validation" else rule)["miou"]
+            o = m["oracle"]["oracle_miou"]
+            attribution[f"{w}/{route}"] = [*row, r, o]
+            print(f"| {w} | {route} | " + " | ".join(f"{x:.4f}" for x in (*row, r, o)) + " |")
+    if args.json:
+        args.json.write_text(json.dumps({"lowo": table, "attribution": attribution}, indent=2))
+
+
+if __name__ == "__main__":
+    np.seterr(all="ignore")
+    main()
