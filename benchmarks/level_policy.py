@@ -45,6 +45,10 @@ GRID = {
 }
 
 
+def _text(value) -> str:
+    return "+".join(value) or "none" if isinstance(value, tuple) else str(value)
+
+
 def candidates() -> dict[str, dict]:
     """Name -> settings; the defaults first; the factor only where beyond_drive is on."""
     out = {}
