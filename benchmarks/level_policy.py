@@ -160,7 +160,8 @@ def main() -> None:
     tot = {k: sum(t[k] for t in table.values()) for k in ("ours", "default", "oracle", "rule")}
     print(
         f"| sum | | {tot['ours']:.4f} | {tot['default']:.4f} | {tot['oracle']:.4f} | "
-        f"{tot['rule']:.4f} | {tot['ours'] - tot['oracle']:+.4f} | {tot['ours'] - tot['rule']:+.4f} | | |"
+        f"{tot['rule']:.4f} | {tot['ours'] - tot['oracle']:+.4f} | "
+        f"{tot['ours'] - tot['rule']:+.4f} | | |"
     )
     print(
         "\nEach setting moved alone from the default: validation mIoU gained, summed over the "
