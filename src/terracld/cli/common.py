@@ -26,6 +26,14 @@ ReaderOption = Annotated[
     ),
 ]
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bars.")]
+LevelsOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--levels",
+        help="A levels file (`terracld classes` writes one): the level of each learned class, "
+        "in place of the model's own table (levels.mapping).",
+    ),
+]
 
 
 def setup_logging(verbose: bool = False) -> None:
@@ -45,11 +53,23 @@ def _lower_level(record: logging.LogRecord) -> bool:
     return True
 
 
-def resolve_config(config: Path | None, overrides: list[str] | None, reader: str | None = None):
-    """The validated TerraConfig of a command's ``--config``, ``--set`` and ``--reader``."""
+def resolve_config(
+    config: Path | None,
+    overrides: list[str] | None,
+    reader: str | None = None,
+    levels: Path | None = None,
+):
+    """The validated TerraConfig of a command's ``--config``, ``--set``, ``--reader`` and
+    ``--levels`` (a levels file, read into ``levels.mapping``)."""
+    import json
+
     from terracld.config import load_config
 
     extra = list(overrides or [])
     if reader is not None:
         extra.insert(0, f"data.reader={reader}")
+    if levels is not None:
+        from terracld.levels.file import read_levels_file
+
+        extra.append(f"levels.mapping={json.dumps(read_levels_file(levels))}")
     return load_config(config, extra)

@@ -8,7 +8,13 @@ from typing import Annotated
 
 import typer
 
-from terracld.cli.common import ConfigOption, QuietOption, ReaderOption, SetOption
+from terracld.cli.common import (
+    ConfigOption,
+    LevelsOption,
+    QuietOption,
+    ReaderOption,
+    SetOption,
+)
 
 DataOption = Annotated[Path, typer.Option("--data", "-d", help="Dataset root (RELLIS-3D layout).")]
 TrainSeqOption = Annotated[str, typer.Option("--train-seq", help="Sequence the vehicle drove.")]
@@ -56,13 +62,13 @@ def rich_progress(quiet: bool):
     return wrap
 
 
-def _config(config, set_, reader, epochs):
+def _config(config, set_, reader, epochs, levels_file=None):
     from terracld.cli.common import resolve_config
 
     overrides = list(set_ or [])
     if epochs is not None:
         overrides.append(f"learning.epochs={epochs}")
-    return resolve_config(config, overrides, reader)
+    return resolve_config(config, overrides, reader, levels_file)
 
 
 def experiment(
@@ -89,6 +95,7 @@ def experiment(
     ablation: AblationOption = None,
     epochs: EpochsOption = None,
     reader: ReaderOption = None,
+    levels_file: LevelsOption = None,
     config: ConfigOption = None,
     set_: SetOption = None,
     quiet: QuietOption = False,
@@ -105,7 +112,7 @@ def experiment(
     from terracld.experiment.pipeline import run_experiment_command
 
     setup_logging()
-    cfg = _config(config, set_, reader, epochs)
+    cfg = _config(config, set_, reader, epochs, levels_file)
     methods = list(dict.fromkeys(method or ["cld"]))
     if upper_bound and "supervised" not in methods:
         methods.append("supervised")

@@ -7,7 +7,13 @@ from typing import Annotated
 
 import typer
 
-from terracld.cli.common import ConfigOption, QuietOption, ReaderOption, SetOption
+from terracld.cli.common import (
+    ConfigOption,
+    LevelsOption,
+    QuietOption,
+    ReaderOption,
+    SetOption,
+)
 
 
 def predict(
@@ -23,6 +29,7 @@ def predict(
     ] = None,
     png: Annotated[bool, typer.Option("--png/--no-png", help="PNGs like Fig. 9b.")] = True,
     reader: ReaderOption = None,
+    levels_file: LevelsOption = None,
     config: ConfigOption = None,
     set_: SetOption = None,
     quiet: QuietOption = False,
@@ -49,7 +56,7 @@ def predict(
     from terracld.picture import yaw_of
 
     setup_logging()
-    cfg = resolve_config(config, set_, reader)
+    cfg = resolve_config(config, set_, reader, levels_file)
     core, meta = load_model(model)
     sequence = open_sequence(cfg, data, seq)
     chosen = parse_selection(frames, sequence.indices)

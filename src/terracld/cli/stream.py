@@ -8,7 +8,13 @@ from typing import Annotated
 
 import typer
 
-from terracld.cli.common import ConfigOption, QuietOption, ReaderOption, SetOption
+from terracld.cli.common import (
+    ConfigOption,
+    LevelsOption,
+    QuietOption,
+    ReaderOption,
+    SetOption,
+)
 
 
 def stream(
@@ -46,6 +52,7 @@ def stream(
         typer.Option("--foxglove-mcap", help="Also write the Foxglove channels to this MCAP."),
     ] = None,
     reader: ReaderOption = None,
+    levels_file: LevelsOption = None,
     config: ConfigOption = None,
     set_: SetOption = None,
     quiet: QuietOption = False,
@@ -76,7 +83,7 @@ def stream(
         raise typer.BadParameter("must lie in [0, 65535]", param_hint="--port")
     if foxglove_wait < 0:
         raise typer.BadParameter("must be >= 0", param_hint="--foxglove-wait")
-    cfg = resolve_config(config, set_, reader)
+    cfg = resolve_config(config, set_, reader, levels_file)
     if out.exists() and not out.is_dir():
         raise InputError(out, "exists and is not a folder")
     if bag is not None:

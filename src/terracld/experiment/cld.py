@@ -93,5 +93,13 @@ class CldMethod:
             frame.features, frame.channels, arrays["class"], known, limit, None, frame.levels
         )
 
+    @property
+    def level_policy(self) -> tuple[Any, float]:
+        """The model's policy with its class table, and the configured beyond_drive factor."""
+        from terracld.learning.runner import policy_of
+
+        policy = policy_of(self.meta, self.config).with_levels(self.levels)
+        return policy, self.config.levels.beyond_drive_factor
+
     def predict(self, frame: FrameData) -> np.ndarray:
         return self.predict_arrays(frame)["level"]

@@ -77,8 +77,8 @@ SHORT_LEVEL = {"traversable": "trav.", "risky": "risky", "non_traversable": "non
 def class_table(oracle: dict[str, Any]) -> str:
     """Per learned class: share, statistics of the level rule, level given, the share and
     median δz its cells had on the training key frames (what the level was given from), the
-    share of its cells given another level per cell (non-traversable beyond the drive, or
-    risky by ``levels.risky_cells``), oracle level, and the ground-truth levels of its cells."""
+    share of its cells given another level per cell (by a stage of ``levels.stages``), oracle
+    level, and the ground-truth levels of its cells."""
     lines = [
         "| class | cell share | median δz (m) | penetration | slope (rad) | level given "
         "| key frames: share / δz (m) | set per cell | oracle level (uses GT) "
@@ -149,6 +149,61 @@ def oracle_section(metrics: dict[str, dict[str, Any]]) -> list[str]:
         *rows,
         "",
         *details,
+    ]
+
+
+ATTRIBUTION_COLUMNS = ("table", "table+beyond_drive", "table+risky_cells", "table+both")
+UPPER_BOUNDS = ("supervised", "supervised_net")
+
+
+def attribution_rows(label: str, methods: dict[str, dict[str, Any]]) -> list[str]:
+    """Rows (test route, then validation) of ours with the class table alone and with each
+    per-cell stage, beside the rule-based baseline, the oracle of our partition and the upper
+    bounds that ran; none without our recorded cells."""
+    ours = methods.get("cld") or {}
+    rows = []
+    for route, m in (("test", ours), ("validation", ours.get("validation") or {})):
+        att = m.get("attribution")
+        if not att:
+            continue
+
+        def other(name: str, route: str = route) -> str:
+            o = methods.get(name)
+            if o is None:
+                return "–"
+            return _f(o["miou"] if route == "test" else (o.get("validation") or {}).get("miou"))
+
+        cells = [_f(att[c]["miou"]) for c in ATTRIBUTION_COLUMNS]
+        bounds = " / ".join(other(b) for b in UPPER_BOUNDS)
+        rows.append(
+            f"| {label} | {route} | {' | '.join(cells)} | {_f(m['miou'])} | {other('rule')} "
+            f"| {_f((m.get('oracle') or {}).get('oracle_miou'))} | {bounds} |"
+        )
+    return rows
+
+
+ATTRIBUTION_HEAD = [
+    "What the learned classes carry and what the per-cell stages add (mIoU): ours with the "
+    "class table alone, with each stage (`levels.stages`), with both, as configured; the "
+    "rule-based baseline; the oracle of our partition and the supervised upper bounds (trees "
+    "/ our network on the labels) use ground truth: diagnostics, never results.",
+    "",
+    "| world | route | table alone | + beyond_drive | + risky_cells | + both | ours as "
+    "configured | rule | oracle (GT) | upper bounds (GT) |",
+    "|---|---|---|---|---|---|---|---|---|---|",
+]
+
+
+def attribution_section(metrics: dict[str, dict[str, Any]]) -> list[str]:
+    rows = attribution_rows("this world", metrics)
+    if not rows:
+        return []
+    return [
+        "## Attribution: the class table and the per-cell stages",
+        "",
+        *ATTRIBUTION_HEAD,
+        *rows,
+        "",
     ]
 
 
@@ -280,6 +335,7 @@ def write_report(
         methods_table(metrics),
         "",
         *choices_section(metrics),
+        *attribution_section(metrics),
         *oracle_section(metrics),
     ]
     if ablation:
@@ -348,9 +404,9 @@ def benchmark_markdown(table: dict[str, Any]) -> str:
         "ground truth; a diagnostic, never a result.",
         "",
         "*Classes T / R / N*: how many learned classes the K → level table calls traversable, "
-        "risky and non-traversable, and the share of the test cells whose level a per-cell rule "
-        "set instead (cells beyond the drive, brush taller than the driven ground); where "
-        "every class is traversable the map's other levels come from those rules alone.",
+        "risky and non-traversable, and the share of the test cells whose level a per-cell "
+        "stage (`levels.stages`) set instead; where every class is traversable the map's "
+        "other levels come from those stages alone.",
         "",
         "| world | method | PA | mIoU | IoU trav. | IoU risky | IoU non-trav. | val. mIoU "
         "| oracle mIoU (uses GT) | classes T / R / N (set per cell) | run (s) |",
@@ -377,6 +433,11 @@ def benchmark_markdown(table: dict[str, Any]) -> str:
                     class_table(m["oracle"]),
                     "",
                 ]
+    attribution = [
+        row for world, r in table["worlds"].items() for row in attribution_rows(world, r["methods"])
+    ]
+    if attribution:
+        parts += ["", "## Attribution", "", *ATTRIBUTION_HEAD, *attribution]
     parts += ["", *against_rule(table), *details]
     return "\n".join(parts)
 

@@ -79,11 +79,20 @@ class MethodResult:
         if self.cells:
             CellTable.concat(self.cells).save(path)
 
-    def metrics(self, frames: list[int]) -> dict[str, Any]:
+    def metrics(self, frames: list[int], method: Any = None) -> dict[str, Any]:
         s = self.confusion.scores()
         oracle = {}
         if self.oracle is not None:
             oracle = {"oracle": with_key_frame_statistics(self.oracle.result(), self.trained)}
+        policy = getattr(method, "level_policy", None)
+        if self.cells and policy is not None:
+            from terracld.levels.choose import stage_attribution
+            from terracld.levels.evidence import CellTable
+
+            unpredicted = self.confusion.counts[:, N_LEVELS]
+            oracle["attribution"] = stage_attribution(
+                CellTable.concat(self.cells), *policy, unpredicted
+            )
         return {
             "method": self.name,
             "pa": s.pa,
@@ -326,12 +335,12 @@ def write_experiment(
     single = len(result.methods) == 1
     metrics = {}
     for name, res in result.methods.items():
-        m = res.metrics(result.test_frames)
+        m = res.metrics(result.test_frames, result.fitted.get(name))
         if result.sequences:
             m["sequences"] = dict(result.sequences)
         if name in result.validation:
-            v = result.validation[name].metrics(result.val_frames)
-            keys = ("pa", "miou", "iou", "coverage", "frames", "confusion", "oracle")
+            v = result.validation[name].metrics(result.val_frames, result.fitted.get(name))
+            keys = ("pa", "miou", "iou", "coverage", "frames", "confusion", "oracle", "attribution")
             m["validation"] = {k: v[k] for k in keys if k in v}
             m["chosen_on_validation"] = result.chosen.get(name, {})
         metrics[name] = m

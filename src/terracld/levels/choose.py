@@ -18,7 +18,7 @@ import numpy as np
 from terracld.evaluation.metrics import N_LEVELS, ConfusionMatrix
 from terracld.levels.drive import DriveLimit
 from terracld.levels.evidence import CellTable
-from terracld.levels.fit import PolicyFit, fit_policy
+from terracld.levels.fit import LevelPolicy, PolicyFit, fit_policy
 from terracld.levels.policy import apply_stages, cell_kinds
 
 
@@ -74,3 +74,29 @@ def leave_one_world_out(
         best = candidates[int(np.argmax(totals))]  # argmax keeps the first of equal maxima
         out[w] = (best, float(scores[w][best]))
     return out
+
+
+def stage_attribution(
+    cells: CellTable,
+    policy: LevelPolicy,
+    factor: float,
+    unpredicted: Sequence[int] = (0, 0, 0),
+) -> dict[str, dict[str, float]]:
+    """PA, mIoU and risky IoU of the class table alone, with each per-cell stage, and with
+    both, on recorded cells: what the learned classes carry and what each stage adds."""
+    kinds = cell_kinds(cells.dz, cells.penetration, cells.slope, policy.lines)
+    cost = cells.cost if policy.limit is not None else None
+    out = {}
+    for name, stages in ATTRIBUTION.items():
+        levels = apply_stages(cells.cls, policy.levels, kinds, cost, stages, factor)
+        s = confusion_of(cells, levels, unpredicted).scores()
+        out[name] = {"pa": s.pa, "miou": s.miou, "risky_iou": s.risky}
+    return out
+
+
+ATTRIBUTION = {
+    "table": (),
+    "table+beyond_drive": ("beyond_drive",),
+    "table+risky_cells": ("risky_cells",),
+    "table+both": ("beyond_drive", "risky_cells"),
+}

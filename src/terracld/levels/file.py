@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from terracld.data.ontology import Level
-from terracld.errors import InputError
+from terracld.errors import ConfigError, InputError
 from terracld.io import atomic_write_text
 
 FORMAT = "terracld-levels/1"
@@ -23,7 +23,7 @@ NAME_OF = {int(v): k for k, v in LEVEL_BY_NAME.items()}
 def explicit_levels(mapping: Sequence[str], k: int) -> list[Level]:
     """The user's level names, one per class."""
     if len(mapping) != k:
-        raise ValueError(f"levels.mapping has {len(mapping)} entries for K = {k} classes")
+        raise ConfigError(f"levels.mapping has {len(mapping)} entries for K = {k} classes")
     return [LEVEL_BY_NAME[name] for name in mapping]
 
 
