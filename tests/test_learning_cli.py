@@ -107,8 +107,7 @@ def test_train_then_predict(tmp_path: Path) -> None:
 
 def test_predict_blocks_cells_beyond_the_drive(tmp_path: Path) -> None:
     """A class table that calls everything traversable still leaves the box non-traversable;
-    with ``levels.beyond_drive_factor=null`` (and ``levels.risky_cells=never``) the table
-    alone is the map."""
+    with no per-cell stage (``levels.stages=[]``) the table alone is the map."""
     write_sequence(tmp_path / "data")
     sets = [a for s in TINY for a in ("--set", s)]
     runner = CliRunner()
@@ -118,11 +117,10 @@ def test_predict_blocks_cells_beyond_the_drive(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output + repr(res.exception)
     table = "levels.mapping=[" + ",".join(["traversable"] * TerraConfig().learning.k) + "]"
     levels = {}
-    for name, factor in (("on", "2.0"), ("off", "null")):
+    for name, stages in (("on", "[beyond_drive]"), ("off", "[]")):
         predict = ["predict", str(tmp_path / "data"), "--seq", "00000", "--frames", "3"]
         where = ["--model", str(run / "model.pt"), "--out", str(tmp_path / name), "--no-png"]
-        limit = ["--set", table, "--set", f"levels.beyond_drive_factor={factor}"]
-        limit += ["--set", "levels.risky_cells=never"]
+        limit = ["--set", table, "--set", f"levels.stages={stages}"]
         res = runner.invoke(app, [*predict, *where, "-q", *sets, *limit])
         assert res.exit_code == 0, res.output + repr(res.exception)
         with np.load(tmp_path / name / "P_000003.npz") as z:

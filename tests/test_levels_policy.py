@@ -166,3 +166,43 @@ def test_a_drive_far_smoother_than_its_terrain_leaves_beyond_drive_off() -> None
 def test_bad_settings_are_refused(value: str) -> None:
     with pytest.raises((ValidationError, Exception)):
         load_config(overrides=[value])
+
+
+def test_leave_one_world_out_picks_what_the_other_worlds_prefer() -> None:
+    from terracld.levels.choose import leave_one_world_out
+
+    scores = {  # candidate "b" wins on most worlds, "c" only on the world "w3"
+        "w1": {"a": 0.50, "b": 0.60, "c": 0.40},
+        "w2": {"a": 0.50, "b": 0.55, "c": 0.45},
+        "w3": {"a": 0.50, "b": 0.40, "c": 0.90},
+    }
+    chosen = leave_one_world_out(scores)
+    # w3 left out: b is best on w1 + w2, and w3 is scored with it, however much it prefers c
+    assert chosen["w3"] == ("b", 0.40)
+    # w1 left out: over w2 + w3, c (1.35) beats b (0.95) and a (1.00)
+    assert chosen["w1"] == ("c", 0.40)
+    assert chosen["w2"] == ("c", 0.45)
+    # on a tie the first candidate listed wins
+    assert leave_one_world_out({"x": {"a": 1.0, "b": 1.0}, "y": {"a": 1.0, "b": 1.0}})["x"][0] == "a"
+
+
+def test_relevelling_recorded_cells_gives_the_maps_prediction_gives() -> None:
+    from terracld.levels.choose import relevel, stage_attribution
+
+    limit = drive_limit([ground_map(0), ground_map(1)], [track(), track()], CHANNELS)
+    f = ground_map(2)
+    layer = {name: i for i, name in enumerate(CHANNELS)}
+    f[layer["mu"], 8, 8] += 0.5
+    f[layer["dz"], 1:3, 1:3] = 0.8  # a bush patch
+    f[layer["var_obs"], 1:3, 1:3] = 0.06
+    classes = np.zeros((N_CELLS, N_CELLS), np.uint8)
+    classes[1:3, 1:3] = 1
+    truth = np.zeros((N_CELLS, N_CELLS), np.uint8)
+    truth[7:10, 7:10] = N
+    key = frame_cells(f, CHANNELS, classes, f[-1] > 0, limit, track(), truth)
+    fit = fit_policy(key, key.select(key.driven), 2, CFG.vehicle, CFG.levels, limit)
+    assert fit.policy.levels == [T, R]
+    maps = fit.policy.cell_levels(classes, f, CHANNELS, CFG.levels.stages, 2.0)
+    assert np.array_equal(relevel(key, fit, CFG.levels), maps[f[-1] > 0])
+    att = stage_attribution(key, fit.policy, 2.0)
+    assert att["table+beyond_drive"]["miou"] > att["table"]["miou"]  # the rock is found
