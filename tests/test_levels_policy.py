@@ -183,7 +183,9 @@ def test_leave_one_world_out_picks_what_the_other_worlds_prefer() -> None:
     assert chosen["w1"] == ("c", 0.40)
     assert chosen["w2"] == ("c", 0.45)
     # on a tie the first candidate listed wins
-    assert leave_one_world_out({"x": {"a": 1.0, "b": 1.0}, "y": {"a": 1.0, "b": 1.0}})["x"][0] == "a"
+    assert (
+        leave_one_world_out({"x": {"a": 1.0, "b": 1.0}, "y": {"a": 1.0, "b": 1.0}})["x"][0] == "a"
+    )
 
 
 def test_relevelling_recorded_cells_gives_the_maps_prediction_gives() -> None:

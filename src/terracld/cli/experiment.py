@@ -113,6 +113,10 @@ def experiment(
 
     setup_logging()
     cfg = _config(config, set_, reader, epochs, levels_file)
+    if levels_file is not None:
+        from terracld.levels.file import read_levels_file
+
+        read_levels_file(levels_file, cfg.learning.k)
     methods = list(dict.fromkeys(method or ["cld"]))
     if upper_bound and "supervised" not in methods:
         methods.append("supervised")

@@ -41,6 +41,7 @@ COMMANDS: list[tuple[str, str, str, str | None]] = [
     ("build-maps", "build_maps", "build_maps", "out"),
     ("train", "train", "train", "out"),
     ("predict", "predict", "predict", "out"),
+    ("classes", "classes", "classes", "out"),
     ("stream", "stream", "stream", "out"),
     ("distill", "distill", "distill", "out"),  # out None: beside model.pt, not owned
 ]

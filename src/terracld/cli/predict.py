@@ -58,6 +58,10 @@ def predict(
     setup_logging()
     cfg = resolve_config(config, set_, reader, levels_file)
     core, meta = load_model(model)
+    if levels_file is not None:
+        from terracld.levels.file import read_levels_file
+
+        read_levels_file(levels_file, len(meta["levels"]))  # the model's K, or one line
     sequence = open_sequence(cfg, data, seq)
     chosen = parse_selection(frames, sequence.indices)
     console = Console(stderr=True, quiet=quiet)

@@ -17,6 +17,13 @@ from terracld.cli.common import (
 )
 
 
+def predictor_meta(model: Path) -> dict:
+    """The metadata of ``model`` (``model.pt``)."""
+    from terracld.learning.checkpoint import load_model
+
+    return load_model(model)[1]
+
+
 def stream(
     data: Annotated[
         Path, typer.Argument(help="Dataset root, sequence folder, ROS 1/2 bag or MCAP file.")
@@ -97,6 +104,10 @@ def stream(
 
         torch.set_num_threads(cfg.stream.threads)
     sequence = open_sequence(cfg, data, seq)
+    if levels_file is not None:
+        from terracld.levels.file import read_levels_file
+
+        read_levels_file(levels_file, len(predictor_meta(model)["levels"]))
     predictor = make_stream(cfg, model, has_poses=sequence.poses is not None)
     chosen = parse_selection(frames, sequence.indices)
     out.mkdir(parents=True, exist_ok=True)
