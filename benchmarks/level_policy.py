@@ -124,10 +124,10 @@ def main() -> None:
     default = next(iter(cands))
     print(f"default: {default}\n")
     print(
-        "| world | chosen on the other worlds | ours (left out) | default | oracle | rule "
+        "| world | chosen on the other worlds | ours (left out) | default | as run | oracle | rule "
         "| − oracle | − rule | risky IoU | GT risky share |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     table = {}
     for w in worlds:
         _, cld, rule, cells = records[w]
@@ -154,12 +154,17 @@ def main() -> None:
         ]
         print(
             f"| {w} | {'default' if not diff else ', '.join(diff)} | {miou:.4f} | "
-            f"{val[w][default]['miou']:.4f} | {oracle:.4f} | {r:.4f} | {miou - oracle:+.4f} | "
+            f"{val[w][default]['miou']:.4f} | {cld['validation']['miou']:.4f} | {oracle:.4f} | "
+            f"{r:.4f} | {miou - oracle:+.4f} | "
             f"{miou - r:+.4f} | {res['risky']:.3f} | {risky_share:.3f} |"
         )
-    tot = {k: sum(t[k] for t in table.values()) for k in ("ours", "default", "oracle", "rule")}
+    tot = {
+        k: sum(t[k] for t in table.values())
+        for k in ("ours", "default", "before", "oracle", "rule")
+    }
     print(
-        f"| sum | | {tot['ours']:.4f} | {tot['default']:.4f} | {tot['oracle']:.4f} | "
+        f"| sum | | {tot['ours']:.4f} | {tot['default']:.4f} | {tot['before']:.4f} | "
+        f"{tot['oracle']:.4f} | "
         f"{tot['rule']:.4f} | {tot['ours'] - tot['oracle']:+.4f} | "
         f"{tot['ours'] - tot['rule']:+.4f} | | |"
     )
