@@ -1,4 +1,6 @@
-"""The documentation's links and the code's pointers into it lead to files that exist."""
+"""The documentation's links and the code's pointers into it lead to files that exist, inside
+the repository; citations of ``docs/design.md §N`` name sections that exist; the architecture
+page names modules that exist and every package there is."""
 
 from __future__ import annotations
 
@@ -8,33 +10,144 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "src" / "terracld"
+DESIGN = ROOT / "docs" / "design.md"
+ARCHITECTURE = ROOT / "docs" / "architecture.md"
+
 MARKDOWN_LINK = re.compile(r"\]\(([^)#\s]+)(?:#[^)]*)?\)")
 DOC_POINTER = re.compile(r"docs/[A-Za-z0-9_./-]+\.(?:md|png|sh)")
 
+# A section heading of docs/design.md: "## §7 From K classes to three levels".
+DESIGN_SECTION = re.compile(r"^##\s+§(\d+)\s+\S", re.MULTILINE)
+# A citation: "docs/design.md §5", "docs/design.md §4, §5, §8", "docs/design.md §5-6", also
+# "design.md §3" and "[`design.md`](design.md) §3" from inside docs/. Lower case only: the brief
+# the project started from was DESIGN.md, kept outside the repository.
+DESIGN_CITATION = re.compile(
+    r"(?<![A-Za-z])design\.md`?(?:\]\([^)]*\))?\s*(§\d+(?:\s*(?:[-–,]|and)\s*§?\d+)*)"
+)
+CITED_NUMBER = re.compile(r"(?:([-–])\s*)?§?(\d+)")
+
+# The folder beside the repository may be named in prose only as the real-data folder.
+SHARED_MENTION = re.compile(r"(?:\.\./|/work/)shared\b(?!/data\b)")
+# A module path in backticks, relative to the root or to src/terracld: `mapping/fusion.py`.
+MODULE_PATH = re.compile(r"`((?:[A-Za-z0-9_]+/)*[A-Za-z0-9_]+\.py)`")
+# A row of the architecture page's package table: "| `mapping/` | ... |".
+PACKAGE_ROW = re.compile(r"^\|\s*`([a-z_]+)/`\s*\|", re.MULTILINE)
+
 
 def documents() -> list[Path]:
-    return [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    return [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
 
 
-@pytest.mark.parametrize("doc", documents(), ids=lambda p: p.name)
-def test_relative_links_lead_to_files(doc: Path) -> None:
-    missing = [
-        target
-        for target in MARKDOWN_LINK.findall(doc.read_text())
-        if "://" not in target
-        and not target.startswith("../shared")  # kept beside the repository, not in it
-        and not (doc.parent / target).exists()
+def code_and_docs() -> list[Path]:
+    return [
+        *PACKAGE.glob("**/*.py"),
+        *PACKAGE.glob("**/*.yaml"),
+        *ROOT.glob("benchmarks/*.py"),
+        *ROOT.glob("configs/*.yaml"),
+        *documents(),
     ]
+
+
+def _relative_links(doc: Path) -> list[str]:
+    return [t for t in MARKDOWN_LINK.findall(doc.read_text()) if "://" not in t]
+
+
+@pytest.mark.parametrize("doc", documents(), ids=lambda p: str(p.relative_to(ROOT)))
+def test_relative_links_lead_to_files(doc: Path) -> None:
+    missing = [t for t in _relative_links(doc) if not (doc.parent / t).exists()]
     assert not missing, f"{doc.name} links to files that do not exist: {missing}"
 
 
+@pytest.mark.parametrize("doc", documents(), ids=lambda p: str(p.relative_to(ROOT)))
+def test_no_link_leaves_the_repository(doc: Path) -> None:
+    outside = [
+        t
+        for t in _relative_links(doc)
+        if t.startswith("/") or not (doc.parent / t).resolve().is_relative_to(ROOT)
+    ]
+    assert not outside, f"{doc.name} links outside the repository: {outside}"
+
+
+@pytest.mark.parametrize("doc", documents(), ids=lambda p: str(p.relative_to(ROOT)))
+def test_the_shared_folder_is_named_only_as_the_data_folder(doc: Path) -> None:
+    """``../shared/data`` (the real scans, not in the repository) may be named in prose and
+    commands; nothing else beside the repository (the design brief, the paper) is pointed to."""
+    lines = [
+        f"{n}: {line.strip()}"
+        for n, line in enumerate(doc.read_text().splitlines(), 1)
+        if SHARED_MENTION.search(line)
+    ]
+    assert not lines, f"{doc.name} points beside the repository: {lines}"
+
+
 def test_pointers_into_docs_name_files_that_exist() -> None:
-    sources = [*ROOT.glob("src/terracld/**/*.py"), *ROOT.glob("src/terracld/**/*.yaml")]
-    sources += [*ROOT.glob("benchmarks/*.py"), *documents()]
     missing = {
         f"{path.relative_to(ROOT)}: {pointer}"
-        for path in sources
+        for path in code_and_docs()
         for pointer in DOC_POINTER.findall(path.read_text())
         if not (ROOT / pointer).exists()
     }
     assert not missing, f"pointers to missing docs: {sorted(missing)}"
+
+
+def design_sections() -> list[int]:
+    return [int(n) for n in DESIGN_SECTION.findall(DESIGN.read_text())]
+
+
+def cited_sections(citation: str) -> list[int]:
+    """The section numbers of ``§4, §5``, ``§5-6`` (a range), ``§2 and §3``."""
+    numbers: list[int] = []
+    for dash, number in CITED_NUMBER.findall(citation):
+        n = int(number)
+        if dash and numbers:
+            numbers.extend(range(numbers[-1] + 1, n + 1))
+        else:
+            numbers.append(n)
+    return numbers
+
+
+def test_citation_parsing() -> None:
+    found = [m.group(1) for m in DESIGN_CITATION.finditer("docs/design.md §4, §5 and §9).")]
+    assert [cited_sections(c) for c in found] == [[4, 5, 9]]
+    assert cited_sections("§5-6") == [5, 6]
+    assert DESIGN_CITATION.search("[`design.md`](design.md) §3").group(1) == "§3"
+    assert DESIGN_CITATION.search("DESIGN.md §3") is None
+    assert DESIGN_CITATION.search("`docs/design.md §N`") is None
+
+
+def test_design_sections_are_numbered_in_order() -> None:
+    sections = design_sections()
+    assert sections == list(range(1, len(sections) + 1)), sections
+
+
+def test_design_citations_name_sections_that_exist() -> None:
+    sections = set(design_sections())
+    wrong = {
+        f"{path.relative_to(ROOT)}: {match.group(0)}"
+        for path in code_and_docs()
+        for match in DESIGN_CITATION.finditer(path.read_text())
+        if not set(cited_sections(match.group(1))) <= sections
+    }
+    assert not wrong, f"citations of docs/design.md sections that do not exist: {sorted(wrong)}"
+
+
+@pytest.mark.parametrize("doc", [DESIGN, ARCHITECTURE], ids=lambda p: p.name)
+def test_modules_named_exist(doc: Path) -> None:
+    missing = sorted(
+        {
+            name
+            for name in MODULE_PATH.findall(doc.read_text())
+            if not (ROOT / name).exists() and not (PACKAGE / name).exists()
+        }
+    )
+    assert not missing, f"{doc.name} names modules that do not exist: {missing}"
+
+
+def test_architecture_lists_every_package() -> None:
+    listed = set(PACKAGE_ROW.findall(ARCHITECTURE.read_text()))
+    packages = {p.parent.name for p in PACKAGE.glob("*/__init__.py")}
+    assert listed == packages, (
+        f"missing from the table: {sorted(packages - listed)}; "
+        f"not packages: {sorted(listed - packages)}"
+    )

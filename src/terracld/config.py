@@ -49,9 +49,7 @@ class DataConfig(_Section):
     reader: Literal["auto", "rellis3d", "semantickitti", "rosbag"] = "auto"
     ontology: str | None = None  # id -> name table; None: the reader's own
     keep_padding: bool = False  # keep the (0, 0, 0) no-return rows of a scan
-    # A level world frame (data/level.py): auto levels the poses when the drive's mean up
-    # vector is tilted more than level_tolerance_deg from z (KITTI-style poses relative to a
-    # tilted first scan); on: always level to the mean up vector; off: the poses as given.
+    # level the poses to the mean up vector (data/level.py); auto: if tilted past the tolerance
     level_world: Literal["auto", "always", "never"] = "auto"
     level_tolerance_deg: float = Field(5.0, ge=0.0, le=90.0)  # degrees
     ros: RosConfig = Field(default_factory=RosConfig)
@@ -89,8 +87,7 @@ class VehicleConfig(_Section):
     width: PositiveFloat = 1.38  # m, body footprint along y
     wheelbase: PositiveFloat = 1.1  # m, front to rear axle
     track: PositiveFloat = 1.2  # m, left to right wheel contact
-    # Four explicit contact points [[x, y], ...] in {B} (lf, rf, lr, rr); None: from
-    # wheelbase and track.
+    # four contact points [[x, y], ...] in {B} (lf, rf, lr, rr); None: from wheelbase, track
     contacts: list[list[float]] | None = None
     lidar_xyz: tuple[float, float, float] = (0.0, 0.0, 1.4)  # m, LiDAR origin in {B}
     lidar_rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)  # rad, LiDAR orientation in {B}
@@ -136,7 +133,7 @@ class TerrainConfig(_Section):
     min_weight: NonNegativeFloat = 1e-3  # kernel weight Σk below which a cell has no prediction
     fill_value: float = 0.0  # value of undefined cells in F_t (the observed mask says which)
     store_float16: bool = False  # store F_t as float16 (half the size, ~3 digits)
-    compress_maps: bool = False  # deflate F_t files: 22 % smaller, 15-30 ms more a map
+    compress_maps: bool = False  # deflate F_t files (deflate level 1)
 
     @field_validator("bilateral_sigma")
     @classmethod
@@ -165,18 +162,14 @@ class PatchConfig(_Section):
     m: int = 11  # cells along a patch side (odd: a patch has a centre cell)
     w: int = 10  # patches along a window side
     border_pad: NonNegativeInt = 5  # cells a window may reach past the map edge (zero-padded)
-    # Training-window corners: on a fixed per-frame patch lattice (the paper's partition into
-    # windows: the same patches recur, y_n is updated a few times an epoch) or anywhere.
+    # training-window corners: on a fixed per-frame patch lattice, or anywhere
     window_offsets: Literal["lattice", "random"] = "lattice"
     require_observed_centre: bool = True  # a token is valid only if its centre cell is observed
     elevation_noise: NonNegativeFloat = 0.02  # m, std of the noise on a view's observed heights
     cell_dropout: float = 0.05  # probability that a non-centre cell of a view is dropped
     rotations: bool = True  # views rotated by a random multiple of 90°
     flips: bool = True  # views flipped at random
-    # Cells between the tiling shifts of dense inference. 1: every cell is a token centre (all
-    # M×M shifts). 3 (default): 16 of the 121 shifts at M = 11, each cell filled from a computed
-    # centre at most one cell away (two at the map's edge): the largest stride with that
-    # property at M = 11, and one that keeps a 200×200 map under 100 ms on a 2-core CPU.
+    # cells between the tiling shifts of dense inference; 1: every cell is a token centre
     dense_stride: int = 3
 
     @field_validator("m")
@@ -219,14 +212,9 @@ class ModelConfig(_Section):
     dropout: float = 0.0
     cnn_width: int = 64  # channel scale of the ablation's CNN encoders (64: the originals)
     classifier_hidden: int = 64  # hidden units of the MLP classifier f_c
-    # Tokens through model/token_input.py: channels divided by their spread on the training
-    # key frames (Σ in m² would otherwise weigh ~1e-4 of θ_n in the linear embedding) and,
-    # with relative_heights, heights relative to the patch's centre cell (DESIGN.md §11).
-    token_input: bool = True
-    relative_heights: bool = True
-    # Channels compressed per cell before the scaling, x -> sign(x)·log(1 + |x|/ε), ε the value
-    # (model/token_input.py): the tree tops set Σ's and δz's spread, so the ground's, the
-    # stones' and the rubble's values would reach the embedding as ~1e-4. Heights not allowed.
+    token_input: bool = True  # token channels divided by their spread (model/token_input.py)
+    relative_heights: bool = True  # heights relative to the patch's centre (docs/design.md §11)
+    # channel -> ε of x -> sign(x)·log(1 + |x|/ε) before the scaling; height channels not allowed
     log_scales: dict[str, float] = Field(default_factory=dict)
 
     @field_validator("log_scales")
@@ -247,45 +235,30 @@ class ModelConfig(_Section):
 class LearningConfig(_Section):
     """Prototype-based contrastive label disambiguation (paper III-D, IV-C)."""
 
-    # K, traversability classes / prototypes: 12, chosen on the validation routes of the three
-    # worlds and six check worlds (docs/history.md, issue 12 eighth pass; 8 from the third
-    # pass to the seventh); the paper's is 4
-    k: int = 12
+    k: int = 12  # K, traversability classes / prototypes (the paper's is 4)
     queue: CountInt = 81920  # Q, length of the embedding and predicted-label queues
-    m_theta: float = 0.999  # momentum of the key encoder (the paper's, for its long runs)
-    # Fraction of the run's steps S within which the key encoder forgets its past to 1/e: the
-    # momentum a step is min(m_theta, exp(−1 / (m_theta_horizon · S))); 0: m_theta as given.
-    # 0.999 over the ~650 steps of the default run left the key encoder half its random init
-    # (0.999^650 ≈ 0.52); at 0.05 it follows the query encoder within ~32 steps (m ≈ 0.97).
+    m_theta: float = 0.999  # momentum of the key encoder (the paper's)
+    # key-encoder momentum min(m_theta, exp(−1 / (this · S))), S the run's steps; 0: m_theta
     m_theta_horizon: NonNegativeFloat = 0.05
     m_p: float = 0.99  # momentum of the prototypes
     m_l: float = 0.99  # initial momentum of the pseudo labels
     m_l_decay_start: int = 10  # epoch after which m_l decays polynomially
     m_l_end: float = 0.8  # m_l at the last epoch (PiCO's end value); see learning/schedule.py
     m_l_power: float = 2.0  # exponent of the decay: m_l_end + (m_l − m_l_end)(1 − t)^power
-    # Warm-up (PiCO's prot_start; the paper is silent), see learning/step.py: epochs with the
-    # query's own key as its only L_cont positive and prototype-argmax labels.
-    warmup_epochs: int = 14  # past m_l_decay_start, until f_c has learned y_n (docs/learning.md)
+    # warm-up epochs (PiCO's prot_start): own key as only L_cont positive, argmax labels
+    warmup_epochs: int = 14
     prototype_seed_epoch: int = 2  # prototypes seeded from the data (then updated) from here
-    # steps without a query after which a prototype (class ≥ 1) is re-seeded at the query
-    # least like every prototype (learning/pico.py); 0: never
+    # steps without a query after which a prototype (class ≥ 1) is re-seeded; 0: never
     reseed_after: NonNegativeInt = 0
-    # How ψ is seeded at prototype_seed_epoch (learning/pico.py): "farthest"
-    # point, "kmeans" (spherical k-means of the batch's queries, which also sets the class prior)
-    # or "kmeans_tokens" (the same partition found by k-means of the encoder's input tokens)
+    # ψ seeded by farthest point, k-means of the queries, or k-means of the input tokens
     prototype_seeding: Literal["farthest", "kmeans", "kmeans_tokens"] = "kmeans_tokens"
-    # windows of the seed epoch whose tokens the seeding sees, drawn before its first step
-    # (learning/trainer.py; 512: all 400 of a default epoch; chosen on validation routes,
-    # docs/experiments.md); 0: the first batch's alone (batch_size windows)
+    # windows of the seed epoch whose tokens the seeding sees; 0: the first batch's alone
     seed_windows: NonNegativeInt = 512
-    # kmeans_tokens: σ (cells) of the Gaussian weight of each cell by its distance from the
-    # patch centre in the k-means distance (learning/pico.py); 0: every cell alike
+    # kmeans_tokens: σ (cells) of the k-means weight by distance from the centre; 0: none
     seed_centre_sigma: NonNegativeFloat = 0.0
-    # kmeans_tokens: through the rest of the warm-up ξ is each token's class in the seeding's
-    # token partition (nearest centre), not the prototype argmax (learning/step.py)
+    # kmeans_tokens: warm-up ξ is the token's class in the seeding's partition, not argmax
     anchor_tokens: bool = False
-    # ξ of eq. (8): "argmax" over the prototypes, or "balanced": the batch's ambiguous tokens
-    # shared among the classes in the seeded proportions (Sinkhorn, learning/pico.py)
+    # ξ of eq. (8): prototype argmax, or balanced over the seeded class shares (Sinkhorn)
     assign: Literal["argmax", "balanced"] = "balanced"
     sinkhorn_eps: PositiveFloat = 0.05  # ε of the balanced assignment's exp(z·ψ / ε)
     tau: PositiveFloat = 0.07  # temperature of L_cont
@@ -299,8 +272,7 @@ class LearningConfig(_Section):
     batch_size: CountInt = 32  # windows a step
     key_frames: CountInt = 50  # training frames spread along the training sequence
     windows_per_frame: CountInt = 8  # random-offset windows drawn from a key frame per epoch
-    # α of labels/sampling.py: windows drawn ∝ their cells' mean p(δz bin)^−α, so that rare
-    # geometry (bushes, rocks: a few % of cells) reaches the prototypes; 0: uniform.
+    # α: windows drawn ∝ their cells' mean p(δz bin)^−α (labels/sampling.py); 0: uniform
     novelty_power: NonNegativeFloat = 0.0
     seed: int = 0
     label_pool: int = 1  # y_n keyed per cell (1) or per block of this many cells a side
@@ -309,18 +281,13 @@ class LearningConfig(_Section):
     predict_chunk: int = 128  # windows a forward pass of dense prediction
     predict_compile: bool = False  # torch.compile the transformer blocks for prediction
     predict_class_from: Literal["auto", "classifier", "prototypes"] = "auto"  # auto: by loss
-    # After the last epoch (learning/refit.py): "kmeans" refits the prototypes to the trained
-    # encoder (eqs. 7–8 to their fixed point over the key frames' embeddings, unbalanced,
-    # positives fixed to class 0) and the map is predicted from them; "none": as trained
+    # after training: kmeans refits the prototypes to the encoder (learning/refit.py); none
     refit: Literal["none", "kmeans"] = "kmeans"
     refit_frames: CountInt = 16  # key frames (spread) whose token embeddings the refit sees
     refit_iters: NonNegativeInt = 20  # Lloyd iterations of the refit
-    # draws of the refit; the one agreeing best with the others is kept (1: the first draw)
-    refit_restarts: CountInt = 5
-    # Training refuses to start (error) or warns (warn) when the key frames hold fewer valid
-    # positive tokens (observed wheel-track cells) than this (learning/preflight.py).
-    min_positives: NonNegativeInt = 20
-    positives_check: Literal["error", "warn"] = "error"
+    refit_restarts: CountInt = 5  # refit draws; the one agreeing best with the others is kept
+    min_positives: NonNegativeInt = 20  # fewest valid positive tokens in the key frames
+    positives_check: Literal["error", "warn"] = "error"  # below min_positives: refuse or warn
 
     @field_validator("k")
     @classmethod
@@ -340,12 +307,12 @@ class LearningConfig(_Section):
 
 
 class GroundTruthConfig(_Section):
-    """Ground-truth maps from annotated scans (paper IV-B, DESIGN.md §8)."""
+    """Ground-truth maps from annotated scans (paper IV-B, docs/design.md §8)."""
 
     past_frames: int = 20  # annotated scans merged before t
     future_frames: int = 20  # and after t
     stride: int = 1  # merge every stride-th scan of that window
-    # Class names per level (DESIGN.md §8); None: the reader's table (data/ontology.py).
+    # class names per level (docs/design.md §8); None: the reader's table (data/ontology.py)
     traversable: list[str] | None = None
     risky: list[str] | None = None
     ignored: list[str] | None = None
@@ -355,20 +322,16 @@ class LevelsConfig(_Section):
     """K classes -> traversability levels (``levels/policy.py``); the platform's lines are
     ``vehicle.max_step``, ``max_slope`` and ``max_brush_height`` (``docs/platform.md``)."""
 
-    # Explicit level per class (traversable | risky | non_traversable), K entries, in place of
-    # the policy's class table (``--levels FILE`` sets it from a levels file); None: the policy.
+    # explicit level per class, K entries (``--levels FILE``); None: the policy's class table
     mapping: list[Literal["traversable", "risky", "non_traversable"]] | None = None
-    # √Σ̂ / δz under this: returns bunched at a surface, a rigid cell (points spread uniformly
-    # through a cell's height give 0.29).
+    # √Σ̂ / δz below which a cell is rigid (points uniform over δz give 0.29)
     rigid_penetration: float = Field(default=0.12, ge=0.0)
-    # The quantile of δz and θ_n over the driven cells that gives the ground and slope lines.
+    # quantile of δz and θ_n over the driven cells that gives the ground and slope lines
     driven_quantile: float = Field(default=0.95, gt=0.0, le=1.0)
     stats_frames: CountInt = 10  # key frames (spread) whose cells judge each class
-    # Per-cell stages after the class table, each on a cell's own evidence (levels/policy.py).
+    # per-cell stages after the class table, each on a cell's own evidence (levels/policy.py)
     stages: list[Literal["beyond_drive", "risky_cells"]] = ["beyond_drive"]
-    # beyond_drive: cost over the drive's own 0.99 quantile above which a cell is
-    # non-traversable.
-    beyond_drive_factor: PositiveFloat = 2.0
+    beyond_drive_factor: PositiveFloat = 2.0  # × the drive's 0.99 cost quantile: non-trav.
 
 
 def _check_grey(value: tuple[float, float]) -> tuple[float, float]:
@@ -386,19 +349,15 @@ class BaselineConfig(_Section):
     ordae_epochs: int = 10  # passes over the key frames
     ordae_lr: float = 1e-3
     ordae_grey: tuple[float, float] = (0.3, 0.7)  # p(drivable) below: obstacle; above: drivable
-    # its heights (input and obstacle test) as in F_t, or relative to the local surface: the
-    # mean elevation over a square of ordae_surface_window m (baselines/ordae.py); relative
-    # chosen on the three benchmark worlds' validation routes, seeds 0-2 (nineteenth pass)
+    # heights as in F_t, or relative to the mean elevation over ordae_surface_window m
     ordae_heights: Literal["absolute", "relative"] = "relative"
     ordae_surface_window: float = Field(4.0, gt=0)  # m
     supervised_max_cells: int = 200_000  # training cells of the supervised upper bound
     # its trees see the absolute heights mu, mu_obs too (False: relative channels only)
     supervised_absolute_heights: bool = False
-    # supervised_net: level = argmax(log p + α · log(1 / prior)), prior the training cells'
-    # level shares; α = 1 undoes the training route's imbalance (mIoU weighs levels alike)
+    # α of level = argmax(log p + α · log(1 / prior)), prior the training cells' level shares
     supervised_net_prior_alpha: float = Field(0.0, ge=0.0)
-    # With a validation route (experiment --val-seq), the value above and these are tried and
-    # the one of best validation mIoU kept (the value above wins a tie); []: keep the value above.
+    # with --val-seq: tried with the value above, best validation mIoU kept; []: the value above
     rule_risky_factor_choices: list[float] = Field(
         default_factory=lambda: [1.5, 2.0, 3.0, 4.0, 6.0]
     )
@@ -437,28 +396,21 @@ class StreamConfig(_Section):
     """``terracld stream``: prediction frame by frame at LiDAR rate, and its map export."""
 
     rate: float = Field(10.0, gt=0)  # Hz, LiDAR rate the stream must keep up with
-    # Tiling stride of dense prediction while streaming; None: patch.dense_stride. Stride 6
-    # (4 shifts, not 121) kept up with 10 Hz on a shared 2-core CPU; the levels of 1.4% of
-    # the cells differ from stride 1's (benchmarks/stream_speed.py, docs/stream.md).
+    # tiling stride of dense prediction while streaming; None: patch.dense_stride
     dense_stride: int | None = Field(6, ge=1)
     cells: Literal["elevation", "observed"] = "elevation"  # cells classified (as cld / predict)
-    # torch intra-op threads while streaming; 0: torch's default. One thread: on a CPU shared
-    # with other processes, two spin-waiting threads made prediction ~10x slower (docs/stream.md).
+    # torch intra-op threads while streaming; 0: torch's default
     threads: int = Field(1, ge=0)
     frame_id: str = "world"  # name of the world frame of the poses, written into the export
     global_radius: float = Field(500.0, gt=0)  # m, the global map keeps cells this near the path
-    # Frame names of --bag and --foxglove (ROS conventions, REP 105): the world frame of the
-    # poses, the vehicle's body and the LiDAR.
+    # frame names of --bag and --foxglove (REP 105): world of the poses, body, LiDAR
     map_frame: str = "map"
     base_frame: str = "base_link"
     sensor_frame: str = "lidar"
-    # Who classifies the cells: "student" (the per-cell student of `terracld distill`, full
-    # resolution in one pass), "teacher" (the LW-Transformer at dense_stride), "auto": the
-    # student when its file exists, else the teacher (docs/stream.md).
+    # the distilled student, the LW-Transformer at dense_stride, or auto: student if present
     predictor: Literal["auto", "student", "teacher"] = "auto"
     student: str | None = None  # path of a student.pt; None: student.pt beside model.pt
-    # Arithmetic of the student: bfloat16 where the CPU has native bf16 units (AMX / AVX-512
-    # BF16: ~4x faster convolutions), else float32 ("auto"); or either one.
+    # student arithmetic; auto: bfloat16 where the CPU has native bf16 units, else float32
     student_dtype: Literal["auto", "bfloat16", "float32"] = "auto"
 
 
@@ -475,8 +427,7 @@ class DistillConfig(_Section):
     lr: float = Field(3e-3, gt=0)  # Adam, cosine decay over the epochs
     weight_decay: float = Field(1e-4, ge=0)
     seed: int = 0
-    # torch intra-op threads; 0: torch's default. One: on a shared CPU two threads wait on each
-    # other (docs/stream.md). The student trains and is chosen in stream.student_dtype.
+    # torch intra-op threads; 0: torch's default (training runs in stream.student_dtype)
     threads: int = Field(1, ge=0)
 
     @field_validator("first_kernel")

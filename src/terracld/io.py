@@ -3,12 +3,10 @@
 Atomic files: every file is written under a temporary name beside the target (``.~NAME.XXXXXXXX
 .EXT``), then renamed, so a killed run never leaves a half-written file under the final name.
 
-Owned folders (:func:`own_output`): a run holds an exclusive ``flock`` on its output folder, so a
-second run into the same folder stops with one line instead of mixing its files with the first
-one's. When the run writes its first file, an ``INCOMPLETE`` marker (who, when) is written into
-the folder; it is removed last, when the run ends well. A run that fails or is killed leaves the
-marker, and readers of the folder (:func:`require_complete`) refuse it with one line. The next
-run into the folder removes the temporary files a dead run left behind.
+Owned folders (:func:`own_output`): a run holds an exclusive ``flock`` on its output folder; a
+second run into it stops with one line. With its first file the run writes an ``INCOMPLETE``
+marker (who, when), removed last when the run ends well; readers (:func:`require_complete`)
+refuse a marked folder. The next run removes the temporary files a dead run left behind.
 
 Errors of the operating system while creating or writing an output are turned into one
 :class:`~terracld.errors.InputError` naming the path.
@@ -180,11 +178,8 @@ def _lock(out: Path, command: str) -> int:
 
 
 def remove_stale_temporaries(folder: Path, depth: int = 3) -> list[Path]:
-    """Remove the temporary files that dead runs left in ``folder`` and its subfolders
-    (``depth`` levels: png/, maps/png/ …).
-
-    Call it only while owning ``folder``. Subfolders another live run owns are left alone.
-    """
+    """Remove the temporary files of dead runs in ``folder`` and ``depth`` levels of subfolders
+    (not those another live run owns); only while owning ``folder``."""
     removed: list[Path] = []
     for entry in folder.iterdir():
         if entry.is_dir() and not entry.is_symlink():

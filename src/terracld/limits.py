@@ -1,10 +1,5 @@
-"""Sizes a configuration asks for, checked against memory where the configuration is read.
-
-A value such as ``grid.size=1e9`` is valid on its face but asks for a map of 5·10⁹ cells a side.
-:func:`memory_problems` estimates the largest buffers each setting makes (lower bounds: the
-arrays the pipeline certainly holds at once) and names the setting whose buffer does not fit in
-this machine's memory, with the figure, so that the run stops before it writes anything.
-"""
+"""Sizes a configuration asks for: :func:`memory_problems` names each setting whose largest
+buffer (a lower bound) does not fit in this machine's memory."""
 
 from __future__ import annotations
 

@@ -2,12 +2,10 @@
 
 A map picture that terracld writes for a person (not the map_server cost image) shows the legend
 of its levels (or a colour bar), a scale bar in metres and the vehicle's position with an arrow
-along its heading. Two sets of helpers do it: for matplotlib axes (reports, pictures like the
-paper's figures) and for arrays drawn with PIL (per-frame pictures that must stay fast).
+along its heading; helpers for matplotlib axes and for arrays drawn with PIL.
 
-Headings are world yaws (rad, counter-clockwise from world x). A direction is given to the
-drawing helpers in the picture's own coordinates, so one helper serves every orientation:
-``data_direction`` for matplotlib data axes, ``pixel_direction`` for images.
+Headings are world yaws (rad, counter-clockwise from world x); the drawing helpers take
+directions in the picture's own coordinates (``data_direction``, ``pixel_direction``).
 """
 
 from __future__ import annotations

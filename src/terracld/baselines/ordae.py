@@ -1,34 +1,20 @@
 """The ORDAE-Net-style baseline (Gao et al. 2019): a BEV CNN trained on self-made labels.
 
-What it follows from the cited work: off-road drivable area extraction as per-cell segmentation
-of a BEV grid by a fully convolutional network; positives from the vehicle's path; negatives
-from automatically detected obstacles; cells that are neither form a *grey* region the loss
-ignores; at inference the network's uncertain cells are the grey region.
+Per-cell segmentation of a BEV grid by a fully convolutional network; positives from the
+vehicle's path, negatives from automatically detected obstacles, the rest a *grey* region the
+loss ignores.
 
-What was decided here (the paper gives no details, and the original's exact net is not public in
-a usable form):
-
-- Input: the same feature map as our method (any channel layout), each channel standardised by
-  the mean and standard deviation over observed training cells.
-- Heights (``baselines.ordae_heights``): ``absolute`` as in F_t, relative to the vehicle's
-  ground point; or ``relative`` (the default) to the local surface, the mean elevation over a
-  square of ``baselines.ordae_surface_window`` m (4) around each cell (:func:`relative_heights`,
-  ``window`` cells here). Relative, a plane lifted by 1 m or the same ground up a hillside gives
-  the same input and the same obstacles; absolute, every cell 0.5 m above the vehicle's ground
-  point, a whole uphill slope, is an obstacle negative. Inside a flat-topped obstacle wider than
-  the window the surface is its top: 4 m is wider than the worlds' rocks. Chosen on the three
-  benchmark worlds' validation routes at seeds 0-2 (docs/history.md, nineteenth pass).
-- Obstacle negatives: observed cells whose height spread δz or height (above the vehicle's
-  ground, or above the local surface) exceeds ``obstacle_height`` (m) and that are not driven.
-- Net: a small dilated fully convolutional net (receptive field 31 cells, ~6 m), sigmoid output
-  p(drivable), binary cross-entropy on positive and obstacle cells only, balanced between the
-  two.
+- Input: the feature map F_t (any channel layout), each channel standardised over the observed
+  training cells.
+- Heights (``baselines.ordae_heights``): ``absolute`` as in F_t, or ``relative`` to the local
+  surface, the mean elevation over a square of ``baselines.ordae_surface_window`` m around each
+  cell (:func:`relative_heights`).
+- Obstacle negatives: observed, not driven cells whose δz or height exceeds
+  ``obstacle_height`` (m).
+- Net: a dilated FCN (receptive field 31 cells), sigmoid output p(drivable), binary
+  cross-entropy on positive and obstacle cells, the two sets balanced.
 - Levels: p ≥ ``hi`` traversable, p ≤ ``lo`` non-traversable, in between (grey) risky;
   cells with no elevation get no level.
-
-The fit, one map a step, is fragile: another seed or other rounding (e.g. a channels-last
-layout) can land in another optimum and move the figures by ~0.1 mIoU (docs/history.md,
-eighteenth pass).
 """
 
 from __future__ import annotations
@@ -67,11 +53,8 @@ class OrdaeNet(nn.Module):
 
 
 def local_surface(features: np.ndarray, channels: tuple[str, ...], window: int) -> np.ndarray:
-    """The mean elevation over the ``window`` × ``window`` cells around each cell, ``(n, n)``.
-
-    The elevation is μ where it is predicted (Σ > 0), else μ̂ where observed; cells with none
-    in their window get 0 (the vehicle's ground).
-    """
+    """The mean elevation ``(n, n)`` over the ``window`` × ``window`` cells around each cell: μ
+    where predicted (Σ > 0), else μ̂ where observed; 0 with none in the window."""
     layer = dict(zip(channels, features, strict=True))
     observed = layer["observed"] > 0.5
     if "mu" in layer and "var" in layer:

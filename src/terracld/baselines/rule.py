@@ -1,15 +1,14 @@
 """The rule-based baseline: a geometric travel cost with thresholds learnt from driven cells.
 
-Following the classic geometric traversability analyses the paper compares with (a cost from
-slope, step height and roughness of an elevation map), with one decision made here so that the
-method needs no hand-set thresholds and, like ours, learns only from the drive:
+A cost from slope, step height and roughness of the elevation map, with its scales and
+thresholds taken from the driven cells:
 
     c(cell) = θ_n / q_θ + s / q_s + r / q_r
 
 where θ_n is the normal angle of the predicted surface, s the step height (largest absolute
 difference of the predicted elevation μ to its 8 neighbours), r the roughness (observed standard
-deviation √Σ̂), and q_θ, q_s, q_r the ``quantile`` of each
-term over the driven (positive) cells of the training frames. The thresholds are then
+deviation √Σ̂), and q_θ, q_s, q_r the ``quantile`` of each term over the driven (positive)
+cells of the training frames. The thresholds are
 
     traversable       c ≤ t₁,   t₁ = the ``quantile`` of c over driven cells
     risky        t₁ < c ≤ t₂,   t₂ = ``risky_factor`` · t₁
@@ -55,11 +54,8 @@ def valid_cells(features: np.ndarray, channels: tuple[str, ...]) -> np.ndarray:
 
 
 def cost_terms(features: np.ndarray, channels: tuple[str, ...]) -> np.ndarray:
-    """The three raw cost terms (slope, step, roughness) of every cell, ``(3, n, n)``.
-
-    On BEV inputs (no predicted surface) the step is taken on the observed mean and the slope
-    term is zero.
-    """
+    """The raw cost terms (slope, step, roughness) of every cell, ``(3, n, n)``; on BEV inputs
+    the step is taken on the observed mean and the slope is zero."""
     layer = dict(zip(channels, features, strict=True))
     valid = valid_cells(features, channels)
     if MU in layer:

@@ -1,17 +1,11 @@
 """The supervised upper bound: a classifier on the same features, trained on ground truth.
 
-Not a method of the paper: it shows how much of the ground truth the feature map F_t can explain
-at all when labels are free. Each cell is described by its channels and their means over
-neighbourhoods of ``scales`` cells (a cheap stand-in for a patch's context); a gradient-boosted
-tree ensemble (scikit-learn's ``HistGradientBoostingClassifier``) learns the three levels from the
-ground truth of the *training* frames, and is scored on the test frames like every method.
+Each cell is described by its channels and their means over neighbourhoods of ``scales``
+cells; a gradient-boosted tree ensemble (scikit-learn's ``HistGradientBoostingClassifier``)
+learns the three levels from the ground truth of the *training* frames.
 
-With ``drop`` (``ABSOLUTE_HEIGHTS`` by default in an experiment) channels are left out: the
-absolute heights ``mu`` and ``mu_obs`` are the height of the ground in the vehicle's frame,
-which tells where on the landscape a cell lies rather than what it is; our network sees
-heights relative to each patch (``model.relative_heights``, issue 12). Left in, the trees fit
-the training route's relief: on the meadow's and the gobi's validation routes they score
-0.057 and 0.066 mIoU lower with them (docs/history.md, sixteenth pass).
+Channels named in ``drop`` are left out (``ABSOLUTE_HEIGHTS`` by default in an experiment: the
+heights ``mu`` and ``mu_obs`` in the vehicle's frame).
 """
 
 from __future__ import annotations

@@ -1,20 +1,11 @@
 """The supervised upper bound with our network: our encoder and classifier trained on ground truth.
 
-Not a method of the paper. Beside the per-cell tree ensemble (``supervised.py``) it asks what
-the very network that our method trains could reach on the same feature map F_t if it were
-given the labels: the LW-Transformer behind the same token input (relative heights, unit-scale
-channels), the same classifier f_c with three outputs (the levels), trained with cross-entropy
-on the ground-truth level of every token's centre cell of the *training* frames. Same windows,
-augmentation, optimiser and schedule as ours (paper IV-C: SGD, lr 0.02 decayed by
-``learning.lr_gamma`` an epoch, momentum 0.9, weight decay 1e-5, ``learning.epochs`` passes of
-``learning.windows_per_frame`` windows a key frame); one view a window, no key encoder, queue
-or prototypes. Unweighted, as the tree ensemble: a rare level is learned only as far as its
-cells weigh in the training route; the level is then ``argmax(log p + α · log(1 / prior))``
-with the training cells' level shares as the prior, α (0 = the plain argmax, 1 = as if the
-levels had been balanced) chosen on the validation route among
-``baselines.supervised_net_prior_alpha`` and its ``_choices``, since mIoU weighs the rare levels
-as much as the common one. Prediction is the dense tiling of ``terracld predict``
-(``learning/predict.py``).
+The LW-Transformer behind the same token input and a classifier f_c with three outputs (the
+levels), trained with cross-entropy on the ground-truth level of every token's centre cell of
+the *training* frames, with the windows, augmentation, optimiser and schedule of
+``learning.*``; one view a window, no key encoder, queue or prototypes. The level is
+``argmax(log p + α · log(1 / prior))``, prior the training cells' level shares (α = 0: the plain
+argmax). Prediction is the dense tiling of ``learning/predict.py``.
 """
 
 from __future__ import annotations
@@ -105,7 +96,7 @@ def fit_supervised_net(
     """Train on the key frames ``maps`` (each ``(C, n, n)``) and their level maps.
 
     ``cfg`` is a ``TerraConfig`` (its ``patch``, ``model`` and ``learning`` sections). Logs a
-    line every tenth epoch (the fit takes minutes at the paper's settings).
+    line every tenth epoch.
     """
     from terracld.learning.runner import fit_token_scale
 

@@ -62,8 +62,8 @@ def benchmark(
 
     Each world's data go to OUT/WORLD/data, each run to OUT/WORLD/METHOD (its own report.md);
     a finished run with the same settings is reused, so an interrupted benchmark resumes.
-    --worlds checks runs the check worlds instead: other terrain, sensors and vehicles, each
-    with its own seed, routes, frames, vehicle and class table (sim/worlds/checks.yaml).
+    --worlds checks runs the worlds of sim/worlds/checks.yaml instead: other terrain, sensors
+    and vehicles, each with its own seed, routes, frames, vehicle and class table.
     """
     from dataclasses import replace
 

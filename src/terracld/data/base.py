@@ -104,11 +104,8 @@ def read_label_file(path: Path, n_points: int) -> np.ndarray:
 
 @dataclass
 class FolderSequence:
-    """A sequence stored as one ``NNNNNN.bin`` per scan and, optionally, ``NNNNNN.label``s.
-
-    RELLIS-3D and SemanticKITTI differ only in folder names and in their pose convention, so
-    both readers build this class.
-    """
+    """A sequence stored as one ``NNNNNN.bin`` per scan and, optionally, ``NNNNNN.label``s
+    (the RELLIS-3D and SemanticKITTI readers)."""
 
     name: str
     path: Path

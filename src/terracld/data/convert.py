@@ -20,9 +20,8 @@ def convert_sequence(
 ) -> int:
     """Write the selected frames of ``seq`` to ``out_dir`` (one RELLIS-3D sequence folder).
 
-    Frames are renumbered 0, 1, … in order; ``poses.txt`` holds the LiDAR poses relative to the
-    first written scan (KITTI convention). Padding rows are kept, as RELLIS-3D has them.
-    Returns the number of frames written.
+    Frames are renumbered 0, 1, …; ``poses.txt`` holds the LiDAR poses relative to the first
+    written scan; padding rows are kept. Returns the number of frames written.
     """
     frames = seq.frames(selection, keep_padding=True)
     if progress is not None:

@@ -78,11 +78,8 @@ def open_from_config(
 
 
 class LevelledDataset:
-    """A dataset whose sequences' poses are put into a level world frame (data/level.py).
-
-    Everything else is the wrapped reader's. A sequence whose frame is levelled says so once,
-    on stderr, with the tilt found.
-    """
+    """The wrapped dataset with its sequences' poses in a level world frame (data/level.py);
+    a levelled sequence says so once on stderr, with its tilt."""
 
     def __init__(
         self,

@@ -10,11 +10,8 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Frame:
-    """A scan with its labels and pose.
-
-    ``points`` and ``labels`` hold the valid returns only, unless the reader was asked to keep
-    padding: rows with non-finite coordinates and all-zero no-return rows are dropped and counted.
-    """
+    """A scan with its labels and pose; ``points`` and ``labels`` hold the valid returns only
+    (non-finite rows, and unless kept all-zero rows, are dropped and counted)."""
 
     index: int  # frame number within its sequence (the file's stem)
     points: np.ndarray  # (N, 4) float32: x, y, z (m, sensor frame), intensity

@@ -1,20 +1,13 @@
 """A level world frame: detect a tilted pose frame from the drive itself and level it.
 
 KITTI-style poses are relative to the first scan, so the world's z is gravity's only if that
-scan was level; an odometry frame from a LiDAR-inertial estimator is level. F_t is a
-gravity-aligned grid (DESIGN.md §1), so a tilted frame would put a slope into every map.
+scan was level. F_t is a gravity-aligned grid (docs/design.md §1).
 
 The drive's up direction is the mean of the vehicle's up vectors over the drive,
 ``u = mean_k R^WB_k e_z`` with ``R^WB_k = R^WL_k (R^BL)⁻¹``. Its tilt is ``θ = ∠(u, e_z)``. A
 frame is levelled by the smallest rotation ``R_level`` that takes ``u`` to ``e_z`` (about the
 axis ``u × e_z``, through the world origin), applied to every pose: ``T'_k = R_level T_k``.
-Rotating the whole drive keeps every scan's points where they were relative to each other, so
-the fused terrain is the same; only the world's z changes.
-
-The mean up vector is also tilted by the mean slope of the ground the vehicle drove on (a
-hillside drive in a level frame), so a frame is levelled only when ``θ`` exceeds a tolerance
-(``data.level_tolerance_deg``, 5° by default: our simulated drives, in level frames, tilt
-0.2°–3.6° by this measure, the real KITTI drive 0.3°).
+A frame is levelled only when ``θ`` exceeds ``data.level_tolerance_deg``.
 """
 
 from __future__ import annotations

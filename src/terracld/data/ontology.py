@@ -1,7 +1,7 @@
 """Semantic ontologies (id -> name) and the class -> traversability-level tables.
 
 Both are named data: configuration can replace them. The RELLIS-3D ids are the dataset's own;
-the level rule is the paper's (IV-B, DESIGN.md §8): a cell whose labelled points are all in
+the level rule is the paper's (IV-B, docs/design.md §8): a cell whose labelled points are all in
 ``traversable`` is traversable, all in ``risky`` is risky, anything else is non-traversable;
 ``ignored`` points (void) are dropped before the rule and a cell with none left is unknown.
 """
@@ -97,7 +97,7 @@ ONTOLOGIES: dict[str, dict[int, str]] = {"rellis3d": RELLIS3D, "semantickitti": 
 
 @dataclass(frozen=True)
 class LevelTable:
-    """Class names -> traversability level, the rule of DESIGN.md §8."""
+    """Class names -> traversability level, the rule of docs/design.md §8."""
 
     traversable: tuple[str, ...]
     risky: tuple[str, ...]
@@ -111,8 +111,7 @@ RELLIS3D_LEVELS = LevelTable(
     ignored=("void",),
 )
 
-# A grouping for SemanticKITTI chosen here (the paper has none): drivable ground is
-# traversable, vegetation and fences are risky.
+# A grouping for SemanticKITTI: drivable ground is traversable, vegetation and fences risky.
 SEMANTICKITTI_LEVELS = LevelTable(
     traversable=("road", "parking", "sidewalk", "other-ground", "lane-marking", "terrain"),
     risky=("vegetation", "fence"),
@@ -141,11 +140,8 @@ class Ontology:
         return self.names.get(int(class_id), f"unknown-{int(class_id)}")
 
     def point_level_lut(self, table: LevelTable, size: int = 1 << 16) -> np.ndarray:
-        """A lookup table id -> per-point code: 0 traversable, 1 risky, 2 other, 255 ignored.
-
-        Ids not in the ontology count as 'other' (non-traversable), as the paper's rule does
-        for every class not listed.
-        """
+        """A lookup table id -> per-point code: 0 traversable, 1 risky, 2 other, 255 ignored;
+        ids not in the ontology are 'other'."""
         for name in (*table.traversable, *table.risky, *table.ignored):
             self.id_of(name)  # raises on a name this ontology does not have
         lut = np.full(size, Level.NON_TRAVERSABLE, dtype=np.uint8)

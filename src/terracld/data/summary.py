@@ -51,11 +51,8 @@ def summarise_sequence(
     selection: str | None = None,
     progress: bool = False,
 ) -> SequenceSummary:
-    """Read the selected frames of sequence ``name`` one by one and gather their statistics.
-
-    Histograms count every row of the file, padding included (padding is labelled void), so
-    they add up to the label file's length.
-    """
+    """Statistics of the selected frames of sequence ``name``, read one by one; histograms
+    count every row of the file, padding (void) included."""
     seq = dataset.sequence(name)
     chosen = parse_selection(selection, seq.indices)
     poses = seq.poses

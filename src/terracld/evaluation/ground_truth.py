@@ -1,4 +1,4 @@
-"""Ground-truth traversability maps from annotated scans (paper IV-B, DESIGN.md §8).
+"""Ground-truth traversability maps from annotated scans (paper IV-B, docs/design.md §8).
 
 Annotated scans around frame t (``past``/``future`` frames, every ``stride``-th) are placed in
 the world by their poses and projected onto the LocalGrid of F_t (gravity-aligned: z dropped).

@@ -1,7 +1,6 @@
 """Ground truth of a sequence frame by frame: the I/O side of :mod:`.ground_truth`.
 
-Consecutive frames share most of their merged scans, so the runner keeps the scans of the
-current window (their world xy and point codes) and reads each scan once.
+The runner keeps the scans of the current window (world xy, point codes): each is read once.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""PA, per-level IoU, mIoU and coverage from one confusion matrix over all frames (DESIGN.md §9).
+"""PA, per-level IoU, mIoU and coverage of one confusion matrix over all frames (docs/design.md §9).
 
 The matrix ``counts[g, p]`` counts scored cells (ground truth ``g`` ∈ {0, 1, 2}, i.e. not
 ``Level.UNKNOWN``) by prediction ``p`` ∈ {0, 1, 2, 3}, where column 3 holds the cells the method

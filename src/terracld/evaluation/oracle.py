@@ -1,28 +1,20 @@
 """The oracle diagnostic: is it the partition or the mapping that loses? USES GROUND TRUTH.
 
-A method that classifies cells into K learned classes and then maps classes to levels can lose
-in two places: the partition (the classes mix cells of different ground-truth levels) or the
-class → level mapping. This diagnostic separates them, on the per-cell class and level maps a
-prediction writes (``class``, ``level``: the arrays of ``P_*.npz``,
-:func:`terracld.learning.runner.prediction_arrays`):
+Separates the two places a method of K learned classes can lose: the partition (classes
+mixing ground-truth levels) and the class → level mapping. From the per-cell ``class`` and
+``level`` maps of a prediction (:func:`terracld.learning.runner.prediction_arrays`):
 
 - per class c: the scored cells it holds by ground-truth level, ``counts[c, g]``;
-- the *oracle* mapping: each class to the level most of its scored cells have in the ground
-  truth (``argmax_g counts[c, g]``, the first on a tie), and the PA / mIoU that mapping would
-  give: the best PA any class → level table could reach with this partition (majority is not
-  the mIoU optimum: a class that is the best detector of a rare level while holding more cells
-  of a common one is mapped to the common level, so the oracle mIoU can fall below a method's
-  own, e.g. a baseline whose ``risky`` output holds mostly traversable cells);
-- per class: its share of the classified cells, the medians over its observed cells of δz,
-  penetration √Σ̂ / δz and slope θ_n (the statistics of the level rule, levels/policy.py), the
-  level it was given, the share of its cells given another level per cell (cells beyond the
-  drive, levels/policy.py), and the ground-truth levels of its cells.
+- the *oracle* mapping: each class to its majority ground-truth level (first on a tie), and
+  its PA / mIoU: the best PA any class → level table reaches with this partition (not the best
+  mIoU, which can fall below the method's own);
+- per class: its share of the classified cells, the medians of δz, √Σ̂ / δz and θ_n over its
+  observed cells, its level, the share of its cells given another level per cell, and the
+  ground-truth levels of its cells.
 
-The oracle maps classes alone: the per-cell levels are not part of it.
-
-The oracle mapping is chosen with the ground truth of the very frames it is scored on: it is a
-diagnostic, never a result, and is labelled so wherever it is shown. A method without learned
-classes (a baseline that outputs levels) is diagnosed with its three levels as the partition.
+The oracle maps classes alone and is chosen with the ground truth of the frames it is scored
+on: a diagnostic, never a result. A method without learned classes is diagnosed with its three
+levels as the partition.
 """
 
 from __future__ import annotations
@@ -79,11 +71,8 @@ def _median(values: list[np.ndarray]) -> float:
 
 @dataclass
 class OracleAccumulator:
-    """Adds frames one at a time; ``result()`` gives the diagnostic of all of them.
-
-    ``k``: classes 0..k-1. ``per_frame``: at most this many observed cells of each class a
-    frame enter the medians (evenly spaced), so that memory stays bounded on long routes.
-    """
+    """Adds frames one at a time; ``result()`` gives the diagnostic of all of them. ``k``:
+    classes 0..k-1; ``per_frame``: observed cells of a class a frame that enter the medians."""
 
     k: int
     per_frame: int = 5000

@@ -1,9 +1,7 @@
 """The paper's ablations as one run: input, encoder, loss (Table I) and K (Fig. 5).
 
-Every variant is the default configuration with one change, trained and scored by
-:func:`terracld.experiment.runner.run_experiment` exactly like the main method; the default
-itself (F, LW-Transformer, L_sum, K = 12; the paper's K = 4 is a row of the K group) is run
-once and shared by all groups.
+Every variant is the default configuration with one change, run by
+:func:`terracld.experiment.runner.run_experiment`; the default is run once for all groups.
 """
 
 from __future__ import annotations
@@ -94,10 +92,8 @@ def run_ablations(
 ) -> dict[str, dict[str, dict[str, Any]]]:
     """Run each variant of ``groups`` once (``run_variant(config, folder) -> metrics``).
 
-    Variants that equal one already run (the default appears in every group) are not rerun,
-    nor are variants whose folder holds the metrics of a run with the same configuration (an
-    interrupted ablation continues where it stopped).
-    Returns ``{group: {variant: metrics}}`` and writes it to ``OUT/ablation.json``.
+    Variants equal to one already run, or whose folder holds a run with the same configuration,
+    are not rerun. Returns ``{group: {variant: metrics}}`` and writes it to ``OUT/ablation.json``.
     """
     unknown = [g for g in groups if g not in GROUPS]
     if unknown:

@@ -2,14 +2,12 @@
 
 For each world: simulate it with a training (00000), a validation (00001) and a test route
 (00002), run every method (ours, rule, ORDAE-style, the supervised upper bound) as
-``terracld experiment`` does (choices on the validation route, scores on the test route, the
-oracle diagnostic beside), each method into its own folder ``OUT/WORLD/METHOD``. A world's data
-and a method's run are reused when their folder holds a finished run of the very same settings
-(an interrupted benchmark continues where it stopped). ``OUT/benchmark.md`` and
-``OUT/benchmark.json`` gather the table.
+``terracld experiment`` does, each method into ``OUT/WORLD/METHOD``. A world's data and a
+method's run are reused when their folder holds a finished run of the same settings.
+``OUT/benchmark.md`` and ``OUT/benchmark.json`` gather the table.
 
-The check worlds (``sim/worlds/checks.yaml``: other terrain, sensors and vehicles) run the same
-way, each with its own seed, routes, frames, vehicle and class table: ``--worlds checks``.
+``--worlds checks`` runs the worlds of ``sim/worlds/checks.yaml`` (other terrain, sensors and
+vehicles) the same way, each with its own seed, routes, frames, vehicle and class table.
 """
 
 from __future__ import annotations
@@ -28,7 +26,7 @@ from terracld.io import atomic_write_text
 WORLDS = ("meadow", "gobi", "hills")
 METHODS = ("cld", "rule", "ordae", "supervised")
 TRAIN, VAL, TEST = "00000", "00001", "00002"
-# The three worlds' routes and frames; a check world has its own (checks.yaml).
+# The three worlds' routes and frames; a world of checks.yaml has its own.
 FRAMES, COLUMNS, VAL_FRAMES, TEST_FRAMES = 300, 1024, "0:100000:15", "0:100000:3"
 
 
@@ -38,7 +36,7 @@ class BenchmarkSettings:
 
     worlds: tuple[str, ...] = WORLDS
     methods: tuple[str, ...] = METHODS
-    seed: int = 0  # of the three worlds; added to a check world's own
+    seed: int = 0  # of the three worlds; added to a checks.yaml world's own
     # None: the world's own (the three: FRAMES, COLUMNS, VAL_FRAMES, TEST_FRAMES)
     frames: int | None = None  # scans a route, 10 Hz
     columns: int | None = None
@@ -78,7 +76,7 @@ QUICK = BenchmarkSettings(
 
 
 def world_names(spec: str) -> tuple[str, ...]:
-    """The worlds of ``--worlds``: names, ``checks`` (every check world) or ``all``; a
+    """The worlds of ``--worlds``: names, ``checks`` (all of checks.yaml) or ``all``; a
     ValueError naming the first unknown one."""
     from terracld.sim.worlds import check_worlds
 
@@ -145,7 +143,7 @@ def world_run(world: str, settings: BenchmarkSettings) -> WorldRun:
 def world_settings(
     world: str, settings: BenchmarkSettings, config_file: Path | None
 ) -> TerraConfig:
-    """The configuration of one world: its ground-truth table (and a check world's vehicle),
+    """The configuration of one world: its ground-truth table (and a checks.yaml vehicle),
     the user's file, then --set."""
     return load_config(config_file, list(settings.overrides), base=world_run(world, settings).base)
 
@@ -261,8 +259,7 @@ def run_benchmark(
 
 
 def machine() -> dict[str, Any]:
-    """What the trained methods' figures depend on besides the settings: the same run gives
-    other digits on another CPU (its vector kernels) or torch (docs/history.md, twelfth pass)."""
+    """What the trained methods' figures depend on besides the settings: CPU, cores, torch."""
     import os
     import platform
 

@@ -49,11 +49,7 @@ class CldMethod:
         self.levels = levels_of(self.meta, self.config)
 
     def classes(self, frame: FrameData) -> tuple[np.ndarray, np.ndarray]:
-        """Per-cell class ``(n, n)`` uint8 and confidence ``(n, n)``.
-
-        Every cell with an elevation (observed, or predicted by BGK) is classified, as the
-        baselines do; the others get class 255.
-        """
+        """Per-cell class ``(n, n)`` uint8 (255: no elevation) and confidence ``(n, n)``."""
         from terracld.baselines.rule import valid_cells
         from terracld.learning.runner import predict_frame
 

@@ -6,10 +6,8 @@
 2. The student (:class:`~terracld.model.student.CellStudent`) is fitted to the teacher's
    answers on the training frames (``learning/distill.py``); the epoch whose levels agree best
    with the teacher's on the validation frames is kept. No label is read in 1–2.
-3. With a **test** drive: the teacher at the given dense strides (1: full resolution; 3:
-   ``terracld experiment``'s default) and the student (in the stream's dtype) are scored on
-   the same test frames against the ground truth, exactly as ``terracld experiment`` scores
-   ``cld`` (every cell with an elevation is classified; one confusion matrix over all frames).
+3. With a **test** drive: the teacher at the given dense strides and the student (in the
+   stream's dtype) are scored on the test frames as ``terracld experiment`` scores ``cld``.
    The test drive chooses nothing.
 
 Writes ``OUT/student.pt``, ``OUT/distill_log.csv`` (one row an epoch) and ``OUT/distill.json``

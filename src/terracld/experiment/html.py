@@ -1,7 +1,6 @@
 """``report.html`` beside every ``report.md``: one self-contained page that a browser opens offline.
 
-The Markdown report is rendered with markdown-it-py (CommonMark + tables); every local image it
-shows is embedded as a ``data:`` URI (base64), so the page needs no file beside it.
+Rendered with markdown-it-py (CommonMark + tables); local images are embedded as ``data:`` URIs.
 """
 
 from __future__ import annotations

@@ -1,11 +1,9 @@
 """The methods an experiment compares, behind one small interface.
 
-A method is fitted on the training key frames (features and positive cells only: ground truth
-never reaches ``fit``, except for the supervised upper bound, which exists to use it) and then
-predicts a level map for each test frame. A method with something left to choose may also have
-``select(frames) -> choices``: given the validation route's frames (with their ground truth),
-it fixes those choices on them (``experiment/select.py``) and returns what it chose, which the
-experiment records. The test route reaches ``predict`` only.
+A method is fitted on the training key frames (features and positive cells; ground truth only
+for the supervised upper bounds) and predicts a level map for each test frame. It may have
+``select(frames) -> choices``, fixing its choices on the validation frames
+(``experiment/select.py``). The test route reaches ``predict`` only.
 """
 
 from __future__ import annotations

@@ -1,8 +1,7 @@
 """The paper's figures on RELLIS-3D (Xue et al., Tables I and II), printed beside ours.
 
-They were measured on real RELLIS-3D sequences 01 (training) and 04 (test); ours on whatever
-data an experiment ran on (usually the simulated worlds), so the columns compare orderings, not
-values.
+They are the paper's RELLIS-3D sequences 01 (training) and 04 (test); beside ours they compare
+orderings, not values.
 """
 
 from __future__ import annotations

@@ -81,8 +81,7 @@ def run_experiment_command(
 ) -> dict[str, dict[str, Any]]:
     """Run, write ``metrics.json`` / maps / ``results.json``, the t-SNE and ``report.md``.
 
-    ``ablation``: the folder of a ``terracld ablation`` run whose tables and K plot the report
-    shows beside this experiment's (read before anything runs, so a wrong folder fails early).
+    ``ablation``: a ``terracld ablation`` folder whose tables the report shows (read first).
     """
     from terracld.experiment.ablation import default_variants, read_ablation
     from terracld.experiment.report import render_k_plot, write_report

@@ -2,12 +2,10 @@
 
 1. Key frames of the training sequence (``--train-frames``, or ``learning.key_frames`` spread
    along it): F_t from the terrain model, G_p from the wheels' tracks.
-2. Each method is fitted on those (ground truth is computed for the training frames only when
-   the supervised upper bound is asked for, and is given to that method alone).
-2b. With a validation sequence (``--val-seq``; frames ``--val-frames``, default every 5th):
-   each method that has something left to choose chooses it on the validation frames and their
-   ground truth (``Method.select``, recorded as ``chosen_on_validation``), and every method is
-   scored on them (``validation`` in ``metrics.json``).
+2. Each method is fitted on those (training ground truth goes to the supervised upper bounds
+   alone).
+2b. With ``--val-seq`` (frames ``--val-frames``): each method makes its choices on the
+   validation frames (``Method.select``, ``chosen_on_validation``) and is scored on them.
 3. Every test frame (``--test-frames``, default all): F_t, the ground truth from the test
    sequence's labels, each method's level map, one confusion matrix per method.
 4. ``OUT/[METHOD/]metrics.json`` per method, maps of a few test frames side by side, the resolved
@@ -117,8 +115,7 @@ def with_key_frame_statistics(
 ) -> dict[str, Any]:
     """``oracle`` with, per class, the statistics of the training key frames that the level
     table was made from (``key_frames``: share, median δz, penetration, slope; None for a
-    method without them). A class's cells on the scored route may differ from them: a class
-    that the key frames hardly held can take in terrain the training drive never showed."""
+    method without them)."""
     if not stats:
         return oracle
     cells = np.asarray(stats["cells"], float)

@@ -1,4 +1,4 @@
-"""Choices made on the validation route: the candidate of best validation mIoU (DESIGN.md §10).
+"""Choices made on the validation route: the candidate of best validation mIoU (docs/design.md §10).
 
 A method that has something to choose (a threshold, a band) offers candidates, each a level
 predictor; the one whose level maps score the best mIoU over the validation frames is kept, the

@@ -1,7 +1,6 @@
 """t-SNE of the learned embeddings, coloured by ground-truth class, prototypes marked (Fig. 6c).
 
-scikit-learn's ``TSNE`` embeds a sample of patch embeddings z and the K prototypes together, so
-that the prototypes land among the embeddings they stand for.
+scikit-learn's ``TSNE`` embeds a sample of patch embeddings z and the K prototypes together.
 """
 
 from __future__ import annotations

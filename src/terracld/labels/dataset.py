@@ -1,11 +1,9 @@
 """Training windows from key-frame feature maps (contract: labels/windows.py).
 
-The key frames' maps and positive masks are held in memory (50 frames of ``8 × 200 × 200``
-float32 are 64 MB). Every item draws its window offset and its two views from a generator
-seeded by ``(seed, epoch, index)``, so an epoch is reproducible in any number of DataLoader
-workers and differs from the next one (:meth:`WindowDataset.set_epoch`). With
-``offsets="lattice"`` the offset is a point of the frame's fixed patch lattice, whose phase
-is drawn once per key frame from ``(seed, frame)``.
+The key frames' maps and positive masks are held in memory. Every item draws its window
+offset and its two views from a generator seeded by ``(seed, epoch, index)``, reproducible in
+any number of DataLoader workers (:meth:`WindowDataset.set_epoch`). With ``offsets="lattice"``
+the lattice phase of a key frame is drawn once from ``(seed, frame)``.
 """
 
 from __future__ import annotations

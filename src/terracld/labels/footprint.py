@@ -6,10 +6,9 @@ into the frame of F_t. Eq. 1 gives them in the body frame at t::
 
     P^B_{τ,t} = (T^WB_t)⁻¹ · T^WB_τ · P^B
 
-Our grid (:mod:`terracld.mapping.grid`) is gravity-aligned and world-axis-aligned, so mapping
-``P^B_{τ,t}`` into F_t is ``T^WB_t · P^B_{τ,t} = T^WB_τ · P^B`` followed by dropping z: the
-contacts are placed in the world and rasterised into the LocalGrid of F_t directly
-(:func:`world_contacts`); :func:`relative_contacts` is eq. 1 itself and the two agree (tested).
+The grid of F_t is gravity- and world-axis-aligned, so the contacts are placed in the world,
+``T^WB_τ · P^B``, and rasterised into it with z dropped (:func:`world_contacts`);
+:func:`relative_contacts` is eq. 1 itself.
 
 The four contacts of one pose, taken in the order lf, rf, rr, lr, form a quadrilateral; a cell
 is positive when its centre lies inside (or on the edge of) any quadrilateral of the interval.

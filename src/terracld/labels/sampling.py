@@ -1,12 +1,10 @@
-"""Novelty-weighted training windows: rare geometry drawn more often (issue 12).
+"""Novelty-weighted training windows: rare geometry drawn more often.
 
-Bushes, rocks, logs and rubble are a few percent of the cells; windows drawn uniformly give
-the prototypes almost nothing but ground, so no class goes to them. Without labels, a cell's
-geometry is rare when its step height δz is: over the observed cells of all key frames the
-δz values are put in ``bins`` quantile bins of log(δz + 1 cm); a cell of bin b weighs
-p_b^(−α) (α = ``power``: 0 uniform, 1 every bin equally often), each lattice window of a
-frame weighs the mean of its token centres' weights, and the windows of a frame are drawn with
-probability proportional to that. The frames themselves keep ``windows_per_frame`` each.
+Over the observed cells of all key frames the δz values are put in ``bins`` quantile bins of
+log(δz + 1 cm); a cell of bin b weighs p_b^(−α) (α = ``power``: 0 uniform, 1 every bin equally
+often), each lattice window of a frame weighs the mean of its token centres' weights, and the
+windows of a frame are drawn with probability proportional to that. Each frame keeps
+``windows_per_frame`` windows.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Patches, windows, candidates, augmentation and the dense tiling (paper III-B/C, DESIGN §5-6).
+"""Patches, windows, candidates, augmentation, dense tiling (paper III-B/C, docs/design.md §5-6).
 
 The contract the learner consumes
 ---------------------------------
@@ -31,14 +31,11 @@ The contract the learner consumes
   patch's centre cell, so its label stays valid), then a 90°·k rotation and an optional flip of
   the whole window, which permutes the patches and rotates the cells inside each patch; M odd
   keeps every patch centre a patch centre.
-- **Window offsets** (``patch.window_offsets``). ``"lattice"`` (the default,
-  :func:`sample_lattice_origins`): the paper partitions F into windows of whole patches, so a
-  key frame has one fixed patch lattice (a phase per frame, drawn once from the seed) and a
-  window's corner is a lattice point, ``lo + phase + q·M``; the same patches recur epoch after
-  epoch and the pseudo label y_n of each is updated a few times an epoch. ``"random"``
-  (:func:`sample_origins`): the corner uniform over all positions, so a given cell is a patch
-  centre only ~1/M² as often. Either way the corner keeps the window inside the map extended
-  by ``border_pad`` cells of zero padding.
+- **Window offsets** (``patch.window_offsets``). ``"lattice"`` (:func:`sample_lattice_origins`):
+  a key frame has one fixed patch lattice (a phase per frame, drawn once from the seed) and a
+  window's corner is a lattice point, ``lo + phase + q·M``. ``"random"`` (:func:`sample_origins`):
+  the corner uniform over all positions. Either way the window stays inside the map extended by
+  ``border_pad`` cells of zero padding.
 - **Dense tiling** (:func:`dense_tiling`, :func:`scatter_tokens`): for every shift
   ``(a, b)``, ``a, b ∈ {0, s, 2s, …} < M``, the map is cut into patches starting at cell
   ``−a + q·M`` (so every map cell lies in exactly one patch of each shift), grouped into windows
@@ -148,7 +145,7 @@ def sample_lattice_origins(
 
 @dataclass(frozen=True)
 class Augmentation:
-    """The label-preserving augmentations of one view (DESIGN.md §6)."""
+    """The label-preserving augmentations of one view (docs/design.md §6)."""
 
     height_channels: tuple[int, ...] = ()  # channels that get elevation noise
     elevation_noise: float = 0.0  # m, std of the Gaussian noise added to observed heights
@@ -209,9 +206,8 @@ def axis_window_starts(n: int, m: int, w: int, shift: int) -> list[int]:
 
     The patches of the tiling start at −shift + q·M; those whose centre lies in ``[0, n)`` are
     grouped into windows of W from the first of them, and the last window is pulled back to
-    end at the last of them (it may overlap the one before). So no window reaches more than
-    M // 2 cells past the map, as training windows (``patch.border_pad``) do not; windows
-    laid end to end from −shift reached up to W·M − 1 cells past it (20 at the defaults).
+    end at the last of them (it may overlap the one before). No window reaches more than
+    M // 2 cells past the map.
     """
     h = m // 2
     first = -shift + -(-(shift - h) // m) * m  # the first patch start >= −h

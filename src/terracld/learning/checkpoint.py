@@ -84,6 +84,5 @@ def load_model(path: str | Path) -> tuple[torch.nn.Module, dict[str, Any]]:
     return core.eval(), blob
 
 
-# Buffers of the learner that prediction never reads; a model.pt written before they existed
-# (idle_steps: issue 12 re-seeding; class_prior: the balanced assignment) still loads.
+# Buffers of the learner that prediction never reads; a model.pt without them still loads.
 TRAINING_ONLY_BUFFERS = ("idle_steps", "class_prior")

@@ -7,12 +7,10 @@ A(x) are the bank entries whose label equals ỹ (the anchor's own key among the
     L_cont(x) = −1/|A| Σ_{z⁺∈A} log( exp(z_q·z⁺/τ) / Σ_{z_j∈bank} exp(z_q·z_j/τ) )
               = logsumexp_j(z_q·z_j/τ) − z_q · (Σ_{z⁺∈A} z⁺) / (|A| τ).
 
-The second form is what is computed: the positive term needs only the per-class sums of the
-bank (K × D), and the log-sum-exp runs over cache-sized tiles of anchors × bank entries with
-its gradient formed in the same pass, so memory stays at one tile instead of
-``N × len(bank)`` (3 200 anchors against an 81 920-entry queue would otherwise hold 1 GB of
-logits). The bank carries no gradient (keys come from the momentum encoder), as in MoCo and
-PiCO.
+The second form is computed: the positive term needs only the per-class sums of the bank
+(K × D), and the log-sum-exp runs over tiles of anchors × bank entries with its gradient formed
+in the same pass, so memory stays at one tile instead of ``N × len(bank)``. The bank carries no
+gradient (keys come from the momentum encoder), as in MoCo and PiCO.
 """
 
 from __future__ import annotations
@@ -26,17 +24,10 @@ CHUNK, BLOCK = 2048, 512  # the default tile: anchors × bank entries (4 MB of f
 class _BankLogSumExp(torch.autograd.Function):
     """``lse_i = logsumexp_j(q_i · b_j / τ)`` over tiles; gradient to ``q`` only.
 
-    Rows of ``q`` and ``bank`` are unit vectors, so every logit lies in [−1/τ, 1/τ]: for
-    τ = 0.07, exp(±14.3) and a sum over 10⁵ entries are comfortably finite float32, so no max
-    pass is needed (a constant shift of 1/τ for very small τ). The gradient, softmax @ bank
-    / τ, is formed in the same pass while the exponentials are in memory, and kept for
-    ``backward``, which only scales it: 3 sweeps over each tile (write, exp, read) instead of
-    ~8 for a forward and a recomputing backward.
-
-    Two things make the sweeps cheap on a CPU: the anchors are scaled by log₂(e)/τ so that
-    the exponential is ``exp2`` (the same numbers, half the time of ``exp`` in ATen's
-    vectorised kernels), and the row sums are a separate ``sum`` rather than a ones column
-    on the bank (a 33-column product runs at two thirds the speed of a 32-column one).
+    Rows of ``q`` and ``bank`` are unit vectors, so every logit lies in [−1/τ, 1/τ] and no max
+    pass is needed (a constant shift of 1/τ for very small τ). The gradient, softmax @ bank / τ,
+    is formed in the same pass and kept for ``backward``, which only scales it. The anchors are
+    scaled by log₂(e)/τ so that the exponential is ``exp2``.
     """
 
     @staticmethod
@@ -74,8 +65,7 @@ def bank_logsumexp(
 ):
     """``(N,)`` log-sum-exp of unit ``q: (N, D)`` against unit ``bank: (L, D)`` at τ.
 
-    Tiles of ``chunk`` anchors × ``block`` bank entries (4 MB at the defaults): the sweeps
-    over a tile run while it is in cache, twice as fast as whole rows on a 2-core CPU.
+    Tiles of ``chunk`` anchors × ``block`` bank entries (4 MB at the defaults).
     """
     return _BankLogSumExp.apply(q, bank.detach(), tau, chunk, block)
 
@@ -89,16 +79,9 @@ def contrastive_loss(
     num_classes: int,
     chunk: int = CHUNK,
 ) -> torch.Tensor:
-    """Mean of eq. (6) over the anchors that have at least one positive.
-
-    Args:
-        q: ``(N, D)`` unit query embeddings (the anchors).
-        q_labels: ``(N,)`` int64 masked predicted labels ỹ_q.
-        bank: ``(L, D)`` unit key embeddings (batch keys and queue), no gradient.
-        bank_labels: ``(L,)`` int64 predicted labels of the bank.
-        tau: temperature τ.
-        num_classes: K.
-    """
+    """Mean of eq. (6) over the anchors that have at least one positive: unit queries
+    ``q: (N, D)`` with labels ỹ_q ``q_labels: (N,)``, unit keys ``bank: (L, D)`` (no gradient)
+    with ``bank_labels: (L,)``, temperature ``tau``, K = ``num_classes``."""
     bank = bank.detach()
     d = q.shape[1]
     sums = torch.zeros(num_classes, d, dtype=bank.dtype, device=bank.device)  # (K, D)

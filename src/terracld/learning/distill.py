@@ -1,18 +1,15 @@
 """Distillation of the LW-Transformer's dense predictions into a per-cell student.
 
-The teacher's full-resolution prediction (dense stride 1: every cell the centre of its own
-token) costs ~0.4 s a 200 × 200 map on one CPU core; the student
-(:class:`~terracld.model.student.CellStudent`) gives every cell its own prediction in one
-convolutional pass. Training data are the teacher's own outputs on F_t of frames of the
-training drive, so no label is involved:
+The student (:class:`~terracld.model.student.CellStudent`) gives every cell its own prediction
+in one convolutional pass. It is trained on the teacher's full-resolution outputs (dense stride
+1) on F_t of frames of the training drive, so no label is involved:
 
     L = Σ_cells  known · ( −Σ_k p_k^teacher · log softmax(student(F_t))_k ) / Σ_cells known
 
 (the soft cross-entropy, i.e. the KL divergence to the teacher up to a constant), over the
 cells the stream classifies (``known``: cells with an elevation). After every epoch the student
 is compared with the teacher on frames of a *validation* drive (share of known cells whose
-level, and class, agree), and the epoch that agrees best is kept. Test drives are scored
-elsewhere (``experiment/distill.py``), never used here.
+level, and class, agree), and the epoch that agrees best is kept.
 """
 
 from __future__ import annotations

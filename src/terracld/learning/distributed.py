@@ -1,8 +1,5 @@
-"""torch.distributed helpers, guarded so that the same code runs in one process.
-
-Under ``torchrun`` (``WORLD_SIZE`` > 1) :func:`init_from_env` starts the process group (gloo
-on CPU, NCCL on CUDA); otherwise every helper is the identity.
-"""
+"""torch.distributed helpers: under ``torchrun`` (``WORLD_SIZE`` > 1) :func:`init_from_env`
+starts the process group (gloo on CPU, NCCL on CUDA); otherwise every helper is the identity."""
 
 from __future__ import annotations
 

@@ -1,10 +1,7 @@
-"""The training and prediction inputs of a sequence: F_t (issue 4) and G_p (issue 5).
+"""The training and prediction inputs of a sequence: F_t and G_p.
 
-Runner-level glue (it reads files; the learner never does). Feature maps come from a
-``build-maps`` folder, or are built on the fly into ``OUT/maps`` with the same runner; the
-positive cells come from ``terracld.labels.runner.label_frames`` on the grid of each F_t.
-Training uses :func:`frame_inputs` only through plain arrays, so any other source of
-``(features (C, n, n), positive (n, n))`` pairs can replace it.
+Feature maps come from a ``build-maps`` folder, or are built into ``OUT/maps``; the positive
+cells from ``terracld.labels.runner.label_frames`` on the grid of each F_t.
 """
 
 from __future__ import annotations

@@ -12,16 +12,11 @@ The query path (``forward``) is the only one with gradients: query encoder f_q, 
 classifier f_c on z_q. The key encoder f_k is a momentum copy (eq. 4). Every update is a short
 ``@torch.no_grad()`` method with its momentum passed in; the schedules live in the trainer.
 
-Prototype update, once per step. Eq. (7) is written per query; applied sequentially to the n_c
-queries of class c in a step it gives ψ_c ← m_p^{n_c} ψ_c + …: with the thousands of tokens of
-a batch of windows (n_c in the hundreds) m_p^{n_c} ≈ 0 and every prototype would be just its
-batch's mean, so m_p = 0.99 would do nothing. We apply the momentum once per step, to the
-batch mean z̄_c of the queries predicted c:
+Prototype update (eq. 7), once per step, to the batch mean z̄_c of the queries predicted c:
 
     ψ_c ← normalise( m_p · ψ_c + (1 − m_p) · z̄_c ),   classes with n_c = 0 unchanged,
 
-one ``index_add_`` with per-class sums and counts (all-reduced across ranks under DDP); a
-prototype then averages the last ~1/(1 − m_p) steps, as PiCO's averages its last few batches.
+one ``index_add_`` with per-class sums and counts (all-reduced across ranks under DDP).
 """
 
 from __future__ import annotations
@@ -36,9 +31,7 @@ from torch import nn
 class Classifier(nn.Module):
     """f_c: a 2-layer MLP from an embedding to K class scores.
 
-    Its input is the unit embedding times √D, so each component has unit scale as the layers'
-    default initialisation assumes: on the raw unit vector (components ~1/√D) f_c took ~100
-    SGD steps to fit the refined labels y_n, longer than the warm-up lasts (docs/learning.md).
+    Its input is the unit embedding times √D, so each component has unit scale.
     """
 
     def __init__(self, dim: int, k: int, hidden: int = 64) -> None:
@@ -88,11 +81,9 @@ class LabelDisambiguation(nn.Module):
         self.register_buffer("prototypes_seeded", torch.zeros((), dtype=torch.bool))
         # (K,) steps since each class last received a query (see reseed_idle_prototypes)
         self.register_buffer("idle_steps", torch.zeros(k, dtype=torch.long))
-        # (K,) the share of the ambiguous tokens each class is given by the balanced
-        # assignment (``assign_labels``): uniform, or the seeding partition's shares
+        # (K,) each class's share of the ambiguous tokens in the balanced assignment
         self.register_buffer("class_prior", torch.full((k,), 1.0 / k))
-        # kmeans_tokens seeding: the token partition's centres (K, F) and the per-entry weights
-        # (F,) of its distance, kept to label tokens by it (``token_labels``); empty before
+        # kmeans_tokens: the partition's centres (K, F) and entry weights (F,); empty before
         self.register_buffer("token_centres", torch.zeros(0))
         self.register_buffer("token_weights", torch.zeros(0))
 
@@ -157,9 +148,7 @@ class LabelDisambiguation(nn.Module):
     def reseed_idle_prototypes(self, z: torch.Tensor, labels: torch.Tensor, patience: int) -> None:
         """k-means' empty-cluster repair: a class c ≥ 1 that has had no query for ``patience``
         steps takes as prototype the query least similar to every prototype (``z: (N, D)``,
-        ``labels: (N,)`` this step's predicted labels). Without it a prototype that loses its
-        last query is never updated again, and the K classes shrink to two (ground, tall
-        obstacles) on the simulated meadow. ``patience`` 0: off."""
+        ``labels: (N,)`` this step's predicted labels). ``patience`` 0: off."""
         counts = torch.bincount(labels, minlength=self.k)  # (K,)
         self.idle_steps.add_(1).masked_fill_(counts > 0, 0)
         if patience <= 0 or len(z) == 0:
@@ -171,13 +160,8 @@ class LabelDisambiguation(nn.Module):
 
     @torch.no_grad()
     def seed_prototypes(self, z: torch.Tensor, candidates: torch.Tensor) -> None:
-        """First step only: ψ from the data, farthest-point (k-means++ without chance).
-
-        ψ_0 is the mean query of the positives (candidate set {0}), or the first query; ψ_c
-        for c ≥ 1 is the query least similar to the prototypes chosen so far. Random
-        prototypes against the narrow cone of an untrained encoder's embeddings let one
-        prototype win every sample, and the classes it leaves empty are never updated again.
-        """
+        """First step only: ψ by farthest point. ψ_0 is the positives' mean query (or the first
+        query); ψ_c for c ≥ 1 the query least similar to the prototypes chosen so far."""
         if bool(self.prototypes_seeded) or len(z) == 0:
             return
         positive = candidates.sum(dim=1) == 1  # (N,)
@@ -199,10 +183,8 @@ class LabelDisambiguation(nn.Module):
         ψ_1 … ψ_{K−1} start by k-means++ (each next centre drawn ∝ its query's distance² to
         the centres so far, from ``generator``), then ``iters`` Lloyd steps assign every
         ambiguous query to its nearest centre. ``class_prior`` becomes the share of the
-        ambiguous queries each class holds at the end: the partition's proportions, which the
-        balanced assignment (``assign_labels``) then keeps. Farthest-point seeding puts
-        ψ_1 … ψ_{K−1} on the batch's few most extreme queries, and argmax then gives the
-        ground class nearly everything (DESIGN.md §11).
+        ambiguous queries each class holds at the end, which the balanced assignment
+        (``assign_labels``) then keeps (docs/design.md §6).
         """
         if bool(self.prototypes_seeded) or len(z) == 0:
             return
@@ -246,13 +228,9 @@ class LabelDisambiguation(nn.Module):
         ``(N, C·M·M)`` (relative heights, unit-scale channels: what the encoder sees), by
         Euclidean k-means; ψ_c is then the normalised mean query of cluster c, and class 0 the
         cluster of the positives (its centre starts at their mean token and keeps them).
-        Where the encoder, early in training, does not yet tell the rare tall geometry apart,
-        its input does (docs/learning.md).
 
         ``centre_sigma`` > 0 (tokens of ``patch`` × ``patch`` cells) weighs each cell's squared
-        differences by exp(−d² / 2σ²), d its distance in cells from the patch centre: the class
-        is the centre cell's, and without the weights the 120 cells around it outweigh it (a
-        grass cell beside a tree and the tree's own cell share most of their patch). The
+        differences by exp(−d² / 2σ²), d its distance in cells from the patch centre. The
         centres and weights are kept (``token_centres``, ``token_weights``): ``token_labels``
         labels tokens by the partition afterwards."""
         if bool(self.prototypes_seeded) or len(z) == 0:
@@ -322,9 +300,8 @@ class LabelDisambiguation(nn.Module):
     ) -> torch.Tensor:
         """ξ as an index, balanced: the ambiguous queries (more than one candidate) of the
         batch are shared among the classes in the proportions ``class_prior`` by a few
-        Sinkhorn-Knopp iterations on exp(z·ψ / ε) (SwAV's assignment, SoLar's refinement of
-        PiCO for imbalanced partial labels), then each takes its largest share; the others
-        (the positives) keep the plain argmax. ``(N,)``."""
+        Sinkhorn-Knopp iterations on exp(z·ψ / ε), then each takes its largest share; the
+        positives keep the plain argmax. ``(N,)``."""
         labels = self.prototype_labels(z, candidates)
         amb = candidates.sum(dim=1) > 1
         if int(amb.sum()) < self.k:

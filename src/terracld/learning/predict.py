@@ -1,17 +1,12 @@
-"""Dense per-cell prediction of a feature map F_t (DESIGN.md §5).
+"""Dense per-cell prediction of a feature map F_t (docs/design.md §5).
 
-Tiling: that of :func:`terracld.labels.windows.dense_tiling`. For every shift (a, b) with
-a, b ∈ {0, s, 2s, …} < M the map is cut into patches starting at cell −a + q·M, grouped into
-windows of W×W patches; at stride s = 1 every cell is the centre of exactly one token, at
-s > 1 a cell that is no centre takes the nearest computed cell along each axis.
+Tiling: that of :func:`terracld.labels.windows.dense_tiling`.
 
 Fast path (LW-Transformer): the linear patch embedding E = W·x + b is a convolution of the
 zero-padded map with the ``(D, C, M, M)`` kernel W, so it is computed once per cell by one
 ``conv2d`` and each token's embedding is gathered from it; no ``(B, C, W·M, W·M)`` crops are
-made (at stride 1 they are 190 MB for a 200 × 200 map against 6 MB of embeddings). Only the
-transformer blocks then run per window, all windows in chunks of ``chunk``. Other encoders
-take the plain path: crops → tokens → encoder. Both give the same result
-(``tests/test_learning_predict.py``).
+made. Only the transformer blocks then run per window, in chunks of ``chunk``. Other encoders
+take the plain path: crops → tokens → encoder. Both give the same result.
 
 Per cell: class = argmax of the classifier's softmax (or of softmax(z·ψ/τ) over the
 prototypes), confidence = its maximum. Cells whose observed mask is 0 are unknown.
@@ -145,11 +140,8 @@ def predict_probabilities(
     fast: bool = True,
     blocks: Callable[[torch.Tensor], torch.Tensor] | None = None,
 ) -> torch.Tensor:
-    """``(n, n, K)`` class probabilities of every cell of ``features: (C, n, n)``.
-
-    ``blocks`` replaces ``encoder.forward_embedded`` on the fast path (e.g. its
-    ``torch.compile``'d version).
-    """
+    """``(n, n, K)`` class probabilities of every cell of ``features: (C, n, n)``; ``blocks``
+    replaces ``encoder.forward_embedded`` on the fast path."""
     z, geo = token_embeddings(core, features, m, w, stride, chunk, fast, blocks)
     probs = token_probabilities(core, z, class_from, tau)  # (B, W*W, K)
     return scatter_to_map(probs, geo)

@@ -1,10 +1,5 @@
-"""Checks before training: do the key frames hold what the learner needs?
-
-Class 0 is learned from the valid tokens whose centre cell is positive (a cell under the
-wheels' tracks, and observed when ``patch.require_observed_centre``). When hardly any exist,
-for example because the cells the vehicle drove over were never seen by the terrain model, the
-run would go through every epoch with ``positives`` 0 and give a meaningless model.
-"""
+"""Checks before training: the key frames' valid tokens with a positive centre cell (under the
+wheels' tracks, observed when ``patch.require_observed_centre``), from which class 0 is learned."""
 
 from __future__ import annotations
 

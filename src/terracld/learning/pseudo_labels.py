@@ -1,11 +1,7 @@
 """The refined pseudo labels y_n of paper eqs. (7)–(8), one per training sample.
 
-PiCO keeps a confidence vector per training image. Here a sample is a cell of a key frame (the
-centre of a patch), and windows are redrawn every epoch, so the same cell comes back inside
-different windows: the store is keyed by (key frame, centre cell), ``labels: (F, n, n, K)``,
-initialised to the candidate set normalised, y / Σy. With windows on each frame's fixed patch
-lattice (``patch.window_offsets: lattice``) a patch centre is updated ~2.4 times an epoch at
-8 windows of a 200 × 200 frame; with random offsets only ~0.02 times.
+A sample is a cell of a key frame (the centre of a patch): the store is keyed by (key frame,
+centre cell), ``labels: (F, n, n, K)``, initialised to the candidate set normalised, y / Σy.
 
 ``pool`` > 1 keys it by blocks of pool × pool cells instead, ``(F, ⌈n/pool⌉, ⌈n/pool⌉, K)``.
 
@@ -13,10 +9,8 @@ Gathered y_n is always restricted to the token's own candidate set and renormali
 positive (candidates {0}) reads one-hot class 0 whatever its block holds, and only ambiguous
 tokens update the store (the caller filters them). Update (eq. 7):
 y_n ← m_l · y_n + (1 − m_l) · ξ, with ξ the one-hot of the prototype argmax within the
-candidate set; a key's first update (the first after the warm-up, learning/step.py) sets
-y_n ← ξ, so that y_n starts from the prototypes rather than uniform. A key drawn more than
-once in a step (overlapping windows, several ranks, or one block) gets one update with the
-mean of its ξ: order-free, hence deterministic and equal on every rank.
+candidate set; a key's first update sets y_n ← ξ. A key drawn more than once in a step gets
+one update with the mean of its ξ (order-free, equal on every rank).
 """
 
 from __future__ import annotations
@@ -42,8 +36,7 @@ class PseudoLabelStore(nn.Module):
         self.register_buffer("labels", cand / cand.sum(-1, keepdim=True).clamp_min(1.0))
         # (F, nb, nb) whether each key's y_n has been updated yet (its first update takes ξ)
         self.register_buffer("started", torch.zeros(cand.shape[:-1], dtype=torch.bool))
-        # (F, nb, nb) updates of each key since the last reset_visits(); a diagnostic for the
-        # log, not state (not in the state dict, so checkpoints do not depend on it).
+        # (F, nb, nb) updates of each key since the last reset_visits(); not in the state dict
         self.register_buffer("visits", torch.zeros(cand.shape[:-1]), persistent=False)
 
     def reset_visits(self) -> None:

@@ -1,12 +1,5 @@
 """The prototypes refitted to the trained encoder (``learning.refit``; docs/learning.md).
 
-During training the balanced assignment (``LabelDisambiguation.assign_labels``) shares the
-unlabeled tokens among the classes in the proportions of the seeding partition, found among
-the encoder's *input* tokens at epoch ``prototype_seed_epoch``. Where those proportions miss a
-kind of terrain (a seeding of four large ground clusters and eight of half a percent each), no
-class can hold it, though the trained embedding may set it apart: the classifier learns the
-seeded proportions, not the embedding's clusters.
-
 ``refit_prototypes`` runs eqs. (7)–(8) to their fixed point over the key frames' embeddings,
 without the balancing: ξ = argmax_{c ∈ candidates} z·ψ_c (positives: class 0 only), then
 ψ_c = the normalised mean of the embeddings of class c, repeated ``iters`` times (spherical
@@ -14,11 +7,8 @@ k-means with the positives fixed to class 0). ψ_0 starts at the positives' mean
 k-means++ draws among the other tokens (generator seeded by ``learning.seed``). The map is then
 predicted from the prototypes (``class_from = "prototypes"``).
 
-k-means of a few rare kinds of terrain among much ground depends on its draws: one draw in six
-merged the bushes of a check world into the ground (docs/history.md, tenth pass). So
 ``consensus_refit`` runs ``restarts`` draws and keeps the *medoid* partition, the one that
-agrees best with the others (summed adjusted Rand index over a sample of the tokens): a typical
-draw, not the one with the best k-means objective, which did not follow the partition's worth.
+agrees best with the others (summed adjusted Rand index over a sample of the tokens).
 """
 
 from __future__ import annotations

@@ -1,9 +1,7 @@
 """PNG pictures of a prediction, like the paper's Fig. 9b (green / yellow / red levels).
 
-Seen from above with world x up and world y to the left, as the feature-map pictures; one
-pixel a cell, scaled by ``scale``; the vehicle at the centre marked by an arrow along its
-heading, a scale bar in metres and the legend of the colours (``terracld.picture``). Drawn with
-PIL, a few milliseconds a picture.
+World x up, world y to the left, one pixel a cell times ``scale``; the vehicle's arrow, a
+scale bar and the legend (``terracld.picture``), drawn by PIL.
 """
 
 from __future__ import annotations

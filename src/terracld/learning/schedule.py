@@ -2,19 +2,15 @@
 
 Learning rate (paper IV-C, "exponentially decayed"): ``lr(e) = lr₀ · γ^e``.
 
-Pseudo-label momentum (paper IV-C: m_l = 0.99, "decays polynomially after the initial 10
-epochs"; the end value and exponent are ours, PiCO ends its range at 0.8):
+Pseudo-label momentum (paper IV-C, "decays polynomially after the initial 10 epochs"):
 
     m_l(e) = m_l₀                                         for e < e₀ (m_l_decay_start)
     m_l(e) = m_end + (m_l₀ − m_end) · (1 − t)^p,  t = (e − e₀) / max(E − 1 − e₀, 1)
 
-so m_l(e₀) = m_l₀ and m_l(E − 1) = m_end; a lower momentum later lets y_n follow the
-prototypes faster once the embedding has settled.
+so m_l(e₀) = m_l₀ and m_l(E − 1) = m_end.
 
-Key-encoder momentum, sized to the run (issue 12 (a)): after S steps at momentum m the key
-encoder keeps m^S of its random initialisation; MoCo's and PiCO's 0.999 assume 10⁵ steps.
-With ``horizon`` h > 0 the momentum is ``min(m_θ, exp(−1 / (h · S)))``: the key encoder's
-memory is at most h · S steps, and after the run m^S ≤ e^{−1/h} (e^{−20} at h = 0.05).
+Key-encoder momentum, with ``horizon`` h > 0 and S steps in the run: ``min(m_θ, exp(−1 / (h ·
+S)))``, so the key encoder keeps at most e^{−1/h} of its initialisation after the run.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """One training step of the label disambiguation (paper III-D), on a batch of windows.
 
-Order within a step (paper III-D, PiCO where the paper is silent):
+Order within a step:
 
 1. query z_q and classifier logits from view 1; momentum update of f_k, then keys z_k from
    view 2; both aligned to the original patch order by ``token_index``;
@@ -13,24 +13,14 @@ Order within a step (paper III-D, PiCO where the paper is silent):
    the queue (eq. 6), L_sum = L_cls + λ L_cont (eq. 11);
 6. the keys of all ranks and their predicted labels enqueued (FIFO).
 
-During the warm-up epochs (PiCO's ``prot_start``; the paper is silent) L_cont has only the
-query's own key as positive (MoCo's InfoNCE), ỹ is the prototype argmax and y_n is not
-updated, as in PiCO: supervised contrast with an untrained classifier's labels collapses every
-embedding into class 0 at once, since the positives pull the classifier there first; instance
-discrimination spreads them first. PiCO's classifier learns from its candidate sets during the
-warm-up; ours has nothing to learn from the all-ones sets of the unlabeled tokens, so once the
+During the warm-up epochs (PiCO's ``prot_start``) L_cont has only the query's own key as
+positive (MoCo's InfoNCE), ỹ is the prototype argmax and y_n is not updated; once the
 prototypes are seeded L_cls fits f_c to the prototype argmax ξ instead of y_n, and each key's
-first y_n update after the warm-up takes ξ outright (``PseudoLabelStore.update``): at
-``prot_start`` f_c and y_n agree with the prototypes instead of predicting class 0 everywhere.
+first y_n update after the warm-up takes ξ outright (``PseudoLabelStore.update``).
 
-The seed step's sample is, with ``learning.seed_windows`` (512 by default), the trainer's draw
-of that many windows of the seed epoch before its first step (:func:`seed_from_batches`), or
-with 0 the step's own batch. With ``learning.anchor_tokens`` (``kmeans_tokens`` only; off) ξ
-is, for the rest of the warm-up, each token's class in the seeding's token partition instead
-of the prototype argmax (docs/learning.md: measured on validation routes).
-
-With ``loss="cont"`` no classifier is trained, so the predicted labels of step 2 are the
-prototype argmax instead (and prediction uses the prototypes); ``loss="cls"`` skips L_cont.
+With ``learning.anchor_tokens`` ξ is, for the rest of the warm-up, each token's class in the
+seeding's token partition. With ``loss="cont"`` the predicted labels of step 2 are the
+prototype argmax; ``loss="cls"`` skips L_cont.
 """
 
 from __future__ import annotations
@@ -147,11 +137,9 @@ def train_step(
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """Loss of one batch (to back-propagate) and its parts for logging.
 
-    ``learner`` is ``core`` itself or its DistributedDataParallel wrapper (the query path must
-    run through it for gradients to be synchronised). ``rows: (B,)`` key-frame rows of the
-    store for the batch's windows. ``gather`` concatenates a tensor over ranks.
-    ``tokenize`` turns one view into tokens, by default ``patchify`` with M = ``p.patch``
-    (the toy test gives tokens directly).
+    ``learner`` is ``core`` or its DistributedDataParallel wrapper; ``rows: (B,)`` the
+    store's key-frame rows of the windows; ``gather`` concatenates a tensor over ranks.
+    ``tokenize`` turns one view into tokens (default ``patchify`` with M = ``p.patch``).
     """
     if tokenize is None:
         tokenize = lambda v: patchify(v, p.patch)  # noqa: E731

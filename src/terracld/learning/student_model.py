@@ -1,15 +1,12 @@
 """The student's file (``student.pt``) and its per-frame prediction.
 
 ``student.pt`` holds the weights of a :class:`~terracld.model.student.CellStudent`, its
-configuration and what the stream checks and needs: the F_t channels, the teacher's K → level
-table, and the distillation's record (frames, validation agreement per epoch). By default it
-lies beside the teacher's ``model.pt`` (``terracld distill``), where ``terracld stream`` finds
-it.
+configuration, the F_t channels, the teacher's K → level table, and the distillation's record.
+By default it lies beside the teacher's ``model.pt``.
 
 Prediction runs in bfloat16 where the CPU has native bfloat16 matrix units (AVX-512 BF16 /
-AMX: oneDNN then runs the convolutions about four times faster than in float32), else in
-float32; ``dtype`` chooses. Class = argmax of the logits, confidence = the softmax maximum;
-cells outside ``known`` are unknown (class 255, confidence 0), as the teacher's.
+AMX), else in float32; ``dtype`` chooses. Class = argmax of the logits, confidence = the
+softmax maximum; cells outside ``known`` are unknown (class 255, confidence 0).
 """
 
 from __future__ import annotations

@@ -3,15 +3,12 @@
 The runner owns the loop's I/O (``log.csv`` and ``checkpoint.pt`` in its folder, rank 0 only)
 and reports progress through a callback; everything it needs comes in as plain arguments.
 
-Distributed: under torchrun the learner is wrapped in DistributedDataParallel (gradients
-all-reduced), each rank draws its share of the epoch's windows (DistributedSampler), and the
-keys, predicted labels, prototype updates and pseudo-label updates of every step are
-all-gathered, so queues, prototypes and the store stay identical on every rank. In one process
-the same code runs with identity collectives.
+Distributed: under torchrun the learner is wrapped in DistributedDataParallel, each rank draws
+its share of the epoch's windows, and the keys, labels and updates of every step are
+all-gathered, so queues, prototypes and the store stay identical on every rank.
 
-Reproducibility: window offsets and views are drawn from ``(seed, epoch, index)`` by the
-dataset, the batch order from a generator seeded by ``(seed, epoch)``; with the RNG states and
-all state in the checkpoint, a resumed run ends with the same weights as an uninterrupted one.
+Reproducibility: windows are drawn from ``(seed, epoch, index)``, the batch order from
+``(seed, epoch)``; a resumed run ends with the same weights as an uninterrupted one.
 """
 
 from __future__ import annotations
@@ -246,8 +243,7 @@ class Trainer:
 
     def seed_prototypes(self, loader: DataLoader, params: StepParams) -> None:
         """Seed ψ from up to ``seed_windows`` windows of this epoch's draw (every rank its
-        share), before the epoch's first step: one batch of 32 windows holds a few dozen tokens
-        of a class of 1 % of the cells, too few for k-means to find reliably."""
+        share), before the epoch's first step."""
         share = -(-self.s.seed_windows // dist.world_size())  # windows of this rank
         batches = itertools.islice(loader, max(-(-share // self.s.batch_size), 1))
         moved = ({k: v.to(self.device) for k, v in b.items()} for b in batches)

@@ -13,31 +13,23 @@ centres, l the length scale, σ0 the amplitude::
 It is exactly zero beyond l, so the inference is a convolution over the small stencil
 {(di, dj) : s·√(di² + dj²) < l} (s the cell size; 25 cells for l = 0.6 m, s = 0.2 m).
 
-Bilateral range term. Plain BGK smears steps: a cell at the foot of a wall averages in the top.
-Each weight is therefore multiplied by a range term on the elevation difference::
+Bilateral range term on the elevation difference::
 
     w_ij = k(d_ij) · exp( −(μ̂_j − r_i)² / (2 σ_r²) )
 
 with the reference r_i = μ̂_i for an observed cell, and for an unobserved cell (a hole) the
-kernel-weighted median of its observed neighbours' μ̂_j (weights k(d_ij)). A median, not the
-plain-BGK mean: a hole at the foot of a step then takes the side that holds most of its kernel
-mass instead of a value halfway up. σ_r → ∞ gives plain BGK.
+kernel-weighted median of its observed neighbours' μ̂_j (weights k(d_ij)). σ_r → ∞ gives
+plain BGK.
 
-Prediction. Each observed cell is one datum (the kernel is not weighted by point counts, so the
-dense cells near the sensor do not dominate)::
+Prediction, each observed cell one datum (not weighted by point counts)::
 
     W_i = Σ_j w_ij
     μ_i = Σ_j w_ij μ̂_j / W_i
     Σ_i = Σ_j w_ij (Σ̂_j + (μ̂_j − μ_i)²) / W_i
 
-Σ_i is the variance of the kernel-weighted mixture of the neighbours' distributions: the
-observation noise plus the spread of the neighbours' means (large on steps and rough ground).
-
 Support. Cell i is predicted where the plain kernel weight W⁰_i = Σ_j k(d_ij) reaches
-``min_weight``: every observed cell (W⁰ ≥ k(0) = σ0) and every hole with an observed cell within
-l. μ_i and Σ_i do not change when all w_ij of a cell are scaled by one factor, so for a hole
-the range term is taken relative to its largest value (exp(−(u_ij − min_j u_ij)), u the
-exponent): no hole inside the support loses its prediction to underflow, however tall the step.
+``min_weight``. For a hole the range term is taken relative to its largest value
+(exp(−(u_ij − min_j u_ij)), u the exponent), so no hole inside the support underflows.
 
 Implementation (:mod:`~terracld.mapping.bgk_kernels`): sums are taken relative to r_i, stable
 at large altitudes; range terms below 2.4e-16 (exponent beyond 36) count as 0.

@@ -1,12 +1,5 @@
-"""Compiled kernels of the bilateral BGK inference (equations in :mod:`terracld.mapping.bgk`).
-
-The exponentials dominate the cost, and a scalar ``exp`` (a libm call) in a compiled loop
-costs ~6 ns and stops the loop from vectorising. Observed cells (most of a fused map) are
-therefore summed densely, row by row, with an arithmetic :func:`exp_neg` that vectorises. Holes
-(each needing its own reference) are passed as a list and done one after the other in one
-compiled pass (:func:`hole_predict`): gather the observed neighbours, their weighted median,
-the range terms relative to the largest (:func:`exp_neg`), the sums.
-"""
+"""Compiled kernels of the bilateral BGK inference (equations in :mod:`terracld.mapping.bgk`):
+observed cells summed densely row by row, holes one by one (:func:`hole_predict`)."""
 
 from __future__ import annotations
 
@@ -20,8 +13,7 @@ U_MAX = 36.0  # range-term exponents beyond this (weights < 2.4e-16) count as 0
 @nb.njit(inline="always", **_VEC)
 def exp_neg(u):  # pragma: no cover - compiled
     """exp(−u) for u in [0, U_MAX] in plain arithmetic, so that the loop calling it vectorises:
-    exp(−u/64)^64, with exp(−u/64) from its Taylor series to degree 12 (relative error < 1e-11,
-    measured against NumPy's exp in the tests)."""
+    exp(−u/64)^64, with exp(−u/64) from its Taylor series to degree 12 (relative error < 1e-11)."""
     x = -u * (1.0 / 64.0)
     p = 1.0 / 479001600.0
     for c in (39916800.0, 3628800.0, 362880.0, 40320.0, 5040.0, 720.0, 120.0, 24.0, 6.0, 2.0):
@@ -36,8 +28,7 @@ def exp_neg(u):  # pragma: no cover - compiled
 def runs(mask, gap=0):  # pragma: no cover - compiled
     """Runs of True in each row of ``mask: (H, W)``: row ``(R,)``, first and end column ``(R,)``.
 
-    Runs of a row less than ``gap`` cells apart are joined into one (the cells between are
-    computed too, and ignored): a vector loop pays for each run it starts.
+    Runs of a row less than ``gap`` cells apart are joined (the cells between are computed too).
     """
     h, w = mask.shape
     row = np.empty(h * ((w + 1) // 2), np.int64)

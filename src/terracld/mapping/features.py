@@ -1,4 +1,4 @@
-"""The channels of the feature map F_t (paper III-A, DESIGN.md §3), from fused and predicted cells.
+"""The channels of F_t (paper III-A, docs/design.md §3), from fused and predicted cells.
 
 Channel layout (``CHANNELS``, index by :class:`Channel`):
 
@@ -23,8 +23,8 @@ the cell's surface point, the angle between normals is
 θ_ab = atan2(‖n_a × n_b‖, n_a · n_b), signed by the local convexity criterion
 sign((n_b − n_a) · (p_b − p_a)): positive when the surface bends down between them (convex:
 ridge, top edge of a step), negative when it bends up (concave: valley, foot of a step).
-θ̄_c is the mean of θ_ab over the neighbours that have a normal. Where the test is 0 within
-rounding (1e-12 m: no bend across the edge, e.g. a pure twist) θ_ab counts as 0.
+θ̄_c is the mean of θ_ab over the neighbours that have a normal; θ_ab is 0 where the test is
+within 1e-12 m of 0.
 
 Unobserved cells carry ``fill`` in ``mu_obs``, ``var_obs``, ``dz``; unpredicted cells in ``mu``,
 ``var``, ``normal_angle``, ``concavity``. No channel ever holds NaN.
@@ -163,11 +163,8 @@ def _normals(mu, ok, s):  # pragma: no cover - compiled
 
 @nb.njit(cache=True, nogil=True)
 def _edges(nrm, has_n, mu, s, da, db):  # pragma: no cover - compiled
-    """Signed sine and cosine of the angle between the normals of cells (a, b), (a+da, b+db).
-
-    ``mu: (H, W)`` holds a 1-cell margin around ``nrm: (3, H − 2, W − 2)``; the edges are
-    ``(H − 2 − da, W − 2 − db)``. Invalid edges give (0, 1), an angle of 0.
-    """
+    """Signed sine and cosine ``(H − 2 − da, W − 2 − db)`` of the angle between the normals of
+    cells (a, b), (a+da, b+db); ``mu`` has a 1-cell margin around ``nrm``; invalid: (0, 1)."""
     h, w = has_n.shape[0] - da, has_n.shape[1] - db
     sin = np.zeros((h, w))
     cos = np.ones((h, w))

@@ -8,16 +8,12 @@ Every point ``(x, y, z)`` (world frame) falls in the global lattice cell
 
       n ← n + 1;   d = z - μ̂;   μ̂ ← μ̂ + d / n;   M2 ← M2 + d (z - μ̂)
 
-  so the observed variance is Σ̂ = M2 / n (population variance of the cell's points). The
-  update is numerically stable and associative up to rounding: fusing scans one after the other
-  gives the statistics of all their points taken at once.
+  so the observed variance is Σ̂ = M2 / n (population variance of the cell's points).
 - ``zmin``, ``zmax``: the extremes of z.
 
-Storage is chunked: square tiles of ``tile × tile`` cells, kept in one pool
-``(P, tile, tile, 5)`` (the 5 statistics of a cell side by side: one cache line an update) and
-found by their tile index ``(I // tile, J // tile)`` in a dict. Tiles
-whose nearest point lies farther than ``keep_radius`` from the vehicle are evicted and their
-slots reused, so memory depends on ``keep_radius``, not on the length of the route.
+Storage: square tiles of ``tile × tile`` cells in one pool ``(P, tile, tile, 5)``, found by
+their tile index ``(I // tile, J // tile)`` in a dict. Tiles whose nearest point lies farther
+than ``keep_radius`` from the vehicle are evicted and their slots reused.
 """
 
 from __future__ import annotations
@@ -222,11 +218,8 @@ class FusedGrid:
         return self._pool.nbytes
 
     def fuse(self, points: np.ndarray, sensor_pose: np.ndarray, sensor_frame: bool = False) -> int:
-        """Fuse one scan ``points: (N, ≥3)``; returns the points kept by the range gate.
-
-        ``points`` are in the world frame, or with ``sensor_frame`` in the frame of
-        ``sensor_pose`` (4, 4) and mapped to the world inside the compiled pass (no copy).
-        """
+        """Fuse one scan ``points: (N, ≥3)`` (world frame, or with ``sensor_frame`` that of
+        ``sensor_pose`` (4, 4)); returns the points kept by the range gate."""
         pose = np.asarray(sensor_pose, np.float64)
         centre = np.ascontiguousarray(pose[:3, 3])
         rot, trans = (pose[:3, :3], centre) if sensor_frame else (np.eye(3), np.zeros(3))

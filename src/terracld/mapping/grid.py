@@ -3,8 +3,7 @@
 Convention used by every module (mapping, labels, ground truth, prediction):
 
 - The grid is gravity-aligned and its axes run along the world's x and y (it is *not* rotated
-  with the vehicle's yaw). Fused cells are then read out of the global map by slicing, with no
-  resampling; labels and ground truth are rasterised in world coordinates into the same grid.
+  with the vehicle's yaw).
 - A map is an array ``(..., H, W)`` indexed ``[i, j]``: ``i`` counts cells along world x,
   ``j`` along world y. Cell ``(i, j)`` covers ``[x0 + i*s, x0 + (i+1)*s) × [y0 + j*s, ...)``.
 - Grids are centred on the vehicle with the origin snapped to the global cell lattice

@@ -1,11 +1,8 @@
 """Pictures of the channels of a feature map, like the paper's Fig. 3 (matplotlib, Agg).
 
-Each panel is seen from above with world x pointing up and world y to the left (the usual
-robotics bird's-eye view), the vehicle at the centre marked by an arrow along its heading, a
-scale bar in metres on every panel and a colour bar (the legend of its values) beside it.
-Layers defined only on observed cells (μ̂, Σ̂, δz and the BEV statistics) are blank where
-nothing was observed, the predicted layers where BGK made no prediction (an unobserved cell
-whose μ and Σ both hold the fill value).
+Each panel is seen from above with world x up and world y to the left, the vehicle at the
+centre with an arrow along its heading, a scale bar in metres and a colour bar. Observed layers
+are blank where nothing was observed, the predicted layers where BGK made no prediction.
 """
 
 from __future__ import annotations

@@ -7,9 +7,8 @@ configuration) and ``summary.json`` (frames, channels, timings).
 
 Frames fed to the model: every frame of the sequence up to the last chosen one for ``full``
 (it fuses the whole drive); the ``m_bev_scans − 1`` frames before each chosen frame for
-``m_bev``; the chosen frames alone for ``s_bev``. A sequence without poses (like the two real
-RELLIS-3D example frames) has no common world frame: each frame is then modelled alone from
-its own scan, with the identity as its pose.
+``m_bev``; the chosen frames alone for ``s_bev``. In a sequence without poses each frame is
+modelled alone from its own scan, with the identity as its pose.
 """
 
 from __future__ import annotations
@@ -112,9 +111,7 @@ def build_maps(
     if on_start is not None:
         on_start(len(feed))
     start = time.perf_counter()
-    # Writing (file I/O, and zlib with compress_maps: both release the GIL) overlaps the next
-    # frame's modelling; at most two maps wait, so memory stays bounded, and the first error
-    # stops the run.
+    # Writing overlaps the next frame's modelling; at most two maps wait; an error stops the run.
     pending: deque[Future] = deque()
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="build-maps-writer") as writer:
         for frame in sequence.frames(feed):

@@ -24,12 +24,8 @@ key             dtype, shape    meaning
 =============== =============== ==========================================================
 
 ``float16`` storage (``dtype=np.float16``) halves the size; heights then keep ~3 significant
-digits and variances below 6e-5 m² lose precision, so float32 is the default.
-
-Stored, not deflated, by default: F_t's float mantissas hardly compress (deflate at level 1
-leaves 78 % of a 200 × 200 map's 1.28 MB) and deflating costs 15–30 ms a map, more than the
-terrain model itself; ``compress=True`` deflates at level 1 (the default level takes ~40 ms
-for 4 % less).
+digits and variances below 6e-5 m² lose precision. Arrays are stored, not deflated, unless
+``compress=True`` (deflate level 1).
 """
 
 from __future__ import annotations

@@ -11,14 +11,10 @@ time (``feature_map``), so F_t depends on the scans up to t only, as on the vehi
 The local map is a :class:`~terracld.mapping.grid.LocalGrid` centred on the vehicle's ground
 point, axes along the world's x and y; heights are relative to the vehicle's ground height.
 
-Incremental BGK (``full``, ``incremental=True``, the default). A scan changes the statistics of
-the cells it hits (about a quarter of the map), and BGK's prediction of a cell depends only on
-the cells within the kernel's support. ``feature_map`` therefore keeps the last window's
-statistics and BGK output (in global lattice indices, so a moved vehicle still shares cells):
-it recomputes BGK only on cells whose support holds a cell whose count, mean or M2 changed,
-or that the last output did not cover, and copies the rest. Each cell is computed by the same
-code either way, so the maps are those of a full recompute, bit for bit
-(``tests/test_mapping_terrain.py``).
+Incremental BGK (``full``, ``incremental=True``): ``feature_map`` keeps the last window's
+statistics and BGK output (in global lattice indices) and recomputes BGK only on cells whose
+support holds a cell whose count, mean or M2 changed, or that the last output did not cover;
+the maps equal those of a full recompute, bit for bit.
 """
 
 from __future__ import annotations
@@ -176,8 +172,7 @@ class FusedTerrainModel:
         self.recomputed = 1.0
         if not self.incremental or c is None or c.stats.count.shape != st.count.shape:
             return None, (np.zeros(shape), np.zeros(shape), np.zeros(shape, np.bool_))
-        # every cell within the kernel's support of a changed one: the stencil's bounding box
-        # (the 5 x 5 stencil itself for l = 0.6 m, s = 0.2 m)
+        # every cell within the stencil's bounding box of a changed one
         need, out = _reuse(
             st.count, st.mean, st.m2, c.stats.count, c.stats.mean, c.stats.m2,
             *c.out, i0 - c.i0, j0 - c.j0, r, self._reach,
@@ -192,10 +187,8 @@ def _reuse(
 ):  # pragma: no cover - compiled
     """The output cells ``need: (H − 2r, H − 2r)`` whose BGK support holds a cell whose
     statistics differ from the last window's (or that the last window did not hold), and the
-    output ``mu, var, ok`` with the last output copied into the others.
-
-    Window cell ``(a, b)`` is cell ``(a + si, b + sj)`` of the last window; ``reach`` is the
-    side of the stencil's bounding box."""
+    output ``mu, var, ok`` with the last output copied into the others. Window cell ``(a, b)``
+    is cell ``(a + si, b + sj)`` of the last window; ``reach``: the stencil's box side."""
     size = count.shape[0]
     half = reach // 2
     changed = np.ones((size, size), np.int32)
@@ -260,11 +253,8 @@ def to_world(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
 
 
 def make_terrain_model(kind: str, **kwargs: Any) -> TerrainModel:
-    """The model called ``kind`` (``full``, ``s_bev``, ``m_bev``) built from plain arguments.
-
-    Arguments a kind does not use (``length_scale`` for a BEV, ``scans`` for ``full``) are
-    ignored, so one set of arguments serves all kinds.
-    """
+    """The model called ``kind`` (``full``, ``s_bev``, ``m_bev``) built from plain arguments;
+    arguments a kind does not use are ignored."""
     from terracld.mapping.bev import MultiScanBev, SingleScanBev
 
     common = ("cell_size", "n_cells", "min_range", "max_range", "fill_value")

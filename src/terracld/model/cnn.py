@@ -1,11 +1,10 @@
 """Per-patch CNN encoders of the ablation (paper IV-D, Table I), adapted to M×M inputs.
 
 Both take the same tokens as the LW-Transformer, ``(B, W*W, C*M*M)``, and return unit
-embeddings ``(B, W*W, D)``, but encode each patch on its own: no token sees its neighbours,
-which is the point of the ablation. Written here (no torchvision). ``width`` scales every
-layer (64 gives the original channel counts; smaller widths make a CPU run affordable).
+embeddings ``(B, W*W, D)``, but encode each patch on its own. ``width`` scales every layer
+(64 gives the original channel counts).
 
-ResNet-18-style: a 3×3 stem without max-pool (an 11×11 patch has no pixels to spare), four
+ResNet-18-style: a 3×3 stem without max-pool, four
 stages of two basic blocks with strides 1, 2, 2, 2 (11 → 11 → 6 → 3 → 2), global average
 pooling and a linear head to D.
 

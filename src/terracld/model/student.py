@@ -1,17 +1,12 @@
 """A fast per-cell student of the LW-Transformer: a small fully convolutional net over F_t.
 
-The teacher (paper III-C, D) classifies a cell from the M×M patch centred on it and the
-window around it; at full resolution that is one token per cell, 484 windows of 100 tokens
-for a 200 × 200 map (~0.4 s on one CPU core). The student maps the whole F_t to per-cell class
-logits in one pass: a convolution, then dilated 3 × 3 convolutions (receptive field
-``first_kernel + 2·Σ dilations`` cells, 19 by default: the teacher's 11-cell patch and some of
-its window), then a 1 × 1 head. It is trained to reproduce the teacher's per-cell class
+The student maps the whole F_t to per-cell class logits in one pass: a convolution, then
+dilated 3 × 3 convolutions (receptive field ``first_kernel + 2·Σ dilations`` cells, 19 by
+default), then a 1 × 1 head. It is trained to reproduce the teacher's per-cell class
 probabilities (``learning/distill.py``); it never sees a label.
 
-Zero padding stands for the outside of the map, as the teacher's padded patches (every
-channel 0, the observed mask 0 included). The input is scaled per channel by ``scale``
-(1 / spread of the channel on the training maps, fixed at distillation) with no shift, so a
-zero stays a zero.
+Zero padding stands for the outside of the map. The input is scaled per channel by ``scale``
+(1 / spread on the training maps) with no shift.
 """
 
 from __future__ import annotations

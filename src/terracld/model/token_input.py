@@ -1,30 +1,20 @@
 """What the encoder sees of a patch: heights relative to the patch's ground, unit-scale channels.
 
-F_t carries heights relative to the vehicle's ground point (DESIGN.md §1), so on a hillside the
-landscape's slope enters every patch: a patch 10 m uphill reads 1–2 m "higher" than the same
-grass beside the vehicle. The encoder should not depend on where the vehicle stands
-(DESIGN.md §11), so each token's height channels are taken relative to its own centre cell:
+F_t carries heights relative to the vehicle's ground point (docs/design.md §1); each token's
+height channels are taken relative to its own centre cell instead (docs/design.md §11):
 
     r_p      = μ(c_p)      if the centre cell c_p has a predicted elevation (Σ > 0),
                μ̂(c_p)     elif it is observed, else 0;
     x'_h(q)  = x_h(q) − r_p · v_h(q)     for each height channel h and cell q of patch p,
 
 with v_h(q) = 1 where channel h holds a value at q (observed for μ̂, z_min, z_max; predicted
-for μ) and 0 on fill. A patch on a plane, the same plane lifted by 1 m, or the same patch
-anywhere along a slope gives the same tokens; the slope itself is kept, inside the patch and
-in θ_n. Then every channel is divided by its scale s_c (``scale``, fitted on the training key
-frames: the standard deviation over observed cells of the relative tokens), so that Σ (in m²,
-~1e-4) weighs as much in the linear embedding as θ_n or δz do: x''_c = x'_c / s_c.
+for μ) and 0 on fill. Then every channel is divided by its scale s_c (``scale``, fitted on
+the training key frames: the standard deviation over observed cells of the relative tokens):
+x''_c = x'_c / s_c.
 
-Before both, channels named in ``log_scales`` (non-height channels only: Σ̂, Σ, δz) may be
-compressed cell by cell, x → sign(x)·log(1 + |x|/ε_c): their spread is set by the tree tops
-(Σ up to 10 m², δz up to 7 m) while ground, stones and rubble differ at 10⁻⁴–10⁻² m² and
-centimetres, which divided by the trees' spread reach the embedding as ~10⁻⁴. The compression
-is per cell and touches no height channel, so it commutes with the patches and the relative
-heights.
-
-Both steps are affine in the token, so the LW-Transformer's embedding of every token of a map
-is still one convolution plus a per-token correction (``learning/predict.py``):
+Before both, channels named in ``log_scales`` (non-height channels only) are compressed cell
+by cell, x → sign(x)·log(1 + |x|/ε_c). The embedding of every token of a map is then one
+convolution plus a per-token correction (``learning/predict.py``):
 E(p) = conv(x' / s, W)(p) + b − r_p · conv(v / s, W_h)(p), x' the compressed map.
 """
 

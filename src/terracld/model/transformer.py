@@ -6,9 +6,8 @@ and the last block's output is L2-normalised per token:
 
     Z⁰ = E,   Ẑˡ = LW-MSA(LN(Zˡ⁻¹)) + Zˡ⁻¹,   Zˡ = MLP(LN(Ẑˡ)) + Ẑˡ,   z = Zᴸ / ‖Zᴸ‖₂.
 
-The paper has no position encoding; Swin's relative position bias over the W×W patch grid is
-an option (``relative_position_bias``). Attention runs over one window only (no shifted
-windows: the paper's windows are independent samples).
+Swin's relative position bias over the W×W patch grid is optional
+(``relative_position_bias``). Attention runs over one window only.
 """
 
 from __future__ import annotations

@@ -1,10 +1,9 @@
-"""Windows of W×W patches of M×M cells, and patches as tokens (paper III-C, DESIGN.md §5).
+"""Windows of W×W patches of M×M cells, and patches as tokens (paper III-C, docs/design.md §5).
 
 A window is a ``(C, W*M, W*M)`` crop of the feature map F_t; each of its W×W non-overlapping
 M×M patches is one token. Tokens are ordered row-major over the W×W patch grid, and a token's
 vector is its patch flattened channel-major, ``(C, M, M) -> C*M*M``, so that the linear
-embedding's weight reshapes to a ``(D, C, M, M)`` convolution kernel (the fast dense path of
-``learning/predict.py`` relies on this order).
+embedding's weight reshapes to a ``(D, C, M, M)`` convolution kernel (``learning/predict.py``).
 """
 
 from __future__ import annotations
@@ -13,15 +12,8 @@ import torch
 
 
 def window_partition(x: torch.Tensor, window: int) -> torch.Tensor:
-    """Split maps into non-overlapping square windows (Swin's ``window_partition``).
-
-    Args:
-        x: ``(B, C, H, W)`` with H and W multiples of ``window``.
-        window: side of a window in cells.
-
-    Returns:
-        ``(B * H/window * W/window, C, window, window)``, windows row-major within each map.
-    """
+    """``(B, C, H, W)`` -> ``(B·H/window·W/window, C, window, window)``: square windows of
+    ``window`` cells, row-major within each map (Swin's ``window_partition``)."""
     b, c, h, w = x.shape
     if h % window or w % window:
         raise ValueError(f"map {h}x{w} is not a whole number of {window}-cell windows")
@@ -31,16 +23,7 @@ def window_partition(x: torch.Tensor, window: int) -> torch.Tensor:
 
 
 def window_reverse(windows: torch.Tensor, window: int, h: int, w: int) -> torch.Tensor:
-    """Inverse of :func:`window_partition`.
-
-    Args:
-        windows: ``(B * h/window * w/window, C, window, window)``.
-        window: side of a window in cells.
-        h, w: size of the maps the windows came from.
-
-    Returns:
-        ``(B, C, h, w)``.
-    """
+    """Inverse of :func:`window_partition`: windows of ``h × w`` maps -> ``(B, C, h, w)``."""
     nh, nw = h // window, w // window
     c = windows.shape[1]
     b = windows.shape[0] // (nh * nw)
@@ -50,15 +33,8 @@ def window_reverse(windows: torch.Tensor, window: int, h: int, w: int) -> torch.
 
 
 def patchify(windows: torch.Tensor, m: int) -> torch.Tensor:
-    """Windows -> flattened patch tokens.
-
-    Args:
-        windows: ``(B, C, W*M, W*M)``.
-        m: patch side M in cells.
-
-    Returns:
-        ``(B, W*W, C*M*M)``, tokens row-major over the patch grid, each flattened ``(C, M, M)``.
-    """
+    """Windows ``(B, C, W*M, W*M)`` -> tokens ``(B, W*W, C*M*M)`` of patches of side ``m``,
+    row-major over the patch grid, each a flattened ``(C, M, M)``."""
     b, c, h, _ = windows.shape
     patches = window_partition(windows, m)  # (B*W*W, C, M, M)
     return patches.reshape(b, (h // m) ** 2, c * m * m)  # (B, W*W, C*M*M)

@@ -41,12 +41,8 @@ class WorldConfig(_Section):
 
 
 class LidarConfig(_Section):
-    """A spinning multi-beam LiDAR; defaults fitted to the RELLIS-3D Ouster OS1-64 frames.
-
-    Beam elevations are spaced evenly from ``elevation_max`` down to ``elevation_min``; beam
-    ``b`` of column ``c`` is row ``c * beams + b`` of a scan, column 0 looks forward and the
-    columns turn clockwise seen from above, as in the real frames.
-    """
+    """A spinning multi-beam LiDAR (defaults: the RELLIS-3D Ouster OS1-64); beam elevations
+    spaced evenly from ``elevation_max`` down to ``elevation_min``."""
 
     beams: CountInt = 64
     columns: CountInt = 2048  # RELLIS-3D records 2048; 1024 is the sensor's other mode
@@ -59,8 +55,7 @@ class LidarConfig(_Section):
     min_range: float = 0.8  # m, nearer returns are dropped
     max_range: PositiveFloat = 120.0  # m, farther returns are dropped
     range_noise: float = 0.02  # m, std of the Gaussian range noise
-    # 1/m, extinction of vegetation volumes: a ray crossing a chord of length d passes with
-    # probability exp(-sigma * d), else returns at an exponentially distributed depth inside.
+    # 1/m, extinction σ of vegetation volumes: a chord of length d passes with exp(-σ d)
     extinction: dict[str, float] = Field(
         default_factory=lambda: {"grass": 5.0, "bush": 3.0, "tree": 1.2}
     )
@@ -84,9 +79,7 @@ class LidarConfig(_Section):
         }
     )
     intensity_spread: float = 0.3  # std of log(intensity)
-    # Diffuse reflectivity at 865 nm of each class (others: 0.3). A return is detected when
-    # reflectivity * cos(incidence) / range² >= detection_threshold (OS1-64: a 10 % target at
-    # 40 m: 0.1 / 40² = 6.25e-5); vegetation volumes count as facing the beam.
+    # diffuse reflectivity at 865 nm of each class (others: 0.3), see detection_threshold
     reflectivity: dict[str, float] = Field(
         default_factory=lambda: {
             "grass": 0.5,
@@ -104,7 +97,7 @@ class LidarConfig(_Section):
             "pole": 0.4,
         }
     )
-    detection_threshold: float = 6.25e-5  # 1/m², see reflectivity
+    detection_threshold: float = 6.25e-5  # 1/m², least reflectivity·cos(incidence)/range²
     detection_spread: float = 0.3  # std of log(threshold) from return to return
     body_margin: float = 0.1  # m, returns inside the vehicle's box grown by this are removed
     body_height: float = 1.2  # m, top of the vehicle's box above {B}

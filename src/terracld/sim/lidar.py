@@ -24,11 +24,8 @@ TILE = 4.0  # m, side of the tiles of the scene index
 def beam_directions(
     elevations_deg: np.ndarray, columns: int, azimuth_offsets_deg: np.ndarray
 ) -> np.ndarray:
-    """Unit beam directions in the sensor frame, ``(columns * beams, 3)``.
-
-    Row ``c * beams + b`` is beam ``b`` (top first) of column ``c``; column 0 looks along +x and
-    the columns turn clockwise seen from above (azimuth decreasing), as in the RELLIS-3D frames.
-    """
+    """Unit beam directions ``(columns * beams, 3)``: row ``c * beams + b`` is beam ``b`` (top
+    first) of column ``c``; column 0 along +x, the columns turning clockwise from above."""
     elev = np.radians(np.asarray(elevations_deg, float))  # (B,)
     beams = len(elev)
     offsets = (
@@ -163,11 +160,8 @@ def scan(
     body_from_lidar: np.ndarray,
     seed: int,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """One scan from ``lidar_pose: (4, 4)`` (world from sensor) of beams ``dirs: (R, 3)``.
-
-    Returns ``points: (R, 4)`` float32 (x, y, z, intensity; sensor frame; (0, 0, 0, 0) for no
-    return) and ``labels: (R,)`` uint32 (void for no return).
-    """
+    """One scan from ``lidar_pose: (4, 4)`` of beams ``dirs: (R, 3)``: ``points: (R, 4)``
+    float32 (sensor frame; zeros for no return) and ``labels: (R,)`` uint32 (void: no return)."""
     rot, origin = lidar_pose[:3, :3], lidar_pose[:3, 3]
     t, labels, cosine = cast(scene, origin, dirs @ rot.T, sensor.max_range, seed)  # world dirs
     rng = np.random.default_rng(seed)

@@ -3,8 +3,7 @@
 At each frame the four wheel contacts, rotated by the heading, sit on the ground; a plane
 ``z = a + b x + c y`` fitted to them (least squares, in the heading-aligned frame) gives the
 body: origin at height ``a`` between the wheels, x axis along (1, 0, b), z axis along the plane
-normal (-b, -c, 1). So roll and pitch come from the wheel contacts and every pose is an exact
-rigid transform.
+normal (-b, -c, 1); every pose is an exact rigid transform.
 """
 
 from __future__ import annotations

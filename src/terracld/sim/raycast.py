@@ -4,10 +4,9 @@ A ray walks the world's square tiles in order (2D DDA, Amanatides & Woo 1987). I
 tests the primitives binned there (a 2D spatial hash) and, where the ray is not above the tile's
 highest surface, marches the heightfield: sphere-tracing-like steps bounded by the tile's
 Lipschitz constant, a bisection to refine a crossing. The first surface met is the grass top
-(ground + grass height); inside grass a return happens after an exponentially distributed path
-(extinction ``grass_extinction``), unless the ground comes first. Vegetation primitives likewise
-return after an exponential path inside them, or let the ray through when the chord is shorter.
-Randomness is a hash of (seed, ray, object), so a ray's fate does not depend on thread order.
+(ground + grass height); inside grass and vegetation primitives a return happens after an
+exponentially distributed path, unless the ground or the exit comes first. Randomness is a hash
+of (seed, ray, object).
 """
 
 from __future__ import annotations
@@ -440,11 +439,8 @@ def cast_rays(
     grass_ext,
     z_ceiling,
 ):
-    """First hit of every ray ``dirs: (R, 3)`` (world frame, unit) from ``origin: (3,)``.
-
-    Returns ``t: (R,)`` metres (inf: no return), ``labels: (R,)`` RELLIS-3D ids and
-    ``cosine: (R,)``, |cos| of the incidence angle (1 for vegetation volumes).
-    """
+    """First hit of every unit ray ``dirs: (R, 3)`` from ``origin: (3,)``: ``t: (R,)`` m (inf:
+    none), ``labels: (R,)`` ids, ``cosine: (R,)`` of the incidence (1 in vegetation)."""
     n = dirs.shape[0]
     t_out = np.empty(n)
     lab_out = np.zeros(n, dtype=np.uint16)

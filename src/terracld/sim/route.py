@@ -4,9 +4,8 @@ The driver picks waypoints a few tens of metres apart, wandering without sharp t
 the sequence's own strip of the world (so that training and test routes cover different ground).
 Each leg is a least-cost path (Dijkstra on an 8-connected planning grid) over cells whose
 clearance to every blocked cell is at least the vehicle's half diagonal plus a margin; cost is
-1 per metre plus terms for slope and grass height. The joined path is smoothed by a Gaussian
-(narrowed where smoothing would cut a corner too close to an obstacle) and driven at a speed
-that drops in turns.
+1 per metre plus terms for slope and grass height. The joined path is smoothed, keeping the
+clearance, and driven at a speed that drops in turns.
 """
 
 from __future__ import annotations
@@ -230,8 +229,7 @@ def drive(
     """Frames at ``rate`` Hz along ``path: (K, 2)`` at a speed that drops in turns.
 
     Speed is ``speed / (1 + turn_slowdown * curvature)``, at least ``min_speed``, but never so
-    fast that the heading turns faster than ``max_yaw_rate`` (rad/s): in a hairpin the vehicle
-    nearly stops and turns (as a skid-steer platform does).
+    fast that the heading turns faster than ``max_yaw_rate`` (rad/s).
     """
     d = np.gradient(path, SAMPLE, axis=0)  # (K, 2)
     dd = np.gradient(d, SAMPLE, axis=0)

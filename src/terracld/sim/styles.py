@@ -1,9 +1,7 @@
 """The world styles: terrain and object parameters of ``meadow``, ``gobi`` and ``hills``.
 
-A style is named data. :class:`~terracld.sim.config.WorldConfig` scales it (``relief``,
-``density``, ``size_scale``, per-kind ``densities``); :func:`resolve_style` applies that.
-Densities are objects per hectare (10 000 m²), sizes in metres as (low, high) ranges drawn
-uniformly.
+:func:`resolve_style` applies the scaling of :class:`~terracld.sim.config.WorldConfig`.
+Densities are objects per hectare, sizes in metres as (low, high) ranges drawn uniformly.
 """
 
 from __future__ import annotations
@@ -49,14 +47,11 @@ class Style:
     mound_height: Range  # m
     mound_radius: Range  # m
     objects: dict[str, ObjectKind] = field(default_factory=dict)
-    # m, std of the stones on ``rubble`` ground patches (|noise| bumps ~0.4 m wide): rubble is
-    # rough ground, not a colour on flat ground; drivers keep off it (world.blocked).
+    # m, std of the stones (bumps ~0.4 m wide) on ``rubble`` ground patches
     rubble_relief: float = 0.0
-    # m, (shortest, longest) wavelength: the rolling relief is the sum of three bands spread
-    # over this range (normalised to ``relief``) instead of the one ``relief_wavelength``.
+    # m, (shortest, longest) wavelength of three relief bands, in place of relief_wavelength
     relief_band: Range | None = None
-    # rad: ground steeper than this (on the relief smoothed over 2 m) is bare rock, scree of
-    # class ``rubble`` with stones of ``rubble_relief``; grass does not hold there. None: none.
+    # rad: ground steeper than this is grassless scree of class ``rubble``; None: none
     scree_slope: float | None = None
 
 

@@ -1,9 +1,8 @@
 """A rolling world-frame mosaic of the latest known level per cell (``--global-map``).
 
-Tiles of ``tile × tile`` cells on the global cell lattice (the lattice every F_t is snapped
-to, ``mapping/grid.py``), created as the vehicle's maps reach them and dropped once farther
-than ``radius`` from it, so memory is bounded by the radius, not by the route's length. A
-cell keeps the level of the latest map that knew it; unknown cells of a later map do not erase.
+Tiles of ``tile × tile`` cells on the global cell lattice, created as the vehicle's maps reach
+them and dropped once farther than ``radius`` from it. A cell keeps the level of the latest map
+that knew it.
 """
 
 from __future__ import annotations

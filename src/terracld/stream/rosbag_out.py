@@ -235,9 +235,8 @@ def check_bag_target(path: Path) -> None:
 class BagSink:
     """A stream sink writing a ROS 2 bag folder (MCAP storage) at ``path``, atomically.
 
-    The bag is written as ``.NAME.partial/NAME`` beside ``path`` (so its storage file is
-    ``NAME.mcap``, as ``ros2 bag record`` names it) and moved to ``path`` on a clean exit; an
-    exception, or a killed run, leaves ``path`` as it was.
+    The bag is written as ``.NAME.partial/NAME`` beside ``path`` and moved to ``path`` on a
+    clean exit; otherwise ``path`` stays as it was.
     """
 
     def __init__(self, path: Path, t_body_lidar: np.ndarray, frames: dict[str, str]) -> None:

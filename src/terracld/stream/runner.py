@@ -2,13 +2,10 @@
 
 :class:`StreamPredictor` holds the terrain model and the trained learner. Each
 :meth:`~StreamPredictor.step` fuses a scan with its pose, builds F_t around the vehicle's
-ground point and classifies it with :func:`~terracld.learning.runner.predict_frame` — the very
-calls ``terracld build-maps`` + ``terracld predict`` make, in the same order, so a stream over
-the frames of a sequence gives the batch maps (``tests/test_stream.py``). With a student
-(``terracld distill``; ``stream.predictor``) the LW-Transformer's tiling is replaced by one
-pass of the student over F_t, every cell its own prediction. No file I/O here:
-the command (``terracld.cli.stream``) reads the frames and writes the export, and adds the
-``read`` and ``write`` stages to the timings.
+ground point and classifies it with :func:`~terracld.learning.runner.predict_frame`, as
+``terracld build-maps`` + ``terracld predict`` do. With a student (``stream.predictor``) one
+pass of the student over F_t replaces the LW-Transformer's tiling. No file I/O here: the
+command (``terracld.cli.stream``) reads, writes and adds the ``read`` and ``write`` timings.
 """
 
 from __future__ import annotations
@@ -142,12 +139,8 @@ def trained_terrain_kind(model_path: Path) -> str | None:
 
 
 def make_stream(cfg: Any, model_path: Path, has_poses: bool = True) -> StreamPredictor:
-    """The predictor of ``cfg`` with the learner of ``model_path`` (a ``model.pt``).
-
-    The stream's tiling stride is ``stream.dense_stride`` (``patch.dense_stride`` when null).
-    Raises :class:`InputError` when the terrain model is not the one the learner was trained
-    on, or its channels differ.
-    """
+    """The predictor of ``cfg`` with the learner of ``model_path``; :class:`InputError` when
+    the terrain model or its channels differ from the learner's training."""
     from terracld.learning.checkpoint import load_model
     from terracld.learning.runner import levels_of
     from terracld.mapping.runner import terrain_kwargs

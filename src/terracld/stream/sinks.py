@@ -1,9 +1,7 @@
 """Where a stream's maps go besides its ``.npz`` export: a ROS 2 bag, a Foxglove server, MCAP.
 
-A sink takes every streamed frame with the scan it came from and the scan's time. The stream
-runner (``session.run_stream``) calls :meth:`StreamSink.add` after it wrote the frame's export;
-the command opens each sink as a context manager, so a failed run leaves no half-written output
-(``rosbag_out.BagSink`` writes under a temporary name and renames at the end).
+``session.run_stream`` calls :meth:`StreamSink.add` with every streamed frame, its scan and
+its time, after the frame's export; each sink is a context manager.
 """
 
 from __future__ import annotations
@@ -26,8 +24,7 @@ class StreamSink(Protocol):
 def frame_stamps_ns(sequence: Any, rate: float) -> dict[int, int]:
     """Frame number -> scan time (ns): a recording's message stamps, else ``frame / rate``.
 
-    Folder layouts (RELLIS-3D, SemanticKITTI) have no scan times; their frames are then
-    stamped as if scanned at ``rate`` Hz from t = 0, so a bag of them replays at LiDAR rate.
+    Folder layouts have no scan times: their frames are stamped at ``rate`` Hz from t = 0.
     """
     stamps = getattr(sequence, "stamps", None)
     if stamps is not None:

@@ -3,7 +3,7 @@
 ``WORLD.yaml`` is a fragment of the terracld configuration (the ``ground_truth`` section) that
 ``terracld demo`` and ``terracld benchmark`` apply under the user's ``--config`` / ``--set``, and
 that ``terracld simulate`` copies beside the data as ``OUT/world_config.yaml`` for
-``terracld experiment --config``. ``checks.yaml`` holds the check worlds: simulations on other
+``terracld experiment --config``. ``checks.yaml`` holds further worlds: simulations on other
 terrain, sensors and vehicles that ``terracld benchmark --worlds checks`` runs.
 """
 
@@ -30,10 +30,10 @@ def world_config(style: str) -> dict[str, Any]:
 
 @dataclass(frozen=True)
 class CheckWorld:
-    """One of the check worlds of ``checks.yaml``: a simulation and how it is scored."""
+    """One world of ``checks.yaml``: a simulation and how it is scored."""
 
     name: str
-    made: str
+    tries: str
     style: str
     seed: int
     frames: int
@@ -44,12 +44,12 @@ class CheckWorld:
 
 
 def check_worlds() -> dict[str, CheckWorld]:
-    """The check worlds (``sim/worlds/checks.yaml``), by name, in the file's order."""
+    """The worlds of ``sim/worlds/checks.yaml``, by name, in the file's order."""
     entries = yaml.safe_load((FOLDER / "checks.yaml").read_text()) or {}
     return {
         name: CheckWorld(
             name=name,
-            made=str(e["made"]),
+            tries=str(e["tries"]),
             style=str(e["style"]),
             seed=int(e["seed"]),
             frames=int(e["frames"]),

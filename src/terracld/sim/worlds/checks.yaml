@@ -1,15 +1,14 @@
-# The check worlds: simulated worlds on other terrain, sensors and vehicles than the
-# benchmark's three, made during issue 12 to try each design choice on ground it was not made
-# on (docs/experiments.md, "The check worlds"). `terracld benchmark --worlds checks` simulates
-# and runs them. Each entry:
+# Eight further simulated worlds on other terrain, sensors and vehicles than the benchmark's
+# three, to try each design choice on ground it was not made on (docs/experiments.md).
+# `terracld benchmark --worlds checks` simulates and runs them. Each entry:
 #   style, seed, frames   the simulated world's style, its seed, scans a route (three routes)
 #   val_frames, test_frames   the frames scored on the validation and the test route
 #   sim                   simulator sections over the style's defaults (SimConfig: world,
 #                         lidar, route, vehicle); the vehicle is the platform terracld is told of
 #   ground_truth          where the world's class table differs from its style's (sim/worlds/)
-#   made                  when it was made, and the one thing it tries
+#   tries                 what the world tries
 bushy:
-  made: sixth pass; a meadow with dense low bushes and rocks
+  tries: a meadow with dense low bushes and rocks
   style: meadow
   seed: 7
   frames: 200
@@ -18,7 +17,7 @@ bushy:
   sim:
     world: {densities: {low_bush: 200.0, tall_bush: 80.0, rock: 40.0}}
 check2:
-  made: seventh pass; the hills with more rocks, trees and bushes, a 32-beam LiDAR, a 2.2 m vehicle
+  tries: the hills with more rocks, trees and bushes, a 32-beam LiDAR, a 2.2 m vehicle
   style: hills
   seed: 11
   frames: 200
@@ -31,7 +30,7 @@ check2:
     vehicle: {length: 2.2, width: 1.6, wheelbase: 1.6, track: 1.3, lidar_xyz: [0.0, 0.0, 1.9],
               max_step: 0.30, max_slope: 0.30}
 check3:
-  made: seventh pass; a small UGV (1.0 x 0.8 m) on a meadow of stronger relief, more bushes
+  tries: a small UGV (1.0 x 0.8 m) on a meadow of stronger relief, more bushes
   style: meadow
   seed: 23
   frames: 300
@@ -45,7 +44,7 @@ check3:
     vehicle: {length: 1.0, width: 0.8, wheelbase: 0.7, track: 0.7, lidar_xyz: [0.0, 0.0, 0.9],
               max_step: 0.15, max_slope: 0.40}
 check4:
-  made: seventh pass; the small UGV of check3 on the gobi
+  tries: the small UGV of check3 on the gobi
   style: gobi
   seed: 29
   frames: 300
@@ -57,7 +56,7 @@ check4:
     vehicle: {length: 1.0, width: 0.8, wheelbase: 0.7, track: 0.7, lidar_xyz: [0.0, 0.0, 0.9],
               max_step: 0.15, max_slope: 0.40}
 check5:
-  made: eighth pass; a 16-beam LiDAR on a gobi with more rocks and low bushes, driven at 3 m/s
+  tries: a 16-beam LiDAR on a gobi with more rocks and low bushes, driven at 3 m/s
   style: gobi
   seed: 31
   frames: 300
@@ -71,7 +70,7 @@ check5:
     vehicle: {length: 1.8, width: 1.2, wheelbase: 1.3, track: 1.0, lidar_xyz: [0.0, 0.0, 1.0],
               max_step: 0.20}
 check6:
-  made: eighth pass; the hills on steep relief (std 2.5 m over 30 m)
+  tries: the hills on steep relief (std 2.5 m over 30 m)
   style: hills
   seed: 37
   frames: 300
@@ -80,7 +79,7 @@ check6:
   sim:
     world: {relief: 2.5, relief_wavelength: 30.0}
 check7:
-  made: ninth pass; dense bushes and rocks, a 32-beam LiDAR looking down, a 3.0 x 2.0 m vehicle
+  tries: dense bushes and rocks, a 32-beam LiDAR looking down, a 3.0 x 2.0 m vehicle
   style: meadow
   seed: 43
   frames: 300
@@ -93,7 +92,7 @@ check7:
     vehicle: {length: 3.0, width: 2.0, wheelbase: 2.2, track: 1.7, lidar_xyz: [0.0, 0.0, 2.0],
               max_step: 0.30, max_slope: 0.30}
 check8:
-  made: eleventh pass; a steeper meadow, a 40-beam LiDAR, a vehicle that drives bare earth
+  tries: a steeper meadow, a 40-beam LiDAR, a vehicle that drives bare earth
   style: meadow
   seed: 47
   frames: 300
