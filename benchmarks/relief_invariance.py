@@ -25,13 +25,13 @@ from pathlib import Path
 
 import numpy as np
 
-from terracld.baselines.rule import valid_cells
 from terracld.config import load_config
 from terracld.data.factory import open_from_config
 from terracld.data.selection import parse_selection
 from terracld.experiment.inputs import iter_frame_inputs
 from terracld.learning.checkpoint import load_model
 from terracld.learning.runner import frame_levels, levels_of, predict_frame
+from terracld.mapping.cost import valid_cells
 
 
 def overlap(grid_a, grid_b) -> tuple[tuple[slice, slice], tuple[slice, slice]]:

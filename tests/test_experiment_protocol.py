@@ -71,7 +71,7 @@ def taint_test_route(monkeypatch):
         ("terracld.baselines.supervised", "fit_supervised"),
         ("terracld.baselines.supervised_net", "fit_supervised_net"),
         ("terracld.learning.runner", "run_training"),
-        ("terracld.learning.runner", "class_statistics"),  # the K -> level rule's statistics
+        ("terracld.learning.runner", "key_cells"),  # the cells the K -> level policy reads
     ):
         spy(module, name)
     for cls in ("RuleMethod", "OrdaeMethod", "SupervisedMethod", "SupervisedNetMethod"):
@@ -121,7 +121,7 @@ def test_a_test_routes_frames_never_reach_a_fit(
         "fit_supervised",
         "fit_supervised_net",
         "run_training",
-        "class_statistics",
+        "key_cells",
     } <= names
     assert {
         "RuleMethod.select",

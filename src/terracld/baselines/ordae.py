@@ -26,9 +26,9 @@ import torch
 from scipy.ndimage import uniform_filter
 from torch import nn
 
-from terracld.baselines.rule import valid_cells
 from terracld.data.ontology import Level
 from terracld.labels.windows import HEIGHT_CHANNELS
+from terracld.mapping.cost import valid_cells
 
 
 class OrdaeNet(nn.Module):

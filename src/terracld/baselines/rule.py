@@ -24,46 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from terracld.data.ontology import Level
+from terracld.mapping.cost import cost_terms, fit_scales, scaled_cost, step_height, valid_cells
 
-# Channel names of F_t this baseline reads (terracld.mapping.features.CHANNELS).
-NORMAL_ANGLE, MU, MU_OBS, VAR, VAR_OBS = "normal_angle", "mu", "mu_obs", "var", "var_obs"
-DZ, OBSERVED = "dz", "observed"
-
-
-def step_height(mu: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """Largest |μ − μ_neighbour| over the 8 neighbours with a valid elevation, ``(n, n)``."""
-    padded = np.pad(np.where(valid, mu, np.nan), 1, constant_values=np.nan)  # (n + 2, n + 2)
-    n, m = mu.shape
-    step = np.zeros_like(mu, dtype=np.float64)
-    for di in (-1, 0, 1):
-        for dj in (-1, 0, 1):
-            if di == dj == 0:
-                continue
-            neighbour = padded[1 + di : 1 + di + n, 1 + dj : 1 + dj + m]
-            diff = np.abs(mu - neighbour)
-            step = np.fmax(step, np.where(np.isnan(diff), 0.0, diff))
-    return np.where(valid, step, 0.0)
-
-
-def valid_cells(features: np.ndarray, channels: tuple[str, ...]) -> np.ndarray:
-    """Cells that carry a measured or predicted elevation, ``(n, n)`` bool."""
-    valid = features[channels.index(OBSERVED)] > 0.5
-    if VAR in channels:  # the full model predicts elevation in holes too
-        valid |= features[channels.index(VAR)] > 0
-    return valid
-
-
-def cost_terms(features: np.ndarray, channels: tuple[str, ...]) -> np.ndarray:
-    """The raw cost terms (slope, step, roughness) of every cell, ``(3, n, n)``; on BEV inputs
-    the step is taken on the observed mean and the slope is zero."""
-    layer = dict(zip(channels, features, strict=True))
-    valid = valid_cells(features, channels)
-    if MU in layer:
-        slope, step = layer[NORMAL_ANGLE], step_height(layer[MU], valid)
-    else:
-        slope, step = np.zeros_like(layer[DZ]), step_height(layer[MU_OBS], valid)
-    rough = np.sqrt(np.maximum(layer[VAR_OBS], 0.0))
-    return np.stack([slope, step, rough]).astype(np.float64)  # (3, n, n)
+__all__ = ["RuleModel", "cost_terms", "fit_rule", "step_height", "valid_cells"]
 
 
 @dataclass(frozen=True)
@@ -75,8 +38,7 @@ class RuleModel:
     t_risky: float
 
     def cost(self, features: np.ndarray, channels: tuple[str, ...]) -> np.ndarray:
-        terms = cost_terms(features, channels)  # (3, n, n)
-        return (terms / np.asarray(self.scales)[:, None, None]).sum(axis=0)  # (n, n)
+        return scaled_cost(features, channels, self.scales)  # (n, n)
 
     def predict(self, features: np.ndarray, channels: tuple[str, ...]) -> np.ndarray:
         """Level map ``(n, n)`` uint8 (``Level`` codes)."""
@@ -97,14 +59,5 @@ def fit_rule(
     eps: float = 1e-3,
 ) -> RuleModel:
     """Fit the scales and thresholds on the driven cells of ``maps`` (each ``(C, n, n)``)."""
-    terms = []
-    for features, positive in zip(maps, positives, strict=True):
-        mask = positive & valid_cells(features, channels)
-        terms.append(cost_terms(features, channels)[:, mask])  # (3, P)
-    stacked = np.concatenate(terms, axis=1) if terms else np.zeros((3, 0))  # (3, ΣP)
-    if stacked.shape[1] == 0:
-        raise ValueError("no driven cell with an elevation: the rule cannot be fitted")
-    scales = tuple(float(max(np.quantile(row, quantile), eps)) for row in stacked)
-    driven = (stacked / np.asarray(scales)[:, None]).sum(axis=0)
-    t1 = float(np.quantile(driven, quantile))
-    return RuleModel(scales=scales, t_traversable=t1, t_risky=risky_factor * t1)  # type: ignore[arg-type]
+    scales, t1 = fit_scales(maps, positives, channels, quantile, eps)
+    return RuleModel(scales=scales, t_traversable=t1, t_risky=risky_factor * t1)

@@ -16,8 +16,8 @@ import numpy as np
 from scipy.ndimage import uniform_filter
 from sklearn.ensemble import HistGradientBoostingClassifier
 
-from terracld.baselines.rule import valid_cells
 from terracld.data.ontology import Level
+from terracld.mapping.cost import valid_cells
 
 ABSOLUTE_HEIGHTS = ("mu", "mu_obs")  # channels of height in the vehicle's frame
 

@@ -21,7 +21,6 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import DataLoader, RandomSampler
 
-from terracld.baselines.rule import valid_cells
 from terracld.data.ontology import Level
 from terracld.evaluation.metrics import N_LEVELS
 from terracld.labels.dataset import WindowDataset, make_window_dataset
@@ -31,6 +30,7 @@ from terracld.learning.pico import LabelDisambiguation
 from terracld.learning.predict import predict_probabilities
 from terracld.learning.schedule import lr_at
 from terracld.learning.step import align
+from terracld.mapping.cost import valid_cells
 from terracld.model.windows import patchify
 
 log = logging.getLogger("terracld.baselines")

@@ -50,8 +50,8 @@ class CldMethod:
 
     def classes(self, frame: FrameData) -> tuple[np.ndarray, np.ndarray]:
         """Per-cell class ``(n, n)`` uint8 (255: no elevation) and confidence ``(n, n)``."""
-        from terracld.baselines.rule import valid_cells
         from terracld.learning.runner import predict_frame
+        from terracld.mapping.cost import valid_cells
 
         known = valid_cells(frame.features, frame.channels)
         return predict_frame(self.core, self.meta, frame.features, self.config, known)

@@ -27,7 +27,6 @@ from typing import Any
 import numpy as np
 import torch
 
-from terracld.baselines.rule import valid_cells
 from terracld.config import TerraConfig
 from terracld.evaluation.metrics import ConfusionMatrix
 from terracld.experiment.inputs import iter_feature_maps, iter_frame_inputs
@@ -40,6 +39,7 @@ from terracld.learning.student_model import (
     resolve_dtype,
     save_student,
 )
+from terracld.mapping.cost import valid_cells
 from terracld.model.student import CellStudent, StudentConfig
 
 

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from terracld.baselines.rule import RuleModel, fit_rule
+from terracld.mapping.cost import fit_scales, scaled_cost
 
 # The drive limit's scales and threshold are read at this quantile of the driven cells: nearly
 # everything the vehicle drove, without its few worst cells.
@@ -17,7 +17,7 @@ LIMIT_QUANTILE = 0.99
 
 @dataclass(frozen=True)
 class DriveLimit:
-    """The travel cost of the rule baseline (``baselines/rule.py``), scaled on the driven cells.
+    """The travel cost of ``mapping/cost.py``, scaled on the driven cells.
 
     ``scales`` are the ``quantile`` of the slope, step and roughness terms over the driven cells
     of the key frames, ``threshold`` the ``quantile`` of the summed cost over them.
@@ -37,8 +37,7 @@ class DriveLimit:
 
     def cost(self, features: np.ndarray, channels: Sequence[str]) -> np.ndarray:
         """``(n, n)`` the travel cost of every cell of ``features (C, n, n)``."""
-        rule = RuleModel(self.scales, self.threshold, self.threshold)
-        return rule.cost(features, tuple(channels))
+        return scaled_cost(features, tuple(channels), self.scales)
 
     def ratio(self, features: np.ndarray, channels: Sequence[str]) -> np.ndarray:
         """``(n, n)`` float32: the cost over the drive's threshold."""
@@ -54,10 +53,10 @@ def drive_limit(
 ) -> DriveLimit | None:
     """The :class:`DriveLimit` of the driven cells (None when no driven cell has an elevation)."""
     try:
-        rule = fit_rule(list(features), list(positives), tuple(channels), quantile, 1.0)
+        scales, threshold = fit_scales(features, positives, tuple(channels), quantile)
     except ValueError:
         return None
-    return DriveLimit(rule.scales, quantile, rule.t_traversable)
+    return DriveLimit(scales, quantile, threshold)
 
 
 def driven_quantile(values: np.ndarray, quantile: float) -> float:

@@ -88,8 +88,8 @@ class StreamPredictor:
 
     def step(self, frame: Any) -> StreamResult:
         """Fuse ``frame``'s scan, build F_t, predict: the map of this frame."""
-        from terracld.baselines.rule import valid_cells
         from terracld.learning.runner import frame_levels, predict_frame
+        from terracld.mapping.cost import valid_cells
 
         pose, fuse_ms = self.fuse(frame)
         tic = time.perf_counter()
