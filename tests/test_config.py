@@ -105,3 +105,10 @@ def test_atomic_output_has_the_usual_mode_and_no_leftovers(tmp_path: Path):
             tmp.write_text("half")
             raise RuntimeError("killed")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt"]
+
+
+def test_basic_yaml_is_a_short_subset_of_the_defaults():
+    path = Path(__file__).resolve().parents[1] / "configs" / "basic.yaml"
+    assert load_config(path) == TerraConfig()  # every value it names is the default
+    data = yaml.safe_load(path.read_text())
+    assert sum(len(section) for section in data.values()) <= 30
