@@ -20,12 +20,12 @@ grid:
   cell_size: 0.2        # m, side of a map cell
   size: 40.0            # m, side of the map around the vehicle
 labels:
-  past_frames: 20       # scans before t whose wheel tracks are positive cells
-  future_frames: 20     # scans after t
+  past_frames: 300      # scans before t whose wheel tracks are positive cells
+  future_frames: 300    # scans after t
 learning:
   k: 12                 # learned classes
   epochs: 50
-  key_frames: 100       # training frames spread along the drive
+  key_frames: 50        # training frames spread along the drive
   device: auto          # auto (a GPU when there is one), cpu, cuda
 levels:
   stages: [beyond_drive]  # per-cell stages after the class table (docs/levels.md)
