@@ -40,9 +40,8 @@ def classes(
     from terracld.data.selection import parse_selection
     from terracld.errors import InputError
     from terracld.io import atomic_write_text
-    from terracld.learning.checkpoint import load_model
     from terracld.learning.inputs import frame_inputs, open_sequence, spread_key_frames
-    from terracld.learning.runner import levels_of, policy_of, predict_frame
+    from terracld.learning.predictor import Predictor
     from terracld.levels.file import write_levels_file
     from terracld.levels.report import (
         PredictedFrame,
@@ -57,7 +56,7 @@ def classes(
 
     setup_logging()
     cfg = resolve_config(config, set_, reader)
-    core, meta = load_model(model)
+    predictor = Predictor.load(model, cfg)
     sequence = open_sequence(cfg, data, seq)
     if frames is None:
         chosen = spread_key_frames(sequence.indices, DEFAULT_FRAMES)
@@ -68,20 +67,16 @@ def classes(
     console = Console(stderr=True, quiet=quiet)
     with console.status("feature maps"):
         inputs = frame_inputs(cfg, sequence, chosen, None, out / "maps", with_labels=False)
-    if list(inputs.channels) != list(meta["channels"]):
-        raise InputError(
-            inputs.source or out / "maps",
-            f"channels {list(inputs.channels)} differ from the model's {list(meta['channels'])}",
-        )
-    levels = levels_of(meta, cfg)
-    lines = policy_of(meta, cfg).lines
-    statistics = meta.get("class_statistics")
+    predictor.check_channels(inputs.channels, inputs.source or out / "maps")
+    levels = predictor.levels
+    lines = predictor.policy.lines
+    statistics = predictor.meta.get("class_statistics")
     rows = class_rows(statistics, levels, lines)
 
     predicted = []
     with console.status("predicting"):
         for frame, features, grid in zip(inputs.frames, inputs.features, inputs.grids, strict=True):
-            cls, _ = predict_frame(core, meta, features, cfg)
+            cls, _ = predictor.classes(features)
             predicted.append(PredictedFrame(frame, features, cls, grid, _yaw(sequence, frame, cfg)))
     k = len(levels)
     counts = frame_counts(predicted, k)

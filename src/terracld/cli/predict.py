@@ -42,45 +42,34 @@ def predict(
     from terracld.cli.common import resolve_config, setup_logging
     from terracld.config import write_resolved_config
     from terracld.data.selection import parse_selection
-    from terracld.errors import InputError
     from terracld.io import atomic_write_with
     from terracld.learning.checkpoint import load_model
     from terracld.learning.inputs import frame_inputs, open_sequence
+    from terracld.learning.predictor import Predictor, prediction_arrays
     from terracld.learning.render import class_legend, colour_classes, colour_levels, write_png
-    from terracld.learning.runner import (
-        frame_levels,
-        levels_of,
-        predict_frame,
-        prediction_arrays,
-    )
+    from terracld.levels.file import read_levels_file
     from terracld.picture import yaw_of
 
     setup_logging()
     cfg = resolve_config(config, set_, reader, levels_file)
     core, meta = load_model(model)
     if levels_file is not None:
-        from terracld.levels.file import read_levels_file
-
         read_levels_file(levels_file, len(meta["levels"]))  # the model's K, or one line
+    predictor = Predictor(core, meta, cfg)
     sequence = open_sequence(cfg, data, seq)
     chosen = parse_selection(frames, sequence.indices)
     console = Console(stderr=True, quiet=quiet)
     with console.status("feature maps"):
         inputs = frame_inputs(cfg, sequence, chosen, maps, out / "maps", with_labels=False)
-    if list(inputs.channels) != list(meta["channels"]):
-        raise InputError(
-            maps or out / "maps",
-            f"channels {inputs.channels} differ from the model's {meta['channels']}",
-        )
+    predictor.check_channels(inputs.channels, maps or out / "maps")
     out.mkdir(parents=True, exist_ok=True)
     write_resolved_config(cfg, out)
-    levels = levels_of(meta, cfg)
+    levels = predictor.levels
     items = zip(inputs.frames, inputs.features, inputs.grids, strict=True)
     if not quiet:
         items = track(items, total=len(chosen), description="predicting", console=console)
     for frame, features, grid in items:
-        cls, conf = predict_frame(core, meta, features, cfg)
-        level = frame_levels(cls, levels, features, meta, cfg)
+        cls, conf, level = predictor.predict(features)
         arrays = prediction_arrays(cls, conf, levels, grid, frame, level)
         atomic_write_with(
             out / f"P_{frame:06d}.npz", lambda t, a=arrays: np.savez_compressed(t, **a)

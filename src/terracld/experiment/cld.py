@@ -32,7 +32,8 @@ class CldMethod:
 
     def fit(self, frames: list[FrameData]) -> None:
         from terracld.learning.inputs import FrameInputs
-        from terracld.learning.runner import levels_of, resolve_device, run_training
+        from terracld.learning.predictor import Predictor
+        from terracld.learning.runner import resolve_device, run_training
 
         inputs = FrameInputs(
             frames=[f.index for f in frames],
@@ -46,15 +47,15 @@ class CldMethod:
             self.config, inputs, self.work_dir, device, progress=self.progress
         )
         self.core.eval()
-        self.levels = levels_of(self.meta, self.config)
+        self.predictor = Predictor(self.core, self.meta, self.config)
+        self.levels = self.predictor.levels
 
     def classes(self, frame: FrameData) -> tuple[np.ndarray, np.ndarray]:
         """Per-cell class ``(n, n)`` uint8 (255: no elevation) and confidence ``(n, n)``."""
-        from terracld.learning.runner import predict_frame
         from terracld.mapping.cost import valid_cells
 
         known = valid_cells(frame.features, frame.channels)
-        return predict_frame(self.core, self.meta, frame.features, self.config, known)
+        return self.predictor.classes(frame.features, known)
 
     @property
     def n_classes(self) -> int:
@@ -68,10 +69,10 @@ class CldMethod:
 
     def predict_arrays(self, frame: FrameData) -> dict[str, np.ndarray]:
         """The arrays ``terracld predict`` writes (``class``, ``level``, ``confidence``, grid)."""
-        from terracld.learning.runner import frame_levels, prediction_arrays
+        from terracld.learning.predictor import prediction_arrays
 
         cls, conf = self.classes(frame)
-        level = frame_levels(cls, self.levels, frame.features, self.meta, self.config)
+        level = self.predictor.level_map(cls, frame.features)
         return prediction_arrays(cls, conf, self.levels, frame.grid, frame.index, level)
 
     def cell_table(self, frame: FrameData, arrays: dict[str, np.ndarray]):
@@ -92,10 +93,7 @@ class CldMethod:
     @property
     def level_policy(self) -> tuple[Any, float]:
         """The model's policy with its class table, and the configured beyond_drive factor."""
-        from terracld.learning.runner import policy_of
-
-        policy = policy_of(self.meta, self.config).with_levels(self.levels)
-        return policy, self.config.levels.beyond_drive_factor
+        return self.predictor.policy, self.config.levels.beyond_drive_factor
 
     def predict(self, frame: FrameData) -> np.ndarray:
         return self.predict_arrays(frame)["level"]

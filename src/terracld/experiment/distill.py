@@ -47,7 +47,7 @@ def teacher_probabilities(
     core: torch.nn.Module, meta: dict[str, Any], features: np.ndarray, cfg: TerraConfig, stride: int
 ) -> torch.Tensor:
     """``(n, n, K)`` the teacher's class probabilities of ``features: (C, n, n)``."""
-    from terracld.learning.runner import frame_probabilities
+    from terracld.learning.predictor import frame_probabilities
 
     x = torch.from_numpy(np.ascontiguousarray(features))
     return frame_probabilities(core, meta, x, cfg, stride)
@@ -90,7 +90,7 @@ def run_distill(
 ) -> tuple[CellStudent, dict[str, Any]]:
     """Distil the teacher of ``model_path``; writes ``OUT/student.pt`` and the epoch log."""
     from terracld.learning.checkpoint import load_model
-    from terracld.learning.runner import levels_of
+    from terracld.learning.predictor import levels_of
 
     torch.manual_seed(settings.seed)
     core, meta = load_model(model_path)
@@ -148,11 +148,10 @@ def score_on_test(
     progress: Progress = no_progress,
 ) -> dict[str, dict[str, Any]]:
     """PA / mIoU of the teacher at each dense stride of ``strides`` and of the student."""
-    from terracld.learning.checkpoint import load_model
-    from terracld.learning.runner import frame_levels, levels_of
+    from terracld.learning.predictor import Predictor
 
-    core, meta = load_model(model_path)
-    levels = levels_of(meta, cfg)
+    predictor = Predictor.load(model_path, cfg)
+    core, meta = predictor.core, predictor.meta
     fast = StudentPredictor(student, resolve_dtype(dtype))
     strides = sorted(set(strides))
     student_name = "student_" + str(fast.dtype).removeprefix("torch.")
@@ -171,7 +170,7 @@ def score_on_test(
             else:
                 cls, _ = fast(frame.features, known)
             ms[name].append((time.perf_counter() - tic) * 1e3)
-            level = frame_levels(cls, levels, frame.features, meta, cfg)
+            level = predictor.level_map(cls, frame.features)
             confusion[name].update(frame.levels, level)
     return {
         name: confusion[name].scores().as_dict()

@@ -1,14 +1,13 @@
 """Training and prediction runs: config + inputs in, files in a folder out (kiss-icp's pipeline).
 
 ``run_training`` writes ``OUT/config.yaml``, ``OUT/log.csv``, ``OUT/checkpoint.pt`` (each
-epoch, atomically) and ``OUT/model.pt`` (the learner, the class -> level table and the class
-statistics behind it). ``predict_frame`` turns one F_t into class, level and confidence maps.
+epoch, atomically) and ``OUT/model.pt`` (the learner, its level policy and the class
+statistics behind it).
 """
 
 from __future__ import annotations
 
 import logging
-import weakref
 from pathlib import Path
 from typing import Any
 
@@ -21,16 +20,12 @@ from terracld.learning import distributed as dist
 from terracld.learning.build import learner_args, make_learner, make_store
 from terracld.learning.checkpoint import save_model
 from terracld.learning.inputs import FrameInputs, spread_key_frames
-from terracld.learning.predict import classes_and_confidence, predict_probabilities
+from terracld.learning.predictor import predict_frame
 from terracld.learning.trainer import Progress, Trainer, settings_from_config
 from terracld.levels.drive import DriveLimit, drive_limit
 from terracld.levels.evidence import CellTable, frame_cells
 from terracld.levels.file import explicit_levels
-from terracld.levels.fit import LevelPolicy, fit_policy
-from terracld.levels.policy import Lines, table_lut
-from terracld.model.transformer import LWTransformer
-
-_COMPILED: weakref.WeakKeyDictionary[torch.nn.Module, Any] = weakref.WeakKeyDictionary()
+from terracld.levels.fit import fit_policy
 
 logger = logging.getLogger("terracld.learning")
 
@@ -184,113 +179,3 @@ def fit_token_scale(core: torch.nn.Module, features: list[np.ndarray], m: int) -
     n = features[0].shape[-1] // m * m
     x = torch.from_numpy(np.stack([f[:, :n, :n] for f in features]))  # (F, C, n', n')
     core.token_input.fit_scale(patchify(x, m))  # (F, (n'/M)², C·M·M)
-
-
-def predict_frame(
-    core: torch.nn.Module,
-    meta: dict[str, Any],
-    features: np.ndarray,
-    cfg: Any,
-    known: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """``(n, n)`` uint8 classes (255 outside ``known``) and float32 confidence of one F_t.
-
-    ``known: (n, n)`` bool, the cells to classify; default the observed cells (last channel).
-    """
-    x = torch.from_numpy(np.ascontiguousarray(features))
-    probs = frame_probabilities(core, meta, x, cfg)
-    return classes_and_confidence(probs, x[-1] if known is None else torch.from_numpy(known))
-
-
-def frame_probabilities(
-    core: torch.nn.Module,
-    meta: dict[str, Any],
-    x: torch.Tensor,
-    cfg: Any,
-    stride: int | None = None,
-) -> torch.Tensor:
-    """``(n, n, K)`` class probabilities of one F_t ``x: (C, n, n)`` at ``stride`` (default
-    ``patch.dense_stride``), with the model's class source unless the configuration names one."""
-    blocks = None
-    if cfg.learning.predict_compile and isinstance(core.encoder_q, LWTransformer):
-        if core not in _COMPILED:  # compiled once per model, on its first frame
-            _COMPILED[core] = torch.compile(core.encoder_q.forward_embedded)
-        blocks = _COMPILED[core]
-    return predict_probabilities(
-        core,
-        x,
-        meta["patch"],
-        meta["window"],
-        stride=cfg.patch.dense_stride if stride is None else stride,
-        chunk=cfg.learning.predict_chunk,
-        class_from=(
-            meta["class_from"]
-            if cfg.learning.predict_class_from == "auto"
-            else cfg.learning.predict_class_from
-        ),
-        tau=meta["tau"],
-        blocks=blocks,
-    )
-
-
-def levels_of(meta: dict[str, Any], cfg: Any) -> list[int]:
-    """The model's class -> level table, unless the configuration gives one."""
-    if cfg.levels.mapping is not None:
-        return [int(v) for v in explicit_levels(cfg.levels.mapping, len(meta["levels"]))]
-    return list(meta["levels"])
-
-
-def policy_of(meta: dict[str, Any], cfg: Any) -> LevelPolicy:
-    """The model's level policy (``levels/fit.py``); a model saved without one gets the
-    configuration's platform lines, the drive's quantiles it saved and its drive limit."""
-    saved = meta.get("level_policy")
-    if saved is not None:
-        return LevelPolicy.from_dict(saved)
-    stats = meta.get("class_statistics") or {}
-    nan, v = float("nan"), cfg.vehicle
-    lines = Lines.of(
-        v.max_step,
-        v.max_slope,
-        v.max_brush_height,
-        cfg.levels.rigid_penetration,
-        stats.get("driven_height", nan),
-        stats.get("driven_slope", nan),
-    )
-    limit = meta.get("drive_limit")
-    return LevelPolicy(
-        lines, list(meta["levels"]), None if limit is None else DriveLimit.from_dict(limit)
-    )
-
-
-def frame_levels(
-    cls: np.ndarray, levels: list[int], features: np.ndarray, meta: dict[str, Any], cfg: Any
-) -> np.ndarray:
-    """``(n, n)`` uint8 levels of one F_t's classes: the class table ``levels``, then the
-    configuration's per-cell stages (``levels.stages``, ``levels/policy.py``)."""
-    policy = policy_of(meta, cfg).with_levels(levels)
-    return policy.cell_levels(
-        cls, features, meta["channels"], cfg.levels.stages, cfg.levels.beyond_drive_factor
-    )
-
-
-def prediction_arrays(
-    cls: np.ndarray,
-    conf: np.ndarray,
-    levels: list[int],
-    grid: Any,
-    frame: int,
-    level: np.ndarray | None = None,
-) -> dict[str, np.ndarray]:
-    """The arrays of a prediction file (``class``, ``level``, ``confidence``, the grid);
-    ``level`` default: the class table of ``cls``."""
-    return {
-        "class": cls,
-        "level": table_lut(levels)[np.asarray(cls, np.intp)] if level is None else level,
-        "confidence": conf,
-        "x0": np.float64(grid.x0),
-        "y0": np.float64(grid.y0),
-        "cell_size": np.float64(grid.cell_size),
-        "n": np.int64(grid.n),
-        "frame": np.int64(frame),
-        "levels": np.asarray(levels, np.uint8),
-    }

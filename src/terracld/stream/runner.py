@@ -17,9 +17,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from terracld.errors import ConfigError, InputError
+from terracld.learning.predictor import Predictor
 from terracld.mapping.grid import LocalGrid
 from terracld.mapping.terrain import FeatureMap, TerrainModel, ground_point
 
@@ -50,20 +50,16 @@ class StreamPredictor:
     def __init__(
         self,
         terrain: TerrainModel,
-        core: torch.nn.Module,
-        meta: dict[str, Any],
-        levels: list[int],
-        predict_config: Any,  # what predict_frame reads: patch.dense_stride, learning.predict_*
+        predictor: Predictor,  # its configuration: patch.dense_stride, learning.predict_*
         t_body_lidar: np.ndarray,  # (4, 4) T_BL, the LiDAR's pose in the body frame
         cells: str = "elevation",  # "elevation": every cell with an elevation; "observed"
         has_poses: bool = True,
         student: Classifier | None = None,  # replaces the teacher's tiling when given
     ) -> None:
         self.terrain = terrain
-        self.core = core
-        self.meta = meta
-        self.levels = levels
-        self.predict_config = predict_config
+        self.predictor = predictor
+        self.levels = predictor.levels
+        self.predict_config = predictor.cfg
         self.t_body_lidar = t_body_lidar
         self.cells = cells
         self.has_poses = has_poses
@@ -88,7 +84,6 @@ class StreamPredictor:
 
     def step(self, frame: Any) -> StreamResult:
         """Fuse ``frame``'s scan, build F_t, predict: the map of this frame."""
-        from terracld.learning.runner import frame_levels, predict_frame
         from terracld.mapping.cost import valid_cells
 
         pose, fuse_ms = self.fuse(frame)
@@ -104,13 +99,13 @@ class StreamPredictor:
         if self.student is not None:
             cls, conf = self.student(features, known)
         else:
-            cls, conf = predict_frame(self.core, self.meta, features, self.predict_config, known)
+            cls, conf = self.predictor.classes(features, known)
         predict_ms = _ms(tic)
         return StreamResult(
             frame=frame.index,
             grid=fmap.grid,
             cls=cls,
-            level=frame_levels(cls, self.levels, features, self.meta, self.predict_config),
+            level=self.predictor.level_map(cls, features),
             confidence=conf,
             pose=pose,
             timings={"fuse": fuse_ms, "features": features_ms, "predict": predict_ms},
@@ -142,7 +137,6 @@ def make_stream(cfg: Any, model_path: Path, has_poses: bool = True) -> StreamPre
     """The predictor of ``cfg`` with the learner of ``model_path``; :class:`InputError` when
     the terrain model or its channels differ from the learner's training."""
     from terracld.learning.checkpoint import load_model
-    from terracld.learning.runner import levels_of
     from terracld.mapping.runner import terrain_kwargs
     from terracld.mapping.terrain import make_terrain_model
 
@@ -168,13 +162,9 @@ def make_stream(cfg: Any, model_path: Path, has_poses: bool = True) -> StreamPre
                 f"stream.dense_stride must lie in [1, M={meta['patch']}], got {stride}"
             )
         predict_config.patch.dense_stride = stride
-    levels = levels_of(meta, cfg)
     return StreamPredictor(
         terrain,
-        core,
-        meta,
-        levels,
-        predict_config,
+        Predictor(core, meta, predict_config),
         cfg.vehicle.body_to_lidar(),
         cfg.stream.cells,
         has_poses,

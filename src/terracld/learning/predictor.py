@@ -1,0 +1,185 @@
+"""Inference with a trained model: classes, confidence and levels of one F_t.
+
+:class:`Predictor` is the entry point (``predict``, ``stream``, ``experiment``, ``distill``,
+``classes``); the functions below are its steps.
+"""
+
+from __future__ import annotations
+
+import weakref
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from terracld.errors import InputError
+from terracld.learning.predict import classes_and_confidence, predict_probabilities
+from terracld.levels.drive import DriveLimit
+from terracld.levels.file import explicit_levels
+from terracld.levels.fit import LevelPolicy
+from terracld.levels.policy import Lines, table_lut
+from terracld.model.transformer import LWTransformer
+
+_COMPILED: weakref.WeakKeyDictionary[torch.nn.Module, Any] = weakref.WeakKeyDictionary()
+
+
+class Predictor:
+    """A trained model (``model.pt``) applied with a configuration: the class table it gives
+    (the model's, or ``levels.mapping``), its level policy and the per-cell stages."""
+
+    def __init__(self, core: torch.nn.Module, meta: dict[str, Any], cfg: Any) -> None:
+        self.core, self.meta, self.cfg = core, meta, cfg
+        self.channels = list(meta["channels"])
+        self.levels = levels_of(meta, cfg)
+        self.policy = policy_of(meta, cfg).with_levels(self.levels)
+
+    @classmethod
+    def load(cls, path: str | Path, cfg: Any) -> Predictor:
+        from terracld.learning.checkpoint import load_model
+
+        core, meta = load_model(path)
+        return cls(core, meta, cfg)
+
+    @property
+    def k(self) -> int:
+        return len(self.meta["levels"])
+
+    def check_channels(self, channels: Sequence[str], source: str | Path) -> None:
+        """An InputError naming ``source`` when ``channels`` are not the model's."""
+        if list(channels) != self.channels:
+            raise InputError(
+                source, f"channels {tuple(channels)} differ from the model's {self.channels}"
+            )
+
+    def classes(
+        self, features: np.ndarray, known: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``(n, n)`` uint8 classes (255 outside ``known``, default the observed cells) and
+        float32 confidence."""
+        return predict_frame(self.core, self.meta, features, self.cfg, known)
+
+    def level_map(self, cls: np.ndarray, features: np.ndarray | None) -> np.ndarray:
+        """``(n, n)`` uint8 levels: the class table, then ``levels.stages``."""
+        lv = self.cfg.levels
+        return self.policy.cell_levels(
+            cls, features, self.channels, lv.stages, lv.beyond_drive_factor
+        )
+
+    def predict(
+        self, features: np.ndarray, known: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Classes, confidence and levels of one F_t ``(C, n, n)``."""
+        cls, conf = self.classes(features, known)
+        return cls, conf, self.level_map(cls, features)
+
+
+def predict_frame(
+    core: torch.nn.Module,
+    meta: dict[str, Any],
+    features: np.ndarray,
+    cfg: Any,
+    known: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(n, n)`` uint8 classes (255 outside ``known``) and float32 confidence of one F_t.
+
+    ``known: (n, n)`` bool, the cells to classify; default the observed cells (last channel).
+    """
+    x = torch.from_numpy(np.ascontiguousarray(features))
+    probs = frame_probabilities(core, meta, x, cfg)
+    return classes_and_confidence(probs, x[-1] if known is None else torch.from_numpy(known))
+
+
+def frame_probabilities(
+    core: torch.nn.Module,
+    meta: dict[str, Any],
+    x: torch.Tensor,
+    cfg: Any,
+    stride: int | None = None,
+) -> torch.Tensor:
+    """``(n, n, K)`` class probabilities of one F_t ``x: (C, n, n)`` at ``stride`` (default
+    ``patch.dense_stride``), with the model's class source unless the configuration names one."""
+    blocks = None
+    if cfg.learning.predict_compile and isinstance(core.encoder_q, LWTransformer):
+        if core not in _COMPILED:  # compiled once per model, on its first frame
+            _COMPILED[core] = torch.compile(core.encoder_q.forward_embedded)
+        blocks = _COMPILED[core]
+    return predict_probabilities(
+        core,
+        x,
+        meta["patch"],
+        meta["window"],
+        stride=cfg.patch.dense_stride if stride is None else stride,
+        chunk=cfg.learning.predict_chunk,
+        class_from=(
+            meta["class_from"]
+            if cfg.learning.predict_class_from == "auto"
+            else cfg.learning.predict_class_from
+        ),
+        tau=meta["tau"],
+        blocks=blocks,
+    )
+
+
+def levels_of(meta: dict[str, Any], cfg: Any) -> list[int]:
+    """The model's class -> level table, unless the configuration gives one."""
+    if cfg.levels.mapping is not None:
+        return [int(v) for v in explicit_levels(cfg.levels.mapping, len(meta["levels"]))]
+    return list(meta["levels"])
+
+
+def policy_of(meta: dict[str, Any], cfg: Any) -> LevelPolicy:
+    """The model's level policy (``levels/fit.py``); a model saved without one gets the
+    configuration's platform lines, the drive's quantiles it saved and its drive limit."""
+    saved = meta.get("level_policy")
+    if saved is not None:
+        return LevelPolicy.from_dict(saved)
+    stats = meta.get("class_statistics") or {}
+    nan, v = float("nan"), cfg.vehicle
+    lines = Lines.of(
+        v.max_step,
+        v.max_slope,
+        v.max_brush_height,
+        cfg.levels.rigid_penetration,
+        stats.get("driven_height", nan),
+        stats.get("driven_slope", nan),
+    )
+    limit = meta.get("drive_limit")
+    return LevelPolicy(
+        lines, list(meta["levels"]), None if limit is None else DriveLimit.from_dict(limit)
+    )
+
+
+def frame_levels(
+    cls: np.ndarray, levels: list[int], features: np.ndarray, meta: dict[str, Any], cfg: Any
+) -> np.ndarray:
+    """``(n, n)`` uint8 levels of one F_t's classes: the class table ``levels``, then the
+    configuration's per-cell stages (``levels.stages``, ``levels/policy.py``)."""
+    policy = policy_of(meta, cfg).with_levels(levels)
+    return policy.cell_levels(
+        cls, features, meta["channels"], cfg.levels.stages, cfg.levels.beyond_drive_factor
+    )
+
+
+def prediction_arrays(
+    cls: np.ndarray,
+    conf: np.ndarray,
+    levels: list[int],
+    grid: Any,
+    frame: int,
+    level: np.ndarray | None = None,
+) -> dict[str, np.ndarray]:
+    """The arrays of a prediction file (``class``, ``level``, ``confidence``, the grid);
+    ``level`` default: the class table of ``cls``."""
+    return {
+        "class": cls,
+        "level": table_lut(levels)[np.asarray(cls, np.intp)] if level is None else level,
+        "confidence": conf,
+        "x0": np.float64(grid.x0),
+        "y0": np.float64(grid.y0),
+        "cell_size": np.float64(grid.cell_size),
+        "n": np.int64(grid.n),
+        "frame": np.int64(frame),
+        "levels": np.asarray(levels, np.uint8),
+    }
