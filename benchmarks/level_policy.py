@@ -102,6 +102,18 @@ def score(model, cells, unpredicted, settings) -> dict:
     return {"miou": s.miou, "pa": s.pa, "risky": s.risky, "levels": fit.policy.levels}
 
 
+def targets(ours: float, oracle: float, rule: float, risky: float, share: float) -> str:
+    """Which of the targets a left-out world meets: within 0.03 of the oracle, 0.05 above the
+    rule, risky IoU ≥ 0.25 where ≥ 3 % of the cells are risky."""
+    marks = [
+        f"oracle {'met' if ours >= oracle - 0.03 else 'not met'}",
+        f"rule {'met' if ours >= rule + 0.05 else 'not met'}",
+    ]
+    if share >= 0.03:
+        marks.append(f"risky {'met' if risky >= 0.25 else 'not met'}")
+    return ", ".join(marks)
+
+
 def unpredicted_of(metrics: dict) -> list[int]:
     return [int(row[3]) for row in metrics["confusion"]]
 
@@ -125,17 +137,17 @@ def main() -> None:
     print(f"default: {default}\n")
     print(
         "| world | chosen on the other worlds | ours (left out) | default | as run | oracle | rule "
-        "| − oracle | − rule | risky IoU | GT risky share |"
+        "| − oracle | − rule | risky IoU | GT risky share | targets |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     table = {}
     for w in worlds:
         _, cld, rule, cells = records[w]
         name, miou = chosen[w]
         oracle = cld["validation"]["oracle"]["oracle_miou"]
         r = rule["validation"]["miou"]
-        truth = cells["validation"].truth
-        risky_share = float((truth == 1).mean())
+        rows = np.asarray(cld["validation"]["confusion"]).sum(axis=1)
+        risky_share = float(rows[1] / max(rows.sum(), 1))
         res = val[w][name]
         table[w] = {
             "chosen": name,
@@ -156,7 +168,8 @@ def main() -> None:
             f"| {w} | {'default' if not diff else ', '.join(diff)} | {miou:.4f} | "
             f"{val[w][default]['miou']:.4f} | {cld['validation']['miou']:.4f} | {oracle:.4f} | "
             f"{r:.4f} | {miou - oracle:+.4f} | "
-            f"{miou - r:+.4f} | {res['risky']:.3f} | {risky_share:.3f} |"
+            f"{miou - r:+.4f} | {res['risky']:.3f} | {risky_share:.3f} | "
+            f"{targets(miou, oracle, r, res['risky'], risky_share)} |"
         )
     tot = {
         k: sum(t[k] for t in table.values())
