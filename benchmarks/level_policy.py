@@ -66,14 +66,19 @@ def candidates() -> dict[str, dict]:
 
 
 def run_config(path: Path) -> TerraConfig:
-    """A run's configuration; the levels section (and vehicle settings of earlier versions)
-    are the defaults', as the candidates set them."""
+    """A run's configuration, with the defaults' levels section (the candidates set it) and
+    without the settings this version no longer has."""
     import yaml
 
     data = yaml.safe_load(path.read_text())
     data.pop("levels", None)
-    data.get("vehicle", {}).pop("max_push_height", None)
-    return TerraConfig.model_validate(data)
+    known = TerraConfig.model_fields
+    kept = {}
+    for name, section in data.items():
+        if name in known and isinstance(section, dict):
+            fields = known[name].annotation.model_fields
+            kept[name] = {k: v for k, v in section.items() if k in fields}
+    return TerraConfig.model_validate(kept)
 
 
 def world_record(folder: Path) -> tuple[RecordedModel, dict, dict, dict]:

@@ -21,7 +21,7 @@ from terracld.config import load_config
 from terracld.labels.dataset import make_window_dataset
 from terracld.learning.build import learner_args, make_learner, make_store
 from terracld.learning.step import train_step
-from terracld.learning.trainer import Trainer, settings_from_config
+from terracld.learning.trainer import Trainer
 
 CHANNELS = ("mu_obs", "var_obs", "mu", "var", "dz", "normal_angle", "concavity", "observed")
 
@@ -50,9 +50,7 @@ def main() -> None:
     torch.manual_seed(0)
     core = make_learner(**learner_args(cfg, len(CHANNELS)))
     store = make_store(np.stack(pos), lc.k)
-    trainer = Trainer(
-        core, store, dataset, settings_from_config(lc, cfg.patch), torch.device("cpu")
-    )
+    trainer = Trainer(core, store, dataset, lc, cfg.patch.m, torch.device("cpu"))
     core.queue_labels.copy_(torch.randint(0, lc.k, core.queue_labels.shape))  # a full queue
     core.prototypes_seeded.fill_(True)
     params = trainer.step_params(lc.epochs - 1)  # supervised L_cont (warm-up costs the same)

@@ -65,13 +65,11 @@ model:
   depth: 8
   heads: 4
   mlp_ratio: 4.0
-  relative_position_bias: false
   dropout: 0.0
   cnn_width: 64
   classifier_hidden: 64
   token_input: true
   relative_heights: true
-  log_scales: {}
 learning:
   k: 12
   queue: 81920
@@ -84,11 +82,8 @@ learning:
   m_l_power: 2.0
   warmup_epochs: 14
   prototype_seed_epoch: 2
-  reseed_after: 0
   prototype_seeding: kmeans_tokens
   seed_windows: 512
-  seed_centre_sigma: 0.0
-  anchor_tokens: false
   assign: balanced
   sinkhorn_eps: 0.05
   tau: 0.07
@@ -102,9 +97,7 @@ learning:
   batch_size: 32
   key_frames: 50
   windows_per_frame: 8
-  novelty_power: 0.0
   seed: 0
-  label_pool: 1
   workers: 1
   device: auto
   predict_chunk: 128

@@ -22,9 +22,9 @@ def test_defaults_are_the_papers_values():
 def test_yaml_then_overrides(tmp_path: Path):
     path = tmp_path / "c.yaml"
     path.write_text("grid:\n  cell_size: 0.25\nlearning:\n  k: 6\n")
-    cfg = load_config(path, ["learning.k=3", "model.relative_position_bias=true"])
+    cfg = load_config(path, ["learning.k=3", "model.relative_heights=false"])
     assert cfg.grid.cell_size == 0.25 and cfg.grid.n_cells == 160
-    assert cfg.learning.k == 3 and cfg.model.relative_position_bias is True
+    assert cfg.learning.k == 3 and cfg.model.relative_heights is False
 
 
 @pytest.mark.parametrize(

@@ -24,7 +24,7 @@ WORKER = textwrap.dedent(
     from terracld.labels.dataset import make_window_dataset
     from terracld.learning import distributed as dist
     from terracld.learning.build import learner_args, make_learner, make_store
-    from terracld.learning.trainer import Trainer, settings_from_config
+    from terracld.learning.trainer import Trainer
 
     torch.set_num_threads(1)
     out = Path(sys.argv[1])
@@ -41,8 +41,8 @@ WORKER = textwrap.dedent(
     torch.manual_seed(0)
     core = make_learner(**learner_args(cfg, in_channels=4))
     store = make_store(np.stack(positives), cfg.learning.k)
-    trainer = Trainer(core, store, dataset, settings_from_config(cfg.learning, cfg.patch),
-                      torch.device("cpu"), out if dist.rank() == 0 else None)
+    trainer = Trainer(core, store, dataset, cfg.learning, cfg.patch.m, torch.device("cpu"),
+                      out if dist.rank() == 0 else None)
     log = trainer.run()
     torch.save({"learner": core.state_dict(), "store": store.labels, "log": log,
                 "world": dist.world_size()}, out / f"rank{dist.rank()}.pt")

@@ -28,7 +28,6 @@ def learner(kind: str = "lw_transformer"):
         "dim": 8,
         "depth": 2,
         "heads": 2,
-        "relative_position_bias": True,
         "cnn_width": 4,
     }
     return make_learner(args, k=3, queue=16, classifier_hidden=8)
@@ -101,10 +100,7 @@ def test_cnn_encoder_and_prototype_classes() -> None:
 FULL = ("mu_obs", "var_obs", "mu", "var", "dz", "normal_angle", "concavity", "observed")
 
 
-LOG_SCALES = {"var_obs": 1e-4, "var": 1e-4, "dz": 0.01}
-
-
-def learner_with_token_input(relative: bool = True, log_scales: dict | None = None):
+def learner_with_token_input(relative: bool = True):
     torch.manual_seed(0)
     args = {
         "kind": "lw_transformer",
@@ -114,12 +110,9 @@ def learner_with_token_input(relative: bool = True, log_scales: dict | None = No
         "dim": 8,
         "depth": 2,
         "heads": 2,
-        "relative_position_bias": False,
         "cnn_width": 4,
     }
     front = {"channels": list(FULL), "m": M, "relative_heights": relative}
-    if log_scales is not None:
-        front["log_scales"] = log_scales
     core = make_learner(args, k=3, queue=16, classifier_hidden=8, token_input=front)
     core.token_input.scale.copy_(torch.rand(len(FULL)) + 0.5)
     core.token_input.scale[-1] = 1.0
@@ -138,20 +131,9 @@ def random_full_map(n: int = N) -> torch.Tensor:
     return x
 
 
-@pytest.mark.parametrize(
-    ("stride", "relative", "log_scales"),
-    [
-        (1, True, None),
-        (2, True, None),
-        (1, False, None),
-        (1, True, LOG_SCALES),
-        (2, True, LOG_SCALES),
-    ],
-)
-def test_fast_path_equals_plain_path_through_the_token_input(
-    stride: int, relative: bool, log_scales: dict | None
-):
-    core = learner_with_token_input(relative, log_scales)
+@pytest.mark.parametrize(("stride", "relative"), [(1, True), (2, True), (1, False)])
+def test_fast_path_equals_plain_path_through_the_token_input(stride: int, relative: bool):
+    core = learner_with_token_input(relative)
     x = random_full_map()
     fast = predict_probabilities(core, x, M, W, stride, chunk=5, fast=True)
     plain = predict_probabilities(core, x, M, W, stride, chunk=7, fast=False)
@@ -209,48 +191,3 @@ def test_token_scale_is_the_spread_of_each_channel() -> None:
     spread = scaled.permute(1, 0, 2)[:, obs].std(dim=1)
     assert torch.allclose(spread[:-1], torch.ones(len(FULL) - 1), atol=1e-3)
     assert float(front.scale[FULL.index("var")]) < 1e-3
-
-
-def test_log_scales_compress_the_named_channels_cell_by_cell() -> None:
-    """model.log_scales: x -> sign(x)·log(1 + |x|/ε) on Σ̂, Σ, δz before the scaling; other
-    channels, the heights and the fill value 0 are left as they are."""
-    from terracld.model.token_input import TokenInput
-    from terracld.model.windows import patchify
-
-    x = random_full_map(12)
-    plain = TokenInput(FULL, M)
-    squashed = TokenInput(FULL, M, log_scales=LOG_SCALES)
-    a = plain(patchify(x[None], M)).reshape(-1, len(FULL), M, M)
-    b = squashed(patchify(x[None], M)).reshape(-1, len(FULL), M, M)
-    for name in FULL:
-        c = FULL.index(name)
-        if name in LOG_SCALES:
-            eps = LOG_SCALES[name]
-            want = torch.sign(a[:, c]) * torch.log1p(a[:, c].abs() / eps)
-            assert torch.allclose(b[:, c], want, atol=1e-5), name
-        else:
-            assert torch.equal(a[:, c], b[:, c]), name
-    # ground 1e-4 m², rubble 1e-2 m², a tree 10 m²: from 1 : 100 : 1e5 to ~0.7 : 4.6 : 11.5
-    v = torch.tensor([[1e-4, 1e-2, 10.0]])
-    assert torch.allclose(
-        squashed.compress(v.expand(len(FULL), 3)[:, None, :])[1, 0],
-        torch.log1p(v[0] / 1e-4),
-    )
-    with pytest.raises(ValueError, match="height"):
-        TokenInput(FULL, M, log_scales={"mu": 0.1})
-    with pytest.raises(ValueError, match="not a channel"):
-        TokenInput(FULL, M, log_scales={"roughness": 0.1})
-    with pytest.raises(ValueError, match="> 0"):
-        TokenInput(FULL, M, log_scales={"var": 0.0})
-
-
-def test_log_scales_on_a_height_is_a_one_line_config_error() -> None:
-    from terracld.config import TerraConfig
-    from terracld.errors import ConfigError
-    from terracld.learning.build import learner_args
-
-    cfg = TerraConfig.model_validate({"model": {"log_scales": {"mu_obs": 0.1}}})
-    with pytest.raises(ConfigError, match=r"model\.log_scales: 'mu_obs' is a height"):
-        learner_args(cfg, len(FULL), FULL)
-    ok = TerraConfig.model_validate({"model": {"log_scales": {"var": 1e-4}}})
-    assert learner_args(ok, len(FULL), FULL)["token_input"]["log_scales"] == {"var": 1e-4}

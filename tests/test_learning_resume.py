@@ -12,7 +12,7 @@ from conftest import tiny_settings
 from terracld.config import load_config
 from terracld.labels.dataset import make_window_dataset
 from terracld.learning.build import learner_args, make_learner, make_store
-from terracld.learning.trainer import Trainer, settings_from_config
+from terracld.learning.trainer import Trainer
 
 TINY = tiny_settings(queue=96, batch_size=3, epochs=3, m_l_decay_start=1)
 
@@ -46,7 +46,8 @@ def make_trainer(out: Path, stop_after: int | None = None) -> Trainer:
         core,
         store,
         dataset,
-        settings_from_config(cfg.learning, cfg.patch),
+        cfg.learning,
+        cfg.patch.m,
         torch.device("cpu"),
         out,
         on_epoch_end=stop,
@@ -83,11 +84,12 @@ def test_key_encoder_forgets_its_random_init_within_the_run(tmp_path: Path) -> N
     from terracld.learning.schedule import key_momentum
 
     trainer = make_trainer(tmp_path)
-    steps = trainer.s.epochs * trainer.steps_per_epoch
-    assert trainer.steps_per_epoch == -(-len(trainer.dataset) // trainer.s.batch_size)
+    lc = trainer.learning
+    steps = lc.epochs * trainer.steps_per_epoch
+    assert trainer.steps_per_epoch == -(-len(trainer.dataset) // lc.batch_size)
     m = trainer.step_params(0).m_theta
-    assert m == key_momentum(trainer.s.m_theta, trainer.s.m_theta_horizon, steps)
-    assert m**steps <= np.exp(-1.0 / trainer.s.m_theta_horizon) + 1e-12
+    assert m == key_momentum(lc.m_theta, lc.m_theta_horizon, steps)
+    assert m**steps <= np.exp(-1.0 / lc.m_theta_horizon) + 1e-12
     assert key_momentum(0.999, 0.05, 650) ** 650 < 1e-6  # the default run's ~650 steps
     assert key_momentum(0.999, 0.0, 650) == 0.999  # 0: the paper's value as given
     assert key_momentum(0.999, 0.05, 10**6) == 0.999  # long runs keep the paper's value

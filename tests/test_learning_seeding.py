@@ -1,5 +1,5 @@
-"""Where the prototypes' first partition comes from: the seed sample (``learning.seed_windows``),
-the centre weighting of the token k-means and the token partition kept in the learner."""
+"""Where the prototypes' first partition comes from: the seed sample (``learning.seed_windows``)
+of the token k-means."""
 
 from __future__ import annotations
 
@@ -9,11 +9,10 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
-from tests.test_learning_state import Unit
+from tests.test_learning_state import Unit, step_params
 
-from terracld.learning.pico import LabelDisambiguation, centre_weights
-from terracld.learning.pseudo_labels import PseudoLabelStore
-from terracld.learning.step import StepParams, seed_from_batches, train_step
+from terracld.learning.pico import LabelDisambiguation
+from terracld.learning.step import seed_from_batches
 
 
 def learner(k: int = 3, f: int = 5, d: int = 4) -> LabelDisambiguation:
@@ -44,7 +43,12 @@ def ground(n: int, look: float, seed: int) -> torch.Tensor:
 
 
 ID = lambda v: v  # noqa: E731  (the windows are tokens already)
-PARAMS = StepParams(0.99, 0.99, 0.99, 0.1, 0.5, "sum", patch=1, seeding="kmeans_tokens")
+PARAMS = step_params(prototype_seeding="kmeans_tokens")
+
+
+def mean_query(m: LabelDisambiguation, tokens: torch.Tensor) -> torch.Tensor:
+    """The normalised mean query of ``tokens``: ψ_c of a token cluster holding exactly them."""
+    return F.normalize(m(tokens)[0].detach().sum(dim=0), dim=0)
 
 
 def test_seeding_from_several_batches_finds_what_one_batch_lacks() -> None:
@@ -59,17 +63,15 @@ def test_seeding_from_several_batches_finds_what_one_batch_lacks() -> None:
     assert (
         seed_from_batches(both, [batch(first, 40), batch(second, 40)], PARAMS, tokenize=ID) == 200
     )
-    anywhere = torch.ones(6, 3)
-    rare_one = one.token_labels(rare, anywhere)
-    rare_both = both.token_labels(rare, anywhere)
-    look_both = both.token_labels(ground(50, 2.0, 6), torch.ones(50, 3))
-    # from both windows the rare group is a class of its own, apart from both ground looks
-    assert len(set(rare_both.tolist())) == 1
-    assert int(rare_both[0]) not in (0, *look_both.tolist())
-    assert abs(float(both.class_prior[rare_both[0]]) - 6 / 120) < 0.02
-    # from the first window alone it is not: it falls in a class of the second ground look
-    look_one = one.token_labels(ground(50, 2.0, 6), torch.ones(50, 3))
-    assert set(rare_one.tolist()) <= set(look_one.tolist())
+    # from both windows the rare group is a class of its own: its prototype is the mean query
+    # of the six rare tokens alone, and its share theirs among the ambiguous tokens
+    own = F.cosine_similarity(both.prototypes, mean_query(both, rare)[None])
+    c = int(own.argmax())
+    assert c != 0 and float(own[c]) > 1 - 1e-5
+    assert abs(float(both.class_prior[c]) - 6 / 120) < 0.02
+    # from the first window alone no class is theirs
+    alone = F.cosine_similarity(one.prototypes, mean_query(one, rare)[None])
+    assert float(alone.max()) < 1 - 1e-3
     assert not bool(torch.equal(one.prototypes, both.prototypes))
 
 
@@ -81,7 +83,7 @@ def test_trainer_seeds_from_seed_windows_before_the_epochs_first_step(
     from terracld.config import load_config
     from terracld.labels.dataset import make_window_dataset
     from terracld.learning.build import learner_args, make_learner, make_store
-    from terracld.learning.trainer import Trainer, settings_from_config
+    from terracld.learning.trainer import Trainer
 
     seen: list[int] = []
     real = LabelDisambiguation.seed_prototypes_by_token_kmeans
@@ -106,82 +108,13 @@ def test_trainer_seeds_from_seed_windows_before_the_epochs_first_step(
         torch.manual_seed(0)
         core = make_learner(**learner_args(cfg, in_channels=4))
         store = make_store(np.stack(positives), cfg.learning.k)
-        settings = settings_from_config(cfg.learning, cfg.patch)
-        trainer = Trainer(core, store, data, settings, torch.device("cpu"), tmp_path / str(windows))
+        out = tmp_path / str(windows)
+        trainer = Trainer(core, store, data, cfg.learning, cfg.patch.m, torch.device("cpu"), out)
         seen.clear()
         trainer.run()
         assert bool(core.prototypes_seeded) and len(seen) == 1  # once, at the seed epoch
-        assert core.has_token_partition
         return seen[0]
 
     per_window = 16  # patch.w = 4: 4 × 4 tokens a window, every centre observed
     assert tokens_seen(0) == 3 * per_window  # the seed epoch's first batch (batch_size 3)
     assert tokens_seen(6) == 6 * per_window  # all six windows of the epoch (3 frames × 2)
-
-
-def test_centre_weights_weigh_each_cell_by_its_distance_from_the_centre() -> None:
-    w = centre_weights(2 * 9, 3, sigma=1.0)  # two channels of 3 × 3 cells
-    assert w.shape == (18,)
-    grid = w[:9].reshape(3, 3) ** 2  # the weight of a squared difference
-    assert float(grid[1, 1]) == 1.0
-    assert torch.isclose(grid[0, 1], torch.tensor(torch.e**-0.5, dtype=grid.dtype))
-    assert torch.isclose(grid[0, 0], torch.tensor(torch.e**-1.0, dtype=grid.dtype))
-    assert torch.equal(w[:9], w[9:])
-    # in the k-means space a patch that differs at its centre is farther than one that
-    # differs as much at a corner
-    m = learner(f=9)
-    m.token_weights = centre_weights(9, 3, sigma=1.0)
-    base = torch.zeros(1, 9)
-    centre, corner = base.clone(), base.clone()
-    centre[0, 4], corner[0, 0] = 1.0, 1.0
-    space = m.token_space
-    assert float((space(centre) - space(base)).norm()) > float((space(corner) - space(base)).norm())
-
-
-def test_the_token_partition_is_saved_with_the_learner_and_old_models_load() -> None:
-    m = learner()
-    tokens = torch.cat([ground(30, 0.0, 1), ground(30, 2.0, 2), ground(30, 4.0, 3)])
-    z = m(tokens)[0].detach()
-    m.seed_prototypes_by_token_kmeans(z, tokens, torch.ones(90, 3), torch.Generator())
-    assert m.token_centres.shape == (3, 5) and m.token_weights.shape == (5,)
-    again = learner()
-    again.load_state_dict(m.state_dict())
-    assert torch.equal(again.token_centres, m.token_centres)
-    assert torch.equal(
-        again.token_labels(tokens, torch.ones(90, 3)), m.token_labels(tokens, torch.ones(90, 3))
-    )
-    old = {k: v for k, v in m.state_dict().items() if not k.startswith("token_")}
-    before = learner()
-    before.load_state_dict(old)  # a model written before the partition was kept
-    assert not before.has_token_partition
-
-
-def test_an_anchored_warm_up_labels_tokens_by_the_token_partition() -> None:
-    # identical prototypes give every token one prototype label; the token partition does not
-    tokens = torch.cat([ground(20, 0.0, 1), ground(20, 3.0, 2)])
-    queues = {}
-    for anchor in (False, True):
-        m = learner(k=2)
-        b = batch(tokens, positive=0, k=2)
-        z = m(tokens)[0].detach()
-        m.seed_prototypes_by_token_kmeans(z, tokens, torch.ones(40, 2), torch.Generator())
-        m.prototypes.copy_(F.normalize(torch.ones(2, 4), dim=1))  # no longer tell them apart
-        store = PseudoLabelStore(torch.ones(1, 40, 40, 2))
-        p = StepParams(
-            0.99,
-            0.99,
-            0.99,
-            0.1,
-            0.5,
-            "sum",
-            patch=1,
-            warmup=True,
-            seeding="kmeans_tokens",
-            anchor=anchor,
-        )
-        train_step(m, m, store, b, torch.zeros(1, dtype=torch.long), p, tokenize=lambda v: v)
-        queues[anchor] = m.queue_labels[:40].clone()
-    assert len(set(queues[False].tolist())) == 1
-    anchored = queues[True]
-    assert len(set(anchored[:20].tolist())) == 1 and len(set(anchored[20:].tolist())) == 1
-    assert int(anchored[0]) != int(anchored[20])

@@ -6,8 +6,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from terracld.config import LearningConfig
 from terracld.learning.pico import Classifier, LabelDisambiguation, masked_argmax
 from terracld.learning.pseudo_labels import PseudoLabelStore
+from terracld.learning.step import StepParams, train_step
 
 
 class Unit(nn.Module):
@@ -22,6 +24,22 @@ class Unit(nn.Module):
 def learner(q: int = 5, k: int = 3, d: int = 4) -> LabelDisambiguation:
     torch.manual_seed(0)
     return LabelDisambiguation(Unit(6, d), dim=d, k=k, queue_size=q)
+
+
+def step_params(m: float = 0.99, warmup: bool = False, **learning: object) -> StepParams:
+    """The parameters of a test step on 1×1-cell tokens: every momentum ``m``, τ = 0.1, λ = 0.5,
+    L_sum, farthest-point seeding and argmax ξ, unless ``learning`` sets them otherwise."""
+    settings: dict[str, object] = {
+        "m_p": m,
+        "tau": 0.1,
+        "lam": 0.5,
+        "loss": "sum",
+        "prototype_seeding": "farthest",
+        "assign": "argmax",
+        **learning,
+    }
+    lc = LearningConfig.model_validate(settings)
+    return StepParams(lc, patch=1, m_theta=m, m_l=m, warmup=warmup)
 
 
 def test_queue_is_fifo_with_wraparound() -> None:
@@ -118,23 +136,7 @@ def test_classifier_fits_soft_labels_of_unit_embeddings_in_a_few_steps() -> None
     assert (f_c(z).argmax(dim=1) == cls).float().mean() > 0.9
 
 
-def test_pooled_store_reads_candidates_and_shares_blocks() -> None:
-    cand = torch.ones(1, 4, 4, 3)
-    cand[0, 0, 0] = torch.tensor([1.0, 0.0, 0.0])  # a positive in block (0, 0)
-    store = PseudoLabelStore(cand, pool=2)
-    assert store.labels.shape == (1, 2, 2, 3)
-    rows = torch.zeros(2, dtype=torch.long)
-    cells = torch.tensor([[0, 0], [1, 1]])  # the same block
-    c = cand[0, cells[:, 0], cells[:, 1]]
-    store.update(rows[1:], cells[1:], torch.tensor([[0.0, 0.0, 1.0]]), 0.5)
-    y = store.gather(rows, cells, c)
-    assert torch.allclose(y[0], torch.tensor([1.0, 0.0, 0.0]))  # the positive stays class 0
-    assert torch.allclose(y[1], torch.tensor([0.0, 0.0, 1.0]))  # first update: ξ
-
-
 def test_step_with_no_valid_token_is_a_zero_loss() -> None:
-    from terracld.learning.step import StepParams, train_step
-
     m = learner()
     store = PseudoLabelStore(torch.ones(1, 4, 4, 3))
     batch = {
@@ -144,7 +146,7 @@ def test_step_with_no_valid_token_is_a_zero_loss() -> None:
         "centres": torch.zeros(2, 4, 2, dtype=torch.long),
         "valid": torch.zeros(2, 4, dtype=torch.bool),
     }
-    p = StepParams(0.99, 0.99, 0.99, 0.1, 0.5, "sum", patch=1)
+    p = step_params()
     loss, _ = train_step(
         m, m, store, batch, torch.zeros(2, dtype=torch.long), p, tokenize=lambda v: v
     )
@@ -168,8 +170,6 @@ def test_prototype_momentum_applies_once_a_step_however_many_queries() -> None:
 def test_pseudo_labels_are_not_updated_during_the_warm_up() -> None:
     """Issue 12 (c): y_n stays at its initial value through the warm-up (PiCO's prot_start),
     f_c learns the prototype argmax meanwhile; after it, y_n moves."""
-    from terracld.learning.step import StepParams, train_step
-
     torch.manual_seed(0)
     m = learner(q=64, k=3, d=4)
     store = PseudoLabelStore(torch.ones(1, 4, 4, 3))
@@ -182,29 +182,13 @@ def test_pseudo_labels_are_not_updated_during_the_warm_up() -> None:
         "valid": torch.ones(b, t, dtype=torch.bool),
     }
     rows = torch.zeros(b, dtype=torch.long)
-    common = dict(m_theta=0.9, m_p=0.9, m_l=0.9, tau=0.1, lam=0.5, loss="sum", patch=1)
     before = store.labels.clone()
     for _ in range(3):
         loss, _ = train_step(
-            m, m, store, batch, rows, StepParams(**common, warmup=True), tokenize=lambda v: v
+            m, m, store, batch, rows, step_params(0.9, warmup=True), tokenize=lambda v: v
         )
         assert float(loss.detach()) > 0.0
     assert torch.equal(store.labels, before)
-    train_step(m, m, store, batch, rows, StepParams(**common, warmup=False), tokenize=lambda v: v)
+    train_step(m, m, store, batch, rows, step_params(0.9, warmup=False), tokenize=lambda v: v)
     assert not torch.equal(store.labels, before)
     assert bool(store.started.all())
-
-
-def test_a_prototype_without_queries_is_reseeded_at_the_farthest_query() -> None:
-    m = learner(k=3, d=4)
-    m.prototypes.copy_(F.normalize(torch.tensor([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, 0]])))
-    z = F.normalize(torch.tensor([[1.0, 0.1, 0, 0], [0.1, 1.0, 0, 0], [0, 0, 0, 1.0]]), dim=1)
-    labels = torch.tensor([0, 1, 1])  # class 2 gets no query
-    for _ in range(2):
-        m.reseed_idle_prototypes(z, labels, patience=3)
-    assert torch.equal(m.prototypes[2], torch.tensor([0.0, 0, 1.0, 0]))  # not idle long enough
-    m.reseed_idle_prototypes(z, labels, patience=3)
-    assert torch.allclose(m.prototypes[2], z[2])  # the query least like every prototype
-    assert int(m.idle_steps[2]) == 0
-    m.reseed_idle_prototypes(z, torch.tensor([0, 2, 2]), patience=3)  # class 1 idle now: once
-    assert int(m.idle_steps[1]) == 1 and int(m.idle_steps[2]) == 0

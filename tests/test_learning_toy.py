@@ -13,6 +13,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from terracld.config import LearningConfig
 from terracld.learning.pico import LabelDisambiguation
 from terracld.learning.pseudo_labels import PseudoLabelStore
 from terracld.learning.step import StepParams, train_step
@@ -43,17 +44,12 @@ def test_toy_problem_is_disambiguated() -> None:
     store = PseudoLabelStore(cand.view(1, n, n, k))
     core = LabelDisambiguation(MLP(d_in, 8), dim=8, k=k, queue_size=256, classifier_hidden=16)
     opt = torch.optim.SGD([p for p in core.parameters() if p.requires_grad], lr=0.1, momentum=0.9)
+    learning = LearningConfig(
+        m_p=0.99, tau=0.07, lam=0.5, loss="sum", prototype_seeding="farthest", assign="argmax"
+    )
     for epoch in range(30):
         params = StepParams(
-            m_theta=0.99,
-            m_p=0.99,
-            m_l=0.5,
-            tau=0.07,
-            lam=0.5,
-            loss="sum",
-            patch=1,
-            warmup=epoch < 5,
-            seeded=epoch >= 2,
+            learning, patch=1, m_theta=0.99, m_l=0.5, warmup=epoch < 5, seeded=epoch >= 2
         )
         perm = torch.randperm(count, generator=g)
         for s in range(0, count - t * b + 1, t * b):

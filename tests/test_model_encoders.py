@@ -12,7 +12,6 @@ from terracld.model.transformer import (
     LWTransformer,
     LWTransformerConfig,
     WindowAttention,
-    relative_position_index,
 )
 
 C, M, W = 8, 11, 4
@@ -22,11 +21,8 @@ def tokens(b: int = 2) -> torch.Tensor:
     return torch.randn(b, W * W, C * M * M)
 
 
-@pytest.mark.parametrize("bias", [False, True])
-def test_lw_transformer_shapes_per_block(bias: bool) -> None:
-    cfg = LWTransformerConfig(
-        in_dim=C * M * M, window=W, dim=16, depth=2, heads=4, relative_position_bias=bias
-    )
+def test_lw_transformer_shapes_per_block() -> None:
+    cfg = LWTransformerConfig(in_dim=C * M * M, window=W, dim=16, depth=2, heads=4)
     net = LWTransformer(cfg)
     x = tokens()
     e = net.embed(x)
@@ -42,7 +38,7 @@ def test_lw_transformer_shapes_per_block(bias: bool) -> None:
 
 
 def test_attention_mixes_tokens_of_a_window_only() -> None:
-    attn = WindowAttention(dim=8, heads=2, window=W, relative_position_bias=True, dropout=0.0)
+    attn = WindowAttention(dim=8, heads=2, dropout=0.0)
     x = torch.randn(3, W * W, 8)
     y = attn(x)
     x2 = x.clone()
@@ -50,14 +46,6 @@ def test_attention_mixes_tokens_of_a_window_only() -> None:
     y2 = attn(x2)
     assert torch.allclose(y[0], y2[0]) and torch.allclose(y[2], y2[2])
     assert not torch.allclose(y[1, 5], y2[1, 5])  # other tokens of that window see it
-
-
-def test_relative_position_index_range_and_symmetry() -> None:
-    idx = relative_position_index(W)
-    assert idx.shape == (W * W, W * W)
-    assert int(idx.min()) == 0 and int(idx.max()) == (2 * W - 1) ** 2 - 1
-    centre = (W - 1) * (2 * W - 1) + (W - 1)  # offset (0, 0)
-    assert torch.equal(idx.diagonal(), torch.full((W * W,), centre))
 
 
 @pytest.mark.parametrize("kind", ["resnet18", "alexnet"])

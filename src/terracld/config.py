@@ -4,7 +4,8 @@ One :class:`TerraConfig` holds every parameter of the pipeline. It is built from
 a YAML file (``--config FILE``), then command-line overrides (``--set section.key=value``), and
 validated once; the resolved result is written into every output folder (``config.yaml``).
 
-Components never see this object: factories read it and pass plain keyword arguments.
+Components never see this object: factories read it and pass plain keyword arguments. The
+training loop (``learning/trainer.py``) and its step read the ``learning`` section itself.
 Units are in the field comments: metres (m), radians (rad), frames, seconds (s).
 """
 
@@ -208,22 +209,11 @@ class ModelConfig(_Section):
     depth: int = 8  # transformer blocks
     heads: int = 4  # attention heads (D must divide by it)
     mlp_ratio: float = 4.0  # hidden size of the block MLP, as a multiple of D
-    relative_position_bias: bool = False  # Swin's learned bias over the W×W patch grid
     dropout: float = 0.0
     cnn_width: int = 64  # channel scale of the ablation's CNN encoders (64: the originals)
     classifier_hidden: int = 64  # hidden units of the MLP classifier f_c
     token_input: bool = True  # token channels divided by their spread (model/token_input.py)
     relative_heights: bool = True  # heights relative to the patch's centre (docs/design.md §11)
-    # channel -> ε of x -> sign(x)·log(1 + |x|/ε) before the scaling; height channels not allowed
-    log_scales: dict[str, float] = Field(default_factory=dict)
-
-    @field_validator("log_scales")
-    @classmethod
-    def _positive_log_scales(cls, v: dict[str, float]) -> dict[str, float]:
-        bad = {k: e for k, e in v.items() if not e > 0}
-        if bad:
-            raise ValueError(f"every log scale must be > 0, got {bad}")
-        return v
 
     @model_validator(mode="after")
     def _heads_divide(self) -> ModelConfig:
@@ -248,16 +238,10 @@ class LearningConfig(_Section):
     # warm-up epochs (PiCO's prot_start): own key as only L_cont positive, argmax labels
     warmup_epochs: int = 14
     prototype_seed_epoch: int = 2  # prototypes seeded from the data (then updated) from here
-    # steps without a query after which a prototype (class ≥ 1) is re-seeded; 0: never
-    reseed_after: NonNegativeInt = 0
     # ψ seeded by farthest point, k-means of the queries, or k-means of the input tokens
     prototype_seeding: Literal["farthest", "kmeans", "kmeans_tokens"] = "kmeans_tokens"
     # windows of the seed epoch whose tokens the seeding sees; 0: the first batch's alone
     seed_windows: NonNegativeInt = 512
-    # kmeans_tokens: σ (cells) of the k-means weight by distance from the centre; 0: none
-    seed_centre_sigma: NonNegativeFloat = 0.0
-    # kmeans_tokens: warm-up ξ is the token's class in the seeding's partition, not argmax
-    anchor_tokens: bool = False
     # ξ of eq. (8): prototype argmax, or balanced over the seeded class shares (Sinkhorn)
     assign: Literal["argmax", "balanced"] = "balanced"
     sinkhorn_eps: PositiveFloat = 0.05  # ε of the balanced assignment's exp(z·ψ / ε)
@@ -272,10 +256,7 @@ class LearningConfig(_Section):
     batch_size: CountInt = 32  # windows a step
     key_frames: CountInt = 50  # training frames spread along the training sequence
     windows_per_frame: CountInt = 8  # random-offset windows drawn from a key frame per epoch
-    # α: windows drawn ∝ their cells' mean p(δz bin)^−α (labels/sampling.py); 0: uniform
-    novelty_power: NonNegativeFloat = 0.0
     seed: int = 0
-    label_pool: int = 1  # y_n keyed per cell (1) or per block of this many cells a side
     workers: int = 1  # DataLoader worker processes (0: windows made in the training process)
     device: str = "auto"  # "auto" (CUDA if present), "cpu", "cuda", "cuda:1", ...
     predict_chunk: int = 128  # windows a forward pass of dense prediction

@@ -15,8 +15,6 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from terracld.labels.sampling import cell_weights as novelty_weights
-from terracld.labels.sampling import lattice_window_weights
 from terracld.labels.windows import (
     Augmentation,
     augment_window,
@@ -51,7 +49,6 @@ class WindowDataset(Dataset):
         require_observed_centre: bool = True,
         offsets: str = "lattice",
         seed: int = 0,
-        cell_weights: Sequence[np.ndarray] | None = None,
     ) -> None:
         if len(features) != len(positives) or not features:
             raise ValueError(f"{len(features)} feature maps but {len(positives)} positive masks")
@@ -70,15 +67,6 @@ class WindowDataset(Dataset):
         self.offsets = offsets
         self.seed = seed
         self.epoch = 0
-        # (labels/sampling.py) per frame: lattice corners and their probabilities
-        self.window_choice = None
-        if cell_weights is not None:
-            if offsets != "lattice":
-                raise ValueError("novelty-weighted windows need lattice window offsets")
-            self.window_choice = [
-                lattice_window_weights(cw, m, w, self.phase(f), border_pad)
-                for f, cw in enumerate(cell_weights)
-            ]
 
     def phase(self, frame: int) -> tuple[int, int]:
         """The fixed lattice phase ``(a, b)`` in ``[0, M)²`` of key frame ``frame``."""
@@ -98,11 +86,7 @@ class WindowDataset(Dataset):
         rng = np.random.default_rng([self.seed, self.epoch, index])
         frame = index // self.windows_per_frame
         n = self.features[frame].shape[1]
-        if self.window_choice is not None:
-            rows, cols, prob = self.window_choice[frame]
-            pick = int(rng.choice(prob.size, p=prob.ravel()))
-            corner = np.array([[rows[pick // len(cols)], cols[pick % len(cols)]]])
-        elif self.offsets == "lattice":
+        if self.offsets == "lattice":
             corner = sample_lattice_origins(
                 n, self.m, self.w, 1, self.phase(frame), rng, self.border_pad
             )
@@ -163,9 +147,4 @@ def make_window_dataset(
         require_observed_centre=patch.require_observed_centre,
         offsets=patch.window_offsets,
         seed=cfg.learning.seed,
-        cell_weights=(
-            novelty_weights(features, channels, cfg.learning.novelty_power)
-            if cfg.learning.novelty_power > 0
-            else None
-        ),
     )

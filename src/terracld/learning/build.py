@@ -8,11 +8,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from terracld.errors import ConfigError
 from terracld.learning.pico import LabelDisambiguation
 from terracld.learning.pseudo_labels import PseudoLabelStore
 from terracld.model.factory import encoder_kwargs, make_encoder
-from terracld.model.token_input import TokenInput, log_scales_problem
+from terracld.model.token_input import TokenInput
 
 
 def make_learner(
@@ -44,14 +43,10 @@ def learner_args(
         "classifier_hidden": cfg.model.classifier_hidden,
     }
     if channels is not None and cfg.model.token_input:
-        problem = log_scales_problem(channels, cfg.model.log_scales)
-        if problem is not None:
-            raise ConfigError(f"model.{problem}")
         args["token_input"] = {
             "channels": list(channels),
             "m": cfg.patch.m,
             "relative_heights": cfg.model.relative_heights,
-            "log_scales": dict(cfg.model.log_scales),
         }
     return args
 
@@ -64,5 +59,5 @@ def candidate_maps(positives: np.ndarray | torch.Tensor, k: int) -> torch.Tensor
     return cand
 
 
-def make_store(positives: np.ndarray | torch.Tensor, k: int, pool: int = 1) -> PseudoLabelStore:
-    return PseudoLabelStore(candidate_maps(positives, k), pool)
+def make_store(positives: np.ndarray | torch.Tensor, k: int) -> PseudoLabelStore:
+    return PseudoLabelStore(candidate_maps(positives, k))

@@ -74,7 +74,7 @@ def load_model(path: str | Path) -> tuple[torch.nn.Module, dict[str, Any]]:
         raise InputError(path, f"not a readable model file ({exc})") from None
     if not isinstance(blob, dict) or blob.get("format") != MODEL_FORMAT:
         raise InputError(path, f"not a {MODEL_FORMAT} file (a checkpoint.pt is not a model.pt)")
-    core = make_learner(**blob["learner_args"])
+    core = make_learner(**current_learner_args(path, blob["learner_args"]))
     missing, unexpected = core.load_state_dict(blob.pop("state_dict"), strict=False)
     # training-only buffers added since a model was written keep their initial values
     lost = [k for k in missing if k not in TRAINING_ONLY_BUFFERS]
@@ -85,4 +85,27 @@ def load_model(path: str | Path) -> tuple[torch.nn.Module, dict[str, Any]]:
 
 
 # Buffers of the learner that prediction never reads; a model.pt without them still loads.
-TRAINING_ONLY_BUFFERS = ("idle_steps", "class_prior")
+TRAINING_ONLY_BUFFERS = ("class_prior",)
+
+# ``make_learner`` options that older model files may name: (section, key, the one value this
+# version builds, the configuration setting it came from).
+REMOVED_LEARNER_OPTIONS = (
+    ("encoder_args", "relative_position_bias", False, "model.relative_position_bias"),
+    ("token_input", "log_scales", {}, "model.log_scales"),
+)
+
+
+def current_learner_args(path: Path, args: dict[str, Any]) -> dict[str, Any]:
+    """``learner_args`` of a model file without the options of :data:`REMOVED_LEARNER_OPTIONS`
+    where they hold the value this version builds; a model trained with another is refused."""
+    args = dict(args)
+    for section, key, built, setting in REMOVED_LEARNER_OPTIONS:
+        part = args.get(section)
+        if not isinstance(part, dict) or key not in part:
+            continue
+        if part[key] != built:
+            raise InputError(
+                path, f"trained with {setting} = {part[key]!r}, which this version does not have"
+            )
+        args[section] = {k: v for k, v in part.items() if k != key}
+    return args

@@ -27,6 +27,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+# Buffers that older model and checkpoint files hold and this learner has not: dropped on loading.
+OBSOLETE_BUFFERS = ("idle_steps", "token_centres", "token_weights")
+
 
 class Classifier(nn.Module):
     """f_c: a 2-layer MLP from an embedding to K class scores.
@@ -79,18 +82,12 @@ class LabelDisambiguation(nn.Module):
         self.register_buffer("queue_ptr", torch.zeros(1, dtype=torch.long))
         self.register_buffer("prototypes", F.normalize(torch.randn(k, dim), dim=1))
         self.register_buffer("prototypes_seeded", torch.zeros((), dtype=torch.bool))
-        # (K,) steps since each class last received a query (see reseed_idle_prototypes)
-        self.register_buffer("idle_steps", torch.zeros(k, dtype=torch.long))
         # (K,) each class's share of the ambiguous tokens in the balanced assignment
         self.register_buffer("class_prior", torch.full((k,), 1.0 / k))
-        # kmeans_tokens: the partition's centres (K, F) and entry weights (F,); empty before
-        self.register_buffer("token_centres", torch.zeros(0))
-        self.register_buffer("token_weights", torch.zeros(0))
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):  # type: ignore[no-untyped-def]
-        for name in ("token_centres", "token_weights"):  # sized at seeding; absent in old models
-            value = state_dict.setdefault(prefix + name, torch.zeros(0))
-            self._buffers[name] = torch.zeros_like(value, device=self.class_prior.device)
+        for name in OBSOLETE_BUFFERS:
+            state_dict.pop(prefix + name, None)
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def forward(self, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -143,20 +140,6 @@ class LabelDisambiguation(nn.Module):
         hit = counts > 0  # (K,) classes with queries; the others are left as they are
         moved = F.normalize(m_p * self.prototypes[hit] + (1.0 - m_p) * mean[hit], dim=1)
         self.prototypes[hit] = moved  # momentum once a step, whatever n_c
-
-    @torch.no_grad()
-    def reseed_idle_prototypes(self, z: torch.Tensor, labels: torch.Tensor, patience: int) -> None:
-        """k-means' empty-cluster repair: a class c ≥ 1 that has had no query for ``patience``
-        steps takes as prototype the query least similar to every prototype (``z: (N, D)``,
-        ``labels: (N,)`` this step's predicted labels). ``patience`` 0: off."""
-        counts = torch.bincount(labels, minlength=self.k)  # (K,)
-        self.idle_steps.add_(1).masked_fill_(counts > 0, 0)
-        if patience <= 0 or len(z) == 0:
-            return
-        for c in torch.nonzero(self.idle_steps[1:] >= patience).flatten().tolist():
-            sim = (z @ self.prototypes.T).max(dim=1).values  # (N,)
-            self.prototypes[c + 1] = F.normalize(z[sim.argmin()], dim=0)
-            self.idle_steps[c + 1] = 0
 
     @torch.no_grad()
     def seed_prototypes(self, z: torch.Tensor, candidates: torch.Tensor) -> None:
@@ -219,27 +202,16 @@ class LabelDisambiguation(nn.Module):
         candidates: torch.Tensor,
         generator: torch.Generator,
         iters: int = 20,
-        centre_sigma: float = 0.0,
-        patch: int = 1,
     ) -> None:
         """First step only: the partition of k-means of the encoder's *input* tokens.
 
         As :meth:`seed_prototypes_by_kmeans`, but the clusters are found among the tokens
         ``(N, C·M·M)`` (relative heights, unit-scale channels: what the encoder sees), by
         Euclidean k-means; ψ_c is then the normalised mean query of cluster c, and class 0 the
-        cluster of the positives (its centre starts at their mean token and keeps them).
-
-        ``centre_sigma`` > 0 (tokens of ``patch`` × ``patch`` cells) weighs each cell's squared
-        differences by exp(−d² / 2σ²), d its distance in cells from the patch centre. The
-        centres and weights are kept (``token_centres``, ``token_weights``): ``token_labels``
-        labels tokens by the partition afterwards."""
+        cluster of the positives (its centre starts at their mean token and keeps them)."""
         if bool(self.prototypes_seeded) or len(z) == 0:
             return
-        weights = torch.ones(tokens.shape[1], dtype=z.dtype, device=z.device)
-        if centre_sigma > 0:
-            weights = centre_weights(tokens.shape[1], patch, centre_sigma).to(weights)
-        self.token_weights = weights
-        x = self.token_space(tokens.to(z.dtype))
+        x = token_space(tokens.to(z.dtype))
         positive = candidates.sum(dim=1) == 1  # (N,)
         amb = ~positive if bool((~positive).any()) else torch.ones_like(positive)
         xa = x[amb]
@@ -266,28 +238,10 @@ class LabelDisambiguation(nn.Module):
         empty = psi.norm(dim=1) == 0
         psi[empty] = self.prototypes[empty]
         self.prototypes.copy_(F.normalize(psi, dim=1))
-        self.token_centres = mu
         share = torch.bincount(lab, minlength=self.k).to(psi.dtype) / max(len(xa), 1)
         share = share.clamp_min(1.0 / (100 * self.k))  # no class is given nothing
         self.class_prior.copy_(share / share.sum())
         self.prototypes_seeded.fill_(True)
-
-    def token_space(self, tokens: torch.Tensor) -> torch.Tensor:
-        """Input tokens ``(N, F)`` in the space of the token k-means: weighted by
-        ``token_weights``, heavy tails (tree tops, Σ) compressed by sign(x)·log(1 + |x|)."""
-        x = tokens * self.token_weights.to(tokens)
-        return torch.sign(x) * torch.log1p(x.abs())
-
-    @property
-    def has_token_partition(self) -> bool:
-        return self.token_centres.numel() > 0
-
-    @torch.no_grad()
-    def token_labels(self, tokens: torch.Tensor, candidates: torch.Tensor) -> torch.Tensor:
-        """The class of the seeding's token partition, ``(N,)``: the nearest token centre
-        within the candidate set (a positive stays class 0). Requires ``kmeans_tokens``."""
-        d = torch.cdist(self.token_space(tokens.to(self.token_centres)), self.token_centres)
-        return masked_argmax(-d, candidates)
 
     @torch.no_grad()
     def prototype_labels(self, z: torch.Tensor, candidates: torch.Tensor) -> torch.Tensor:
@@ -311,13 +265,10 @@ class LabelDisambiguation(nn.Module):
         return labels
 
 
-def centre_weights(size: int, m: int, sigma: float) -> torch.Tensor:
-    """√w per entry of a flattened ``(C, M, M)`` token of ``size`` = C·M·M entries, w the
-    Gaussian exp(−d² / 2σ²) of a cell's distance d (in cells) from the patch centre."""
-    r = torch.arange(m, dtype=torch.float64) - m // 2
-    d2 = r[:, None] ** 2 + r[None, :] ** 2  # (M, M)
-    w = torch.exp(-d2 / (4.0 * sigma**2))  # √ of exp(−d² / 2σ²)
-    return w.repeat(size // (m * m), 1, 1).reshape(-1)  # (C·M·M,)
+def token_space(tokens: torch.Tensor) -> torch.Tensor:
+    """Input tokens ``(N, F)`` in the space of the token k-means: heavy tails (tree tops, Σ)
+    compressed by sign(x)·log(1 + |x|)."""
+    return torch.sign(tokens) * torch.log1p(tokens.abs())
 
 
 def sinkhorn(

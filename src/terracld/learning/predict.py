@@ -81,8 +81,7 @@ def embed_tokens_by_conv(
     """E of every token of every window, ``(A*A, W*W, D)``, from convolutions of ``x``.
 
     With a :class:`~terracld.model.token_input.TokenInput` the tokens are seen through it, in
-    its affine form E(p) = conv(x' / s, W)(p) + b − r_p · conv(v / s, W_h)(p), x' the map with
-    its ``log_scales`` channels compressed.
+    its affine form E(p) = conv(x / s, W)(p) + b − r_p · conv(v / s, W_h)(p).
     """
     c = x.shape[0]
     m, w, n = geo.m, geo.w, geo.n
@@ -90,7 +89,7 @@ def embed_tokens_by_conv(
     hi = max(int(geo.starts.max()) + w * m - n, 0)
     kernel = encoder.embed.weight.view(-1, c, m, m)  # (D, C, M, M), patchify's order
     front = token_input if isinstance(token_input, TokenInput) else None
-    xs = x if front is None else front.compress(x) / front.scale[:, None, None]  # (C, n, n)
+    xs = x if front is None else x / front.scale[:, None, None]  # (C, n, n)
     padded = F.pad(xs, (lo, hi, lo, hi))  # (C, P, P), zeros outside: mask channel 0
     emb = F.conv2d(padded[None], kernel, encoder.embed.bias)[0]  # (D, P−M+1, P−M+1)
     corner = geo.starts[:, None] + torch.arange(w, device=x.device) * m + lo  # (A, W)

@@ -3,11 +3,9 @@
 A sample is a cell of a key frame (the centre of a patch): the store is keyed by (key frame,
 centre cell), ``labels: (F, n, n, K)``, initialised to the candidate set normalised, y / Σy.
 
-``pool`` > 1 keys it by blocks of pool × pool cells instead, ``(F, ⌈n/pool⌉, ⌈n/pool⌉, K)``.
-
 Gathered y_n is always restricted to the token's own candidate set and renormalised, so a
-positive (candidates {0}) reads one-hot class 0 whatever its block holds, and only ambiguous
-tokens update the store (the caller filters them). Update (eq. 7):
+positive (candidates {0}) reads one-hot class 0, and only ambiguous tokens update the store
+(the caller filters them). Update (eq. 7):
 y_n ← m_l · y_n + (1 − m_l) · ξ, with ξ the one-hot of the prototype argmax within the
 candidate set; a key's first update sets y_n ← ξ. A key drawn more than once in a step gets
 one update with the mean of its ξ (order-free, equal on every rank).
@@ -24,19 +22,14 @@ class PseudoLabelStore(nn.Module):
     started: torch.Tensor
     visits: torch.Tensor
 
-    def __init__(self, candidates: torch.Tensor, pool: int = 1) -> None:
+    def __init__(self, candidates: torch.Tensor) -> None:
         """``candidates: (F, n, n, K)`` 0/1 candidate sets of every cell of every key frame."""
         super().__init__()
-        self.pool = pool
         cand = candidates.float()
-        if pool > 1:  # blocks hold the ambiguous cells' y_n: uniform to start with
-            f, n, _, k = cand.shape
-            nb = -(-n // pool)
-            cand = torch.ones(f, nb, nb, k)
         self.register_buffer("labels", cand / cand.sum(-1, keepdim=True).clamp_min(1.0))
-        # (F, nb, nb) whether each key's y_n has been updated yet (its first update takes ξ)
+        # (F, n, n) whether each key's y_n has been updated yet (its first update takes ξ)
         self.register_buffer("started", torch.zeros(cand.shape[:-1], dtype=torch.bool))
-        # (F, nb, nb) updates of each key since the last reset_visits(); not in the state dict
+        # (F, n, n) updates of each key since the last reset_visits(); not in the state dict
         self.register_buffer("visits", torch.zeros(cand.shape[:-1]), persistent=False)
 
     def reset_visits(self) -> None:
@@ -48,22 +41,19 @@ class PseudoLabelStore(nn.Module):
         return float(self.visits[touched].mean()) if bool(touched.any()) else 0.0
 
     def _flat(self, rows: torch.Tensor, cells: torch.Tensor) -> torch.Tensor:
-        nb = self.labels.shape[1]
-        i, j = cells[:, 0] // self.pool, cells[:, 1] // self.pool
-        return (rows * nb + i) * nb + j  # (N,) index into (F*nb*nb,)
+        n = self.labels.shape[1]
+        return (rows * n + cells[:, 0]) * n + cells[:, 1]  # (N,) index into (F*n*n,)
 
     def gather(
         self, rows: torch.Tensor, cells: torch.Tensor, candidates: torch.Tensor | None = None
     ) -> torch.Tensor:
         """``(N, K)`` y_n of cells ``cells: (N, 2)`` (i, j) of key-frame rows ``rows: (N,)``,
         restricted to ``candidates: (N, K)`` when given."""
-        flat = self.labels.view(-1, self.labels.shape[-1])  # (F*nb*nb, K)
+        flat = self.labels.view(-1, self.labels.shape[-1])  # (F*n*n, K)
         y = flat[self._flat(rows, cells)]  # (N, K)
         if candidates is None:
             return y
         y = y * candidates
-        total = y.sum(dim=1, keepdim=True)  # (N, 1); 0: no mass left on the candidates
-        y = torch.where(total > 0, y, candidates.to(y.dtype))  # (pooled blocks) fall back to y
         return y / y.sum(dim=1, keepdim=True).clamp_min(1e-12)
 
     @torch.no_grad()
@@ -71,7 +61,7 @@ class PseudoLabelStore(nn.Module):
         """Eq. (7) for the cells named, ``xi: (N, K)`` one-hot (or any rows summing to 1)."""
         if len(rows) == 0:
             return
-        flat = self.labels.view(-1, self.labels.shape[-1])  # (F*nb*nb, K)
+        flat = self.labels.view(-1, self.labels.shape[-1])  # (F*n*n, K)
         uniq, inverse = torch.unique(self._flat(rows, cells), return_inverse=True)  # (U,), (N,)
         mean_xi = torch.zeros(len(uniq), xi.shape[1], dtype=flat.dtype, device=flat.device)
         mean_xi.index_add_(0, inverse, xi.to(flat.dtype))  # (U, K)

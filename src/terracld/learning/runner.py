@@ -21,7 +21,7 @@ from terracld.learning.build import learner_args, make_learner, make_store
 from terracld.learning.checkpoint import save_model
 from terracld.learning.inputs import FrameInputs, spread_key_frames
 from terracld.learning.predictor import predict_frame
-from terracld.learning.trainer import Progress, Trainer, settings_from_config
+from terracld.learning.trainer import Progress, Trainer
 from terracld.levels.drive import DriveLimit, drive_limit
 from terracld.levels.evidence import CellTable, frame_cells
 from terracld.levels.file import explicit_levels
@@ -69,9 +69,8 @@ def run_training(
     args = learner_args(cfg, inputs.features[0].shape[0], inputs.channels)
     core = make_learner(**args)
     fit_token_scale(core, inputs.features, cfg.patch.m)
-    store = make_store(np.stack(inputs.positives), cfg.learning.k, cfg.learning.label_pool)
-    settings = settings_from_config(cfg.learning, cfg.patch)
-    trainer = Trainer(core, store, dataset, settings, device, out_dir, progress)
+    store = make_store(np.stack(inputs.positives), cfg.learning.k)
+    trainer = Trainer(core, store, dataset, cfg.learning, cfg.patch.m, device, out_dir, progress)
     if resume:
         trainer.resume(out_dir / "checkpoint.pt")
     log = trainer.run()

@@ -18,9 +18,8 @@ positive (MoCo's InfoNCE), ỹ is the prototype argmax and y_n is not updated; o
 prototypes are seeded L_cls fits f_c to the prototype argmax ξ instead of y_n, and each key's
 first y_n update after the warm-up takes ξ outright (``PseudoLabelStore.update``).
 
-With ``learning.anchor_tokens`` ξ is, for the rest of the warm-up, each token's class in the
-seeding's token partition. With ``loss="cont"`` the predicted labels of step 2 are the
-prototype argmax; ``loss="cls"`` skips L_cont.
+With ``loss="cont"`` the predicted labels of step 2 are the prototype argmax; ``loss="cls"``
+skips L_cont.
 """
 
 from __future__ import annotations
@@ -31,10 +30,12 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
+from terracld.config import LearningConfig
 from terracld.learning.classification import classification_loss
 from terracld.learning.contrastive import contrastive_loss, instance_contrastive_loss
 from terracld.learning.pico import LabelDisambiguation, masked_argmax
 from terracld.learning.pseudo_labels import PseudoLabelStore
+from terracld.learning.schedule import key_momentum, m_l_at
 from terracld.model.windows import patchify
 
 Gather = Callable[[torch.Tensor], torch.Tensor]
@@ -42,22 +43,31 @@ Gather = Callable[[torch.Tensor], torch.Tensor]
 
 @dataclass(frozen=True)
 class StepParams:
-    m_theta: float
-    m_p: float
-    m_l: float
-    tau: float
-    lam: float
-    loss: str  # "sum", "cont" or "cls"
+    """What a step reads: the ``learning`` settings (``m_p``, ``tau``, ``lam``, ``loss``,
+    ``prototype_seeding``, ``assign``, ``sinkhorn_eps``, ``seed``), the patch side M and the
+    values of the schedules at the step's epoch (:meth:`at_epoch`)."""
+
+    learning: LearningConfig
     patch: int  # M
+    m_theta: float  # key-encoder momentum of eq. (4) at this epoch
+    m_l: float  # pseudo-label momentum of eq. (7) at this epoch
     warmup: bool = False  # PiCO's epochs before prot_start: instance positives
     seeded: bool = True  # prototypes may be seeded / updated (False: early warm-up)
-    reseed_after: int = 0  # steps without a query before a prototype is re-seeded (0: never)
-    seeding: str = "farthest"  # prototype seeding: "farthest", "kmeans" or "kmeans_tokens"
-    assign: str = "argmax"  # ξ: "argmax" (eq. 8) or "balanced" (Sinkhorn to class_prior)
-    sinkhorn_eps: float = 0.05  # ε of the balanced assignment
-    seed: int = 0  # k-means++ seeding's draws
-    seed_centre_sigma: float = 0.0  # token k-means: cells weighted by a Gaussian of σ cells
-    anchor: bool = False  # kmeans_tokens: ξ is the token partition's label during the warm-up
+
+    @classmethod
+    def at_epoch(
+        cls, learning: LearningConfig, patch: int, epoch: int, total_steps: int
+    ) -> StepParams:
+        """The parameters of every step of ``epoch`` in a run of ``total_steps`` steps."""
+        lc = learning
+        return cls(
+            learning=lc,
+            patch=patch,
+            m_theta=key_momentum(lc.m_theta, lc.m_theta_horizon, total_steps),
+            m_l=m_l_at(epoch, lc.m_l, lc.m_l_decay_start, lc.epochs, lc.m_l_end, lc.m_l_power),
+            warmup=epoch < lc.warmup_epochs,
+            seeded=epoch >= lc.prototype_seed_epoch,
+        )
 
 
 def align(z: torch.Tensor, token_index: torch.Tensor) -> torch.Tensor:
@@ -79,19 +89,13 @@ def seed_prototypes(
 ) -> None:
     """Seed ψ (and the class prior) from this rank's queries ``q: (N, D)``, their input tokens
     ``x: (N, C*M*M)`` (``kmeans_tokens`` only) and candidate sets, gathered over ranks."""
-    draws = torch.Generator(device=q.device).manual_seed(p.seed)
-    if p.seeding == "kmeans":
+    draws = torch.Generator(device=q.device).manual_seed(p.learning.seed)
+    seeding = p.learning.prototype_seeding
+    if seeding == "kmeans":
         core.seed_prototypes_by_kmeans(gather(q), gather(cand), draws)
-    elif p.seeding == "kmeans_tokens":
+    elif seeding == "kmeans_tokens":
         assert x is not None
-        core.seed_prototypes_by_token_kmeans(
-            gather(q),
-            gather(x),
-            gather(cand),
-            draws,
-            centre_sigma=p.seed_centre_sigma,
-            patch=p.patch,
-        )
+        core.seed_prototypes_by_token_kmeans(gather(q), gather(x), gather(cand), draws)
     else:
         core.seed_prototypes(gather(q), gather(cand))
 
@@ -115,7 +119,7 @@ def seed_from_batches(
         order, valid = batch["token_index"][:, 0], batch["valid"]
         z, _ = core(tokens)
         qs.append(align(z, order)[valid])
-        if p.seeding == "kmeans_tokens":
+        if p.learning.prototype_seeding == "kmeans_tokens":
             xs.append(align(core.token_input(tokens), order)[valid])
         cands.append(batch["candidates"][valid])
     if not qs:
@@ -157,27 +161,24 @@ def train_step(
     cells = batch["centres"][valid]  # (N, 2)
     cell_rows = rows[:, None].expand_as(valid)[valid]  # (N,)
 
-    anchored = p.anchor and p.warmup and p.seeding == "kmeans_tokens"
-    x = None
-    if p.seeded and (anchored or (p.seeding == "kmeans_tokens" and not core.prototypes_seeded)):
-        with torch.no_grad():
-            x = align(core.token_input(tokens_q), token_index[:, 0])[valid]  # (N, C*M*M)
+    lc = p.learning
     if p.seeded and not bool(core.prototypes_seeded):  # the trainer seeds first if asked to
+        x = None
+        if lc.prototype_seeding == "kmeans_tokens":
+            with torch.no_grad():
+                x = align(core.token_input(tokens_q), token_index[:, 0])[valid]  # (N, C*M*M)
         seed_prototypes(core, q.detach(), x, cand, p, gather)
 
     def prototype_labels() -> torch.Tensor:  # (N,) ξ as an index, eq. (8) or balanced
-        if anchored and x is not None and core.has_token_partition:
-            return core.token_labels(x, cand)  # the seeding's partition, until the warm-up ends
-        if p.assign == "balanced":
-            return core.assign_labels(q.detach(), cand, p.sinkhorn_eps)
+        if lc.assign == "balanced":
+            return core.assign_labels(q.detach(), cand, lc.sinkhorn_eps)
         return core.prototype_labels(q.detach(), cand)
 
     by_classifier = masked_argmax(F.softmax(lo.detach(), dim=1) * cand, cand)  # (N,), eq. (5)
     by_prototypes = prototype_labels()  # (N,)
-    pred = by_prototypes if p.loss == "cont" or p.warmup else by_classifier
+    pred = by_prototypes if lc.loss == "cont" or p.warmup else by_classifier
     if p.seeded:
-        core.update_prototypes(gather(q.detach()), gather(pred), p.m_p)
-        core.reseed_idle_prototypes(gather(q.detach()), gather(pred), p.reseed_after)
+        core.update_prototypes(gather(q.detach()), gather(pred), lc.m_p)
     xi = F.one_hot(prototype_labels(), core.k).float()  # (N, K), eq. (8)
     amb = cand.sum(dim=1) > 1  # (N,) positives' y_n is fixed: one-hot class 0
     if p.seeded and not p.warmup:
@@ -194,19 +195,19 @@ def train_step(
         stats["yn_max"] = float(y_n[amb].max(dim=1).values.mean())
         stats["pred0"] = float((pred[amb] == 0).float().mean())
         stats["agree"] = float((by_classifier[amb] == by_prototypes[amb]).float().mean())
-    if p.loss in ("sum", "cls") and len(lo):
+    if lc.loss in ("sum", "cls") and len(lo):
         l_cls = classification_loss(lo, target)
         loss = loss + l_cls
         stats["l_cls"] = float(l_cls.detach())
-    if p.loss in ("sum", "cont") and len(q):
+    if lc.loss in ("sum", "cont") and len(q):
         queue, queue_labels = core.queue_bank()
         bank = torch.cat([k, queue])  # (N + L, D)
         bank_labels = torch.cat([pred, queue_labels])  # (N + L,)
         if p.warmup:
-            l_cont = instance_contrastive_loss(q, k, bank, p.tau)
+            l_cont = instance_contrastive_loss(q, k, bank, lc.tau)
         else:
-            l_cont = contrastive_loss(q, pred, bank, bank_labels, p.tau, core.k)
-        loss = loss + (p.lam if p.loss == "sum" else 1.0) * l_cont
+            l_cont = contrastive_loss(q, pred, bank, bank_labels, lc.tau, core.k)
+        loss = loss + (lc.lam if lc.loss == "sum" else 1.0) * l_cont
         stats["l_cont"] = float(l_cont.detach())
     core.dequeue_and_enqueue(gather(k), gather(pred))
     stats["loss"] = float(loss.detach())

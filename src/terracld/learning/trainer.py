@@ -1,7 +1,8 @@
 """The training loop: epochs of window batches through :func:`terracld.learning.step.train_step`.
 
 The runner owns the loop's I/O (``log.csv`` and ``checkpoint.pt`` in its folder, rank 0 only)
-and reports progress through a callback; everything it needs comes in as plain arguments.
+and reports progress through a callback. It reads the ``learning`` section of the
+configuration (:class:`~terracld.config.LearningConfig`) and the patch side M.
 
 Distributed: under torchrun the learner is wrapped in DistributedDataParallel, each rank draws
 its share of the epoch's windows, and the keys, labels and updates of every step are
@@ -18,13 +19,13 @@ import io
 import itertools
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
 from torch.utils.data import DataLoader, Dataset, DistributedSampler, RandomSampler
 
+from terracld.config import LearningConfig
 from terracld.io import atomic_write_text
 from terracld.learning import distributed as dist
 from terracld.learning.checkpoint import (
@@ -35,7 +36,7 @@ from terracld.learning.checkpoint import (
 )
 from terracld.learning.pico import LabelDisambiguation
 from terracld.learning.pseudo_labels import PseudoLabelStore
-from terracld.learning.schedule import key_momentum, lr_at, m_l_at
+from terracld.learning.schedule import lr_at
 from terracld.learning.step import StepParams, seed_from_batches, train_step
 
 LOG_FIELDS = (
@@ -64,82 +65,18 @@ STEP_MEANS = ("loss", "l_cls", "l_cont", "positives", "pred0", "agree", "yn_max"
 Progress = Callable[[int, int, int, dict[str, float]], None]  # (epoch, step, steps, stats)
 
 
-@dataclass(frozen=True)
-class TrainSettings:
-    epochs: int
-    batch_size: int
-    lr: float
-    momentum: float
-    weight_decay: float
-    lr_gamma: float
-    m_theta: float
-    m_theta_horizon: float
-    m_p: float
-    m_l: float
-    m_l_decay_start: int
-    m_l_end: float
-    m_l_power: float
-    warmup_epochs: int
-    reseed_after: int
-    prototype_seed_epoch: int
-    seeding: str
-    seed_windows: int
-    seed_centre_sigma: float
-    anchor_tokens: bool
-    assign: str
-    sinkhorn_eps: float
-    tau: float
-    lam: float
-    loss: str
-    patch: int
-    seed: int = 0
-    workers: int = 0
-
-
-def settings_from_config(learning: Any, patch: Any) -> TrainSettings:
-    """``TrainSettings`` from the ``learning`` and ``patch`` config sections."""
-    return TrainSettings(
-        epochs=learning.epochs,
-        batch_size=learning.batch_size,
-        lr=learning.lr,
-        momentum=learning.momentum,
-        weight_decay=learning.weight_decay,
-        lr_gamma=learning.lr_gamma,
-        m_theta=learning.m_theta,
-        m_theta_horizon=learning.m_theta_horizon,
-        m_p=learning.m_p,
-        m_l=learning.m_l,
-        m_l_decay_start=learning.m_l_decay_start,
-        m_l_end=learning.m_l_end,
-        m_l_power=learning.m_l_power,
-        warmup_epochs=learning.warmup_epochs,
-        reseed_after=learning.reseed_after,
-        prototype_seed_epoch=learning.prototype_seed_epoch,
-        seeding=learning.prototype_seeding,
-        seed_windows=learning.seed_windows,
-        seed_centre_sigma=learning.seed_centre_sigma,
-        anchor_tokens=learning.anchor_tokens,
-        assign=learning.assign,
-        sinkhorn_eps=learning.sinkhorn_eps,
-        tau=learning.tau,
-        lam=learning.lam,
-        loss=learning.loss,
-        patch=patch.m,
-        seed=learning.seed,
-        workers=learning.workers,
-    )
-
-
 class Trainer:
     """Trains ``core`` (and ``store``) on ``dataset``, a map-style dataset of window samples
-    with ``set_epoch(epoch)`` (the contract of ``terracld.labels.dataset.WindowDataset``)."""
+    with ``set_epoch(epoch)`` (the contract of ``terracld.labels.dataset.WindowDataset``), as
+    ``learning`` says, on tokens of ``patch`` × ``patch`` cells."""
 
     def __init__(
         self,
         core: LabelDisambiguation,
         store: PseudoLabelStore,
         dataset: Dataset,
-        settings: TrainSettings,
+        learning: LearningConfig,
+        patch: int,
         device: torch.device,
         out_dir: Path | None = None,
         progress: Progress | None = None,
@@ -148,14 +85,15 @@ class Trainer:
         self.core = core.to(device)
         self.store = store.to(device)
         self.dataset = dataset
-        self.s = settings
+        self.learning = learning
+        self.patch = patch
         self.device = device
         self.out_dir = out_dir
         self.progress = progress
         self.on_epoch_end = on_epoch_end
         params = [p for p in core.parameters() if p.requires_grad]
         self.optimizer = torch.optim.SGD(
-            params, lr=settings.lr, momentum=settings.momentum, weight_decay=settings.weight_decay
+            params, lr=learning.lr, momentum=learning.momentum, weight_decay=learning.weight_decay
         )
         self.learner: torch.nn.Module = core
         if dist.is_distributed():
@@ -163,7 +101,7 @@ class Trainer:
                 core,
                 device_ids=[device.index] if device.type == "cuda" else None,
                 forward_sync_buffers=False,  # queues, prototypes: kept equal by all-gather
-                find_unused_parameters=settings.loss == "cont",  # f_c has no loss then
+                find_unused_parameters=learning.loss == "cont",  # f_c has no loss then
             )
         self.log: list[dict[str, float]] = []
         self.start_epoch = 0
@@ -201,62 +139,45 @@ class Trainer:
         if set_epoch is not None:
             set_epoch(epoch)
         if dist.is_distributed():
-            sampler: Any = DistributedSampler(self.dataset, shuffle=True, seed=self.s.seed)
+            sampler: Any = DistributedSampler(self.dataset, shuffle=True, seed=self.learning.seed)
             sampler.set_epoch(epoch)
         else:
-            gen = torch.Generator().manual_seed(self.s.seed * 100_003 + epoch)
+            gen = torch.Generator().manual_seed(self.learning.seed * 100_003 + epoch)
             sampler = RandomSampler(self.dataset, generator=gen)
         return DataLoader(
             self.dataset,
-            batch_size=self.s.batch_size,
+            batch_size=self.learning.batch_size,
             sampler=sampler,
-            num_workers=self.s.workers,
+            num_workers=self.learning.workers,
             pin_memory=self.device.type == "cuda",
         )
 
     @property
     def steps_per_epoch(self) -> int:
         share = -(-len(self.dataset) // dist.world_size())  # this rank's windows an epoch
-        return max(-(-share // self.s.batch_size), 1)
+        return max(-(-share // self.learning.batch_size), 1)
 
     def step_params(self, epoch: int) -> StepParams:
-        s = self.s
-        total_steps = s.epochs * self.steps_per_epoch
-        return StepParams(
-            m_theta=key_momentum(s.m_theta, s.m_theta_horizon, total_steps),
-            m_p=s.m_p,
-            m_l=m_l_at(epoch, s.m_l, s.m_l_decay_start, s.epochs, s.m_l_end, s.m_l_power),
-            tau=s.tau,
-            lam=s.lam,
-            loss=s.loss,
-            patch=s.patch,
-            warmup=epoch < s.warmup_epochs,
-            seeded=epoch >= s.prototype_seed_epoch,
-            reseed_after=s.reseed_after,
-            seeding=s.seeding,
-            assign=s.assign,
-            sinkhorn_eps=s.sinkhorn_eps,
-            seed=s.seed,
-            seed_centre_sigma=s.seed_centre_sigma,
-            anchor=s.anchor_tokens,
-        )
+        total_steps = self.learning.epochs * self.steps_per_epoch
+        return StepParams.at_epoch(self.learning, self.patch, epoch, total_steps)
 
     def seed_prototypes(self, loader: DataLoader, params: StepParams) -> None:
         """Seed ψ from up to ``seed_windows`` windows of this epoch's draw (every rank its
         share), before the epoch's first step."""
-        share = -(-self.s.seed_windows // dist.world_size())  # windows of this rank
-        batches = itertools.islice(loader, max(-(-share // self.s.batch_size), 1))
+        share = -(-self.learning.seed_windows // dist.world_size())  # windows of this rank
+        batches = itertools.islice(loader, max(-(-share // self.learning.batch_size), 1))
         moved = ({k: v.to(self.device) for k, v in b.items()} for b in batches)
         seed_from_batches(self.core, moved, params, gather=dist.all_gather_cat)
 
     def run_epoch(self, epoch: int) -> dict[str, float]:
-        lr = lr_at(epoch, self.s.lr, self.s.lr_gamma)
+        lr = lr_at(epoch, self.learning.lr, self.learning.lr_gamma)
         for group in self.optimizer.param_groups:
             group["lr"] = lr
         params = self.step_params(epoch)
         loader = self._loader(epoch)
         self.learner.train()
-        if params.seeded and self.s.seed_windows > 0 and not bool(self.core.prototypes_seeded):
+        seed_first = params.seeded and self.learning.seed_windows > 0
+        if seed_first and not bool(self.core.prototypes_seeded):
             self.seed_prototypes(self._loader(epoch), params)  # the same draw as the epoch
         sums: dict[str, float] = {}
         counts: dict[str, int] = {}
@@ -298,7 +219,7 @@ class Trainer:
 
     def run(self) -> list[dict[str, float]]:
         """Train from ``start_epoch`` to the last epoch; the log rows of every epoch."""
-        for epoch in range(self.start_epoch, self.s.epochs):
+        for epoch in range(self.start_epoch, self.learning.epochs):
             self.log.append(self.run_epoch(epoch))
             if dist.rank() == 0 and self.out_dir is not None:
                 self.out_dir.mkdir(parents=True, exist_ok=True)

@@ -21,7 +21,6 @@ def make_encoder(
     depth: int = 8,
     heads: int = 4,
     mlp_ratio: float = 4.0,
-    relative_position_bias: bool = False,
     dropout: float = 0.0,
     cnn_width: int = 64,
 ) -> nn.Module:
@@ -37,7 +36,6 @@ def make_encoder(
             depth=depth,
             heads=heads,
             mlp_ratio=mlp_ratio,
-            relative_position_bias=relative_position_bias,
             dropout=dropout,
         )
         return LWTransformer(cfg)
@@ -59,7 +57,6 @@ def encoder_kwargs(model_cfg: Any, patch_cfg: Any, in_channels: int) -> dict[str
         "depth": model_cfg.depth,
         "heads": model_cfg.heads,
         "mlp_ratio": model_cfg.mlp_ratio,
-        "relative_position_bias": model_cfg.relative_position_bias,
         "dropout": model_cfg.dropout,
         "cnn_width": model_cfg.cnn_width,
     }

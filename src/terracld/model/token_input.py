@@ -12,15 +12,13 @@ for μ) and 0 on fill. Then every channel is divided by its scale s_c (``scale``
 the training key frames: the standard deviation over observed cells of the relative tokens):
 x''_c = x'_c / s_c.
 
-Before both, channels named in ``log_scales`` (non-height channels only) are compressed cell
-by cell, x → sign(x)·log(1 + |x|/ε_c). The embedding of every token of a map is then one
-convolution plus a per-token correction (``learning/predict.py``):
-E(p) = conv(x' / s, W)(p) + b − r_p · conv(v / s, W_h)(p), x' the compressed map.
+The embedding of every token of a map is then one convolution plus a per-token correction
+(``learning/predict.py``): E(p) = conv(x / s, W)(p) + b − r_p · conv(v / s, W_h)(p).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 
 import torch
 from torch import nn
@@ -29,41 +27,15 @@ OBSERVED_HEIGHTS = ("mu_obs", "z_min", "z_max")  # m, defined where the cell is 
 PREDICTED_HEIGHT = "mu"  # m, defined where Σ > 0 (BGK's prediction)
 
 
-def log_scales_problem(channels: Sequence[str], log_scales: Mapping[str, float]) -> str | None:
-    """Why ``log_scales`` cannot compress these ``channels``, or None."""
-    names = list(channels)
-    for name, eps in log_scales.items():
-        if name not in names:
-            return f"log_scales names {name!r}, not a channel of {names}"
-        if name in OBSERVED_HEIGHTS or name == PREDICTED_HEIGHT or name == "observed":
-            return f"log_scales: {name!r} is a height or the mask, not compressible"
-        if not eps > 0:
-            return f"log_scales[{name!r}] must be > 0, got {eps}"
-    return None
-
-
 class TokenInput(nn.Module):
     """Tokens ``(B, T, C*M*M)`` -> tokens of the same shape, relative heights, unit scale."""
 
     scale: torch.Tensor
     height: torch.Tensor
 
-    def __init__(
-        self,
-        channels: Sequence[str],
-        m: int,
-        relative_heights: bool = True,
-        log_scales: Mapping[str, float] | None = None,
-    ) -> None:
+    def __init__(self, channels: Sequence[str], m: int, relative_heights: bool = True) -> None:
         super().__init__()
         names = list(channels)
-        scales = dict(log_scales or {})
-        problem = log_scales_problem(names, scales)
-        if problem is not None:
-            raise ValueError(problem)
-        self.log_scales = {n: float(e) for n, e in scales.items()}
-        eps = torch.tensor([scales.get(n, 0.0) for n in names], dtype=torch.float32)
-        self.register_buffer("log_eps", eps, persistent=False)
         self.m, self.c = m, len(names)
         self.relative_heights = relative_heights
         self.observed = names.index("observed") if "observed" in names else len(names) - 1
@@ -94,20 +66,11 @@ class TokenInput(nn.Module):
             r = torch.where(centre[..., self.var] > 0, centre[..., self.mu], r)
         return r
 
-    def compress(self, x: torch.Tensor) -> torch.Tensor:
-        """The ``log_scales`` channels of ``x: (..., C, a, b)`` compressed, the rest as they are."""
-        if not self.log_scales:
-            return x
-        on = self.log_eps > 0  # (C,)
-        eps = torch.where(on, self.log_eps, torch.ones_like(self.log_eps))[:, None, None]
-        squashed = torch.sign(x) * torch.log1p(x.abs() / eps)  # (..., C, a, b)
-        return torch.where(on[:, None, None], squashed, x)
-
     def relative(self, tokens: torch.Tensor) -> torch.Tensor:
-        """Compressed channels and relative heights (no scaling), ``(B, T, C*M*M)``."""
+        """Relative heights (no scaling), ``(B, T, C*M*M)``."""
         b, t, _ = tokens.shape
         m, h = self.m, self.m // 2
-        p = self.compress(tokens.reshape(b, t, self.c, m, m))  # (B, T, C, M, M)
+        p = tokens.reshape(b, t, self.c, m, m)  # (B, T, C, M, M)
         if not self.relative_heights or not bool(self.height.any()):
             return p.reshape(b, t, -1)
         r = self.reference(p[..., h, h])  # (B, T)

@@ -6,8 +6,7 @@ and the last block's output is L2-normalised per token:
 
     Z⁰ = E,   Ẑˡ = LW-MSA(LN(Zˡ⁻¹)) + Zˡ⁻¹,   Zˡ = MLP(LN(Ẑˡ)) + Ẑˡ,   z = Zᴸ / ‖Zᴸ‖₂.
 
-Swin's relative position bias over the W×W patch grid is optional
-(``relative_position_bias``). Attention runs over one window only.
+Attention runs over one window only.
 """
 
 from __future__ import annotations
@@ -27,47 +26,25 @@ class LWTransformerConfig:
     depth: int = 8
     heads: int = 4
     mlp_ratio: float = 4.0
-    relative_position_bias: bool = False
     dropout: float = 0.0
-
-
-def relative_position_index(window: int) -> torch.Tensor:
-    """``(W*W, W*W)`` index into a ``((2W-1)^2,)`` bias table: Swin's relative offsets."""
-    coords = torch.stack(
-        torch.meshgrid(torch.arange(window), torch.arange(window), indexing="ij")
-    ).flatten(1)  # (2, W*W)
-    rel = coords[:, :, None] - coords[:, None, :]  # (2, W*W, W*W), offsets in [-(W-1), W-1]
-    rel = rel + (window - 1)
-    return rel[0] * (2 * window - 1) + rel[1]  # (W*W, W*W)
 
 
 class WindowAttention(nn.Module):
     """Multi-head self-attention over the tokens of one window (LW-MSA)."""
 
-    def __init__(
-        self, dim: int, heads: int, window: int, relative_position_bias: bool, dropout: float
-    ) -> None:
+    def __init__(self, dim: int, heads: int, dropout: float) -> None:
         super().__init__()
         self.heads = heads
         self.qkv = nn.Linear(dim, 3 * dim)
         self.proj = nn.Linear(dim, dim)
         self.dropout = dropout
-        self.bias_table: nn.Parameter | None = None
-        if relative_position_bias:
-            self.bias_table = nn.Parameter(torch.zeros((2 * window - 1) ** 2, heads))
-            nn.init.trunc_normal_(self.bias_table, std=0.02)
-            self.register_buffer("bias_index", relative_position_index(window), persistent=False)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         b, t, d = x.shape  # (B, T, D), T = W*W
         qkv = self.qkv(x).view(b, t, 3, self.heads, d // self.heads)  # (B, T, 3, h, hs)
         q, k, v = qkv.permute(2, 0, 3, 1, 4).unbind(0)  # 3 x (B, h, T, hs)
-        bias = None
-        if self.bias_table is not None:
-            bias = self.bias_table[self.bias_index]  # (T, T, h)
-            bias = bias.permute(2, 0, 1).unsqueeze(0)  # (1, h, T, T), broadcast over windows
         p = self.dropout if self.training else 0.0
-        y = F.scaled_dot_product_attention(q, k, v, attn_mask=bias, dropout_p=p)  # (B, h, T, hs)
+        y = F.scaled_dot_product_attention(q, k, v, dropout_p=p)  # (B, h, T, hs)
         y = y.transpose(1, 2).reshape(b, t, d)  # (B, T, D)
         return self.proj(y)
 
@@ -79,9 +56,7 @@ class Block(nn.Module):
         super().__init__()
         hidden = round(cfg.dim * cfg.mlp_ratio)
         self.norm1 = nn.LayerNorm(cfg.dim)
-        self.attn = WindowAttention(
-            cfg.dim, cfg.heads, cfg.window, cfg.relative_position_bias, cfg.dropout
-        )
+        self.attn = WindowAttention(cfg.dim, cfg.heads, cfg.dropout)
         self.norm2 = nn.LayerNorm(cfg.dim)
         self.mlp = nn.Sequential(
             nn.Linear(cfg.dim, hidden),
