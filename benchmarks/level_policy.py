@@ -27,6 +27,7 @@ import numpy as np
 
 from terracld.config import TerraConfig
 from terracld.levels.choose import (
+    ATTRIBUTION,
     RecordedModel,
     confusion_of,
     fit_recorded,
@@ -37,9 +38,19 @@ from terracld.levels.drive import DriveLimit
 from terracld.levels.evidence import CellTable
 
 DEFAULT = TerraConfig().levels
+# Summed validation mIoU within this of the best counts as equal (the figures' last digit
+# over a handful of worlds); among equals the candidate nearest the defaults is taken.
+TOLERANCE = 1e-3
 GRID = {
     "driven_quantile": (0.9, 0.95, 0.99),
-    "stages": (("beyond_drive",), (), ("risky_cells",), ("beyond_drive", "risky_cells")),
+    "stages": (  # among equals the earlier: risky_fallback changes fewer cells than risky_cells
+        ("beyond_drive",),
+        (),
+        ("beyond_drive", "risky_fallback"),
+        ("risky_fallback",),
+        ("beyond_drive", "risky_cells"),
+        ("risky_cells",),
+    ),
     "beyond_drive_factor": (2.0, 3.0),
     "rigid_penetration": (0.12, 0.08, 0.16),
 }
@@ -61,8 +72,8 @@ def candidates() -> dict[str, dict]:
         )
         out[name] = s
     default = {k: (tuple(v) if k == "stages" else v) for k, v in DEFAULT.model_dump().items()}
-    first = next(n for n, s in out.items() if all(default[k] == v for k, v in s.items()))
-    return {first: out.pop(first), **out}
+    moved = {n: sum(default[k] != v for k, v in s.items()) for n, s in out.items()}
+    return {n: out[n] for n in sorted(out, key=lambda n: moved[n])}  # the default first
 
 
 def run_config(path: Path) -> TerraConfig:
@@ -137,7 +148,8 @@ def main() -> None:
     for w, (model, cld, _, cells) in records.items():
         un = unpredicted_of(cld["validation"])
         val[w] = {n: score(model, cells["validation"], un, s) for n, s in cands.items()}
-    chosen = leave_one_world_out({w: {n: r["miou"] for n, r in val[w].items()} for w in worlds})
+    figures = {w: {n: r["miou"] for n, r in val[w].items()} for w in worlds}
+    chosen = leave_one_world_out(figures, TOLERANCE)
     default = next(iter(cands))
     print(f"default: {default}\n")
     print(
@@ -201,8 +213,11 @@ def main() -> None:
             worst = min(val[w][name]["miou"] - val[w][default]["miou"] for w in worlds)
             print(f"  {key}={v}: {gain:+.4f} summed, worst world {worst:+.4f}")
     print("\nAttribution (mIoU; default settings but the stages):")
-    print("| world | route | table alone | + beyond_drive | + risky_cells | both | rule | oracle |")
-    print("|---|---|---|---|---|---|---|---|")
+    print(
+        "| world | route | table alone | + beyond_drive | + risky_cells | + risky_fallback "
+        "| + beyond_drive + risky_fallback | rule | oracle |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
     attribution = {}
     for w in worlds:
         model, cld, rule, cells = records[w]
@@ -211,7 +226,7 @@ def main() -> None:
             un = unpredicted_of(m)
             row = [
                 score(model, cells[route], un, {**base, "stages": st})["miou"]
-                for st in ((), ("beyond_drive",), ("risky_cells",), ("beyond_drive", "risky_cells"))
+                for st in ATTRIBUTION.values()
             ]
             r = (rule["validation"] if route == "validation" else rule)["miou"]
             o = m["oracle"]["oracle_miou"]

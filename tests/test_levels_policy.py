@@ -208,3 +208,11 @@ def test_relevelling_recorded_cells_gives_the_maps_prediction_gives() -> None:
     assert np.array_equal(relevel(key, fit, CFG.levels), maps[f[-1] > 0])
     att = stage_attribution(key, fit.policy, 2.0)
     assert att["table+beyond_drive"]["miou"] > att["table"]["miou"]  # the rock is found
+
+
+def test_leave_one_world_out_keeps_the_first_candidate_within_the_tolerance() -> None:
+    from terracld.levels.choose import leave_one_world_out
+
+    scores = {"x": {"a": 0.5, "b": 0.5004}, "y": {"a": 0.5, "b": 0.5004}, "z": {"a": 0, "b": 0}}
+    assert leave_one_world_out(scores, 1e-3)["z"][0] == "a"  # b gains 0.0008: equal
+    assert leave_one_world_out(scores)["z"][0] == "b"

@@ -311,7 +311,7 @@ class LevelsConfig(_Section):
     driven_quantile: float = Field(default=0.95, gt=0.0, le=1.0)
     stats_frames: CountInt = 10  # key frames (spread) whose cells judge each class
     # per-cell stages after the class table, each on a cell's own evidence (levels/policy.py)
-    stages: list[Literal["beyond_drive", "risky_cells"]] = ["beyond_drive"]
+    stages: list[Literal["beyond_drive", "risky_cells", "risky_fallback"]] = ["beyond_drive"]
     beyond_drive_factor: PositiveFloat = 2.0  # × the drive's 0.99 cost quantile: non-trav.
 
 

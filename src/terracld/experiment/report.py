@@ -152,7 +152,13 @@ def oracle_section(metrics: dict[str, dict[str, Any]]) -> list[str]:
     ]
 
 
-ATTRIBUTION_COLUMNS = ("table", "table+beyond_drive", "table+risky_cells", "table+both")
+ATTRIBUTION_COLUMNS = (
+    "table",
+    "table+beyond_drive",
+    "table+risky_cells",
+    "table+risky_fallback",
+    "table+beyond_drive+risky_fallback",
+)
 UPPER_BOUNDS = ("supervised", "supervised_net")
 
 
@@ -184,13 +190,14 @@ def attribution_rows(label: str, methods: dict[str, dict[str, Any]]) -> list[str
 
 ATTRIBUTION_HEAD = [
     "What the learned classes carry and what the per-cell stages add (mIoU): ours with the "
-    "class table alone, with each stage (`levels.stages`), with both, as configured; the "
+    "class table alone, with each stage (`levels.stages`), as configured; the "
     "rule-based baseline; the oracle of our partition and the supervised upper bounds (trees "
     "/ our network on the labels) use ground truth: diagnostics, never results.",
     "",
-    "| world | route | table alone | + beyond_drive | + risky_cells | + both | ours as "
-    "configured | rule | oracle (GT) | upper bounds (GT) |",
-    "|---|---|---|---|---|---|---|---|---|---|",
+    "| world | route | table alone | + beyond_drive | + risky_cells | + risky_fallback "
+    "| + beyond_drive + risky_fallback | ours as configured | rule | oracle (GT) "
+    "| upper bounds (GT) |",
+    "|---|---|---|---|---|---|---|---|---|---|---|",
 ]
 
 

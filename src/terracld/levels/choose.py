@@ -60,18 +60,18 @@ def confusion_of(
 
 
 def leave_one_world_out(
-    scores: Mapping[str, Mapping[str, float]],
+    scores: Mapping[str, Mapping[str, float]], tolerance: float = 0.0
 ) -> dict[str, tuple[str, float]]:
     """``scores[world][candidate]``: a validation figure (higher is better). For each world,
-    the candidate of the best sum over the other worlds (the first listed on a tie) and its
-    figure on the world left out."""
+    the first listed candidate whose sum over the other worlds is within ``tolerance`` of the
+    best sum, and its figure on the world left out."""
     worlds = list(scores)
     candidates = list(next(iter(scores.values())))
     out = {}
     for w in worlds:
         others = [o for o in worlds if o != w]
-        totals = [sum(scores[o][c] for o in others) for c in candidates]
-        best = candidates[int(np.argmax(totals))]  # argmax keeps the first of equal maxima
+        totals = np.array([sum(scores[o][c] for o in others) for c in candidates])
+        best = candidates[int(np.flatnonzero(totals >= totals.max() - tolerance)[0])]
         out[w] = (best, float(scores[w][best]))
     return out
 
@@ -98,5 +98,6 @@ ATTRIBUTION = {
     "table": (),
     "table+beyond_drive": ("beyond_drive",),
     "table+risky_cells": ("risky_cells",),
-    "table+both": ("beyond_drive", "risky_cells"),
+    "table+risky_fallback": ("risky_fallback",),
+    "table+beyond_drive+risky_fallback": ("beyond_drive", "risky_fallback"),
 }

@@ -24,13 +24,15 @@ cells lie a little to either side of a line keeps its level as long as most of t
 means what it says: passable with care, between what the vehicle drove and what it cannot.
 
 Per-cell stages (``levels.stages``) follow the class table; each changes a cell from its
-class's level on that cell's own evidence alone, so the level of one class never changes the
-cells of another:
+class's level on that cell's own evidence (``risky_fallback`` on whether the table has a risky
+class too):
 
 - ``beyond_drive``: a cell whose travel cost (:class:`DriveLimit`) exceeds
   ``levels.beyond_drive_factor`` times the drive's own is non-traversable, unless it is a risky
   class's cell of risky kind (brush the table already flags);
-- ``risky_cells``: a cell of a traversable class whose own kind is risky is risky.
+- ``risky_cells``: a cell of a traversable class whose own kind is risky is risky;
+- ``risky_fallback``: the same, only where the class table has no risky class (the partition
+  set no brush apart, so brush sits in ground classes as a minority).
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ import numpy as np
 from terracld.data.ontology import Level
 from terracld.levels.drive import DriveLimit
 
-STAGES = ("beyond_drive", "risky_cells")
+STAGES = ("beyond_drive", "risky_cells", "risky_fallback")
 UNKNOWN = 255
 
 
@@ -138,7 +140,8 @@ def apply_stages(
             beyond = (out != UNKNOWN) & (cost > factor)
         beyond &= ~((table == Level.RISKY) & (kinds == Level.RISKY))
         out[beyond] = Level.NON_TRAVERSABLE
-    if "risky_cells" in stages:
+    fallback = "risky_fallback" in stages and Level.RISKY not in levels
+    if "risky_cells" in stages or fallback:
         out[(out == Level.TRAVERSABLE) & (table == Level.TRAVERSABLE) & (kinds == Level.RISKY)] = (
             Level.RISKY
         )
