@@ -29,7 +29,7 @@ from terracld.config import load_config
 from terracld.data.factory import open_from_config
 from terracld.data.ontology import Level
 from terracld.evaluation.gt_runner import ground_truth_frames
-from terracld.labels.runner import label_frames
+from terracld.labels.frames import label_frames
 
 
 def main() -> None:

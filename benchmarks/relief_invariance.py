@@ -104,7 +104,7 @@ def main() -> None:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        from terracld.learning.render import colour_classes
+        from terracld.learning.prediction_pictures import colour_classes
 
         a, b = pairs[int(np.argmax(np.abs(dzs)))]
         fig, axes = plt.subplots(len(maps), 2, figsize=(8, 4 * len(maps)), squeeze=False)

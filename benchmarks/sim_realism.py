@@ -90,7 +90,7 @@ def median_stats(frames: list[dict[str, float]]) -> dict[str, float]:
 
 def simulate(frames: int, seed: int, out: Path) -> Path:
     from terracld.sim.config import SimConfig
-    from terracld.sim.runner import simulate_dataset
+    from terracld.sim.simulate import simulate_dataset
 
     config = SimConfig(seed=seed, frames=frames, sequences=2)
     return simulate_dataset(config, out, progress=False)

@@ -21,7 +21,7 @@ import numpy as np
 
 from terracld.sim.config import SimConfig
 from terracld.sim.lidar import beam_directions, build_scene, scan
-from terracld.sim.runner import (
+from terracld.sim.simulate import (
     lidar_extrinsic,
     make_sensor,
     make_world,

@@ -53,7 +53,7 @@ def main() -> None:
     from matplotlib.colors import ListedColormap
 
     from terracld.config import load_config
-    from terracld.evaluation.render import LEVEL_COLOURS
+    from terracld.evaluation.level_pictures import LEVEL_COLOURS
     from terracld.stream.export import level_colours
     from terracld.stream.rosbag_out import from_grid_map_layer
 

@@ -30,7 +30,7 @@ from terracld.config import load_config
 from terracld.data.selection import parse_selection
 from terracld.learning.inputs import open_sequence
 from terracld.stream.export import export_filename, load_export
-from terracld.stream.runner import make_stream
+from terracld.stream.predictor import make_stream
 from terracld.stream.session import run_stream
 
 

@@ -86,7 +86,7 @@ def tiny_world_3(tmp_path_factory) -> Path:
     """Training, validation and test routes (16 scans each at 2 Hz, 1 m a scan) of a small
     meadow: the protocol's three routes in a few seconds."""
     from terracld.sim.config import quick_config
-    from terracld.sim.runner import simulate_dataset
+    from terracld.sim.simulate import simulate_dataset
 
     config = quick_config(seed=1, frames=16, sequences=3)  # seed 0: 17 observed track cells
     config.lidar.rate = 2.0

@@ -14,8 +14,8 @@ from terracld.config import load_config
 from terracld.experiment import methods as methods_module
 from terracld.experiment.ablation import GROUPS, run_ablations
 from terracld.experiment.benchmark import QUICK
+from terracld.experiment.protocol import run_experiment, write_experiment
 from terracld.experiment.report import ablation_table, methods_table
-from terracld.experiment.runner import run_experiment, write_experiment
 
 # the tiny model of `terracld benchmark --quick` (one epoch, D = 8, one block), without its cap
 # on the supervised upper bound's training cells
@@ -26,7 +26,7 @@ TINY = [o for o in QUICK.overrides if not o.startswith("baselines.supervised_max
 def tiny_world(tmp_path_factory) -> Path:
     """Two 16-scan routes of a small meadow, scanned at 2 Hz so that the vehicle moves 1 m/scan."""
     from terracld.sim.config import quick_config
-    from terracld.sim.runner import simulate_dataset
+    from terracld.sim.simulate import simulate_dataset
 
     config = quick_config(seed=0, frames=16, sequences=2)
     config.lidar.rate = 2.0
@@ -74,7 +74,7 @@ def test_ground_truth_reaches_only_the_upper_bound(tiny_world: Path, tmp_path: P
 
     real = methods_module.make_method
     monkeypatch.setattr(
-        "terracld.experiment.runner.make_method",
+        "terracld.experiment.protocol.make_method",
         lambda name, cfg, work_dir=None: Spy() if name == "spy" else real(name, cfg, work_dir),
     )
     config = load_config(overrides=TINY)

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from terracld.config import load_config
-from terracld.experiment import runner
+from terracld.experiment import protocol as runner
 from terracld.experiment.pipeline import run_experiment_command
-from terracld.experiment.runner import run_experiment
+from terracld.experiment.protocol import run_experiment
 from test_experiment import TINY
 
 
@@ -70,8 +70,8 @@ def taint_test_route(monkeypatch):
         ("terracld.baselines.ordae", "fit_ordae"),
         ("terracld.baselines.supervised", "fit_supervised"),
         ("terracld.baselines.supervised_net", "fit_supervised_net"),
-        ("terracld.learning.runner", "run_training"),
-        ("terracld.learning.runner", "key_cells"),  # the cells the K -> level policy reads
+        ("terracld.learning.training", "run_training"),
+        ("terracld.learning.training", "key_cells"),  # the cells the K -> level policy reads
     ):
         spy(module, name)
     for cls in ("RuleMethod", "OrdaeMethod", "SupervisedMethod", "SupervisedNetMethod"):

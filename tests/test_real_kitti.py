@@ -20,8 +20,8 @@ from terracld.data.factory import open_from_config
 from terracld.data.level import tilt_poses
 from terracld.data.poses import read_poses, route_length
 from terracld.data.semantickitti import read_velo_to_cam
-from terracld.labels.runner import label_frames, label_kwargs
-from terracld.mapping.runner import terrain_kwargs
+from terracld.labels.frames import label_frames, label_kwargs
+from terracld.mapping.build import terrain_kwargs
 from terracld.mapping.terrain import FeatureMap, ground_point, make_terrain_model
 
 REPO = Path(__file__).resolve().parents[1]

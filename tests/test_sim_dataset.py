@@ -12,7 +12,7 @@ from terracld.data import open_dataset
 from terracld.data.poses import read_poses
 from terracld.errors import TerraError
 from terracld.sim.config import SimConfig, quick_config
-from terracld.sim.runner import simulate_dataset
+from terracld.sim.simulate import simulate_dataset
 
 FRAMES = 3
 COLUMNS = 256
@@ -198,7 +198,7 @@ def test_the_scoring_config_carries_the_simulated_vehicle(style: str, tmp_path: 
     """``world_config.yaml`` names the vehicle that drove: an experiment run with it as its
     ``--config`` finds that vehicle's wheel tracks and limits, not the defaults'."""
     from terracld.config import VehicleConfig, load_config
-    from terracld.sim.runner import scoring_config_text
+    from terracld.sim.simulate import scoring_config_text
     from terracld.sim.worlds import world_config_path
 
     vehicle = VehicleConfig(

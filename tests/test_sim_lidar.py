@@ -9,7 +9,7 @@ from terracld.config import VehicleConfig
 from terracld.sim.config import LidarConfig, quick_config
 from terracld.sim.lidar import SensorModel, beam_directions, build_scene, scan
 from terracld.sim.objects import BOX, CYLINDER, ELLIPSOID, SOLID, Primitives
-from terracld.sim.runner import lidar_extrinsic, make_sensor, make_world
+from terracld.sim.simulate import lidar_extrinsic, make_sensor, make_world
 from terracld.sim.terrain import Grid, Ground, class_id
 from terracld.sim.world import blocked, clearance
 

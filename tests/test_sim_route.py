@@ -12,7 +12,7 @@ from terracld.data.poses import check_rigid
 from terracld.sim.config import quick_config
 from terracld.sim.objects import BOX
 from terracld.sim.poses import add_pose_noise, body_poses, relative_to_first
-from terracld.sim.runner import make_world, plan_sequences
+from terracld.sim.simulate import make_world, plan_sequences
 from terracld.sim.terrain import Grid, class_id, slope
 
 
@@ -131,7 +131,7 @@ def test_hills_relief_slopes_and_cover() -> None:
 def test_three_routes_train_validate_test(planned) -> None:
     _, _, sequences = planned
     assert [s.name for s in sequences] == ["00000", "00001", "00002"]
-    from terracld.sim.runner import sequence_role
+    from terracld.sim.simulate import sequence_role
 
     assert [sequence_role(k, 3) for k in range(3)] == ["training", "validation", "test"]
     assert [sequence_role(k, 2) for k in range(2)] == ["training", "test"]

@@ -52,7 +52,7 @@ def invoke(*args: str) -> str:
 def world(tmp_path_factory) -> Path:
     """A 16-scan meadow route scanned at 2 Hz, so that the vehicle moves about 1 m a scan."""
     from terracld.sim.config import quick_config
-    from terracld.sim.runner import simulate_dataset
+    from terracld.sim.simulate import simulate_dataset
 
     config = quick_config(seed=0, frames=16, sequences=2)
     config.lidar.rate = 2.0

@@ -98,7 +98,7 @@ def fit_supervised_net(
     ``cfg`` is a ``TerraConfig`` (its ``patch``, ``model`` and ``learning`` sections). Logs a
     line every tenth epoch.
     """
-    from terracld.learning.runner import fit_token_scale
+    from terracld.learning.training import fit_token_scale
 
     if not any((g != Level.UNKNOWN).any() for g in ground_truth):
         raise ValueError("no cell with a known ground truth to train the supervised network")

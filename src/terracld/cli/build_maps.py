@@ -57,7 +57,7 @@ def build_maps(
     from terracld.data import parse_selection
     from terracld.data.factory import open_from_config
     from terracld.errors import InputError
-    from terracld.mapping.runner import build_maps as run
+    from terracld.mapping.build import build_maps as run
 
     setup_logging()
     overrides = list(set_ or [])

@@ -48,7 +48,7 @@ def simulate_once(
 ) -> Path:
     """Simulate into ``out`` unless it already holds exactly this simulation."""
     from terracld.sim.config import load_sim_config
-    from terracld.sim.runner import simulate_once as simulate
+    from terracld.sim.simulate import simulate_once as simulate
 
     sim = load_sim_config(
         seed=seed,

@@ -175,8 +175,8 @@ def ablation(
     from terracld.cli.common import setup_logging
     from terracld.config import config_to_yaml
     from terracld.experiment.ablation import default_variants, run_ablations
+    from terracld.experiment.protocol import run_experiment, write_experiment
     from terracld.experiment.report import render_k_plot, write_report
-    from terracld.experiment.runner import run_experiment, write_experiment
 
     setup_logging()
     base = _config(config, set_, reader, epochs)

@@ -38,7 +38,7 @@ def ground_truth(
     from terracld.data.ontology import Level
     from terracld.data.selection import parse_selection
     from terracld.evaluation.gt_runner import ground_truth_frames
-    from terracld.evaluation.render import render_levels
+    from terracld.evaluation.level_pictures import render_levels
     from terracld.labels.store import save_grid_map
 
     setup_logging()

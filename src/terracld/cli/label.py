@@ -61,8 +61,8 @@ def label(
     from terracld.config import write_resolved_config
     from terracld.data.factory import open_from_config
     from terracld.data.selection import parse_selection
-    from terracld.labels.render import render_positive_overlay
-    from terracld.labels.runner import label_frames, label_kwargs
+    from terracld.labels.frames import label_frames, label_kwargs
+    from terracld.labels.positive_pictures import render_positive_overlay
     from terracld.labels.store import save_grid_map
 
     setup_logging()

@@ -45,8 +45,13 @@ def predict(
     from terracld.io import atomic_write_with
     from terracld.learning.checkpoint import load_model
     from terracld.learning.inputs import frame_inputs, open_sequence
+    from terracld.learning.prediction_pictures import (
+        class_legend,
+        colour_classes,
+        colour_levels,
+        write_png,
+    )
     from terracld.learning.predictor import Predictor, prediction_arrays
-    from terracld.learning.render import class_legend, colour_classes, colour_levels, write_png
     from terracld.levels.file import read_levels_file
     from terracld.picture import yaw_of
 

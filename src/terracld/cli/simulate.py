@@ -46,7 +46,7 @@ def simulate(
     """
     from terracld.errors import ConfigError, InputError
     from terracld.sim.config import load_sim_config
-    from terracld.sim.runner import simulate_dataset
+    from terracld.sim.simulate import simulate_dataset
 
     if world is not None and world not in ("meadow", "gobi", "hills"):
         raise ConfigError(f"--world {world!r}: expected meadow, gobi or hills")

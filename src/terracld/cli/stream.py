@@ -80,7 +80,7 @@ def stream(
     from terracld.errors import InputError
     from terracld.learning.inputs import open_sequence
     from terracld.stream.mosaic import LevelMosaic
-    from terracld.stream.runner import make_stream
+    from terracld.stream.predictor import make_stream
     from terracld.stream.session import run_stream
 
     setup_logging()

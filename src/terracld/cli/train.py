@@ -54,7 +54,7 @@ def train(
     from terracld.errors import InputError
     from terracld.learning import distributed as dist
     from terracld.learning.inputs import frame_inputs, open_sequence, spread_key_frames
-    from terracld.learning.runner import resolve_device, run_training
+    from terracld.learning.training import resolve_device, run_training
 
     setup_logging()
     overrides = list(set_ or [])

@@ -2,7 +2,7 @@
 
 Separates the two places a method of K learned classes can lose: the partition (classes
 mixing ground-truth levels) and the class → level mapping. From the per-cell ``class`` and
-``level`` maps of a prediction (:func:`terracld.learning.runner.prediction_arrays`):
+``level`` maps of a prediction (:func:`terracld.learning.training.prediction_arrays`):
 
 - per class c: the scored cells it holds by ground-truth level, ``counts[c, g]``;
 - the *oracle* mapping: each class to its majority ground-truth level (first on a tie), and

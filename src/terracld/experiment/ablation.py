@@ -1,7 +1,7 @@
 """The paper's ablations as one run: input, encoder, loss (Table I) and K (Fig. 5).
 
 Every variant is the default configuration with one change, run by
-:func:`terracld.experiment.runner.run_experiment`; the default is run once for all groups.
+:func:`terracld.experiment.protocol.run_experiment`; the default is run once for all groups.
 """
 
 from __future__ import annotations

@@ -113,7 +113,7 @@ def world_run(world: str, settings: BenchmarkSettings) -> WorldRun:
     import yaml
 
     from terracld.sim.config import load_sim_config
-    from terracld.sim.runner import scoring_config_text
+    from terracld.sim.simulate import scoring_config_text
     from terracld.sim.worlds import check_worlds, world_config
 
     check = check_worlds().get(world)
@@ -186,8 +186,8 @@ def run_benchmark(
 ) -> dict[str, Any]:
     """Simulate every world, run every method on it, write ``benchmark.{md,json}``."""
     from terracld.experiment.pipeline import run_experiment_command
-    from terracld.experiment.runner import no_progress
-    from terracld.sim.runner import simulate_once
+    from terracld.experiment.protocol import no_progress
+    from terracld.sim.simulate import simulate_once
 
     table: dict[str, Any] = {
         "settings": _settings_dict(settings),

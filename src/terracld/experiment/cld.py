@@ -33,7 +33,7 @@ class CldMethod:
     def fit(self, frames: list[FrameData]) -> None:
         from terracld.learning.inputs import FrameInputs
         from terracld.learning.predictor import Predictor
-        from terracld.learning.runner import resolve_device, run_training
+        from terracld.learning.training import resolve_device, run_training
 
         inputs = FrameInputs(
             frames=[f.index for f in frames],

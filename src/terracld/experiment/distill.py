@@ -30,7 +30,7 @@ import torch
 from terracld.config import TerraConfig
 from terracld.evaluation.metrics import ConfusionMatrix
 from terracld.experiment.inputs import iter_feature_maps, iter_frame_inputs
-from terracld.experiment.runner import Progress, no_progress
+from terracld.experiment.protocol import Progress, no_progress
 from terracld.io import atomic_write_text
 from terracld.learning.distill import DistillSet, DistillSettings, channel_scale, train_student
 from terracld.learning.student_model import (

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
-from terracld.evaluation.render import LEVEL_COLOURS, level_rgb
+from terracld.evaluation.level_pictures import LEVEL_COLOURS, level_rgb
 from terracld.experiment.paper import METHOD_NAMES
 from terracld.io import atomic_write_with
-from terracld.labels.render import extent
+from terracld.labels.positive_pictures import extent
 from terracld.mapping.grid import LocalGrid
 from terracld.picture import data_direction, draw_scale_bar, draw_vehicle
 

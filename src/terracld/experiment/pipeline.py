@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from terracld.config import TerraConfig, config_to_yaml
-from terracld.experiment.runner import Progress, no_progress, run_experiment, write_experiment
+from terracld.experiment.protocol import Progress, no_progress, run_experiment, write_experiment
 
 log = logging.getLogger("terracld.experiment")
 

@@ -1,7 +1,7 @@
 """The training and prediction inputs of a sequence: F_t and G_p.
 
 Feature maps come from a ``build-maps`` folder, or are built into ``OUT/maps``; the positive
-cells from ``terracld.labels.runner.label_frames`` on the grid of each F_t.
+cells from ``terracld.labels.frames.label_frames`` on the grid of each F_t.
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ def load_maps(
 ) -> tuple[Path, list[Any]]:
     """Stored feature maps of ``frames`` (built into ``build_dir`` when ``maps_dir`` is None)."""
     from terracld.io import own_output
-    from terracld.mapping.runner import build_maps
+    from terracld.mapping.build import build_maps
     from terracld.mapping.store import load_feature_map, map_filename
 
     if maps_dir is None:
@@ -75,7 +75,7 @@ def frame_inputs(
     on_frame: Callable[[int, bool], None] | None = None,
 ) -> FrameInputs:
     """F_t and (with ``with_labels``) G_p of every frame of ``frames``."""
-    from terracld.labels.runner import label_frames, label_kwargs
+    from terracld.labels.frames import label_frames, label_kwargs
 
     maps_dir, maps = load_maps(cfg, sequence, frames, maps_dir, build_dir, on_frame)
     features = [m.features.astype(np.float32) for m in maps]

@@ -226,8 +226,8 @@ def draw_class_picture(
     import matplotlib.pyplot as plt
 
     from terracld.io import atomic_write_with
-    from terracld.labels.render import extent
-    from terracld.learning.render import class_colour
+    from terracld.labels.positive_pictures import extent
+    from terracld.learning.prediction_pictures import class_colour
     from terracld.picture import data_direction, draw_scale_bar, draw_vehicle, legend_handles
 
     name = NAME_OF.get(int(level), str(level)).replace("_", "-")

@@ -1,5 +1,5 @@
 """Synthetic off-road worlds and a LiDAR simulator that writes the RELLIS-3D layout.
 
-Entry point: :func:`terracld.sim.runner.simulate_dataset`; configuration in
+Entry point: :func:`terracld.sim.simulate.simulate_dataset`; configuration in
 :mod:`terracld.sim.config`.
 """

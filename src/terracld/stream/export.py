@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from terracld.data.ontology import Level
-from terracld.evaluation.render import LEVEL_COLOURS
+from terracld.evaluation.level_pictures import LEVEL_COLOURS
 from terracld.io import atomic_path, atomic_write_text, atomic_write_with
 from terracld.mapping.grid import LocalGrid
 from terracld.picture import annotate_image, pixel_direction, yaw_of
@@ -89,7 +89,7 @@ def north_up(layer: np.ndarray) -> np.ndarray:
 
 
 def level_colours(level: np.ndarray) -> np.ndarray:
-    """``(..., 3)`` uint8 RGB of Level codes (``evaluation/render.py``'s colours)."""
+    """``(..., 3)`` uint8 RGB of Level codes (``evaluation/level_pictures.py``'s colours)."""
     lut = np.zeros((256, 3), np.uint8)
     for value, (rgb, _) in LEVEL_COLOURS.items():
         lut[value] = np.round(np.asarray(rgb) * 255)

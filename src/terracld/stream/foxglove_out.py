@@ -30,8 +30,8 @@ from typing import Any
 import numpy as np
 
 from terracld.errors import InputError, TerraError
+from terracld.stream.predictor import StreamResult
 from terracld.stream.rosbag_out import map_layers
-from terracld.stream.runner import StreamResult
 from terracld.stream.sinks import body_pose, translation_quaternion
 
 TOPICS = {

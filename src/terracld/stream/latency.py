@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from terracld.stream.runner import STAGES
+from terracld.stream.predictor import STAGES
 
 
 @dataclass

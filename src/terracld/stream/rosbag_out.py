@@ -36,7 +36,7 @@ import numpy as np
 from terracld.data.ontology import Level
 from terracld.errors import InputError
 from terracld.mapping.grid import LocalGrid
-from terracld.stream.runner import StreamResult
+from terracld.stream.predictor import StreamResult
 from terracld.stream.sinks import body_pose, translation_quaternion
 
 TOPICS = {

@@ -1,4 +1,4 @@
-"""The I/O around :class:`~terracld.stream.runner.StreamPredictor`: frames in, export files out.
+"""The I/O around :class:`~terracld.stream.predictor.StreamPredictor`: frames in, export files out.
 
 ``run_stream`` reads the frames of a sequence one at a time, in order, steps the predictor on
 each chosen frame (the frames between chosen ones are fused only, as ``build-maps`` does),
@@ -17,11 +17,11 @@ from typing import Any
 import numpy as np
 
 from terracld.io import atomic_write_text
-from terracld.mapping.runner import frames_to_feed
+from terracld.mapping.build import frames_to_feed
 from terracld.stream.export import export_arrays, export_filename, write_export, write_map_images
 from terracld.stream.latency import LatencyLog
 from terracld.stream.mosaic import LevelMosaic
-from terracld.stream.runner import StreamPredictor, StreamResult
+from terracld.stream.predictor import StreamPredictor, StreamResult
 from terracld.stream.sinks import StreamSink, frame_stamps_ns
 
 

@@ -10,7 +10,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from terracld.stream.runner import StreamResult
+from terracld.stream.predictor import StreamResult
 
 
 class StreamSink(Protocol):

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from terracld.learning.render import LEVEL_COLOURS, class_legend, colour_classes
+from terracld.learning.prediction_pictures import LEVEL_COLOURS, class_legend, colour_classes
 
 
 def test_every_class_of_twelve_is_painted_and_in_the_legend():

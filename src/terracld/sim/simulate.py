@@ -18,7 +18,7 @@ from terracld.io import atomic_write_text
 from terracld.sim.config import LidarConfig, SimConfig
 from terracld.sim.lidar import SensorModel, beam_directions, build_scene, scan
 from terracld.sim.poses import add_pose_noise, body_poses, relative_to_first, rpy_matrix, transform
-from terracld.sim.render import render_scan, render_world
+from terracld.sim.previews import render_scan, render_world
 from terracld.sim.route import Route, plan_route, planning_grid
 from terracld.sim.styles import resolve_style
 from terracld.sim.terrain import class_id, slope

@@ -1,7 +1,8 @@
 """Fig. 9a-like pictures: a level map (traversable / risky / non-traversable / unknown).
 
-Drawn in the world's axes, x to the right and y up, as :mod:`terracld.labels.render`, with the
-legend of the levels, a scale bar in metres and the vehicle's position and heading.
+Drawn in the world's axes, x to the right and y up, as
+:mod:`terracld.labels.positive_pictures`, with the legend of the levels, a scale bar in
+metres and the vehicle's position and heading.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import numpy as np
 
 from terracld.data.ontology import Level
 from terracld.io import atomic_write_with
-from terracld.labels.render import DPI, FIGURE_INCHES, extent
+from terracld.labels.positive_pictures import DPI, FIGURE_INCHES, extent
 from terracld.mapping.grid import LocalGrid
 from terracld.picture import data_direction, draw_scale_bar, draw_vehicle
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from terracld.data.base import SequenceReader
 from terracld.labels.footprint import body_poses, grid_for_pose, positive_mask
-from terracld.labels.render import max_height_image
+from terracld.labels.positive_pictures import max_height_image
 from terracld.mapping.grid import LocalGrid
 from terracld.mapping.store import load_feature_map, map_filename
 from terracld.picture import yaw_of

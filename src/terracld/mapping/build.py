@@ -170,7 +170,7 @@ def _write(
         compress,
     )  # fmt: skip
     if png:
-        from terracld.mapping.render import render_feature_map
+        from terracld.mapping.feature_pictures import render_feature_map
 
         title = f"{kind} · sequence {seq_name} · frame {frame.index}"
         path = out_dir / "png" / f"F_{frame.index:06d}.png"

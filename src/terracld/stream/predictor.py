@@ -2,7 +2,7 @@
 
 :class:`StreamPredictor` holds the terrain model and the trained learner. Each
 :meth:`~StreamPredictor.step` fuses a scan with its pose, builds F_t around the vehicle's
-ground point and classifies it with :func:`~terracld.learning.runner.predict_frame`, as
+ground point and classifies it with :func:`~terracld.learning.training.predict_frame`, as
 ``terracld build-maps`` + ``terracld predict`` do. With a student (``stream.predictor``) one
 pass of the student over F_t replaces the LW-Transformer's tiling. No file I/O here: the
 command (``terracld.cli.stream``) reads, writes and adds the ``read`` and ``write`` timings.
@@ -137,7 +137,7 @@ def make_stream(cfg: Any, model_path: Path, has_poses: bool = True) -> StreamPre
     """The predictor of ``cfg`` with the learner of ``model_path``; :class:`InputError` when
     the terrain model or its channels differ from the learner's training."""
     from terracld.learning.checkpoint import load_model
-    from terracld.mapping.runner import terrain_kwargs
+    from terracld.mapping.build import terrain_kwargs
     from terracld.mapping.terrain import make_terrain_model
 
     core, meta = load_model(model_path)
