@@ -11,8 +11,9 @@ from mapping_synth import cell_points, plane_pose
 from terracld.errors import InputError
 from terracld.mapping.bev import BEV_CHANNELS, MultiScanBev, SingleScanBev
 from terracld.mapping.features import CHANNELS, Channel
+from terracld.mapping.models import make_terrain_model
 from terracld.mapping.store import load_feature_map, save_feature_map
-from terracld.mapping.terrain import FusedTerrainModel, ground_point, make_terrain_model
+from terracld.mapping.terrain import FusedTerrainModel, ground_point
 
 SMALL = {"cell_size": 0.2, "n_cells": 40, "keep_radius": 30.0, "max_range": 100.0, "scans": 3}
 

@@ -10,6 +10,7 @@ directions in the picture's own coordinates (``data_direction``, ``pixel_directi
 
 from __future__ import annotations
 
+import colorsys
 import functools
 import math
 from collections.abc import Sequence
@@ -196,3 +197,23 @@ def _vehicle_marker(draw, cx: float, cy: float, direction, size: float) -> None:
     left = (back[0] - dy * size * 0.35, back[1] + dx * size * 0.35)
     right = (back[0] + dy * size * 0.35, back[1] - dx * size * 0.35)
     draw.polygon([tip, left, right], fill=fill, outline="white")
+
+
+CLASS_COLOURS = [
+    (40, 170, 60),
+    (240, 200, 40),
+    (230, 120, 30),
+    (150, 60, 160),
+    (40, 120, 210),
+    (120, 80, 40),
+    (0, 170, 170),
+    (200, 200, 200),
+]  # classes 0-7; further classes get hues spread by the golden ratio (class_colour)
+
+
+def class_colour(c: int) -> tuple[int, int, int]:
+    """The colour of class ``c``: the fixed eight first, then distinct hues for any K."""
+    if c < len(CLASS_COLOURS):
+        return CLASS_COLOURS[c]
+    r, g, b = colorsys.hsv_to_rgb((0.13 + 0.618034 * c) % 1.0, 0.75, 0.9)
+    return (round(r * 255), round(g * 255), round(b * 255))

@@ -239,10 +239,15 @@ def reader_names() -> list[str]:
     return sorted(_READERS)
 
 
+def is_recording(path: Path) -> bool:
+    """True for a ``.bag`` file, an ``.mcap`` file or a ROS 2 bag folder."""
+    return (path.is_file() and path.suffix in (".bag", ".mcap")) or (
+        path.is_dir() and (path / "metadata.yaml").is_file()
+    )
+
+
 def detect_reader(root: Path) -> str:
     """The layout of ``root``: rosbag, semantickitti or (by default) rellis3d."""
-    from terracld.data.rosbag import is_recording
-
     if is_recording(root) or (root.is_dir() and any(is_recording(p) for p in root.iterdir())):
         return "rosbag"
     if (root / "sequences").is_dir() or (root / "velodyne").is_dir():

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from terracld.data.base import register_reader
+from terracld.data.base import is_recording, register_reader
 from terracld.data.frame import Frame
 from terracld.data.ontology import LEVEL_TABLES, LevelTable, Ontology, get_ontology
 from terracld.data.selection import parse_selection
@@ -83,13 +83,6 @@ def reading(path: Path, what: str) -> Iterator[None]:
 
 # sensor_msgs/PointField datatypes -> numpy
 _FIELD_TYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
-
-
-def is_recording(path: Path) -> bool:
-    """True for a ``.bag`` file, an ``.mcap`` file or a ROS 2 bag folder."""
-    return (path.is_file() and path.suffix in (".bag", ".mcap")) or (
-        path.is_dir() and (path / "metadata.yaml").is_file()
-    )
 
 
 def cloud_to_points(msg: Any, source: Path) -> tuple[np.ndarray, int]:

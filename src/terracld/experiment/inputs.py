@@ -18,7 +18,8 @@ from terracld.evaluation.gt_runner import ground_truth_frames
 from terracld.labels.footprint import body_poses, positive_mask
 from terracld.mapping.build import frames_to_feed, terrain_kwargs
 from terracld.mapping.grid import LocalGrid
-from terracld.mapping.terrain import FeatureMap, ground_point, make_terrain_model, to_world
+from terracld.mapping.models import make_terrain_model
+from terracld.mapping.terrain import FeatureMap, ground_point, to_world
 
 
 @dataclass

@@ -6,35 +6,14 @@ scale bar and the legend (``terracld.picture``), drawn by PIL.
 
 from __future__ import annotations
 
-import colorsys
 from pathlib import Path
 
 import numpy as np
 
 from terracld.io import atomic_path
-from terracld.picture import annotate_image, pixel_direction
+from terracld.picture import annotate_image, class_colour, pixel_direction
 
 LEVEL_COLOURS = {0: (40, 170, 60), 1: (240, 200, 40), 2: (210, 40, 40), 255: (60, 60, 60)}
-CLASS_COLOURS = [
-    (40, 170, 60),
-    (240, 200, 40),
-    (230, 120, 30),
-    (150, 60, 160),
-    (40, 120, 210),
-    (120, 80, 40),
-    (0, 170, 170),
-    (200, 200, 200),
-]  # classes 0-7; further classes get hues spread by the golden ratio (class_colour)
-
-
-def class_colour(c: int) -> tuple[int, int, int]:
-    """The colour of class ``c``: the fixed eight first, then distinct hues for any K."""
-    if c < len(CLASS_COLOURS):
-        return CLASS_COLOURS[c]
-    r, g, b = colorsys.hsv_to_rgb((0.13 + 0.618034 * c) % 1.0, 0.75, 0.9)
-    return (round(r * 255), round(g * 255), round(b * 255))
-
-
 LEVEL_NAMES = {0: "traversable", 1: "risky", 2: "non-traversable", 255: "unknown"}
 
 

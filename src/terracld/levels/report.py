@@ -227,8 +227,13 @@ def draw_class_picture(
 
     from terracld.io import atomic_write_with
     from terracld.labels.positive_pictures import extent
-    from terracld.learning.prediction_pictures import class_colour
-    from terracld.picture import data_direction, draw_scale_bar, draw_vehicle, legend_handles
+    from terracld.picture import (
+        class_colour,
+        data_direction,
+        draw_scale_bar,
+        draw_vehicle,
+        legend_handles,
+    )
 
     name = NAME_OF.get(int(level), str(level)).replace("_", "-")
     fig = plt.figure(figsize=(12.0, 8.0), dpi=80)

@@ -26,8 +26,9 @@ import numpy as np
 
 from terracld.config import TerraConfig, write_resolved_config
 from terracld.io import atomic_write_text
+from terracld.mapping.models import make_terrain_model
 from terracld.mapping.store import map_filename, save_feature_map
-from terracld.mapping.terrain import ground_point, make_terrain_model
+from terracld.mapping.terrain import ground_point
 from terracld.picture import yaw_of
 
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Protocol
 
 import numba as nb
 import numpy as np
@@ -250,19 +250,3 @@ def to_world(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
     """Points ``(N, ≥3)`` of the sensor frame as world xyz ``(N, 3)`` float64."""
     xyz = np.asarray(points[:, :3], np.float64)
     return xyz @ pose[:3, :3].T + pose[:3, 3]
-
-
-def make_terrain_model(kind: str, **kwargs: Any) -> TerrainModel:
-    """The model called ``kind`` (``full``, ``s_bev``, ``m_bev``) built from plain arguments;
-    arguments a kind does not use are ignored."""
-    from terracld.mapping.bev import MultiScanBev, SingleScanBev
-
-    common = ("cell_size", "n_cells", "min_range", "max_range", "fill_value")
-    full = (*common, "keep_radius", "length_scale", "sigma0", "bilateral_sigma", "min_weight")
-    if kind == "full":
-        return FusedTerrainModel(**{k: v for k, v in kwargs.items() if k in full})
-    if kind == "s_bev":
-        return SingleScanBev(**{k: v for k, v in kwargs.items() if k in common})
-    if kind == "m_bev":
-        return MultiScanBev(**{k: v for k, v in kwargs.items() if k in (*common, "scans")})
-    raise ValueError(f"unknown terrain model {kind!r} (full, s_bev, m_bev)")

@@ -138,7 +138,7 @@ def make_stream(cfg: Any, model_path: Path, has_poses: bool = True) -> StreamPre
     the terrain model or its channels differ from the learner's training."""
     from terracld.learning.checkpoint import load_model
     from terracld.mapping.build import terrain_kwargs
-    from terracld.mapping.terrain import make_terrain_model
+    from terracld.mapping.models import make_terrain_model
 
     core, meta = load_model(model_path)
     kind = cfg.terrain.kind
