@@ -144,6 +144,9 @@ def test_risky_cells_reads_each_cell_of_a_traversable_class() -> None:
     kinds = np.array([T, R, R, N], np.uint8)
     out = apply_stages(classes, [T, N], kinds, None, ["risky_cells"])
     assert out.tolist() == [T, R, N, N]
+    # risky_fallback: the same where no class is risky, nothing where one is
+    assert apply_stages(classes, [T, N], kinds, None, ["risky_fallback"]).tolist() == [T, R, N, N]
+    assert apply_stages(classes, [T, R], kinds, None, ["risky_fallback"]).tolist() == [T, T, R, R]
 
 
 def test_a_drive_far_smoother_than_its_terrain_leaves_beyond_drive_off() -> None:
