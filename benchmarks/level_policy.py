@@ -115,7 +115,13 @@ def score(model, cells, unpredicted, settings) -> dict:
     levels = DEFAULT.model_copy(update={**settings, "stages": list(settings["stages"])})
     fit = fit_recorded(model, levels)
     s = confusion_of(cells, relevel(cells, fit, levels), unpredicted).scores()
-    return {"miou": s.miou, "pa": s.pa, "risky": s.risky, "levels": fit.policy.levels}
+    return {
+        "miou": s.miou,
+        "pa": s.pa,
+        "risky": s.risky,
+        "non_traversable": s.non_traversable,
+        "levels": fit.policy.levels,
+    }
 
 
 def targets(ours: float, oracle: float, rule: float, risky: float, share: float) -> str:
@@ -212,6 +218,22 @@ def main() -> None:
             gain = sum(val[w][name]["miou"] - val[w][default]["miou"] for w in worlds)
             worst = min(val[w][name]["miou"] - val[w][default]["miou"] for w in worlds)
             print(f"  {key}={v}: {gain:+.4f} summed, worst world {worst:+.4f}")
+    totals = np.array([sum(figures[w][n] for w in worlds) for n in cands])
+    best_all = list(cands)[int(np.flatnonzero(totals >= totals.max() - TOLERANCE)[0])]
+    print(f"\nBest on all {len(worlds)} validation routes: {best_all}")
+    print("\nTest routes (scored only), the defaults:")
+    print("| world | ours PA / mIoU | IoU risky / non-trav. | rule PA / mIoU | ours − rule |")
+    print("|---|---|---|---|---|")
+    tests = {}
+    for w in worlds:
+        model, cld, rule, cells = records[w]
+        t = score(model, cells["test"], unpredicted_of(cld), cands[default])
+        tests[w] = t
+        print(
+            f"| {w} | {t['pa']:.4f} / {t['miou']:.4f} | {t['risky']:.3f} / "
+            f"{t['non_traversable']:.3f} | {rule['pa']:.4f} / {rule['miou']:.4f} | "
+            f"{t['miou'] - rule['miou']:+.4f} |"
+        )
     print("\nAttribution (mIoU; default settings but the stages):")
     print(
         "| world | route | table alone | + beyond_drive | + risky_cells | + risky_fallback "
@@ -233,7 +255,8 @@ def main() -> None:
             attribution[f"{w}/{route}"] = [*row, r, o]
             print(f"| {w} | {route} | " + " | ".join(f"{x:.4f}" for x in (*row, r, o)) + " |")
     if args.json:
-        args.json.write_text(json.dumps({"lowo": table, "attribution": attribution}, indent=2))
+        out = {"lowo": table, "attribution": attribution, "test": tests, "best_all": best_all}
+        args.json.write_text(json.dumps(out, indent=2))
 
 
 if __name__ == "__main__":
