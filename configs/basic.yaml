@@ -28,6 +28,6 @@ learning:
   key_frames: 50        # training frames spread along the drive
   device: auto          # auto (a GPU when there is one), cpu, cuda
 levels:
-  stages: [beyond_drive]  # per-cell stages after the class table (docs/levels.md)
+  stages: [beyond_drive, risky_fallback]  # per-cell stages after the class table (docs/levels.md)
 stream:
   rate: 10.0            # Hz, the LiDAR's scan rate

@@ -154,11 +154,12 @@ baselines:
   - true
 levels:
   mapping: null
-  rigid_penetration: 0.12
+  rigid_penetration: 0.16
   driven_quantile: 0.95
   stats_frames: 10
   stages:
   - beyond_drive
+  - risky_fallback
   beyond_drive_factor: 2.0
 stream:
   rate: 10.0

@@ -306,12 +306,12 @@ class LevelsConfig(_Section):
     # explicit level per class, K entries (``--levels FILE``); None: the policy's class table
     mapping: list[Literal["traversable", "risky", "non_traversable"]] | None = None
     # √Σ̂ / δz below which a cell is rigid (points uniform over δz give 0.29)
-    rigid_penetration: float = Field(default=0.12, ge=0.0)
+    rigid_penetration: float = Field(default=0.16, ge=0.0)
     # quantile of δz and θ_n over the driven cells that gives the ground and slope lines
     driven_quantile: float = Field(default=0.95, gt=0.0, le=1.0)
     stats_frames: CountInt = 10  # key frames (spread) whose cells judge each class
     # per-cell stages after the class table, each on a cell's own evidence (levels/policy.py)
-    stages: list[Literal["beyond_drive", "risky_cells", "risky_fallback"]] = ["beyond_drive"]
+    stages: list[Literal["beyond_drive", "risky_cells", "risky_fallback"]] = ["beyond_drive", "risky_fallback"]
     beyond_drive_factor: PositiveFloat = 2.0  # × the drive's 0.99 cost quantile: non-trav.
 
 
