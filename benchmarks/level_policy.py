@@ -228,7 +228,7 @@ def main() -> None:
     for w in worlds:
         model, cld, rule, cells = records[w]
         t = score(model, cells["test"], unpredicted_of(cld), cands[default])
-        tests[w] = t
+        tests[w] = {**t, "rule_miou": rule["miou"]}
         print(
             f"| {w} | {t['pa']:.4f} / {t['miou']:.4f} | {t['risky']:.3f} / "
             f"{t['non_traversable']:.3f} | {rule['pa']:.4f} / {rule['miou']:.4f} | "
