@@ -55,7 +55,7 @@ def main() -> None:
     lut = dataset.ontology.point_level_lut(dataset.levels)
     g = cfg.ground_truth
     truths = ground_truth_frames(
-        seq, frames, lut, past=g.past_frames, future=g.future_frames, stride=g.stride, **common
+        seq, frames, lut, past=g.past_frames, future=g.future_frames, **common
     )
     on_positive = np.zeros(len(Level), np.int64)  # GT level counts of the positive cells
     over_map = np.zeros(len(Level), np.int64)
@@ -70,7 +70,7 @@ def main() -> None:
     print(f"data {args.data}, sequence {name}: {len(frames)} frames (every {args.every}th), "
           f"{elapsed:.1f} s")  # fmt: skip
     print(f"labels: frames t-{cfg.labels.past_frames} … t+{cfg.labels.future_frames}; "
-          f"ground truth: t-{g.past_frames} … t+{g.future_frames}, stride {g.stride}")  # fmt: skip
+          f"ground truth: t-{g.past_frames} … t+{g.future_frames}")  # fmt: skip
     print(f"positive cells: {on_positive.sum()} ({on_positive.sum() / len(frames):.0f} a frame), "
           f"{known_pos} with a known ground truth")  # fmt: skip
     print(f"  traversable fraction of positive cells with known GT: "

@@ -1,7 +1,7 @@
 """Dense prediction of one 200 x 200 feature map at the paper's configuration, with a breakdown.
 
-Every shifted window of the tiling in one batched pass (chunks of ``learning.predict_chunk``
-windows); the linear embedding by one convolution of the map (the fast path of
+Every shifted window of the tiling in one batched pass (chunks of ``PREDICT_CHUNK`` windows,
+``terracld/limits.py``); the linear embedding by one convolution of the map (the fast path of
 ``learning/predict.py``). Reports the total and its parts (tiling + embedding, transformer
 blocks, heads + scatter) for dense strides 1, 2 and 3, the plain crop path for comparison, and
 torch.compile of the blocks where it helps, ONNX Runtime where it is installed (``--onnx``;
@@ -31,6 +31,7 @@ from terracld.learning.predict import (
     tiling_geometry,
     token_probabilities,
 )
+from terracld.limits import PREDICT_CHUNK
 
 
 def best_ms(fn: Callable[[], object], repeat: int) -> float:
@@ -54,7 +55,7 @@ def main() -> None:
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     cfg = load_config(overrides=a.set)
-    n, m, w, chunk = cfg.grid.n_cells, cfg.patch.m, cfg.patch.w, cfg.learning.predict_chunk
+    n, m, w, chunk = cfg.grid.n_cells, cfg.patch.m, cfg.patch.w, PREDICT_CHUNK
     torch.manual_seed(0)
     core = make_learner(**learner_args(cfg, in_channels=8)).eval()
     enc = core.encoder_q

@@ -1,16 +1,15 @@
 """Do the maps change with where on the slope the vehicle stands? (issue 12, the hills)
 
 F_t carries heights relative to the vehicle's ground point, so the same patch of hillside reads
-higher or lower as the vehicle drives down or up the slope. With ``model.relative_heights`` the
-encoder sees heights relative to each patch's own ground (``model/token_input.py``), so the
-class of a world cell should not depend on where the vehicle stood when it was mapped.
+higher or lower as the vehicle drives down or up the slope. The encoder sees heights relative
+to each patch's own ground (``model/token_input.py``), so the class of a world cell should not
+depend on where the vehicle stood when it was mapped.
 
 For pairs of frames ``gap`` apart along a route, the two maps are compared on the world cells
 both classify (the grids share the global cell lattice): the share of those cells with the same
 level, and with the same learned class, against the vehicle's height change between the two
 frames. The maps also differ where the scans between the frames added observations, so read the
-trend with |Δz|, and the models side by side (train one with ``--set
-model.relative_heights=false`` to compare). ``--png``: the two class maps (the cells both
+trend with |Δz|, and the models side by side. ``--png``: the two class maps (the cells both
 frames share) of the pair with the largest |Δz|, a row per model.
 
     .venv/bin/python benchmarks/relief_invariance.py --data DATA --seq 00001

@@ -54,7 +54,9 @@ def stream_once(args: argparse.Namespace, predictor: str, out: Path, frames: str
     chosen = parse_selection(frames, sequence.indices)
     out.mkdir(parents=True, exist_ok=True)
     cpu = time.process_time()
-    log = run_stream(sequence, stream, chosen, out, cfg.stream.rate, png_every=args.png_every)
+    log = run_stream(
+        sequence, stream, chosen, out, cfg.stream.rate, cfg.stream.map_frame, args.png_every
+    )
     cpu_ms = (time.process_time() - cpu) * 1e3 / max(log.frames, 1)  # this process, all threads
     return log.summary() | {"chosen": chosen, "who": stream.description, "cpu_ms": cpu_ms}
 

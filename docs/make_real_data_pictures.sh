@@ -70,8 +70,7 @@ if [ ! -f "$WORK/sim/00000/poses.txt" ]; then
 fi
 $TERRACLD train "$WORK/sim" --seq 00000 --out "$WORK/sim-model" --epochs 6 --quiet \
     --set learning.key_frames=12 --set learning.windows_per_frame=4 --set learning.queue=2048 \
-    --set learning.warmup_epochs=2 --set learning.m_l_decay_start=2 \
-    --set learning.prototype_seed_epoch=1 --set model.depth=2 --set levels.stats_frames=4
+    --set learning.warmup_epochs=2 --set model.depth=2
 $TERRACLD stream "$KITTI" --seq 00 --model "$WORK/sim-model/model.pt" --out "$WORK/kitti-stream" \
     --config configs/kitti.yaml --png-every 9 --global-map --quiet
 shrink "$WORK/kitti-stream/png/map_000009.png" "$IMAGES/real_kitti_stream_000009.png"

@@ -22,27 +22,33 @@ def real_data() -> Path:
 def tiny_settings(**learning: object) -> list[str]:
     """``--set`` overrides of a model and a training small enough for a test (a 24-cell map,
     3×3 patches, windows of 4×4 patches, D = 8, one block); ``learning`` adds or replaces
-    ``learning.*`` values (``queue=64`` gives ``learning.queue=64``)."""
+    ``learning.*`` values (``queue=64`` gives ``learning.queue=64``). With the ``tiny_schedule``
+    fixture the prototypes are seeded from epoch 1."""
     base = {
         "queue": 128,
         "workers": 0,
         "batch_size": 4,
         "windows_per_frame": 2,
         "warmup_epochs": 1,
-        "prototype_seed_epoch": 1,
     }
     base.update(learning)
     return [
         "grid.size=4.8",
         "patch.m=3",
         "patch.w=4",
-        "patch.border_pad=0",
         "model.dim=8",
         "model.depth=1",
         "model.heads=2",
-        "model.classifier_hidden=8",
         *(f"learning.{key}={value}" for key, value in base.items()),
     ]
+
+
+@pytest.fixture
+def tiny_schedule(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A tiny run's schedule, in this process: ψ seeded at the first step of epoch 1."""
+    from terracld.learning import step
+
+    monkeypatch.setattr(step, "PROTOTYPE_SEED_EPOCH", 1)
 
 
 def straight_poses(n: int, step: float = 0.5) -> np.ndarray:

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from terracld.baselines.ordae import (
+    SURFACE_WINDOW,
     fit_ordae,
     local_surface,
     obstacle_cells,
@@ -73,7 +74,8 @@ def test_ordae_separates_path_from_obstacles():
     obstacles = obstacle_cells(features, CHANNELS, obstacle_height=0.5)
     assert obstacles[26:34, 6:14].all() and obstacles[26:34, 26:34].all()
     assert not obstacles[5:12].any()
-    model = fit_ordae([features], [positive], CHANNELS, obstacle_height=0.5, epochs=60, seed=0)
+    window = surface_window_cells(SURFACE_WINDOW, 0.2)
+    model = fit_ordae([features], [positive], CHANNELS, window, epochs=60, seed=0)
     other, _ = scene(seed=1)
     level = model.predict(other, CHANNELS)
     assert (level[6:11, 2:38] == Level.TRAVERSABLE).mean() > 0.9
@@ -93,7 +95,7 @@ def hillside(features: np.ndarray, slope: float, lift: float) -> np.ndarray:
 
 def test_ordae_relative_heights_do_not_depend_on_where_the_vehicle_stands():
     features, positive = scene()
-    window = surface_window_cells(4.0, 0.2)  # the default: 21 cells, wider than the 2 m block
+    window = surface_window_cells(SURFACE_WINDOW, 0.2)  # 21 cells, wider than the 2 m block
     assert window == 21 and surface_window_cells(0.1, 0.2) == 3
     flat = relative_heights(features, CHANNELS, window)
     mu = CHANNELS.index("mu")
@@ -116,7 +118,7 @@ def test_ordae_relative_heights_do_not_depend_on_where_the_vehicle_stands():
     assert not obstacle_cells(relative, CHANNELS, 0.5)[15:22, 10 : N - 10].any()
     assert obstacle_cells(relative, CHANNELS, 0.5)[26:34, 6:14].all()  # the block stays
     # a fitted model gives the same map wherever the ground lies
-    model = fit_ordae([features], [positive], CHANNELS, epochs=5, seed=0, window=window)
+    model = fit_ordae([features], [positive], CHANNELS, window, epochs=5, seed=0)
     p = model.probability(features, CHANNELS)
     np.testing.assert_allclose(
         model.probability(hillside(features, 0.0, 3.0), CHANNELS), p, atol=1e-5
@@ -149,18 +151,19 @@ def test_supervised_upper_bound_learns_the_levels():
         fit_supervised([features], [gt], drop=("mu",))
 
 
-def test_supervised_network_learns_the_levels(caplog):
+def test_supervised_network_learns_the_levels(caplog, monkeypatch):
     """Our encoder and classifier trained on ground truth (the second upper bound) recover the
     rough patch, the ground and the block's rim on a map they were not trained on. The block's
     flat top reads as ground through the relative heights of its tokens, for our method too."""
     from terracld.baselines.supervised_net import fit_supervised_net
     from terracld.config import load_config
 
+    monkeypatch.setattr("terracld.labels.dataset.BORDER_PAD", 2)
+
     cfg = load_config(
         overrides=[
             "patch.m=5",
             "patch.w=4",
-            "patch.border_pad=2",
             "patch.dense_stride=1",
             "model.dim=16",
             "model.depth=1",

@@ -5,6 +5,8 @@ import yaml
 
 from terracld.config import TerraConfig, load_config, parse_override, write_resolved_config
 from terracld.errors import ConfigError
+from terracld.learning.schedule import M_L_DECAY_START
+from terracld.learning.trainer import MOMENTUM, WEIGHT_DECAY
 
 
 def test_defaults_are_the_papers_values():
@@ -15,16 +17,17 @@ def test_defaults_are_the_papers_values():
     lc = cfg.learning
     assert (lc.queue, lc.m_theta, lc.m_p, lc.m_l) == (81920, 0.999, 0.99, 0.99)
     assert lc.k == 12  # the one default that is not the paper's (4): chosen on validation routes
-    assert (lc.tau, lc.lam, lc.lr, lc.momentum, lc.weight_decay) == (0.07, 0.5, 0.02, 0.9, 1e-5)
-    assert (lc.epochs, lc.key_frames, lc.m_l_decay_start) == (50, 50, 10)
+    assert (lc.tau, lc.lam, lc.lr) == (0.07, 0.5, 0.02)
+    assert (MOMENTUM, WEIGHT_DECAY) == (0.9, 1e-5)
+    assert (lc.epochs, lc.key_frames, M_L_DECAY_START) == (50, 50, 10)
 
 
 def test_yaml_then_overrides(tmp_path: Path):
     path = tmp_path / "c.yaml"
     path.write_text("grid:\n  cell_size: 0.25\nlearning:\n  k: 6\n")
-    cfg = load_config(path, ["learning.k=3", "model.relative_heights=false"])
+    cfg = load_config(path, ["learning.k=3", "model.depth=2"])
     assert cfg.grid.cell_size == 0.25 and cfg.grid.n_cells == 160
-    assert cfg.learning.k == 3 and cfg.model.relative_heights is False
+    assert cfg.learning.k == 3 and cfg.model.depth == 2
 
 
 @pytest.mark.parametrize(

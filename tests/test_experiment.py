@@ -17,9 +17,8 @@ from terracld.experiment.benchmark import QUICK
 from terracld.experiment.protocol import run_experiment, write_experiment
 from terracld.experiment.report import ablation_table, methods_table
 
-# the tiny model of `terracld benchmark --quick` (one epoch, D = 8, one block), without its cap
-# on the supervised upper bound's training cells
-TINY = [o for o in QUICK.overrides if not o.startswith("baselines.supervised_max_cells")]
+# the tiny model of `terracld benchmark --quick` (one epoch, D = 8, one block)
+TINY = list(QUICK.overrides)
 
 
 @pytest.fixture(scope="module")

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import json
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from terracld.config import load_config
+from terracld.experiment import methods
 from terracld.experiment import protocol as runner
 from terracld.experiment.pipeline import run_experiment_command
 from terracld.experiment.protocol import run_experiment
@@ -99,10 +101,16 @@ def taint_test_route(monkeypatch):
 
 
 def test_a_test_routes_frames_never_reach_a_fit(
-    tiny_world_3: Path, tmp_path: Path, taint_test_route
+    tiny_world_3: Path, tmp_path: Path, taint_test_route, monkeypatch
 ):
     calls, scored = taint_test_route
-    config = load_config(overrides=[*TINY, "baselines.supervised_max_cells=2000"])
+    from terracld.baselines import supervised
+
+    # few training cells keep the trees quick (the spy of the fixture stays underneath)
+    monkeypatch.setattr(
+        supervised, "fit_supervised", partial(supervised.fit_supervised, max_cells=2000)
+    )
+    config = load_config(overrides=TINY)
     result = run_experiment(
         config,
         tiny_world_3,
@@ -148,14 +156,11 @@ def test_a_test_routes_frames_never_reach_a_fit(
     assert len(result.methods["rule"].metrics([])["oracle"]["classes"]) == 3  # its levels
 
 
-def test_validation_choices_are_made_there_and_recorded(tiny_world_3: Path, tmp_path: Path):
-    config = load_config(
-        overrides=[
-            *TINY,
-            "baselines.rule_risky_factor=3.0",
-            "baselines.rule_risky_factor_choices=[1.0, 10.0]",
-        ]
-    )
+def test_validation_choices_are_made_there_and_recorded(
+    tiny_world_3: Path, tmp_path: Path, monkeypatch
+):
+    monkeypatch.setattr(methods, "RISKY_FACTOR_CHOICES", (1.0, 10.0))
+    config = load_config(overrides=[*TINY, "baselines.rule_risky_factor=3.0"])
     metrics = run_experiment_command(
         config,
         tiny_world_3,
@@ -186,10 +191,13 @@ def test_validation_choices_are_made_there_and_recorded(tiny_world_3: Path, tmp_
     assert "00001 (4 frames" in report
 
 
-def test_the_chosen_value_is_the_one_used_on_the_test_route(tiny_world_3: Path, tmp_path: Path):
+def test_the_chosen_value_is_the_one_used_on_the_test_route(
+    tiny_world_3: Path, tmp_path: Path, monkeypatch
+):
     """With a single candidate the choice is that candidate, and test scores are that model's."""
 
-    def rule_run(*overrides: str):
+    def rule_run(choices: tuple[float, ...], *overrides: str):
+        monkeypatch.setattr(methods, "RISKY_FACTOR_CHOICES", choices)
         config = load_config(overrides=[*TINY, *overrides])
         return run_experiment(
             config,
@@ -204,13 +212,9 @@ def test_the_chosen_value_is_the_one_used_on_the_test_route(tiny_world_3: Path, 
 
     runs = {}
     for factor in (1.0, 10.0):
-        result = rule_run(
-            "baselines.rule_risky_factor_choices=[]", f"baselines.rule_risky_factor={factor}"
-        )
+        result = rule_run((), f"baselines.rule_risky_factor={factor}")
         runs[factor] = result.methods["rule"].confusion.counts
-    result = rule_run(
-        "baselines.rule_risky_factor=1.0", "baselines.rule_risky_factor_choices=[10.0]"
-    )
+    result = rule_run((10.0,), "baselines.rule_risky_factor=1.0")
     chosen = result.chosen["rule"]["baselines.rule_risky_factor"]["value"]
     np.testing.assert_array_equal(result.methods["rule"].confusion.counts, runs[chosen])
 

@@ -9,7 +9,7 @@ from torch.utils.data import DataLoader
 
 from terracld.config import load_config
 from terracld.labels.dataset import WindowDataset, make_window_dataset
-from terracld.labels.windows import Augmentation
+from terracld.labels.windows import BORDER_PAD, Augmentation
 
 N, M, W, K = 24, 3, 4, 4
 SIZE = M * W
@@ -114,26 +114,10 @@ def test_lattice_windows_keep_each_frames_patches_fixed():
         assert len(seen[0] & seen[1] & seen[2]) >= W * W  # the same patches recur every epoch
 
 
-def test_random_offsets_move_the_patch_lattice():
-    ds = dataset(windows_per_frame=20, offsets="random")
-    residues = {tuple(ds[i]["centres"][0].numpy() % M) for i in range(20)}
-    assert len(residues) > 1
-    with pytest.raises(ValueError):
-        dataset(offsets="grid")
-
-
 def test_a_dataloader_batches_samples():
     batch = next(iter(DataLoader(dataset(), batch_size=4, shuffle=True)))
     assert batch["views"].shape == (4, 2, 3, SIZE, SIZE)
     assert batch["candidates"].shape == (4, W * W, K) and batch["frame"].shape == (4,)
-
-
-def test_unobserved_centres_can_count_as_valid():
-    ds = dataset(require_observed_centre=False)
-    for i in range(len(ds)):
-        s = ds[i]
-        inside = ((s["centres"] >= 0) & (s["centres"] < N)).all(dim=1)
-        assert torch.equal(s["valid"], inside)
 
 
 def test_mismatched_inputs_are_refused():
@@ -148,6 +132,7 @@ def test_factory_reads_the_config():
     features, positives = key_frames()
     ds = make_window_dataset(features, positives, ("mu_obs", "var_obs", "observed"), cfg)
     assert ds.augmentation.height_channels == (0,)
-    assert ds.augmentation.elevation_noise == cfg.patch.elevation_noise
+    assert ds.augmentation == Augmentation(height_channels=(0,))  # 0.02 m noise, 0.05 dropout
+    assert ds.border_pad == BORDER_PAD
     assert ds[0]["candidates"].shape == (W * W, 3)
     assert len(ds) == 3 * cfg.learning.windows_per_frame

@@ -18,7 +18,6 @@ from terracld.labels.windows import (
     lattice_origins,
     origin_range,
     sample_lattice_origins,
-    sample_origins,
     scatter_tokens,
     window_centres,
 )
@@ -58,13 +57,10 @@ def test_crop_window_pads_with_zeros():
     assert not crop[:, :2].any() and not crop[:, :, 3:].any()  # mask 0 in the padding
 
 
-def test_window_origins_stay_in_range_and_cover_it():
+def test_window_origin_range():
     lo, hi = origin_range(20, M, W, border_pad=0)
     assert (lo, hi) == (0, 8)  # 9 positions of a 12-cell window along 20 cells
     assert origin_range(20, M, W, border_pad=1) == (-1, 9)
-    o = sample_origins(20, M, W, 5000, np.random.default_rng(0))
-    assert o.min() == 0 and o.max() == 8
-    assert len({tuple(x) for x in o}) == 81  # every one of the 9 × 9 origins is drawn
     with pytest.raises(ValueError):
         origin_range(10, M, W, 0)
 
@@ -118,7 +114,9 @@ def test_dropout_zeroes_features_and_mask_but_never_centres():
         window,
         M,
         W,
-        Augmentation(cell_dropout=0.6, rotations=False, flips=False, fill_value=-1.0),
+        Augmentation(
+            elevation_noise=0.0, cell_dropout=0.6, rotations=False, flips=False, fill_value=-1.0
+        ),
         np.random.default_rng(1),
     )
     dropped = view[-1] == 0
@@ -130,7 +128,9 @@ def test_dropout_zeroes_features_and_mask_but_never_centres():
 def test_elevation_noise_touches_observed_heights_only():
     window = np.zeros((3, M * W, M * W), np.float32)
     window[-1, :, : M * W // 2] = 1.0  # half observed
-    aug = Augmentation(height_channels=(0,), elevation_noise=0.05, rotations=False, flips=False)
+    aug = Augmentation(
+        height_channels=(0,), elevation_noise=0.05, cell_dropout=0.0, rotations=False, flips=False
+    )
     view, _ = augment_window(window, M, W, aug, np.random.default_rng(2))
     half = M * W // 2
     assert view[0, :, :half].std() == pytest.approx(0.05, rel=0.2)
@@ -211,8 +211,8 @@ def test_scatter_keeps_trailing_dimensions():
 
 @pytest.mark.parametrize(("n", "m", "w"), [(200, 11, 10), (24, 3, 4), (50, 5, 3), (121, 11, 11)])
 def test_inference_windows_reach_no_further_past_the_map_than_half_a_patch(n, m, w) -> None:
-    """Issue 12 (d): training windows reach at most patch.border_pad (M // 2 by default) cells
-    past the map; inference windows did reach up to W·M − 1. Every cell is still a centre."""
+    """Inference windows reach at most M // 2 cells past the map (training windows
+    BORDER_PAD); every cell is still a centre."""
     for stride in (1, 2, 3):
         tiling = dense_tiling(cell_id_map(n), m, w, stride=stride)
         for a in range(0, m, stride):

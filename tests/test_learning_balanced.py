@@ -1,4 +1,5 @@
-"""Prototype seeding by k-means and the balanced (Sinkhorn) assignment of ξ (learning/pico.py)."""
+"""Prototype seeding by k-means of the input tokens and the balanced (Sinkhorn) assignment of ξ
+(learning/pico.py)."""
 
 from __future__ import annotations
 
@@ -31,23 +32,6 @@ def test_sinkhorn_plan_has_the_prior_as_class_marginals() -> None:
     plan = sinkhorn(scores, torch.ones(200, 4), prior, eps=0.5, iters=50)
     assert torch.allclose(plan.sum(dim=1), torch.ones(200), atol=1e-4)  # rows: one sample each
     assert torch.allclose(plan.sum(dim=0) / 200, prior, atol=1e-3)
-
-
-def test_kmeans_seeding_finds_a_rare_cluster_that_farthest_point_misses() -> None:
-    # ground (the positives' cluster and a second ground look), a rare 3 % cluster, outliers
-    z = clusters([300, 600, 30, 3], spread=0.08)
-    cand = torch.ones(len(z), 3)
-    cand[:300] = torch.tensor([1.0, 0.0, 0.0])  # the first cluster are positives
-    truth = torch.cat([torch.full((300,), 0), torch.full((600,), 1), torch.full((33,), 2)])
-    km = learner(3)
-    km.seed_prototypes_by_kmeans(z, cand, torch.Generator().manual_seed(0))
-    lab = km.prototype_labels(z, torch.ones_like(cand))
-    # every true group is (mostly) one class of its own
-    for c in range(3):
-        assert (lab[truth == c] == torch.mode(lab[truth == c]).values).float().mean() > 0.9
-    assert len(set(torch.mode(lab[truth == c]).values.item() for c in range(3))) == 3
-    assert torch.isclose(km.class_prior.sum(), torch.tensor(1.0))
-    assert km.class_prior[lab[301]] > 0.8 * 600 / 633  # the prior is the partition's shares
 
 
 def test_balanced_assignment_keeps_a_class_that_argmax_empties() -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 from typer.testing import CliRunner
 
@@ -15,10 +16,11 @@ from terracld.data.poses import write_poses
 
 TINY = [
     *tiny_settings(key_frames=3),
-    "levels.stats_frames=2",
     "labels.past_frames=3",
     "labels.future_frames=3",
 ]
+
+pytestmark = pytest.mark.usefixtures("tiny_schedule")
 
 
 def write_sequence(root: Path, frames: int = 6) -> Path:
@@ -70,7 +72,7 @@ def test_train_then_predict(tmp_path: Path) -> None:
     limit = blob["drive_limit"]  # the driven cells' cost scales, for cells beyond the drive
     assert limit["quantile"] == 0.99 and limit["threshold"] > 0 and len(limit["scales"]) == 3
     stats = blob["class_statistics"]  # what the wheels drove, for the K -> level rule
-    # learning.refit: the prototypes refitted to the trained encoder, the map predicted by them
+    # the prototypes refitted to the trained encoder, the map predicted by them
     assert blob["class_from"] == "prototypes"
     trained = torch.load(run / "checkpoint.pt", weights_only=False)["learner"]["prototypes"]
     assert not torch.equal(blob["state_dict"]["prototypes"], trained)

@@ -23,9 +23,11 @@ WORKER = textwrap.dedent(
     from terracld.config import load_config
     from terracld.labels.dataset import make_window_dataset
     from terracld.learning import distributed as dist
+    from terracld.learning import step
     from terracld.learning.build import learner_args, make_learner, make_store
     from terracld.learning.trainer import Trainer
 
+    step.PROTOTYPE_SEED_EPOCH = 0  # ψ seeded at the first step, gathered over the ranks
     torch.set_num_threads(1)
     out = Path(sys.argv[1])
     dist.init_from_env(torch.device("cpu"))
@@ -50,7 +52,7 @@ WORKER = textwrap.dedent(
     """
 )
 
-TINY = tiny_settings(queue=64, batch_size=2, epochs=2, prototype_seed_epoch=0)
+TINY = tiny_settings(queue=64, batch_size=2, epochs=2)
 
 
 def test_two_process_ddp_keeps_ranks_consistent(tmp_path: Path) -> None:

@@ -100,7 +100,7 @@ def test_cnn_encoder_and_prototype_classes() -> None:
 FULL = ("mu_obs", "var_obs", "mu", "var", "dz", "normal_angle", "concavity", "observed")
 
 
-def learner_with_token_input(relative: bool = True):
+def learner_with_token_input():
     torch.manual_seed(0)
     args = {
         "kind": "lw_transformer",
@@ -112,7 +112,7 @@ def learner_with_token_input(relative: bool = True):
         "heads": 2,
         "cnn_width": 4,
     }
-    front = {"channels": list(FULL), "m": M, "relative_heights": relative}
+    front = {"channels": list(FULL), "m": M}
     core = make_learner(args, k=3, queue=16, classifier_hidden=8, token_input=front)
     core.token_input.scale.copy_(torch.rand(len(FULL)) + 0.5)
     core.token_input.scale[-1] = 1.0
@@ -131,9 +131,9 @@ def random_full_map(n: int = N) -> torch.Tensor:
     return x
 
 
-@pytest.mark.parametrize(("stride", "relative"), [(1, True), (2, True), (1, False)])
-def test_fast_path_equals_plain_path_through_the_token_input(stride: int, relative: bool):
-    core = learner_with_token_input(relative)
+@pytest.mark.parametrize("stride", [1, 2])
+def test_fast_path_equals_plain_path_through_the_token_input(stride: int):
+    core = learner_with_token_input()
     x = random_full_map()
     fast = predict_probabilities(core, x, M, W, stride, chunk=5, fast=True)
     plain = predict_probabilities(core, x, M, W, stride, chunk=7, fast=False)
@@ -168,10 +168,9 @@ def test_tokens_do_not_depend_on_where_on_the_slope_the_vehicle_stands() -> None
     p_low = predict_probabilities(core, low, M, W, 1)
     p_high = predict_probabilities(core, high, M, W, 1)
     assert torch.allclose(p_low, p_high, atol=1e-5)
-    # without relative heights the lift reaches the encoder
-    plain = learner_with_token_input(relative=False)
-    a = plain.token_input(patchify(low[None, :, window, window], M))
-    b = plain.token_input(patchify(high[None, :, window, window], M))
+    # the raw tokens carry the lift
+    a = patchify(low[None, :, window, window], M)
+    b = patchify(high[None, :, window, window], M)
     assert not torch.allclose(a, b, atol=1e-3)
     # the slope is kept: a flat patch reads differently from a tilted one
     flat = core.token_input(patchify(plane_map(N, 0.0, (0.0, 0.0))[None, :, window, window], M))

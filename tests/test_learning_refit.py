@@ -1,4 +1,4 @@
-"""The prototypes refitted to the trained encoder (learning/refit.py, ``learning.refit``)."""
+"""The prototypes refitted to the trained encoder (learning/refit.py)."""
 
 from __future__ import annotations
 

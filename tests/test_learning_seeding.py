@@ -1,4 +1,4 @@
-"""Where the prototypes' first partition comes from: the seed sample (``learning.seed_windows``)
+"""Where the prototypes' first partition comes from: the seed sample (``trainer.SEED_WINDOWS``)
 of the token k-means."""
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ def ground(n: int, look: float, seed: int) -> torch.Tensor:
 
 
 ID = lambda v: v  # noqa: E731  (the windows are tokens already)
-PARAMS = step_params(prototype_seeding="kmeans_tokens")
+PARAMS = step_params()
 
 
 def mean_query(m: LabelDisambiguation, tokens: torch.Tensor) -> torch.Tensor:
@@ -76,12 +76,13 @@ def test_seeding_from_several_batches_finds_what_one_batch_lacks() -> None:
 
 
 def test_trainer_seeds_from_seed_windows_before_the_epochs_first_step(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, tiny_schedule: None
 ) -> None:
     from tests.test_learning_resume import TINY, tiny_frames
 
     from terracld.config import load_config
     from terracld.labels.dataset import make_window_dataset
+    from terracld.learning import trainer as trainer_module
     from terracld.learning.build import learner_args, make_learner, make_store
     from terracld.learning.trainer import Trainer
 
@@ -94,15 +95,10 @@ def test_trainer_seeds_from_seed_windows_before_the_epochs_first_step(
 
     monkeypatch.setattr(LabelDisambiguation, "seed_prototypes_by_token_kmeans", spy)
 
-    def tokens_seen(windows: int) -> int:
-        cfg = load_config(
-            overrides=[
-                *TINY,
-                "learning.epochs=2",
-                "learning.prototype_seeding=kmeans_tokens",
-                f"learning.seed_windows={windows}",
-            ]
-        )
+    def tokens_seen(windows: int) -> tuple[int, list[int]]:
+        """Tokens the seeding saw, and the valid tokens of each batch of the seed epoch."""
+        monkeypatch.setattr(trainer_module, "SEED_WINDOWS", windows)
+        cfg = load_config(overrides=[*TINY, "learning.epochs=2"])
         features, positives = tiny_frames()
         data = make_window_dataset(features, positives, ("a", "b", "c", "observed"), cfg)
         torch.manual_seed(0)
@@ -113,8 +109,9 @@ def test_trainer_seeds_from_seed_windows_before_the_epochs_first_step(
         seen.clear()
         trainer.run()
         assert bool(core.prototypes_seeded) and len(seen) == 1  # once, at the seed epoch
-        return seen[0]
+        return seen[0], [int(b["valid"].sum()) for b in trainer._loader(1)]
 
-    per_window = 16  # patch.w = 4: 4 × 4 tokens a window, every centre observed
-    assert tokens_seen(0) == 3 * per_window  # the seed epoch's first batch (batch_size 3)
-    assert tokens_seen(6) == 6 * per_window  # all six windows of the epoch (3 frames × 2)
+    seen_first, batches = tokens_seen(3)
+    assert seen_first == batches[0]  # the seed epoch's first batch (batch_size 3)
+    seen_all, batches = tokens_seen(6)
+    assert len(batches) == 2 and seen_all == sum(batches)  # all six windows (3 frames × 2)

@@ -107,7 +107,11 @@ def test_store_round_trip(tmp_path: Path):
     assert back.channels == fm.channels and back.grid == fm.grid
     assert back.frame == 7 and back.kind == "full" and back.z_ground == 0.0
     np.testing.assert_array_equal(back.pose, pose)
-    half = load_feature_map(save_feature_map(tmp_path / "h.npz", fm, "full", 7, pose, np.float16))
+    with np.load(path) as z:  # a file with float16 features reads back as float32
+        arrays = {key: z[key] for key in z.files}
+    np.savez(tmp_path / "h.npz", **{**arrays, "features": fm.features.astype(np.float16)})
+    half = load_feature_map(tmp_path / "h.npz")
+    assert half.features.dtype == np.float32
     np.testing.assert_allclose(half.features, fm.features, rtol=2e-3, atol=1e-4)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["F_000007.npz", "h.npz"]  # no temp left
 

@@ -18,7 +18,14 @@ from terracld.config import load_config
 from terracld.data.ontology import Level
 from terracld.mapping.grid import LocalGrid
 from terracld.mapping.terrain import ground_point
-from terracld.stream.export import cost_image, level_colours, load_export, north_up
+from terracld.stream.export import (
+    cost_image,
+    export_arrays,
+    level_colours,
+    load_export,
+    north_up,
+    write_export,
+)
 from terracld.stream.mosaic import LevelMosaic
 
 TINY = [
@@ -27,14 +34,12 @@ TINY = [
     "model.dim=8",
     "model.depth=1",
     "model.heads=2",
-    "model.classifier_hidden=8",
     "learning.queue=256",
     "learning.workers=0",
     "learning.batch_size=4",
     "learning.windows_per_frame=2",
     "learning.key_frames=3",
     "learning.warmup_epochs=0",
-    "levels.stats_frames=2",
     "labels.past_frames=4",
     "labels.future_frames=4",
 ]
@@ -115,7 +120,8 @@ def test_the_export_is_georeferenced(world: Path, model: Path, tmp_path: Path):
     stream(world, model, tmp_path, "--frames", "0-15", "--png-every", "1", "--global-map")
     cfg = load_config(overrides=TINY)
     m = load_export(tmp_path / "P_000009.npz")
-    assert m.resolution == 0.2 and m.frame_id == "world" and m.level.shape == (100, 100)
+    assert m.resolution == 0.2 and m.frame_id == cfg.stream.map_frame == "map"
+    assert m.level.shape == (100, 100)
     grid = LocalGrid(m.x0, m.y0, m.resolution, int(m.arrays["n"]))
     for got, want in zip(m.centres(), grid.centres(), strict=True):
         np.testing.assert_allclose(got, want)
@@ -142,6 +148,19 @@ def test_the_export_is_georeferenced(world: Path, model: Path, tmp_path: Path):
     window = g.level[gi : gi + 100, gj : gj + 100]
     np.testing.assert_array_equal(window[known], last.level[known])
     assert (tmp_path / "global_map.yaml").is_file() and (tmp_path / "global_map.png").is_file()
+    assert g.frame_id == "map"
+
+
+def test_an_export_reads_back_the_frame_it_names(tmp_path: Path):
+    """A map written under another frame name (``world``) reads back with that name."""
+    level = np.zeros((4, 4), np.uint8)
+    grid = LocalGrid(1.0, 2.0, 0.5, 4)
+    arrays = export_arrays(
+        level, level, level.astype(np.float32), grid, 3, [0], np.eye(4), 0.0, "world"
+    )
+    write_export(tmp_path / "P_000003.npz", arrays)
+    m = load_export(tmp_path / "P_000003.npz")
+    assert m.frame_id == "world" and (m.x0, m.y0, m.resolution) == (1.0, 2.0, 0.5)
 
 
 def test_the_mosaic_forgets_far_tiles():
@@ -186,7 +205,6 @@ def student(world: Path, model: Path, tmp_path_factory) -> Path:
     invoke(
         "distill", str(world), "--model", str(model), "--seq", "00000", "--val-seq", "00001",
         "--frames", "0:16:3", "--val-frames", "0:16:5", "--epochs", "2", "--out", str(out),
-        "--set", "distill.width=8",
     )  # fmt: skip
     return out / "student.pt"
 

@@ -52,7 +52,6 @@ class DataConfig(_Section):
     keep_padding: bool = False  # keep the (0, 0, 0) no-return rows of a scan
     # level the poses to the mean up vector (data/level.py); auto: if tilted past the tolerance
     level_world: Literal["auto", "always", "never"] = "auto"
-    level_tolerance_deg: float = Field(5.0, ge=0.0, le=90.0)  # degrees
     ros: RosConfig = Field(default_factory=RosConfig)
 
 
@@ -131,9 +130,6 @@ class TerrainConfig(_Section):
     bgk_length_scale: PositiveFloat = 0.6  # m, support l of the sparse kernel of Melkumyan & Ramos
     bgk_sigma0: PositiveFloat = 1.0  # amplitude σ0 of the sparse kernel (k(0) = σ0)
     bilateral_sigma: float | None = 0.15  # m, σ_r of the range term; null: plain BGK
-    min_weight: NonNegativeFloat = 1e-3  # kernel weight Σk below which a cell has no prediction
-    fill_value: float = 0.0  # value of undefined cells in F_t (the observed mask says which)
-    store_float16: bool = False  # store F_t as float16 (half the size, ~3 digits)
     compress_maps: bool = False  # deflate F_t files (deflate level 1)
 
     @field_validator("bilateral_sigma")
@@ -162,14 +158,6 @@ class PatchConfig(_Section):
 
     m: int = 11  # cells along a patch side (odd: a patch has a centre cell)
     w: int = 10  # patches along a window side
-    border_pad: NonNegativeInt = 5  # cells a window may reach past the map edge (zero-padded)
-    # training-window corners: on a fixed per-frame patch lattice, or anywhere
-    window_offsets: Literal["lattice", "random"] = "lattice"
-    require_observed_centre: bool = True  # a token is valid only if its centre cell is observed
-    elevation_noise: NonNegativeFloat = 0.02  # m, std of the noise on a view's observed heights
-    cell_dropout: float = 0.05  # probability that a non-centre cell of a view is dropped
-    rotations: bool = True  # views rotated by a random multiple of 90°
-    flips: bool = True  # views flipped at random
     # cells between the tiling shifts of dense inference; 1: every cell is a token centre
     dense_stride: int = 3
 
@@ -187,13 +175,6 @@ class PatchConfig(_Section):
             raise ValueError(f"window size W must be >= 1, got {value}")
         return value
 
-    @field_validator("cell_dropout")
-    @classmethod
-    def _probability(cls, value: float) -> float:
-        if not 0.0 <= value < 1.0:
-            raise ValueError(f"a dropout probability lies in [0, 1), got {value}")
-        return value
-
     @model_validator(mode="after")
     def _stride_fits(self) -> PatchConfig:
         if not 1 <= self.dense_stride <= self.m:
@@ -208,12 +189,6 @@ class ModelConfig(_Section):
     dim: int = 32  # D, embedding size
     depth: int = 8  # transformer blocks
     heads: int = 4  # attention heads (D must divide by it)
-    mlp_ratio: float = 4.0  # hidden size of the block MLP, as a multiple of D
-    dropout: float = 0.0
-    cnn_width: int = 64  # channel scale of the ablation's CNN encoders (64: the originals)
-    classifier_hidden: int = 64  # hidden units of the MLP classifier f_c
-    token_input: bool = True  # token channels divided by their spread (model/token_input.py)
-    relative_heights: bool = True  # heights relative to the patch's centre (docs/design.md §11)
 
     @model_validator(mode="after")
     def _heads_divide(self) -> ModelConfig:
@@ -228,30 +203,14 @@ class LearningConfig(_Section):
     k: int = 12  # K, traversability classes / prototypes (the paper's is 4)
     queue: CountInt = 81920  # Q, length of the embedding and predicted-label queues
     m_theta: float = 0.999  # momentum of the key encoder (the paper's)
-    # key-encoder momentum min(m_theta, exp(−1 / (this · S))), S the run's steps; 0: m_theta
-    m_theta_horizon: NonNegativeFloat = 0.05
     m_p: float = 0.99  # momentum of the prototypes
     m_l: float = 0.99  # initial momentum of the pseudo labels
-    m_l_decay_start: int = 10  # epoch after which m_l decays polynomially
-    m_l_end: float = 0.8  # m_l at the last epoch (PiCO's end value); see learning/schedule.py
-    m_l_power: float = 2.0  # exponent of the decay: m_l_end + (m_l − m_l_end)(1 − t)^power
     # warm-up epochs (PiCO's prot_start): own key as only L_cont positive, argmax labels
     warmup_epochs: int = 14
-    prototype_seed_epoch: int = 2  # prototypes seeded from the data (then updated) from here
-    # ψ seeded by farthest point, k-means of the queries, or k-means of the input tokens
-    prototype_seeding: Literal["farthest", "kmeans", "kmeans_tokens"] = "kmeans_tokens"
-    # windows of the seed epoch whose tokens the seeding sees; 0: the first batch's alone
-    seed_windows: NonNegativeInt = 512
-    # ξ of eq. (8): prototype argmax, or balanced over the seeded class shares (Sinkhorn)
-    assign: Literal["argmax", "balanced"] = "balanced"
-    sinkhorn_eps: PositiveFloat = 0.05  # ε of the balanced assignment's exp(z·ψ / ε)
     tau: PositiveFloat = 0.07  # temperature of L_cont
     lam: float = 0.5  # λ, weight of L_cont in L_sum
     loss: Literal["sum", "cont", "cls"] = "sum"  # L_sum, L_cont alone, L_cls alone
     lr: PositiveFloat = 0.02
-    momentum: float = 0.9
-    weight_decay: float = 1e-5
-    lr_gamma: float = 0.95  # exponential decay of the learning rate per epoch
     epochs: CountInt = 50
     batch_size: CountInt = 32  # windows a step
     key_frames: CountInt = 50  # training frames spread along the training sequence
@@ -259,16 +218,7 @@ class LearningConfig(_Section):
     seed: int = 0
     workers: int = 1  # DataLoader worker processes (0: windows made in the training process)
     device: str = "auto"  # "auto" (CUDA if present), "cpu", "cuda", "cuda:1", ...
-    predict_chunk: int = 128  # windows a forward pass of dense prediction
-    predict_compile: bool = False  # torch.compile the transformer blocks for prediction
-    predict_class_from: Literal["auto", "classifier", "prototypes"] = "auto"  # auto: by loss
-    # after training: kmeans refits the prototypes to the encoder (learning/refit.py); none
-    refit: Literal["none", "kmeans"] = "kmeans"
-    refit_frames: CountInt = 16  # key frames (spread) whose token embeddings the refit sees
-    refit_iters: NonNegativeInt = 20  # Lloyd iterations of the refit
-    refit_restarts: CountInt = 5  # refit draws; the one agreeing best with the others is kept
     min_positives: NonNegativeInt = 20  # fewest valid positive tokens in the key frames
-    positives_check: Literal["error", "warn"] = "error"  # below min_positives: refuse or warn
 
     @field_validator("k")
     @classmethod
@@ -279,7 +229,7 @@ class LearningConfig(_Section):
             )
         return value
 
-    @field_validator("m_theta", "m_p", "m_l", "m_l_end")
+    @field_validator("m_theta", "m_p", "m_l")
     @classmethod
     def _momentum(cls, value: float) -> float:
         if not 0.0 <= value <= 1.0:
@@ -292,7 +242,6 @@ class GroundTruthConfig(_Section):
 
     past_frames: int = 20  # annotated scans merged before t
     future_frames: int = 20  # and after t
-    stride: int = 1  # merge every stride-th scan of that window
     # class names per level (docs/design.md §8); None: the reader's table (data/ontology.py)
     traversable: list[str] | None = None
     risky: list[str] | None = None
@@ -309,16 +258,12 @@ class LevelsConfig(_Section):
     rigid_penetration: float = Field(default=0.16, ge=0.0)
     # quantile of δz and θ_n over the driven cells that gives the ground and slope lines
     driven_quantile: float = Field(default=0.95, gt=0.0, le=1.0)
-    stats_frames: CountInt = 10  # key frames (spread) whose cells judge each class
     # per-cell stages after the class table, each on a cell's own evidence (levels/policy.py)
-    stages: list[Literal["beyond_drive", "risky_cells", "risky_fallback"]] = ["beyond_drive", "risky_fallback"]
+    stages: list[Literal["beyond_drive", "risky_cells", "risky_fallback"]] = [
+        "beyond_drive",
+        "risky_fallback",
+    ]
     beyond_drive_factor: PositiveFloat = 2.0  # × the drive's 0.99 cost quantile: non-trav.
-
-
-def _check_grey(value: tuple[float, float]) -> tuple[float, float]:
-    if not 0.0 <= value[0] <= value[1] <= 1.0:
-        raise ValueError(f"grey band must satisfy 0 <= lo <= hi <= 1, got {value}")
-    return value
 
 
 class BaselineConfig(_Section):
@@ -327,26 +272,7 @@ class BaselineConfig(_Section):
     rule_quantile: float = 0.95  # quantile of the cost on driven cells: traversable threshold
     rule_risky_factor: float = 3.0  # risky up to this multiple of the traversable threshold
     ordae_obstacle_height: float = 0.5  # m, δz or height above ground of an obstacle negative
-    ordae_epochs: int = 10  # passes over the key frames
-    ordae_lr: float = 1e-3
     ordae_grey: tuple[float, float] = (0.3, 0.7)  # p(drivable) below: obstacle; above: drivable
-    # heights as in F_t, or relative to the mean elevation over ordae_surface_window m
-    ordae_heights: Literal["absolute", "relative"] = "relative"
-    ordae_surface_window: float = Field(4.0, gt=0)  # m
-    supervised_max_cells: int = 200_000  # training cells of the supervised upper bound
-    # its trees see the absolute heights mu, mu_obs too (False: relative channels only)
-    supervised_absolute_heights: bool = False
-    # α of level = argmax(log p + α · log(1 / prior)), prior the training cells' level shares
-    supervised_net_prior_alpha: float = Field(0.0, ge=0.0)
-    # with --val-seq: tried with the value above, best validation mIoU kept; []: the value above
-    rule_risky_factor_choices: list[float] = Field(
-        default_factory=lambda: [1.5, 2.0, 3.0, 4.0, 6.0]
-    )
-    ordae_grey_choices: list[tuple[float, float]] = Field(
-        default_factory=lambda: [(0.3, 0.7), (0.2, 0.8), (0.1, 0.9), (0.4, 0.6), (0.5, 0.5)]
-    )
-    supervised_net_prior_alpha_choices: list[float] = Field(default_factory=lambda: [0.5, 1.0])
-    supervised_absolute_heights_choices: list[bool] = Field(default_factory=lambda: [True])
 
     @field_validator("rule_quantile")
     @classmethod
@@ -358,18 +284,8 @@ class BaselineConfig(_Section):
     @field_validator("ordae_grey")
     @classmethod
     def _grey(cls, value: tuple[float, float]) -> tuple[float, float]:
-        return _check_grey(value)
-
-    @field_validator("ordae_grey_choices")
-    @classmethod
-    def _greys(cls, value: list[tuple[float, float]]) -> list[tuple[float, float]]:
-        return [_check_grey(v) for v in value]
-
-    @field_validator("rule_risky_factor_choices")
-    @classmethod
-    def _factors(cls, value: list[float]) -> list[float]:
-        if any(v < 1.0 for v in value):
-            raise ValueError(f"a risky factor is at least 1, got {value}")
+        if not 0.0 <= value[0] <= value[1] <= 1.0:
+            raise ValueError(f"grey band must satisfy 0 <= lo <= hi <= 1, got {value}")
         return value
 
 
@@ -382,9 +298,9 @@ class StreamConfig(_Section):
     cells: Literal["elevation", "observed"] = "elevation"  # cells classified (as cld / predict)
     # torch intra-op threads while streaming; 0: torch's default
     threads: int = Field(1, ge=0)
-    frame_id: str = "world"  # name of the world frame of the poses, written into the export
     global_radius: float = Field(500.0, gt=0)  # m, the global map keeps cells this near the path
-    # frame names of --bag and --foxglove (REP 105): world of the poses, body, LiDAR
+    # frame names of the exported maps, --bag and --foxglove (REP 105): world of the poses,
+    # body, LiDAR
     map_frame: str = "map"
     base_frame: str = "base_link"
     sensor_frame: str = "lidar"
@@ -400,23 +316,7 @@ class DistillConfig(_Section):
 
     train_frames: str = "0:100000:10"  # frames of the training drive the teacher answers on
     val_frames: str = "0:100000:30"  # frames of the validation drive that choose the epoch
-    width: int = Field(32, ge=1)  # channels of the student's hidden layers
-    first_kernel: int = Field(5, ge=1)  # cells, the first convolution's side (odd)
-    dilations: list[int] = Field(default_factory=lambda: [2, 4, 1])  # of the 3x3 layers
-    epochs: int = Field(30, ge=1)
-    batch: int = Field(4, ge=1)  # maps a step
-    lr: float = Field(3e-3, gt=0)  # Adam, cosine decay over the epochs
-    weight_decay: float = Field(1e-4, ge=0)
-    seed: int = 0
-    # torch intra-op threads; 0: torch's default (training runs in stream.student_dtype)
-    threads: int = Field(1, ge=0)
-
-    @field_validator("first_kernel")
-    @classmethod
-    def _odd(cls, v: int) -> int:
-        if v % 2 == 0:
-            raise ValueError(f"must be odd (a centred kernel), got {v}")
-        return v
+    epochs: int = Field(30, ge=1)  # training runs in stream.student_dtype, stream.threads
 
 
 class TerraConfig(_Section):

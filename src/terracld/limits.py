@@ -10,6 +10,7 @@ FEATURE_CHANNELS = 9  # F_t: 7 features, the observed mask, and room for one mor
 FUSED_STATS = 5  # count, mean, M2, min, max per fused cell (float64)
 FLOAT = 4  # bytes of a float32
 DOUBLE = 8
+PREDICT_CHUNK = 128  # windows a forward pass of dense prediction holds (learning/predict.py)
 
 
 def physical_memory() -> int:
@@ -54,8 +55,9 @@ def memory_needs(cfg: Any) -> list[tuple[str, float]]:
             4 * lr.batch_size * 2 * window * FEATURE_CHANNELS * FLOAT,  # views, grads, copies
         ),
         (
-            f"learning.predict_chunk {lr.predict_chunk} windows of {p.m * p.w}×{p.m * p.w} cells",
-            2 * lr.predict_chunk * window * FEATURE_CHANNELS * FLOAT,
+            f"dense prediction's {PREDICT_CHUNK} windows a pass of {p.m * p.w}×{p.m * p.w} "
+            "cells (patch.w, patch.m)",
+            2 * PREDICT_CHUNK * window * FEATURE_CHANNELS * FLOAT,
         ),
         (
             f"learning.queue {lr.queue} embeddings of model.dim {cfg.model.dim}",

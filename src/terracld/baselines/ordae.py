@@ -6,9 +6,8 @@ loss ignores.
 
 - Input: the feature map F_t (any channel layout), each channel standardised over the observed
   training cells.
-- Heights (``baselines.ordae_heights``): ``absolute`` as in F_t, or ``relative`` to the local
-  surface, the mean elevation over a square of ``baselines.ordae_surface_window`` m around each
-  cell (:func:`relative_heights`).
+- Heights relative to the local surface, the mean elevation over a square of
+  ``SURFACE_WINDOW`` m around each cell (:func:`relative_heights`).
 - Obstacle negatives: observed, not driven cells whose δz or height exceeds
   ``obstacle_height`` (m).
 - Net: a dilated FCN (receptive field 31 cells), sigmoid output p(drivable), binary
@@ -29,6 +28,8 @@ from torch import nn
 from terracld.data.ontology import Level
 from terracld.labels.windows import HEIGHT_CHANNELS
 from terracld.mapping.cost import valid_cells
+
+SURFACE_WINDOW = 4.0  # m, side of the square whose mean elevation the heights are taken from
 
 
 class OrdaeNet(nn.Module):
@@ -106,12 +107,10 @@ class OrdaeModel:
     std: np.ndarray  # (C,)
     lo: float
     hi: float
-    window: int | None = None  # cells of the local surface; None: absolute heights
+    window: int  # cells of the local surface
 
     def inputs(self, features: np.ndarray, channels: tuple[str, ...]) -> np.ndarray:
         """The map as the net sees it, before standardisation."""
-        if self.window is None:
-            return features
         return relative_heights(features, channels, self.window)
 
     def probability(self, features: np.ndarray, channels: tuple[str, ...]) -> np.ndarray:
@@ -144,22 +143,22 @@ def fit_ordae(
     maps: list[np.ndarray],
     positives: list[np.ndarray],
     channels: tuple[str, ...],
+    window: int,
     obstacle_height: float = 0.5,
-    epochs: int = 30,
+    epochs: int = 10,
     lr: float = 1e-3,
     width: int = 32,
     lo: float = 0.3,
     hi: float = 0.7,
     seed: int = 0,
-    window: int | None = None,
 ) -> OrdaeModel:
     """Train the net on the key frames' positive and obstacle cells (one map a step).
 
-    ``window``: cells of the local surface the heights are taken relative to; None: absolute.
+    ``window``: cells of the local surface the heights are taken relative to
+    (:func:`surface_window_cells` of ``SURFACE_WINDOW``).
     """
     torch.manual_seed(seed)
-    if window is not None:
-        maps = [relative_heights(m, channels, window) for m in maps]
+    maps = [relative_heights(m, channels, window) for m in maps]
     mean, std = _standardisation(maps, channels)
     x = torch.from_numpy(
         np.stack([(m - mean[:, None, None]) / std[:, None, None] for m in maps]).astype(np.float32)

@@ -30,6 +30,7 @@ from terracld.learning.pico import LabelDisambiguation
 from terracld.learning.predict import predict_probabilities
 from terracld.learning.schedule import lr_at
 from terracld.learning.step import align
+from terracld.learning.trainer import sgd
 from terracld.mapping.cost import valid_cells
 from terracld.model.windows import patchify
 
@@ -111,15 +112,13 @@ def fit_supervised_net(
     positives = [np.zeros(g.shape, bool) for g in ground_truth]  # unused: no candidate sets
     data = LevelWindows(make_window_dataset(maps, positives, channels, cfg), ground_truth)
     params = [p for p in core.parameters() if p.requires_grad]
-    optimizer = torch.optim.SGD(
-        params, lr=lc.lr, momentum=lc.momentum, weight_decay=lc.weight_decay
-    )
+    optimizer = sgd(params, lc.lr)
     core.train()
     t0 = time.monotonic()
     for epoch in range(lc.epochs):
         data.set_epoch(epoch)
         for group in optimizer.param_groups:
-            group["lr"] = lr_at(epoch, lc.lr, lc.lr_gamma)
+            group["lr"] = lr_at(epoch, lc.lr)
         gen = torch.Generator().manual_seed(lc.seed * 100_003 + epoch)
         loader = DataLoader(
             data, batch_size=lc.batch_size, sampler=RandomSampler(data, generator=gen)

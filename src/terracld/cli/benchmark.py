@@ -2,16 +2,16 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from terracld.cli.common import ConfigOption, QuietOption, SetOption
+from terracld.cli.common import OutOption, Shared, shared_options
 
 
+@shared_options(reader=False)
 def benchmark(
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")],
+    out: OutOption,
     worlds: Annotated[
         str,
         typer.Option(
@@ -52,9 +52,7 @@ def benchmark(
         bool,
         typer.Option("--quick", help="Smoke settings: tiny worlds and model, in about a minute."),
     ] = False,
-    config: ConfigOption = None,
-    set_: SetOption = None,
-    quiet: QuietOption = False,
+    shared: Shared = Shared(),
 ) -> None:
     """Simulate meadow, gobi and hills (training, validation and test routes), run ours, the
     rule-based and ORDAE-style baselines and the supervised upper bound on each world's test
@@ -67,9 +65,9 @@ def benchmark(
     """
     from dataclasses import replace
 
-    from terracld.cli.common import setup_logging
+    from terracld.cli.common import require_folder, setup_logging
     from terracld.cli.experiment import rich_progress
-    from terracld.errors import ConfigError, InputError
+    from terracld.errors import ConfigError
     from terracld.experiment.benchmark import (
         QUICK,
         BenchmarkSettings,
@@ -79,8 +77,7 @@ def benchmark(
     from terracld.experiment.methods import METHOD_NAMES
 
     setup_logging()
-    if out.exists() and not out.is_dir():
-        raise InputError(out, "exists and is not a folder")
+    require_folder(out)
     try:
         chosen_worlds = world_names(worlds)
     except ValueError as exc:
@@ -106,10 +103,15 @@ def benchmark(
         worlds=chosen_worlds,
         methods=chosen_methods,
         seed=seed,
-        overrides=(*base.overrides, *(set_ or [])),
+        overrides=(*base.overrides, *(shared.set_ or [])),
         **{k: v for k, v in given.items() if v is not None},
     )
     table = run_benchmark(
-        out, settings, config, progress=rich_progress(quiet), quiet=quiet, echo=typer.echo
+        out,
+        settings,
+        shared.config,
+        progress=rich_progress(shared.quiet),
+        quiet=shared.quiet,
+        echo=typer.echo,
     )
     typer.echo(f"table: {out / 'benchmark.md'}  ({table['seconds']:.0f} s)")

@@ -2,18 +2,18 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from terracld.cli.common import ConfigOption, QuietOption, ReaderOption, SetOption
+from terracld.cli.common import DataArgument, OutOption, Shared, shared_options
 
 
+@shared_options()
 def build_maps(
-    data: Annotated[Path, typer.Argument(help="Dataset root (or one sequence folder).")],
+    data: DataArgument,
     seq: Annotated[str, typer.Option("--seq", "-s", help="Sequence to model.")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")],
+    out: OutOption,
     frames: Annotated[
         str, typer.Option("--frames", "-f", help="Frames to write: all, 0-49, 0:2000:40, 1,5,9.")
     ] = "all",
@@ -35,10 +35,7 @@ def build_maps(
             help="Deflate the maps (terrain.compress_maps): 22 % smaller, 15-30 ms more a map.",
         ),
     ] = None,
-    reader: ReaderOption = None,
-    config: ConfigOption = None,
-    set_: SetOption = None,
-    quiet: QuietOption = False,
+    shared: Shared = Shared(),
 ) -> None:
     """Write F_t of the chosen frames: OUT/F_NNNNNN.npz (png/: --png), config.yaml, summary.json.
 
@@ -53,22 +50,19 @@ def build_maps(
         TimeRemainingColumn,
     )
 
-    from terracld.cli.common import resolve_config, setup_logging
+    from terracld.cli.common import open_data, require_folder, setup_logging
     from terracld.data import parse_selection
-    from terracld.data.factory import open_from_config
-    from terracld.errors import InputError
     from terracld.mapping.build import build_maps as run
 
     setup_logging()
-    overrides = list(set_ or [])
+    overrides = []
     if kind is not None:
         overrides.append(f"terrain.kind={kind}")
     if compress is not None:
         overrides.append(f"terrain.compress_maps={str(compress).lower()}")
-    cfg = resolve_config(config, overrides, reader)
-    if out.exists() and not out.is_dir():
-        raise InputError(out, "exists and is not a folder")
-    dataset = open_from_config(data, cfg.data, cfg.ground_truth, cfg.vehicle.body_to_lidar())
+    cfg = shared.resolve(*overrides)
+    require_folder(out)
+    dataset = open_data(data, cfg)
     sequence = dataset.sequence(seq)
     chosen = parse_selection(frames, sequence.indices)
     console = Console(stderr=True)
@@ -79,7 +73,7 @@ def build_maps(
         TextColumn("{task.fields[written]} maps"),
         TimeRemainingColumn(),
         console=console,
-        disable=quiet,
+        disable=shared.quiet,
     ) as progress:
         task = progress.add_task(f"{cfg.terrain.kind} {seq}", total=None, written=0)
 

@@ -8,15 +8,16 @@ from typing import Annotated
 
 import typer
 
-from terracld.cli.common import ConfigOption, QuietOption, ReaderOption, SetOption
+from terracld.cli.common import OutOption, SeqOption, Shared, shared_options
 
 DEFAULT_FRAMES = 10  # frames spread along the sequence without --frames
 
 
+@shared_options()
 def classes(
     model: Annotated[Path, typer.Argument(help="model.pt of a training run.")],
     data: Annotated[Path, typer.Option("--data", "-d", help="Dataset root (or one sequence).")],
-    seq: Annotated[str | None, typer.Option("--seq", "-s", help="Sequence.")] = None,
+    seq: SeqOption = None,
     frames: Annotated[
         str | None,
         typer.Option(
@@ -26,17 +27,14 @@ def classes(
             "the sequence).",
         ),
     ] = None,
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")] = Path("classes"),
-    reader: ReaderOption = None,
-    config: ConfigOption = None,
-    set_: SetOption = None,
-    quiet: QuietOption = False,
+    out: OutOption = Path("classes"),
+    shared: Shared = Shared(),
 ) -> None:
     """Write OUT/levels.yaml (a level per class, to edit), OUT/classes.md and OUT/png/ (a
     picture per class) and print a table of the classes."""
     from rich.console import Console
 
-    from terracld.cli.common import resolve_config, setup_logging
+    from terracld.cli.common import setup_logging
     from terracld.data.selection import parse_selection
     from terracld.errors import InputError
     from terracld.io import atomic_write_text
@@ -55,7 +53,7 @@ def classes(
     )
 
     setup_logging()
-    cfg = resolve_config(config, set_, reader)
+    cfg = shared.resolve()
     predictor = Predictor.load(model, cfg)
     sequence = open_sequence(cfg, data, seq)
     if frames is None:
@@ -64,13 +62,13 @@ def classes(
         chosen = parse_selection(frames, sequence.indices)
     if not chosen:
         raise InputError(data, "the sequence has no frame")
-    console = Console(stderr=True, quiet=quiet)
+    console = Console(stderr=True, quiet=shared.quiet)
     with console.status("feature maps"):
         inputs = frame_inputs(cfg, sequence, chosen, None, out / "maps", with_labels=False)
     predictor.check_channels(inputs.channels, inputs.source or out / "maps")
     levels = predictor.levels
     lines = predictor.policy.lines
-    statistics = predictor.meta.get("class_statistics")
+    statistics = predictor.record.class_statistics
     rows = class_rows(statistics, levels, lines)
 
     predicted = []

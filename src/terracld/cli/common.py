@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+import inspect
 import logging
+import typing
+from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -26,6 +31,17 @@ ReaderOption = Annotated[
     ),
 ]
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bars.")]
+DataArgument = Annotated[Path, typer.Argument(help="Dataset root (or one sequence folder).")]
+OutOption = Annotated[Path, typer.Option("--out", "-o", help="Output folder.")]
+FramesOption = Annotated[
+    str, typer.Option("--frames", "-f", help="Frames: all, 0-49, 0:2000:40, 1,5,9.")
+]
+SeqOption = Annotated[str | None, typer.Option("--seq", "-s", help="Sequence.")]
+ModelOption = Annotated[Path, typer.Option("--model", "-m", help="model.pt of a training run.")]
+MapsOption = Annotated[
+    Path | None, typer.Option("--maps", help="A build-maps folder holding F_t of the frames.")
+]
+EpochsOption = Annotated[int | None, typer.Option("--epochs", help="learning.epochs.")]
 LevelsOption = Annotated[
     Path | None,
     typer.Option(
@@ -73,3 +89,65 @@ def resolve_config(
 
         extra.append(f"levels.mapping={json.dumps(read_levels_file(levels))}")
     return load_config(config, extra)
+
+
+@dataclasses.dataclass(frozen=True)
+class Shared:
+    """The options that end a command's list, in the order of its help."""
+
+    reader: ReaderOption = None
+    levels_file: LevelsOption = None
+    config: ConfigOption = None
+    set_: SetOption = None
+    quiet: QuietOption = False
+
+    def resolve(self, *overrides: str):
+        """The validated TerraConfig of these options, ``overrides`` applied after ``--set``."""
+        extra = [*(self.set_ or []), *overrides]
+        return resolve_config(self.config, extra, self.reader, self.levels_file)
+
+
+def shared_options(
+    *, reader: bool = True, levels: bool = False
+) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """The command with its parameter ``shared: Shared`` shown to typer as Shared's options
+    after its own (``--reader`` unless ``reader`` is False, ``--levels`` when ``levels``)."""
+    off = {"reader": not reader, "levels_file": not levels}
+    fields = [f for f in dataclasses.fields(Shared) if not off.get(f.name)]
+    hints = typing.get_type_hints(Shared, include_extras=True)
+    added = [
+        inspect.Parameter(
+            f.name, inspect.Parameter.KEYWORD_ONLY, default=f.default, annotation=hints[f.name]
+        )
+        for f in fields
+    ]
+
+    def decorate(func: Callable[..., Any]) -> Callable[..., Any]:
+        own = inspect.signature(func, eval_str=True)
+        params = [p for p in own.parameters.values() if p.name != "shared"]
+
+        @functools.wraps(func)
+        def run(**kwargs: Any) -> Any:
+            shared = Shared(**{f.name: kwargs.pop(f.name, f.default) for f in fields})
+            return func(**kwargs, shared=shared)
+
+        run.__signature__ = own.replace(parameters=[*params, *added])
+        run.__annotations__ = {p.name: p.annotation for p in [*params, *added]}
+        return run
+
+    return decorate
+
+
+def open_data(data: Path, cfg):
+    """The dataset at ``data`` with the reader, ontology, level table and T_BL of ``cfg``."""
+    from terracld.data.factory import open_from_config
+
+    return open_from_config(data, cfg.data, cfg.ground_truth, cfg.vehicle.body_to_lidar())
+
+
+def require_folder(out: Path) -> None:
+    """Stop with one line when ``out`` exists as something other than a folder."""
+    from terracld.errors import InputError
+
+    if out.exists() and not out.is_dir():
+        raise InputError(out, "exists and is not a folder")

@@ -17,7 +17,7 @@ from typing import Annotated
 
 import typer
 
-from terracld.cli.common import ConfigOption, QuietOption, SetOption
+from terracld.cli.common import OutOption, Shared, shared_options
 from terracld.cli.experiment import AblationOption
 
 
@@ -63,8 +63,9 @@ def simulate_once(
     return path
 
 
+@shared_options(reader=False)
 def demo(
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")] = Path("runs/demo"),
+    out: OutOption = Path("runs/demo"),
     world: Annotated[str, typer.Option(help="Simulated world: meadow, gobi or hills.")] = "meadow",
     seed: Annotated[int, typer.Option(help="Seed of the world, routes and scans.")] = 0,
     frames: Annotated[int, typer.Option(help="Scans a route (10 Hz).")] = 300,
@@ -84,9 +85,7 @@ def demo(
         typer.Option(help="RELLIS-3D frames to summarise (default: the bundled examples)."),
     ] = None,
     ablation: AblationOption = None,
-    config: ConfigOption = None,
-    set_: SetOption = None,
-    quiet: QuietOption = False,
+    shared: Shared = Shared(),
 ) -> None:
     """Simulate a world with training, validation and test routes, run our method and both
     baselines on it, write the report."""
@@ -94,7 +93,7 @@ def demo(
 
     from rich.console import Console
 
-    from terracld.cli.common import setup_logging
+    from terracld.cli.common import require_folder, setup_logging
     from terracld.cli.experiment import rich_progress
     from terracld.cli.info import render_summary
     from terracld.config import load_config
@@ -107,11 +106,11 @@ def demo(
 
     setup_logging()
     console = Console()
-    if out.exists() and not out.is_dir():
-        raise InputError(out, "exists and is not a folder")
+    require_folder(out)
     if world not in ("meadow", "gobi", "hills"):
         raise ConfigError(f"--world {world!r}: expected meadow, gobi or hills")
-    cfg = load_config(config, set_ or [], base=world_config(world))  # the world's GT table
+    base = world_config(world)  # the world's GT table
+    cfg = load_config(shared.config, shared.set_ or [], base=base)
     if ablation is not None:
         read_ablation(ablation)  # a wrong folder fails now, not after the simulation
     if real_data is not None and not real_data.is_dir():
@@ -120,7 +119,7 @@ def demo(
     console.rule(
         f"1. simulating a {world} world: training, validation and test routes of {frames} scans"
     )
-    data = simulate_once(out / "data", world, seed, frames, columns, quiet)
+    data = simulate_once(out / "data", world, seed, frames, columns, shared.quiet)
     console.rule("2. experiment: " + methods)
     names = [m.strip() for m in methods.split(",") if m.strip()]
     metrics = run_experiment_command(
@@ -133,7 +132,7 @@ def demo(
         val_seq="00001",
         val_frames=val_frames,
         test_frames=test_frames,
-        progress=rich_progress(quiet),
+        progress=rich_progress(shared.quiet),
         title=f"terracld demo: simulated {world} world",
         ablation=ablation,
     )
@@ -153,7 +152,7 @@ def demo(
         console.rule(f"3. the real RELLIS-3D frames in {source}")
         dataset = open_dataset(source, reader="rellis3d")
         for name in dataset.sequences():
-            summary = summarise_sequence(dataset, name, progress=not quiet)
+            summary = summarise_sequence(dataset, name, progress=not shared.quiet)
             render_summary(console, summary, per_frame=len(summary.frames) <= 10)
     console.print(
         f"report: {out / 'experiment' / 'report.html'} (and report.md)  "

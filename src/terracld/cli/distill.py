@@ -7,12 +7,13 @@ from typing import Annotated
 
 import typer
 
-from terracld.cli.common import ConfigOption, QuietOption, ReaderOption, SetOption
+from terracld.cli.common import ModelOption, Shared, shared_options
 
 
+@shared_options()
 def distill(
     data: Annotated[Path, typer.Argument(help="Dataset root (RELLIS-3D or SemanticKITTI).")],
-    model: Annotated[Path, typer.Option("--model", "-m", help="model.pt of a training run.")],
+    model: ModelOption,
     seq: Annotated[str, typer.Option("--seq", "-s", help="Training drive.")],
     val_seq: Annotated[str, typer.Option("--val-seq", help="Validation drive: chooses the epoch.")],
     test_seq: Annotated[
@@ -37,10 +38,7 @@ def distill(
         typer.Option("--teacher-strides", help="Dense strides the teacher is scored at, e.g. 1,3."),
     ] = "3",
     epochs: Annotated[int | None, typer.Option("--epochs", help="distill.epochs.")] = None,
-    reader: ReaderOption = None,
-    config: ConfigOption = None,
-    set_: SetOption = None,
-    quiet: QuietOption = False,
+    shared: Shared = Shared(),
 ) -> None:
     """Write OUT/student.pt, distill_log.csv, distill.json (the test table with --test-seq).
 
@@ -49,53 +47,47 @@ def distill(
     """
     from rich.console import Console
 
-    from terracld.cli.common import resolve_config, setup_logging
+    from terracld.cli.common import open_data, require_folder, setup_logging
     from terracld.cli.experiment import rich_progress
-    from terracld.data.factory import open_from_config
     from terracld.data.selection import parse_selection
     from terracld.errors import InputError
     from terracld.experiment.distill import run_distill, score_on_test, write_record
     from terracld.learning.distill import DistillSettings
-    from terracld.model.student import StudentConfig
 
     setup_logging()
-    overrides = list(set_ or [])
-    if epochs is not None:
-        overrides.append(f"distill.epochs={epochs}")
-    cfg = resolve_config(config, overrides, reader)
+    overrides = [] if epochs is None else [f"distill.epochs={epochs}"]
+    cfg = shared.resolve(*overrides)
     if not model.is_file():
         raise InputError(model, "model file not found")
     out = out if out is not None else model.parent
-    if out.exists() and not out.is_dir():
-        raise InputError(out, "exists and is not a folder")
+    require_folder(out)
     if val_seq == seq or (test_seq is not None and test_seq in (seq, val_seq)):
         raise typer.BadParameter("training, validation and test drives must differ")
     d = cfg.distill
-    dataset = open_from_config(data, cfg.data, cfg.ground_truth, cfg.vehicle.body_to_lidar())
+    dataset = open_data(data, cfg)
     train_idx = parse_selection(frames or d.train_frames, dataset.sequence(seq).indices)
     val_idx = parse_selection(val_frames or d.val_frames, dataset.sequence(val_seq).indices)
-    if d.threads:
+    if cfg.stream.threads:
         import torch
 
-        torch.set_num_threads(d.threads)
+        torch.set_num_threads(cfg.stream.threads)
     from terracld.learning.student_model import resolve_dtype
 
     dtype = resolve_dtype(cfg.stream.student_dtype)  # trained and chosen as it will stream
-    settings = DistillSettings(d.epochs, d.batch, d.lr, d.weight_decay, d.seed, dtype)
-    scfg = StudentConfig(width=d.width, first_kernel=d.first_kernel, dilations=tuple(d.dilations))
+    settings = DistillSettings(epochs=d.epochs, seed=cfg.learning.seed, dtype=dtype)
     console = Console(stderr=True)
 
     def epoch_line(row: dict) -> None:
-        if not quiet:
+        if not shared.quiet:
             console.print(
                 f"epoch {row['epoch']:3d}  loss {row['loss']:.4f}  validation agreement: "
                 f"level {row['val_level_agreement']:.4f}  class {row['val_class_agreement']:.4f}"
             )
 
-    progress = rich_progress(quiet)
+    progress = rich_progress(shared.quiet)
     student, record = run_distill(
-        cfg, dataset, model, seq, val_seq, train_idx, val_idx, out, settings, scfg,
-        progress, epoch_line,
+        cfg, dataset, model, seq, val_seq, train_idx, val_idx, out, settings,
+        progress=progress, on_epoch=epoch_line,
     )  # fmt: skip
     if test_seq is not None:
         test_idx = parse_selection(test_frames, dataset.sequence(test_seq).indices)

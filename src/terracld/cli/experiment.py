@@ -8,13 +8,7 @@ from typing import Annotated
 
 import typer
 
-from terracld.cli.common import (
-    ConfigOption,
-    LevelsOption,
-    QuietOption,
-    ReaderOption,
-    SetOption,
-)
+from terracld.cli.common import EpochsOption, OutOption, Shared, shared_options
 
 DataOption = Annotated[Path, typer.Option("--data", "-d", help="Dataset root (RELLIS-3D layout).")]
 TrainSeqOption = Annotated[str, typer.Option("--train-seq", help="Sequence the vehicle drove.")]
@@ -39,8 +33,6 @@ TrainFramesOption = Annotated[
 TestFramesOption = Annotated[
     str | None, typer.Option("--test-frames", help="Test frames; default all.")
 ]
-EpochsOption = Annotated[int | None, typer.Option("--epochs", help="learning.epochs.")]
-OutOption = Annotated[Path, typer.Option("--out", "-o", help="Output folder.")]
 AblationOption = Annotated[
     Path | None,
     typer.Option(
@@ -62,15 +54,12 @@ def rich_progress(quiet: bool):
     return wrap
 
 
-def _config(config, set_, reader, epochs, levels_file=None):
-    from terracld.cli.common import resolve_config
-
-    overrides = list(set_ or [])
-    if epochs is not None:
-        overrides.append(f"learning.epochs={epochs}")
-    return resolve_config(config, overrides, reader, levels_file)
+def epochs_override(epochs: int | None) -> list[str]:
+    """``--set`` lines of an ``--epochs`` option."""
+    return [] if epochs is None else [f"learning.epochs={epochs}"]
 
 
+@shared_options(levels=True)
 def experiment(
     data: DataOption,
     train_seq: TrainSeqOption,
@@ -94,11 +83,7 @@ def experiment(
     tsne: Annotated[bool, typer.Option("--tsne/--no-tsne", help="t-SNE of the embeddings.")] = True,
     ablation: AblationOption = None,
     epochs: EpochsOption = None,
-    reader: ReaderOption = None,
-    levels_file: LevelsOption = None,
-    config: ConfigOption = None,
-    set_: SetOption = None,
-    quiet: QuietOption = False,
+    shared: Shared = Shared(),
 ) -> None:
     """Build the terrain models, label the training drive, train (or fit), choose and score on
     the validation sequence (--val-seq), predict and score the test sequence.
@@ -112,11 +97,11 @@ def experiment(
     from terracld.experiment.pipeline import run_experiment_command
 
     setup_logging()
-    cfg = _config(config, set_, reader, epochs, levels_file)
-    if levels_file is not None:
+    cfg = shared.resolve(*epochs_override(epochs))
+    if shared.levels_file is not None:
         from terracld.levels.file import read_levels_file
 
-        read_levels_file(levels_file, cfg.learning.k)
+        read_levels_file(shared.levels_file, cfg.learning.k)
     methods = list(dict.fromkeys(method or ["cld"]))
     if upper_bound and "supervised" not in methods:
         methods.append("supervised")
@@ -132,7 +117,7 @@ def experiment(
         out,
         train_frames,
         test_frames,
-        progress=rich_progress(quiet),
+        progress=rich_progress(shared.quiet),
         tsne=tsne,
         ablation=ablation,
         val_seq=val_seq,
@@ -148,6 +133,7 @@ def experiment(
     typer.echo(f"report: {out / 'report.html'} (and report.md)")
 
 
+@shared_options()
 def ablation(
     data: DataOption,
     train_seq: TrainSeqOption,
@@ -161,10 +147,7 @@ def ablation(
         str, typer.Option("--groups", help="Comma-separated: input, encoder, loss, k.")
     ] = "input,encoder,loss,k",
     epochs: EpochsOption = None,
-    reader: ReaderOption = None,
-    config: ConfigOption = None,
-    set_: SetOption = None,
-    quiet: QuietOption = False,
+    shared: Shared = Shared(),
 ) -> None:
     """The paper's ablations in one run: input (S-BEV, M-BEV, F), encoder (ResNet-18, AlexNet,
     LW-Transformer), loss (L_cont, L_cls, L_sum), K from 2 to 8.
@@ -179,9 +162,9 @@ def ablation(
     from terracld.experiment.report import render_k_plot, write_report
 
     setup_logging()
-    base = _config(config, set_, reader, epochs)
+    base = shared.resolve(*epochs_override(epochs))
     chosen = [g.strip() for g in groups.split(",") if g.strip()]
-    progress = rich_progress(quiet)
+    progress = rich_progress(shared.quiet)
 
     def run_variant(cfg, folder: Path) -> dict:
         result = run_experiment(

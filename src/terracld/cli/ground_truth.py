@@ -2,25 +2,18 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Annotated
-
-import typer
-
-from terracld.cli.common import ConfigOption, QuietOption, ReaderOption, SetOption
-from terracld.cli.label import FramesOption, OutOption, PngEveryOption, SeqOption
+from terracld.cli.common import DataArgument, FramesOption, OutOption, Shared, shared_options
+from terracld.cli.label import FirstSeqOption, PngEveryOption
 
 
+@shared_options()
 def ground_truth(
-    data: Annotated[Path, typer.Argument(help="Dataset root (or one sequence folder).")],
+    data: DataArgument,
     out: OutOption,
-    seq: SeqOption = None,
+    seq: FirstSeqOption = None,
     frames: FramesOption = "all",
     png_every: PngEveryOption = 0,
-    reader: ReaderOption = None,
-    config: ConfigOption = None,
-    set_: SetOption = None,
-    quiet: QuietOption = False,
+    shared: Shared = Shared(),
 ) -> None:
     """Ground-truth level maps (OUT/GT_NNNNNN.npz) and Fig. 9a-like pictures (OUT/png/).
 
@@ -32,9 +25,8 @@ def ground_truth(
     from rich.progress import track
     from rich.table import Table
 
-    from terracld.cli.common import resolve_config, setup_logging
+    from terracld.cli.common import open_data, setup_logging
     from terracld.config import write_resolved_config
-    from terracld.data.factory import open_from_config
     from terracld.data.ontology import Level
     from terracld.data.selection import parse_selection
     from terracld.evaluation.gt_runner import ground_truth_frames
@@ -42,8 +34,8 @@ def ground_truth(
     from terracld.labels.store import save_grid_map
 
     setup_logging()
-    cfg = resolve_config(config, set_, reader)
-    dataset = open_from_config(data, cfg.data, cfg.ground_truth, cfg.vehicle.body_to_lidar())
+    cfg = shared.resolve()
+    dataset = open_data(data, cfg)
     name = seq or dataset.sequences()[0]
     sequence = dataset.sequence(name)
     chosen = parse_selection(frames, sequence.indices)
@@ -59,9 +51,8 @@ def ground_truth(
         n_cells=cfg.grid.n_cells,
         past=g.past_frames,
         future=g.future_frames,
-        stride=g.stride,
     )
-    if not quiet:
+    if not shared.quiet:
         results = track(
             results, total=len(chosen), description=f"ground truth {name}", transient=True
         )

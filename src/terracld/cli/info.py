@@ -2,16 +2,16 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from terracld.cli.common import ConfigOption, QuietOption, ReaderOption, SetOption
+from terracld.cli.common import DataArgument, Shared, shared_options
 
 
+@shared_options()
 def info(
-    data: Annotated[Path, typer.Argument(help="Dataset root (or one sequence folder).")],
+    data: DataArgument,
     seq: Annotated[
         list[str] | None, typer.Option("--seq", "-s", help="Sequence(s) to describe; default all.")
     ] = None,
@@ -25,25 +25,21 @@ def info(
             help="A class histogram per frame (default: when at most 10 frames are read).",
         ),
     ] = None,
-    reader: ReaderOption = None,
-    config: ConfigOption = None,
-    set_: SetOption = None,
-    quiet: QuietOption = False,
+    shared: Shared = Shared(),
 ) -> None:
     """Sequences, frame counts, points a frame, label histograms, and the route of the poses."""
     from rich.console import Console
 
-    from terracld.cli.common import resolve_config, setup_logging
-    from terracld.data.factory import open_from_config
+    from terracld.cli.common import open_data, setup_logging
     from terracld.data.summary import summarise_sequence
 
     setup_logging()
-    cfg = resolve_config(config, set_, reader)
-    dataset = open_from_config(data, cfg.data, cfg.ground_truth, cfg.vehicle.body_to_lidar())
+    cfg = shared.resolve()
+    dataset = open_data(data, cfg)
     console = Console()
     names = seq or dataset.sequences()
     for name in names:
-        summary = summarise_sequence(dataset, name, frames, progress=not quiet)
+        summary = summarise_sequence(dataset, name, frames, progress=not shared.quiet)
         show = per_frame if per_frame is not None else len(summary.frames) <= 10
         render_summary(console, summary, per_frame=show)
 

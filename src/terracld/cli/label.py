@@ -7,15 +7,11 @@ from typing import Annotated
 
 import typer
 
-from terracld.cli.common import ConfigOption, QuietOption, ReaderOption, SetOption
+from terracld.cli.common import DataArgument, FramesOption, OutOption, Shared, shared_options
 
-SeqOption = Annotated[
+FirstSeqOption = Annotated[
     str | None, typer.Option("--seq", "-s", help="Sequence to use; default the first one.")
 ]
-FramesOption = Annotated[
-    str, typer.Option("--frames", "-f", help="Frames: all, 0-49, 0:2000:40, 1,5,9.")
-]
-OutOption = Annotated[Path, typer.Option("--out", "-o", help="Output folder.")]
 PngEveryOption = Annotated[
     int,
     typer.Option(
@@ -36,17 +32,15 @@ def label_filename(frame: int) -> str:
     return f"G_{frame:06d}.npz"
 
 
+@shared_options()
 def label(
-    data: Annotated[Path, typer.Argument(help="Dataset root (or one sequence folder).")],
+    data: DataArgument,
     out: OutOption,
-    seq: SeqOption = None,
+    seq: FirstSeqOption = None,
     frames: FramesOption = "all",
     png_every: PngEveryOption = 0,
     maps: MapsOption = None,
-    reader: ReaderOption = None,
-    config: ConfigOption = None,
-    set_: SetOption = None,
-    quiet: QuietOption = False,
+    shared: Shared = Shared(),
 ) -> None:
     """Positive masks G_p (OUT/G_NNNNNN.npz) and Fig. 4-like pictures (OUT/png/G_NNNNNN.png).
 
@@ -57,17 +51,16 @@ def label(
     from rich.console import Console
     from rich.progress import track
 
-    from terracld.cli.common import resolve_config, setup_logging
+    from terracld.cli.common import open_data, setup_logging
     from terracld.config import write_resolved_config
-    from terracld.data.factory import open_from_config
     from terracld.data.selection import parse_selection
     from terracld.labels.frames import label_frames, label_kwargs
     from terracld.labels.positive_pictures import render_positive_overlay
     from terracld.labels.store import save_grid_map
 
     setup_logging()
-    cfg = resolve_config(config, set_, reader)
-    dataset = open_from_config(data, cfg.data, cfg.ground_truth, cfg.vehicle.body_to_lidar())
+    cfg = shared.resolve()
+    dataset = open_data(data, cfg)
     name = seq or dataset.sequences()[0]
     sequence = dataset.sequence(name)
     sequence.require_poses()
@@ -80,7 +73,7 @@ def label(
         **label_kwargs(cfg),
         maps_dir=maps,
     )
-    if not quiet:
+    if not shared.quiet:
         results = track(results, total=len(chosen), description=f"labelling {name}", transient=True)
     counts = []
     for k, lf in enumerate(results):

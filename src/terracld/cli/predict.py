@@ -8,43 +8,39 @@ from typing import Annotated
 import typer
 
 from terracld.cli.common import (
-    ConfigOption,
-    LevelsOption,
-    QuietOption,
-    ReaderOption,
-    SetOption,
+    DataArgument,
+    FramesOption,
+    MapsOption,
+    ModelOption,
+    OutOption,
+    SeqOption,
+    Shared,
+    shared_options,
 )
 
 
+@shared_options(levels=True)
 def predict(
-    data: Annotated[Path, typer.Argument(help="Dataset root (or one sequence folder).")],
-    model: Annotated[Path, typer.Option("--model", "-m", help="model.pt of a training run.")],
-    seq: Annotated[str | None, typer.Option("--seq", "-s", help="Sequence.")] = None,
-    frames: Annotated[
-        str, typer.Option("--frames", "-f", help="Frames: all, 0-49, 0:2000:40, 1,5,9.")
-    ] = "all",
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")] = Path("pred"),
-    maps: Annotated[
-        Path | None, typer.Option("--maps", help="A build-maps folder holding F_t of the frames.")
-    ] = None,
+    data: DataArgument,
+    model: ModelOption,
+    seq: SeqOption = None,
+    frames: FramesOption = "all",
+    out: OutOption = Path("pred"),
+    maps: MapsOption = None,
     png: Annotated[bool, typer.Option("--png/--no-png", help="PNGs like Fig. 9b.")] = True,
-    reader: ReaderOption = None,
-    levels_file: LevelsOption = None,
-    config: ConfigOption = None,
-    set_: SetOption = None,
-    quiet: QuietOption = False,
+    shared: Shared = Shared(),
 ) -> None:
     """Write OUT/P_NNNNNN.npz (class, level, confidence, grid) and png/ for each frame."""
     import numpy as np
     from rich.console import Console
     from rich.progress import track
 
-    from terracld.cli.common import resolve_config, setup_logging
+    from terracld.cli.common import setup_logging
     from terracld.config import write_resolved_config
     from terracld.data.selection import parse_selection
     from terracld.io import atomic_write_with
-    from terracld.learning.checkpoint import load_model
     from terracld.learning.inputs import frame_inputs, open_sequence
+    from terracld.learning.model_file import load_model
     from terracld.learning.prediction_pictures import (
         class_legend,
         colour_classes,
@@ -56,14 +52,14 @@ def predict(
     from terracld.picture import yaw_of
 
     setup_logging()
-    cfg = resolve_config(config, set_, reader, levels_file)
-    core, meta = load_model(model)
-    if levels_file is not None:
-        read_levels_file(levels_file, len(meta["levels"]))  # the model's K, or one line
-    predictor = Predictor(core, meta, cfg)
+    cfg = shared.resolve()
+    core, record = load_model(model)
+    if shared.levels_file is not None:
+        read_levels_file(shared.levels_file, record.k)  # the model's K, or one line
+    predictor = Predictor(core, record, cfg)
     sequence = open_sequence(cfg, data, seq)
     chosen = parse_selection(frames, sequence.indices)
-    console = Console(stderr=True, quiet=quiet)
+    console = Console(stderr=True, quiet=shared.quiet)
     with console.status("feature maps"):
         inputs = frame_inputs(cfg, sequence, chosen, maps, out / "maps", with_labels=False)
     predictor.check_channels(inputs.channels, maps or out / "maps")
@@ -71,7 +67,7 @@ def predict(
     write_resolved_config(cfg, out)
     levels = predictor.levels
     items = zip(inputs.frames, inputs.features, inputs.grids, strict=True)
-    if not quiet:
+    if not shared.quiet:
         items = track(items, total=len(chosen), description="predicting", console=console)
     for frame, features, grid in items:
         cls, conf, level = predictor.predict(features)

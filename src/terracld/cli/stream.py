@@ -9,31 +9,31 @@ from typing import Annotated
 import typer
 
 from terracld.cli.common import (
-    ConfigOption,
-    LevelsOption,
-    QuietOption,
-    ReaderOption,
-    SetOption,
+    FramesOption,
+    ModelOption,
+    OutOption,
+    SeqOption,
+    Shared,
+    shared_options,
 )
 
 
-def predictor_meta(model: Path) -> dict:
-    """The metadata of ``model`` (``model.pt``)."""
-    from terracld.learning.checkpoint import load_model
+def model_classes(model: Path) -> int:
+    """K, the number of classes of ``model`` (``model.pt``)."""
+    from terracld.learning.model_file import load_model
 
-    return load_model(model)[1]
+    return load_model(model)[1].k
 
 
+@shared_options(levels=True)
 def stream(
     data: Annotated[
         Path, typer.Argument(help="Dataset root, sequence folder, ROS 1/2 bag or MCAP file.")
     ],
-    model: Annotated[Path, typer.Option("--model", "-m", help="model.pt of a training run.")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")] = Path("stream"),
-    seq: Annotated[str | None, typer.Option("--seq", "-s", help="Sequence.")] = None,
-    frames: Annotated[
-        str, typer.Option("--frames", "-f", help="Frames: all, 0-49, 0:2000:40, 1,5,9.")
-    ] = "all",
+    model: ModelOption,
+    out: OutOption = Path("stream"),
+    seq: SeqOption = None,
+    frames: FramesOption = "all",
     png_every: Annotated[
         int, typer.Option("--png-every", help="PNG + map_server YAML of every N-th map (0: none).")
     ] = 10,
@@ -58,11 +58,7 @@ def stream(
         Path | None,
         typer.Option("--foxglove-mcap", help="Also write the Foxglove channels to this MCAP."),
     ] = None,
-    reader: ReaderOption = None,
-    levels_file: LevelsOption = None,
-    config: ConfigOption = None,
-    set_: SetOption = None,
-    quiet: QuietOption = False,
+    shared: Shared = Shared(),
 ) -> None:
     """Write OUT/P_NNNNNN.npz per frame, png/, latency.json; print per-stage latency.
 
@@ -74,7 +70,7 @@ def stream(
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
-    from terracld.cli.common import resolve_config, setup_logging
+    from terracld.cli.common import require_folder, setup_logging
     from terracld.config import write_resolved_config
     from terracld.data.selection import parse_selection
     from terracld.errors import InputError
@@ -90,9 +86,8 @@ def stream(
         raise typer.BadParameter("must lie in [0, 65535]", param_hint="--port")
     if foxglove_wait < 0:
         raise typer.BadParameter("must be >= 0", param_hint="--foxglove-wait")
-    cfg = resolve_config(config, set_, reader, levels_file)
-    if out.exists() and not out.is_dir():
-        raise InputError(out, "exists and is not a folder")
+    cfg = shared.resolve()
+    require_folder(out)
     if bag is not None:
         from terracld.stream.rosbag_out import check_bag_target
 
@@ -104,10 +99,10 @@ def stream(
 
         torch.set_num_threads(cfg.stream.threads)
     sequence = open_sequence(cfg, data, seq)
-    if levels_file is not None:
+    if shared.levels_file is not None:
         from terracld.levels.file import read_levels_file
 
-        read_levels_file(levels_file, len(predictor_meta(model)["levels"]))
+        read_levels_file(shared.levels_file, model_classes(model))
     predictor = make_stream(cfg, model, has_poses=sequence.poses is not None)
     chosen = parse_selection(frames, sequence.indices)
     out.mkdir(parents=True, exist_ok=True)
@@ -122,7 +117,7 @@ def stream(
             MofNCompleteColumn(),
             TextColumn("{task.fields[status]}"),
             console=err,
-            disable=quiet,
+            disable=shared.quiet,
         ) as progress,
     ):
         sinks = open_sinks(outputs, cfg, bag, foxglove, port, foxglove_wait, foxglove_mcap)
@@ -139,7 +134,7 @@ def stream(
             chosen,
             out,
             cfg.stream.rate,
-            cfg.stream.frame_id,
+            cfg.stream.map_frame,
             png_every,
             mosaic,
             on_frame=advance,

@@ -7,11 +7,12 @@ from typing import Annotated
 
 import typer
 
-from terracld.cli.common import ConfigOption, QuietOption, ReaderOption, SetOption
+from terracld.cli.common import DataArgument, EpochsOption, MapsOption, Shared, shared_options
 
 
+@shared_options()
 def train(
-    data: Annotated[Path, typer.Argument(help="Dataset root (or one sequence folder).")],
+    data: DataArgument,
     seq: Annotated[str | None, typer.Option("--seq", "-s", help="Training sequence.")] = None,
     out: Annotated[Path, typer.Option("--out", "-o", help="Run folder.")] = Path("run"),
     frames: Annotated[
@@ -23,13 +24,11 @@ def train(
             "learning.key_frames spread along the sequence.",
         ),
     ] = None,
-    maps: Annotated[
-        Path | None, typer.Option("--maps", help="A build-maps folder holding F_t of the frames.")
-    ] = None,
+    maps: MapsOption = None,
     resume: Annotated[
         bool, typer.Option("--resume", help="Continue OUT/checkpoint.pt of a stopped run.")
     ] = False,
-    epochs: Annotated[int | None, typer.Option("--epochs", help="learning.epochs.")] = None,
+    epochs: EpochsOption = None,
     allow_few_positives: Annotated[
         bool,
         typer.Option(
@@ -38,10 +37,7 @@ def train(
             "wheel-track cells than learning.min_positives.",
         ),
     ] = False,
-    reader: ReaderOption = None,
-    config: ConfigOption = None,
-    set_: SetOption = None,
-    quiet: QuietOption = False,
+    shared: Shared = Shared(),
 ) -> None:
     """Train; writes OUT/config.yaml, log.csv, checkpoint.pt (each epoch) and model.pt.
 
@@ -49,7 +45,8 @@ def train(
     """
     from rich.console import Console
 
-    from terracld.cli.common import resolve_config, setup_logging
+    from terracld.cli.common import setup_logging
+    from terracld.cli.experiment import epochs_override
     from terracld.data.selection import parse_selection
     from terracld.errors import InputError
     from terracld.learning import distributed as dist
@@ -57,12 +54,7 @@ def train(
     from terracld.learning.training import resolve_device, run_training
 
     setup_logging()
-    overrides = list(set_ or [])
-    if epochs is not None:
-        overrides.append(f"learning.epochs={epochs}")
-    if allow_few_positives:
-        overrides.append("learning.positives_check=warn")
-    cfg = resolve_config(config, overrides, reader)
+    cfg = shared.resolve(*epochs_override(epochs))
     if resume and not (out / "checkpoint.pt").is_file():
         raise InputError(
             out / "checkpoint.pt", "not found: nothing to resume (train without --resume)"
@@ -73,7 +65,7 @@ def train(
 
         device = __import__("torch").device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
     dist.init_from_env(device)
-    console = Console(stderr=True, quiet=quiet or dist.rank() != 0)
+    console = Console(stderr=True, quiet=shared.quiet or dist.rank() != 0)
     try:
         sequence = open_sequence(cfg, data, seq)
         sequence.require_poses()
@@ -92,11 +84,19 @@ def train(
             dist.barrier()
         progress, bar = _progress(console, cfg.learning.epochs)
         with bar:
-            _, meta = run_training(cfg, inputs, out, device, resume=resume, progress=progress)
-        last = meta["log"][-1]
+            _, record = run_training(
+                cfg,
+                inputs,
+                out,
+                device,
+                resume=resume,
+                progress=progress,
+                allow_few_positives=allow_few_positives,
+            )
+        last = record.log[-1]
         console.print(
-            f"trained {len(meta['log'])} epochs: loss {last['loss']:.4f}, "
-            f"{last['windows_per_s']:.1f} windows/s; levels per class {meta['levels']}; "
+            f"trained {len(record.log)} epochs: loss {last['loss']:.4f}, "
+            f"{last['windows_per_s']:.1f} windows/s; levels per class {list(record.levels)}; "
             f"model {out / 'model.pt'}"
         )
     finally:

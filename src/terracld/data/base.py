@@ -19,7 +19,7 @@ from typing import Protocol
 import numpy as np
 
 from terracld.data.frame import Frame
-from terracld.data.ontology import LevelTable, Ontology
+from terracld.data.ontology import LEVEL_TABLES, LevelTable, Ontology, get_ontology
 from terracld.data.poses import read_poses
 from terracld.data.selection import parse_selection
 from terracld.errors import InputError, TerraError
@@ -211,15 +211,54 @@ class FolderSequence:
         self, selection: str | Sequence[int] | None = None, keep_padding: bool | None = None
     ) -> Iterator[Frame]:
         """Frames one at a time, in order, for a selection spec or a list of frame numbers."""
-        if selection is None or isinstance(selection, str):
-            chosen = parse_selection(selection, self.indices)
-        else:
-            chosen = [int(i) for i in selection]
-        for index in chosen:
+        for index in chosen_frames(selection, self.indices):
             yield self.frame(index, keep_padding)
 
     def __len__(self) -> int:
         return len(self.indices)
+
+
+def chosen_frames(selection: str | Sequence[int] | None, indices: Sequence[int]) -> list[int]:
+    """The frame numbers of a selection spec (``None``: all of ``indices``) or of a list."""
+    if selection is None or isinstance(selection, str):
+        return parse_selection(selection, indices)
+    return [int(i) for i in selection]
+
+
+class NamedSequences:
+    """A reader's dataset: root, ontology, level table (``layout``'s by default) and the
+    sequences that the subclass's ``find_sequences`` names; ``kind``: a sequence in messages."""
+
+    layout = "rellis3d"
+    kind = "sequence"
+
+    def __init__(
+        self,
+        root: Path,
+        ontology: Ontology | None = None,
+        levels: LevelTable | None = None,
+        keep_padding: bool = False,
+    ) -> None:
+        self.root = root
+        self.ontology = ontology or get_ontology(self.layout)
+        self.levels = levels or LEVEL_TABLES[self.layout]
+        self.keep_padding = keep_padding
+        self._paths = self.find_sequences(root)
+
+    def find_sequences(self, root: Path) -> dict[str, Path]:
+        raise NotImplementedError  # name -> path; an InputError when there is none
+
+    def sequences(self) -> list[str]:
+        return list(self._paths)
+
+    def sequence_path(self, name: str) -> Path:
+        path = self._paths.get(name)
+        if path is None:
+            raise InputError(
+                self.root / name,
+                f"no such {self.kind}; this dataset has {', '.join(self._paths)}",
+            )
+        return path
 
 
 _READERS: dict[str, Callable[..., DatasetReader]] = {}

@@ -11,6 +11,7 @@ import numpy as np
 
 from terracld.config import DataConfig, GroundTruthConfig
 from terracld.data.base import DatasetReader, detect_reader, open_dataset
+from terracld.data.level import LEVEL_TOLERANCE
 from terracld.data.ontology import LEVEL_TABLES, LevelTable, get_ontology
 from terracld.data.rosbag import BagOptions
 from terracld.errors import ConfigError, InputError
@@ -73,8 +74,7 @@ def open_from_config(
         raise ConfigError(f"ground_truth class lists: {exc.args[0]}") from None
     if data.level_world == "never":
         return dataset
-    tolerance = math.radians(data.level_tolerance_deg)
-    return LevelledDataset(dataset, data.level_world, tolerance, body_to_lidar)  # type: ignore[return-value]
+    return LevelledDataset(dataset, data.level_world, LEVEL_TOLERANCE, body_to_lidar)  # type: ignore[return-value]
 
 
 class LevelledDataset:

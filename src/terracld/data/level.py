@@ -7,7 +7,7 @@ The drive's up direction is the mean of the vehicle's up vectors over the drive,
 ``u = mean_k R^WB_k e_z`` with ``R^WB_k = R^WL_k (R^BL)⁻¹``. Its tilt is ``θ = ∠(u, e_z)``. A
 frame is levelled by the smallest rotation ``R_level`` that takes ``u`` to ``e_z`` (about the
 axis ``u × e_z``, through the world origin), applied to every pose: ``T'_k = R_level T_k``.
-A frame is levelled only when ``θ`` exceeds ``data.level_tolerance_deg``.
+In mode ``auto`` a frame is levelled only when ``θ`` exceeds :data:`LEVEL_TOLERANCE` (5°).
 """
 
 from __future__ import annotations
@@ -15,6 +15,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+LEVEL_TOLERANCE = math.radians(5.0)  # rad, tilt up to which mode auto leaves a frame as it is
 
 
 def drive_up(lidar_poses: np.ndarray, t_body_lidar: np.ndarray | None = None) -> np.ndarray:
@@ -51,7 +53,7 @@ def level_poses(
     lidar_poses: np.ndarray,  # (S, 4, 4) sensor -> world
     t_body_lidar: np.ndarray | None,  # (4, 4) T_BL, or None for the identity
     mode: str = "auto",  # "auto": level when tilted more than the tolerance; "always"; "never"
-    tolerance: float = math.radians(5.0),  # rad
+    tolerance: float = LEVEL_TOLERANCE,  # rad
 ) -> tuple[np.ndarray, float, bool]:
     """The poses in a level frame, the drive's tilt (rad) and whether they were levelled."""
     if mode not in ("auto", "always", "never"):

@@ -11,8 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from terracld.data.base import FolderSequence, register_reader
-from terracld.data.ontology import LEVEL_TABLES, LevelTable, Ontology, get_ontology
+from terracld.data.base import FolderSequence, NamedSequences, register_reader
 from terracld.errors import InputError
 from terracld.io import atomic_write_bytes, require_complete
 
@@ -22,39 +21,22 @@ POSES = "poses.txt"
 CALIB = "calib.txt"
 
 
-class Rellis3DDataset:
+class Rellis3DDataset(NamedSequences):
     """A folder of RELLIS-3D sequences."""
 
-    def __init__(
-        self,
-        root: Path,
-        ontology: Ontology | None = None,
-        levels: LevelTable | None = None,
-        keep_padding: bool = False,
-    ) -> None:
-        self.root = root
-        self.ontology = ontology or get_ontology("rellis3d")
-        self.levels = levels or LEVEL_TABLES["rellis3d"]
-        self.keep_padding = keep_padding
+    layout = "rellis3d"
+
+    def find_sequences(self, root: Path) -> dict[str, Path]:
         require_complete(root, "dataset")
         if (root / SCAN_DIR).is_dir():  # ROOT is itself a sequence
-            self._dirs = {root.name: root}
-        else:
-            self._dirs = {
-                p.name: p for p in sorted(root.iterdir()) if p.is_dir() and (p / SCAN_DIR).is_dir()
-            }
-        if not self._dirs:
+            return {root.name: root}
+        dirs = {p.name: p for p in sorted(root.iterdir()) if p.is_dir() and (p / SCAN_DIR).is_dir()}
+        if not dirs:
             raise InputError(root, f"no RELLIS-3D sequence here (no SEQ/{SCAN_DIR} folder)")
-
-    def sequences(self) -> list[str]:
-        return list(self._dirs)
+        return dirs
 
     def sequence(self, name: str) -> FolderSequence:
-        path = self._dirs.get(name)
-        if path is None:
-            raise InputError(
-                self.root / name, f"no such sequence; this dataset has {', '.join(self._dirs)}"
-            )
+        path = self.sequence_path(name)
         return FolderSequence.open(
             name,
             path,

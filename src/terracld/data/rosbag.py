@@ -30,10 +30,8 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from terracld.data.base import is_recording, register_reader
+from terracld.data.base import NamedSequences, chosen_frames, is_recording, register_reader
 from terracld.data.frame import Frame
-from terracld.data.ontology import LEVEL_TABLES, LevelTable, Ontology, get_ontology
-from terracld.data.selection import parse_selection
 from terracld.errors import InputError, TerraError
 
 log = logging.getLogger("terracld.data")
@@ -185,10 +183,8 @@ class BagSequence:
         """Frames in order; one pass over the recording for the whole selection."""
         from rosbags.highlevel import AnyReader
 
-        if selection is None or isinstance(selection, str):
-            chosen = parse_selection(selection, self.indices)
-        else:
-            chosen = [int(i) for i in selection]
+        chosen = chosen_frames(selection, self.indices)
+        if selection is not None and not isinstance(selection, str):
             bad = [i for i in chosen if not 0 <= i < len(self.indices)]
             if bad:
                 raise TerraError(f"recording {self.path} has no frame {bad[0]}")
@@ -349,43 +345,30 @@ def _pose_samples(
     return np.asarray(times, np.int64), np.asarray(poses).reshape(-1, 4, 4)
 
 
-class BagDataset:
+class BagDataset(NamedSequences):
     """One recording, or a folder of recordings, as a dataset of sequences."""
 
-    def __init__(
-        self,
-        root: Path,
-        ontology: Ontology | None = None,
-        levels: LevelTable | None = None,
-        keep_padding: bool = False,
-        options: BagOptions | None = None,
-    ) -> None:
-        self.root = root
-        self.ontology = ontology or get_ontology("rellis3d")
-        self.levels = levels or LEVEL_TABLES["rellis3d"]
-        self.keep_padding = keep_padding
-        self.options = options or BagOptions()
-        if is_recording(root):
-            self._paths = {root.stem if root.is_file() else root.name: root}
-        else:
-            self._paths = {
-                (p.stem if p.is_file() else p.name): p
-                for p in sorted(root.iterdir())
-                if is_recording(p)
-            }
-        if not self._paths:
-            raise InputError(root, "no ROS bag, ROS 2 bag folder or MCAP file here")
+    layout = "rellis3d"
+    kind = "recording"
 
-    def sequences(self) -> list[str]:
-        return list(self._paths)
+    def __init__(self, root: Path, options: BagOptions | None = None, **dataset: Any) -> None:
+        self.options = options or BagOptions()
+        super().__init__(root, **dataset)
+
+    def find_sequences(self, root: Path) -> dict[str, Path]:
+        if is_recording(root):
+            return {root.stem if root.is_file() else root.name: root}
+        paths = {
+            (p.stem if p.is_file() else p.name): p
+            for p in sorted(root.iterdir())
+            if is_recording(p)
+        }
+        if not paths:
+            raise InputError(root, "no ROS bag, ROS 2 bag folder or MCAP file here")
+        return paths
 
     def sequence(self, name: str) -> BagSequence:
-        path = self._paths.get(name)
-        if path is None:
-            raise InputError(
-                self.root / name, f"no such recording; this dataset has {', '.join(self._paths)}"
-            )
-        return open_bag_sequence(path, self.options, self.keep_padding)
+        return open_bag_sequence(self.sequence_path(name), self.options, self.keep_padding)
 
 
 @register_reader("rosbag")

@@ -12,8 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from terracld.data.base import FolderSequence, register_reader
-from terracld.data.ontology import LEVEL_TABLES, LevelTable, Ontology, get_ontology
+from terracld.data.base import FolderSequence, NamedSequences, register_reader
 from terracld.errors import InputError
 
 
@@ -42,36 +41,22 @@ def read_velo_to_cam(path: Path) -> np.ndarray | None:
     return None
 
 
-class SemanticKittiDataset:
+class SemanticKittiDataset(NamedSequences):
     """``ROOT/sequences/SS`` folders (``ROOT`` may be the ``sequences`` folder itself)."""
 
-    def __init__(
-        self,
-        root: Path,
-        ontology: Ontology | None = None,
-        levels: LevelTable | None = None,
-        keep_padding: bool = False,
-    ) -> None:
-        self.root = root
-        self.ontology = ontology or get_ontology("semantickitti")
-        self.levels = levels or LEVEL_TABLES["semantickitti"]
-        self.keep_padding = keep_padding
+    layout = "semantickitti"
+
+    def find_sequences(self, root: Path) -> dict[str, Path]:
         base = root / "sequences" if (root / "sequences").is_dir() else root
-        self._dirs = {
+        dirs = {
             p.name: p for p in sorted(base.iterdir()) if p.is_dir() and (p / "velodyne").is_dir()
         }
-        if not self._dirs:
+        if not dirs:
             raise InputError(root, "no SemanticKITTI sequence here (no sequences/SS/velodyne)")
-
-    def sequences(self) -> list[str]:
-        return list(self._dirs)
+        return dirs
 
     def sequence(self, name: str) -> FolderSequence:
-        path = self._dirs.get(name)
-        if path is None:
-            raise InputError(
-                self.root / name, f"no such sequence; this dataset has {', '.join(self._dirs)}"
-            )
+        path = self.sequence_path(name)
         tr = read_velo_to_cam(path / "calib.txt")
 
         def to_lidar(poses: np.ndarray) -> np.ndarray:

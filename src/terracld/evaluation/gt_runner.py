@@ -43,7 +43,7 @@ def ground_truth_frames(
     n_cells: int,
     past: int,
     future: int,
-    stride: int,
+    stride: int = 1,  # merge every stride-th scan of the window
 ) -> Iterator[GroundTruthFrame]:
     """Ground truth of each frame; without poses only the scan at t (sensor frame = world)."""
     if not seq.has_labels:

@@ -68,9 +68,6 @@ QUICK = BenchmarkSettings(
         "model.depth=1",
         "model.heads=2",
         "patch.dense_stride=5",
-        "levels.stats_frames=2",
-        "baselines.ordae_epochs=1",
-        "baselines.supervised_max_cells=5000",
     ),
 )
 

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from terracld.config import TerraConfig
 from terracld.experiment.inputs import FrameData
+
+if TYPE_CHECKING:
+    from terracld.learning.model_file import ModelRecord
 
 
 class CldMethod:
@@ -27,7 +30,7 @@ class CldMethod:
         self.work_dir = work_dir
         self.progress = progress
         self.core = None
-        self.meta: dict[str, Any] = {}
+        self.record: ModelRecord | None = None
         self.levels: list[int] = []
 
     def fit(self, frames: list[FrameData]) -> None:
@@ -43,11 +46,11 @@ class CldMethod:
             grids=[f.grid for f in frames],
         )
         device = resolve_device(self.config.learning.device)
-        self.core, self.meta = run_training(
+        self.core, self.record = run_training(
             self.config, inputs, self.work_dir, device, progress=self.progress
         )
         self.core.eval()
-        self.predictor = Predictor(self.core, self.meta, self.config)
+        self.predictor = Predictor(self.core, self.record, self.config)
         self.levels = self.predictor.levels
 
     def classes(self, frame: FrameData) -> tuple[np.ndarray, np.ndarray]:
@@ -65,7 +68,7 @@ class CldMethod:
     def class_statistics(self) -> dict[str, list[float]] | None:
         """The statistics the K → level table was made from (the key frames' cells of each
         class, ``model.pt``'s ``class_statistics``)."""
-        return self.meta.get("class_statistics")
+        return None if self.record is None else self.record.class_statistics
 
     def predict_arrays(self, frame: FrameData) -> dict[str, np.ndarray]:
         """The arrays ``terracld predict`` writes (``class``, ``level``, ``confidence``, grid)."""
@@ -78,11 +81,9 @@ class CldMethod:
     def cell_table(self, frame: FrameData, arrays: dict[str, np.ndarray]):
         """The scored cells of ``frame`` with their classes, evidence and ground truth
         (``levels/evidence.py``), for relevelling without predicting again."""
-        from terracld.levels.drive import DriveLimit
         from terracld.levels.evidence import frame_cells
 
-        saved = self.meta.get("drive_limit")
-        limit = None if saved is None else DriveLimit.from_dict(saved)
+        limit = None if self.record is None else self.record.drive_limit
         known = arrays["class"] != 255
         if frame.levels is not None:
             known &= frame.levels != 255

@@ -33,6 +33,7 @@ from terracld.experiment.inputs import iter_feature_maps, iter_frame_inputs
 from terracld.experiment.protocol import Progress, no_progress
 from terracld.io import atomic_write_text
 from terracld.learning.distill import DistillSet, DistillSettings, channel_scale, train_student
+from terracld.learning.model_file import ModelRecord
 from terracld.learning.student_model import (
     STUDENT_FILE,
     StudentPredictor,
@@ -44,13 +45,17 @@ from terracld.model.student import CellStudent, StudentConfig
 
 
 def teacher_probabilities(
-    core: torch.nn.Module, meta: dict[str, Any], features: np.ndarray, cfg: TerraConfig, stride: int
+    core: torch.nn.Module,
+    model: ModelRecord,
+    features: np.ndarray,
+    cfg: TerraConfig,
+    stride: int,
 ) -> torch.Tensor:
     """``(n, n, K)`` the teacher's class probabilities of ``features: (C, n, n)``."""
     from terracld.learning.predictor import frame_probabilities
 
     x = torch.from_numpy(np.ascontiguousarray(features))
-    return frame_probabilities(core, meta, x, cfg, stride)
+    return frame_probabilities(core, model, x, cfg, stride)
 
 
 def teacher_set(
@@ -58,7 +63,7 @@ def teacher_set(
     sequence: Any,
     frames: list[int],
     core: torch.nn.Module,
-    meta: dict[str, Any],
+    model: ModelRecord,
     progress: Progress = no_progress,
     description: str = "",
 ) -> DistillSet:
@@ -67,7 +72,7 @@ def teacher_set(
     maps = iter_feature_maps(cfg, sequence, frames)
     for _, fmap in progress(maps, len(frames), description):
         x = fmap.features.astype(np.float32)  # (C, n, n)
-        probs = teacher_probabilities(core, meta, x, cfg, stride=1)  # (n, n, K)
+        probs = teacher_probabilities(core, model, x, cfg, stride=1)  # (n, n, K)
         feats.append(torch.from_numpy(x))
         targets.append(probs.permute(2, 0, 1).to(torch.float16))  # (K, n, n)
         known.append(torch.from_numpy(valid_cells(x, tuple(fmap.channels))))
@@ -89,22 +94,22 @@ def run_distill(
     on_epoch: Any = None,
 ) -> tuple[CellStudent, dict[str, Any]]:
     """Distil the teacher of ``model_path``; writes ``OUT/student.pt`` and the epoch log."""
-    from terracld.learning.checkpoint import load_model
+    from terracld.learning.model_file import load_model
     from terracld.learning.predictor import levels_of
 
     torch.manual_seed(settings.seed)
-    core, meta = load_model(model_path)
-    levels = levels_of(meta, cfg)
+    core, model = load_model(model_path)
+    levels = levels_of(model, cfg)
     tic = time.perf_counter()
     train = teacher_set(
-        cfg, dataset.sequence(train_seq), train_frames, core, meta, progress,
+        cfg, dataset.sequence(train_seq), train_frames, core, model, progress,
         f"teacher on {train_seq}",
     )  # fmt: skip
     val = teacher_set(
-        cfg, dataset.sequence(val_seq), val_frames, core, meta, progress, f"teacher on {val_seq}"
+        cfg, dataset.sequence(val_seq), val_frames, core, model, progress, f"teacher on {val_seq}"
     )
     teacher_s = time.perf_counter() - tic
-    k = len(meta["levels"])
+    k = model.k
     scfg = student_cfg or StudentConfig()
     scfg = StudentConfig(**(asdict(scfg) | {"in_channels": train.features.shape[1], "classes": k}))
     student = CellStudent(scfg)
@@ -117,7 +122,7 @@ def run_distill(
     best = max(rows, key=lambda r: (r["val_level_agreement"], r["val_class_agreement"]))
     record = {
         "teacher": str(model_path),
-        "channels": list(meta["channels"]),
+        "channels": list(model.channels),
         "levels": [int(v) for v in levels],
         "train_seq": train_seq,
         "val_seq": val_seq,
@@ -151,7 +156,7 @@ def score_on_test(
     from terracld.learning.predictor import Predictor
 
     predictor = Predictor.load(model_path, cfg)
-    core, meta = predictor.core, predictor.meta
+    core, model = predictor.core, predictor.record
     fast = StudentPredictor(student, resolve_dtype(dtype))
     strides = sorted(set(strides))
     student_name = "student_" + str(fast.dtype).removeprefix("torch.")
@@ -165,7 +170,7 @@ def score_on_test(
             tic = time.perf_counter()
             if name.startswith("teacher"):
                 stride = int(name.removeprefix("teacher_stride"))
-                probs = teacher_probabilities(core, meta, frame.features, cfg, stride)
+                probs = teacher_probabilities(core, model, frame.features, cfg, stride)
                 cls = np.where(known, probs.argmax(-1).numpy(), 255).astype(np.uint8)
             else:
                 cls, _ = fast(frame.features, known)

@@ -84,7 +84,6 @@ def iter_frame_inputs(
             g.n_cells,
             gt.past_frames,
             gt.future_frames,
-            gt.stride,
         )
     contacts = np.asarray(config.vehicle.contact_points())
     lab = config.labels

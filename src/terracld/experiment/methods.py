@@ -8,6 +8,7 @@ for the supervised upper bounds) and predicts a level map for each test frame. I
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any, Protocol
@@ -17,6 +18,12 @@ import numpy as np
 from terracld.config import TerraConfig
 from terracld.experiment.inputs import FrameData
 from terracld.experiment.select import best_on_validation, choice_record, distinct
+
+# Candidates each method tries on the validation route after its configured value.
+RISKY_FACTOR_CHOICES = (1.5, 2.0, 3.0, 4.0, 6.0)  # t₂ = factor · t₁ of the rule
+GREY_CHOICES = ((0.3, 0.7), (0.2, 0.8), (0.1, 0.9), (0.4, 0.6), (0.5, 0.5))  # ORDAE (lo, hi)
+ABSOLUTE_HEIGHTS_CHOICES = (True,)  # supervised trees with the absolute heights mu, mu_obs
+PRIOR_ALPHA_CHOICES = (0.5, 1.0)  # α of the supervised network's prior correction
 
 
 class Method(Protocol):
@@ -33,7 +40,7 @@ class RuleMethod:
     name = "rule"
 
     def __init__(
-        self, quantile: float, risky_factor: float, risky_factor_choices: list[float] = ()
+        self, quantile: float, risky_factor: float, risky_factor_choices: Sequence[float] = ()
     ) -> None:
         self.quantile, self.risky_factor = quantile, risky_factor
         self.choices = list(risky_factor_choices)
@@ -71,18 +78,14 @@ class OrdaeMethod:
     def __init__(
         self,
         obstacle_height: float,
-        epochs: int,
-        lr: float,
         grey: tuple[float, float],
         seed: int,
-        grey_choices: list[tuple[float, float]] = (),
-        window: int | None = None,
+        window: int,  # cells of the local surface (baselines/ordae.py)
+        grey_choices: Sequence[tuple[float, float]] = (),
     ) -> None:
         self.grey_choices = [tuple(g) for g in grey_choices]
         self.kwargs = {
             "obstacle_height": obstacle_height,
-            "epochs": epochs,
-            "lr": lr,
             "lo": grey[0],
             "hi": grey[1],
             "seed": seed,
@@ -119,17 +122,17 @@ class OrdaeMethod:
 class SupervisedMethod:
     """The upper bound: fitted on the ground truth of the training frames (never the test's).
 
-    One tree ensemble per candidate of ``baselines.supervised_absolute_heights`` (the
-    configured value first): with a validation route the one of best validation mIoU is kept,
-    else the configured one.
+    One tree ensemble per candidate of ``absolute`` (whether the trees see the absolute heights
+    mu, mu_obs; ``absolute`` first): with a validation route the one of best validation mIoU is
+    kept, else the first.
     """
 
     name = "supervised"
 
     def __init__(
-        self, max_cells: int, seed: int, absolute: bool = False, absolute_choices: list = ()
+        self, seed: int, absolute: bool = False, absolute_choices: Sequence[bool] = ()
     ) -> None:
-        self.max_cells, self.seed = max_cells, seed
+        self.seed = seed
         self.options = distinct([bool(absolute), *map(bool, absolute_choices)])
         self.models: list[Any] = []
         self.model = None
@@ -143,7 +146,6 @@ class SupervisedMethod:
             fit_supervised(
                 [f.features for f in frames],
                 [f.levels for f in frames],
-                max_cells=self.max_cells,
                 seed=self.seed,
                 channels=frames[0].channels,
                 drop=() if absolute else ABSOLUTE_HEIGHTS,
@@ -166,16 +168,15 @@ class SupervisedMethod:
 
 class SupervisedNetMethod:
     """The upper bound with our network (``baselines/supervised_net.py``): our encoder and
-    classifier trained on the ground truth of the training frames (never the test's)."""
+    classifier trained on the ground truth of the training frames (never the test's). Its
+    prior correction α is the model's own, then ``alpha_choices`` on the validation route."""
 
     name = "supervised_net"
 
-    def __init__(self, config: TerraConfig) -> None:
+    def __init__(self, config: TerraConfig, alpha_choices: Sequence[float] = ()) -> None:
         self.config = config
-        b = config.baselines
-        self.alphas = distinct(
-            [b.supervised_net_prior_alpha, *b.supervised_net_prior_alpha_choices]
-        )
+        self.alpha_choices = list(alpha_choices)
+        self.alphas: list[float] = []
         self.model = None
 
     def fit(self, frames: list[FrameData]) -> None:
@@ -189,7 +190,7 @@ class SupervisedNetMethod:
             frames[0].channels,
             self.config,
         )
-        self.model.alpha = self.alphas[0]
+        self.alphas = distinct([self.model.alpha, *self.alpha_choices])
 
     def predict(self, frame: FrameData) -> np.ndarray:
         return self.model.predict(frame.features, frame.channels)
@@ -220,30 +221,21 @@ def make_method(name: str, config: TerraConfig, work_dir: Path | None = None) ->
     """
     b = config.baselines
     if name == "rule":
-        return RuleMethod(b.rule_quantile, b.rule_risky_factor, b.rule_risky_factor_choices)
+        return RuleMethod(b.rule_quantile, b.rule_risky_factor, RISKY_FACTOR_CHOICES)
     if name == "ordae":
-        from terracld.baselines.ordae import surface_window_cells
+        from terracld.baselines.ordae import SURFACE_WINDOW, surface_window_cells
 
         return OrdaeMethod(
             b.ordae_obstacle_height,
-            b.ordae_epochs,
-            b.ordae_lr,
             b.ordae_grey,
             config.learning.seed,
-            b.ordae_grey_choices,
-            None
-            if b.ordae_heights == "absolute"
-            else surface_window_cells(b.ordae_surface_window, config.grid.cell_size),
+            surface_window_cells(SURFACE_WINDOW, config.grid.cell_size),
+            GREY_CHOICES,
         )
     if name == "supervised":
-        return SupervisedMethod(
-            b.supervised_max_cells,
-            config.learning.seed,
-            b.supervised_absolute_heights,
-            b.supervised_absolute_heights_choices,
-        )
+        return SupervisedMethod(config.learning.seed, absolute_choices=ABSOLUTE_HEIGHTS_CHOICES)
     if name == "supervised_net":
-        return SupervisedNetMethod(config)
+        return SupervisedNetMethod(config, PRIOR_ALPHA_CHOICES)
     if name == "cld":
         from terracld.experiment.cld import CldMethod
 

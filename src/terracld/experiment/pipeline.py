@@ -38,7 +38,7 @@ def tsne_figure(
     for index, frame in result.figure_inputs.items():
         scan = seq.frame(index)
         cls = cell_majority_class(scan.points_world()[:, :2], scan.labels, frame.grid, void)
-        z = embedding_map(cld.core, cld.meta, frame.features, config.patch.m)  # (n, n, D)
+        z = embedding_map(cld.core, cld.record, frame.features, config.patch.m)  # (n, n, D)
         known = (cls >= 0) & (frame.features[-1] > 0.5)
         zs.append(z[known])
         classes.append(cls[known])

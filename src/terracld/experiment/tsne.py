@@ -6,8 +6,12 @@ scikit-learn's ``TSNE`` embeds a sample of patch embeddings z and the K prototyp
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from terracld.learning.model_file import ModelRecord
 
 
 def tsne_points(
@@ -78,7 +82,9 @@ def cell_majority_class(
     return out.reshape(n, n)
 
 
-def embedding_map(core: object, meta: dict, features: np.ndarray, stride: int) -> np.ndarray:
+def embedding_map(
+    core: object, record: ModelRecord, features: np.ndarray, stride: int
+) -> np.ndarray:
     """Per-cell unit embedding ``(n, n, D)`` of F_t: the dense tiling, embeddings not classes."""
     import torch
 
@@ -86,8 +92,8 @@ def embedding_map(core: object, meta: dict, features: np.ndarray, stride: int) -
     from terracld.model.windows import patchify
 
     x = torch.from_numpy(np.ascontiguousarray(features)).float()
-    geo = tiling_geometry(x.shape[-1], meta["patch"], meta["window"], stride, x.device)
+    geo = tiling_geometry(x.shape[-1], record.patch, record.window, stride, x.device)
     with torch.no_grad():
         crops = window_crops(x, geo)  # (B, C, WM, WM)
-        z = torch.cat([core.embed(patchify(c, meta["patch"])) for c in crops.split(64)])
+        z = torch.cat([core.embed(patchify(c, record.patch)) for c in crops.split(64)])
     return scatter_to_map(z, geo).numpy()  # (n, n, D)

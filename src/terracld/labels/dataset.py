@@ -2,8 +2,8 @@
 
 The key frames' maps and positive masks are held in memory. Every item draws its window
 offset and its two views from a generator seeded by ``(seed, epoch, index)``, reproducible in
-any number of DataLoader workers (:meth:`WindowDataset.set_epoch`). With ``offsets="lattice"``
-the lattice phase of a key frame is drawn once from ``(seed, frame)``.
+any number of DataLoader workers (:meth:`WindowDataset.set_epoch`). The lattice phase of a key
+frame is drawn once from ``(seed, frame)``.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import torch
 from torch.utils.data import Dataset
 
 from terracld.labels.windows import (
+    BORDER_PAD,
     Augmentation,
     augment_window,
     candidate_labels,
@@ -23,13 +24,12 @@ from terracld.labels.windows import (
     crop_window,
     height_channel_indices,
     sample_lattice_origins,
-    sample_origins,
     window_centres,
 )
 
 
 class WindowDataset(Dataset):
-    """``windows_per_frame`` windows of every key frame per epoch, at lattice or random offsets.
+    """``windows_per_frame`` windows of every key frame per epoch, on the frame's patch lattice.
 
     ``features[f]: (C, n, n)`` float32 (last channel: observed mask), ``positives[f]: (n, n)``
     bool, the positive cells G_p of the same grid.
@@ -46,8 +46,6 @@ class WindowDataset(Dataset):
         windows_per_frame: int,
         augmentation: Augmentation,
         border_pad: int = 0,
-        require_observed_centre: bool = True,
-        offsets: str = "lattice",
         seed: int = 0,
     ) -> None:
         if len(features) != len(positives) or not features:
@@ -61,10 +59,6 @@ class WindowDataset(Dataset):
         self.windows_per_frame = windows_per_frame
         self.augmentation = augmentation
         self.border_pad = border_pad
-        self.require_observed_centre = require_observed_centre
-        if offsets not in ("lattice", "random"):
-            raise ValueError(f"window offsets are 'lattice' or 'random', got {offsets!r}")
-        self.offsets = offsets
         self.seed = seed
         self.epoch = 0
 
@@ -86,12 +80,8 @@ class WindowDataset(Dataset):
         rng = np.random.default_rng([self.seed, self.epoch, index])
         frame = index // self.windows_per_frame
         n = self.features[frame].shape[1]
-        if self.offsets == "lattice":
-            corner = sample_lattice_origins(
-                n, self.m, self.w, 1, self.phase(frame), rng, self.border_pad
-            )
-        else:
-            corner = sample_origins(n, self.m, self.w, 1, rng, self.border_pad)
+        phase = self.phase(frame)
+        corner = sample_lattice_origins(n, self.m, self.w, 1, phase, rng, self.border_pad)
         i0, j0 = corner[0]
         return self.sample(frame, int(i0), int(j0), rng)
 
@@ -100,9 +90,7 @@ class WindowDataset(Dataset):
         features, positive = self.features[frame], self.positives[frame]
         window = crop_window(features, i0, j0, self.w * self.m)  # (C, WM, WM)
         centres = window_centres(i0, j0, self.m, self.w)  # (W·W, 2)
-        valid = centre_values(np.ones_like(positive), centres, fill=False)
-        if self.require_observed_centre:
-            valid &= centre_values(features[-1] > 0, centres, fill=False)
+        valid = centre_values(features[-1] > 0, centres, fill=False)  # inside and observed
         is_positive = centre_values(positive, centres, fill=False)
         views, index = zip(
             *(augment_window(window, self.m, self.w, self.augmentation, rng) for _ in range(2)),
@@ -124,17 +112,10 @@ def make_window_dataset(
     channels: Sequence[str],
     cfg: Any,
 ) -> WindowDataset:
-    """A :class:`WindowDataset` with the ``patch``, ``learning`` and ``terrain`` sections of
-    a :class:`~terracld.config.TerraConfig`."""
+    """A :class:`WindowDataset` with the ``patch`` and ``learning`` sections of a
+    :class:`~terracld.config.TerraConfig`, :data:`BORDER_PAD` and the default augmentation."""
     patch = cfg.patch
-    aug = Augmentation(
-        height_channels=height_channel_indices(channels),
-        elevation_noise=patch.elevation_noise,
-        cell_dropout=patch.cell_dropout,
-        rotations=patch.rotations,
-        flips=patch.flips,
-        fill_value=cfg.terrain.fill_value,
-    )
+    aug = Augmentation(height_channels=height_channel_indices(channels))
     return WindowDataset(
         features,
         positives,
@@ -143,8 +124,6 @@ def make_window_dataset(
         k=cfg.learning.k,
         windows_per_frame=cfg.learning.windows_per_frame,
         augmentation=aug,
-        border_pad=patch.border_pad,
-        require_observed_centre=patch.require_observed_centre,
-        offsets=patch.window_offsets,
+        border_pad=BORDER_PAD,
         seed=cfg.learning.seed,
     )

@@ -21,21 +21,18 @@ The contract the learner consumes
                                           view 2's tokens in the original order
   ``candidates`` float32 (W·W, K)         candidate set of each ORIGINAL patch
   ``centres``    int64 (W·W, 2)           cell (i, j) of F_t at each original patch's centre
-  ``valid``      bool (W·W,)              centre inside the map and, when
-                                          ``require_observed_centre``, observed (mask 1)
+  ``valid``      bool (W·W,)              centre inside the map and observed (mask 1)
   ``frame``      int                      position of the key frame in the dataset's list
   ============== ======================== =====================================================
 
-  Augmentations (:func:`augment_window`), never crops: elevation noise on the height channels
-  (observed cells only), random cell dropout (features to the fill value, mask to 0; never a
-  patch's centre cell, so its label stays valid), then a 90°·k rotation and an optional flip of
-  the whole window, which permutes the patches and rotates the cells inside each patch; M odd
-  keeps every patch centre a patch centre.
-- **Window offsets** (``patch.window_offsets``). ``"lattice"`` (:func:`sample_lattice_origins`):
-  a key frame has one fixed patch lattice (a phase per frame, drawn once from the seed) and a
-  window's corner is a lattice point, ``lo + phase + q·M``. ``"random"`` (:func:`sample_origins`):
-  the corner uniform over all positions. Either way the window stays inside the map extended by
-  ``border_pad`` cells of zero padding.
+  Augmentations (:class:`Augmentation`, :func:`augment_window`), never crops: elevation noise
+  on the height channels (observed cells only), random cell dropout (features to the fill value,
+  mask to 0; never a patch's centre cell, so its label stays valid), then a 90°·k rotation and
+  an optional flip of the whole window, which permutes the patches and rotates the cells inside
+  each patch; M odd keeps every patch centre a patch centre.
+- **Window offsets** (:func:`sample_lattice_origins`): a key frame has one fixed patch lattice
+  (a phase per frame, drawn once from the seed) and a window's corner is a lattice point,
+  ``lo + phase + q·M``, inside the map extended by :data:`BORDER_PAD` cells of zero padding.
 - **Dense tiling** (:func:`dense_tiling`, :func:`scatter_tokens`): for every shift
   ``(a, b)``, ``a, b ∈ {0, s, 2s, …} < M``, the map is cut into patches starting at cell
   ``−a + q·M`` (so every map cell lies in exactly one patch of each shift), grouped into windows
@@ -53,6 +50,7 @@ import numpy as np
 import torch
 
 HEIGHT_CHANNELS = ("mu_obs", "mu", "z_min", "z_max")  # channels in metres of elevation
+BORDER_PAD = 5  # cells a training window may reach past the map edge (zero-padded)
 
 
 def height_channel_indices(channels: Sequence[str]) -> tuple[int, ...]:
@@ -104,14 +102,6 @@ def origin_range(n: int, m: int, w: int, border_pad: int) -> tuple[int, int]:
     return lo, hi
 
 
-def sample_origins(
-    n: int, m: int, w: int, count: int, rng: np.random.Generator, border_pad: int = 0
-) -> np.ndarray:
-    """``count`` window corners ``(count, 2)`` int64, uniform over :func:`origin_range`."""
-    lo, hi = origin_range(n, m, w, border_pad)
-    return rng.integers(lo, hi + 1, size=(count, 2))
-
-
 def lattice_origins(n: int, m: int, w: int, phase: int, border_pad: int = 0) -> np.ndarray:
     """``(A,)`` int64 window corners along one axis on the patch lattice of ``phase``.
 
@@ -148,8 +138,8 @@ class Augmentation:
     """The label-preserving augmentations of one view (docs/design.md §6)."""
 
     height_channels: tuple[int, ...] = ()  # channels that get elevation noise
-    elevation_noise: float = 0.0  # m, std of the Gaussian noise added to observed heights
-    cell_dropout: float = 0.0  # probability that a (non-centre) cell is dropped
+    elevation_noise: float = 0.02  # m, std of the Gaussian noise added to observed heights
+    cell_dropout: float = 0.05  # probability in [0, 1) that a (non-centre) cell is dropped
     rotations: bool = True  # a random multiple of 90°
     flips: bool = True  # a random flip
     fill_value: float = 0.0  # features of dropped cells

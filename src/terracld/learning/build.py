@@ -18,7 +18,7 @@ def make_learner(
     encoder_args: dict[str, Any],
     k: int,
     queue: int,
-    classifier_hidden: int,
+    classifier_hidden: int = 64,  # hidden units of the MLP classifier f_c
     token_input: dict[str, Any] | None = None,
 ) -> LabelDisambiguation:
     """The learner around ``make_encoder(**encoder_args)``, with ``TokenInput(**token_input)``
@@ -34,20 +34,15 @@ def learner_args(
     """``make_learner`` keyword arguments from a ``TerraConfig`` (saved with the model).
 
     With the feature map's ``channels`` named, the encoders see tokens through a
-    ``TokenInput`` (relative heights, unit-scale channels; ``model.token_input``).
+    ``TokenInput`` (relative heights, unit-scale channels).
     """
     args: dict[str, Any] = {
         "encoder_args": encoder_kwargs(cfg.model, cfg.patch, in_channels),
         "k": cfg.learning.k,
         "queue": cfg.learning.queue,
-        "classifier_hidden": cfg.model.classifier_hidden,
     }
-    if channels is not None and cfg.model.token_input:
-        args["token_input"] = {
-            "channels": list(channels),
-            "m": cfg.patch.m,
-            "relative_heights": cfg.model.relative_heights,
-        }
+    if channels is not None:
+        args["token_input"] = {"channels": list(channels), "m": cfg.patch.m}
     return args
 
 

@@ -4,9 +4,9 @@ State, all registered buffers with an explicit layout:
 
 - ``queue: (Q, D)`` key embeddings Q_e, ``queue_labels: (Q,)`` their masked predicted labels
   Q_l (−1 while a slot is still empty), ``queue_ptr: (1,)`` the next slot, FIFO;
-- ``prototypes: (K, D)`` unit vectors ψ_c, seeded from one batch (spherical k-means, or
-  farthest point), and ``class_prior: (K,)`` the class shares the balanced assignment of ξ
-  keeps (``assign_labels``; the seeding partition's shares).
+- ``prototypes: (K, D)`` unit vectors ψ_c, seeded from the data by k-means of the input
+  tokens, and ``class_prior: (K,)`` the class shares the balanced assignment of ξ keeps
+  (``assign_labels``; the seeding partition's shares).
 
 The query path (``forward``) is the only one with gradients: query encoder f_q, then the MLP
 classifier f_c on z_q. The key encoder f_k is a momentum copy (eq. 4). Every update is a short
@@ -29,6 +29,8 @@ from torch import nn
 
 # Buffers that older model and checkpoint files hold and this learner has not: dropped on loading.
 OBSOLETE_BUFFERS = ("idle_steps", "token_centres", "token_weights")
+
+SINKHORN_EPS = 0.05  # ε of the balanced assignment's exp(z·ψ / ε)
 
 
 class Classifier(nn.Module):
@@ -142,59 +144,6 @@ class LabelDisambiguation(nn.Module):
         self.prototypes[hit] = moved  # momentum once a step, whatever n_c
 
     @torch.no_grad()
-    def seed_prototypes(self, z: torch.Tensor, candidates: torch.Tensor) -> None:
-        """First step only: ψ by farthest point. ψ_0 is the positives' mean query (or the first
-        query); ψ_c for c ≥ 1 the query least similar to the prototypes chosen so far."""
-        if bool(self.prototypes_seeded) or len(z) == 0:
-            return
-        positive = candidates.sum(dim=1) == 1  # (N,)
-        first = z[positive].mean(dim=0) if bool(positive.any()) else z[0]
-        chosen = [F.normalize(first, dim=0)]
-        for _ in range(1, self.k):
-            sim = z @ torch.stack(chosen).T  # (N, c)
-            chosen.append(z[sim.max(dim=1).values.argmin()])
-        self.prototypes.copy_(torch.stack(chosen))  # (K, D)
-        self.prototypes_seeded.fill_(True)
-
-    @torch.no_grad()
-    def seed_prototypes_by_kmeans(
-        self, z: torch.Tensor, candidates: torch.Tensor, generator: torch.Generator, iters: int = 20
-    ) -> None:
-        """First step only: ψ by spherical k-means over the batch's queries.
-
-        ψ_0 starts at the positives' mean query and keeps the positives (candidate set {0});
-        ψ_1 … ψ_{K−1} start by k-means++ (each next centre drawn ∝ its query's distance² to
-        the centres so far, from ``generator``), then ``iters`` Lloyd steps assign every
-        ambiguous query to its nearest centre. ``class_prior`` becomes the share of the
-        ambiguous queries each class holds at the end, which the balanced assignment
-        (``assign_labels``) then keeps (docs/design.md §6).
-        """
-        if bool(self.prototypes_seeded) or len(z) == 0:
-            return
-        positive = candidates.sum(dim=1) == 1  # (N,)
-        amb = z[~positive] if bool((~positive).any()) else z
-        first = z[positive].mean(dim=0) if bool(positive.any()) else amb[0]
-        centres = [F.normalize(first, dim=0)]
-        for _ in range(1, self.k):
-            d2 = (2.0 - 2.0 * (amb @ torch.stack(centres).T).max(dim=1).values).clamp_min(0)
-            pick = torch.multinomial(d2 + 1e-12, 1, generator=generator)  # (1,)
-            centres.append(amb[int(pick)])
-        psi = torch.stack(centres)  # (K, D)
-        for _ in range(iters):
-            lab = (amb @ psi.T).argmax(dim=1)  # (A,)
-            sums = torch.zeros_like(psi).index_add_(0, lab, amb)
-            if bool(positive.any()):
-                sums[0] += z[positive].sum(dim=0)
-            keep = sums.norm(dim=1) > 0  # an empty cluster keeps its centre
-            psi[keep] = F.normalize(sums[keep], dim=1)
-        lab = (amb @ psi.T).argmax(dim=1)
-        share = torch.bincount(lab, minlength=self.k).to(psi.dtype) / max(len(amb), 1)
-        self.prototypes.copy_(psi)
-        share = share.clamp_min(1.0 / (100 * self.k))  # no class is given nothing
-        self.class_prior.copy_(share / share.sum())
-        self.prototypes_seeded.fill_(True)
-
-    @torch.no_grad()
     def seed_prototypes_by_token_kmeans(
         self,
         z: torch.Tensor,
@@ -203,12 +152,10 @@ class LabelDisambiguation(nn.Module):
         generator: torch.Generator,
         iters: int = 20,
     ) -> None:
-        """First step only: the partition of k-means of the encoder's *input* tokens.
-
-        As :meth:`seed_prototypes_by_kmeans`, but the clusters are found among the tokens
-        ``(N, C·M·M)`` (relative heights, unit-scale channels: what the encoder sees), by
-        Euclidean k-means; ψ_c is then the normalised mean query of cluster c, and class 0 the
-        cluster of the positives (its centre starts at their mean token and keeps them)."""
+        """First step only: ψ from k-means of the encoder's input tokens ``(N, C·M·M)``
+        (k-means++ draws from ``generator``, ``iters`` Lloyd steps, class 0 the positives'
+        cluster); ψ_c is the normalised mean query of cluster c, ``class_prior`` the clusters'
+        shares of the ambiguous tokens (kept by ``assign_labels``; docs/learning.md)."""
         if bool(self.prototypes_seeded) or len(z) == 0:
             return
         x = token_space(tokens.to(z.dtype))
@@ -250,7 +197,7 @@ class LabelDisambiguation(nn.Module):
 
     @torch.no_grad()
     def assign_labels(
-        self, z: torch.Tensor, candidates: torch.Tensor, eps: float, iters: int = 3
+        self, z: torch.Tensor, candidates: torch.Tensor, eps: float = SINKHORN_EPS, iters: int = 3
     ) -> torch.Tensor:
         """ξ as an index, balanced: the ambiguous queries (more than one candidate) of the
         batch are shared among the classes in the proportions ``class_prior`` by a few

@@ -5,7 +5,8 @@ Tiling: that of :func:`terracld.labels.windows.dense_tiling`.
 Fast path (LW-Transformer): the linear patch embedding E = W·x + b is a convolution of the
 zero-padded map with the ``(D, C, M, M)`` kernel W, so it is computed once per cell by one
 ``conv2d`` and each token's embedding is gathered from it; no ``(B, C, W·M, W·M)`` crops are
-made. Only the transformer blocks then run per window, in chunks of ``chunk``. Other encoders
+made. Only the transformer blocks then run per window, in chunks of ``chunk`` (default
+``PREDICT_CHUNK``). Other encoders
 take the plain path: crops → tokens → encoder. Both give the same result.
 
 Per cell: class = argmax of the classifier's softmax (or of softmax(z·ψ/τ) over the
@@ -14,7 +15,6 @@ prototypes), confidence = its maximum. Cells whose observed mask is 0 are unknow
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,6 +23,7 @@ import torch.nn.functional as F
 
 from terracld.labels.windows import axis_windows
 from terracld.learning.pico import LabelDisambiguation
+from terracld.limits import PREDICT_CHUNK
 from terracld.model.token_input import TokenInput
 from terracld.model.transformer import LWTransformer
 from terracld.model.windows import patchify
@@ -96,7 +97,7 @@ def embed_tokens_by_conv(
     a = len(geo.starts)
     ci, cj = corner[:, None, :, None], corner[None, :, None, :]  # (A, 1, W, 1), (1, A, 1, W)
     e = emb[:, ci, cj]  # (D, A, A, W, W)
-    if front is not None and front.relative_heights and bool(front.height.any()):
+    if front is not None and bool(front.height.any()):
         v = front.validity(x) / front.scale[front.height][:, None, None]  # (H, n, n)
         corr = F.conv2d(F.pad(v, (lo, hi, lo, hi))[None], kernel[:, front.height])[0]
         r = F.pad(front.reference(x.permute(1, 2, 0)), (lo, hi, lo, hi))  # (P, P)
@@ -133,15 +134,13 @@ def predict_probabilities(
     m: int,
     w: int,
     stride: int = 1,
-    chunk: int = 128,
+    chunk: int = PREDICT_CHUNK,
     class_from: str = "classifier",
     tau: float = 0.07,
     fast: bool = True,
-    blocks: Callable[[torch.Tensor], torch.Tensor] | None = None,
 ) -> torch.Tensor:
-    """``(n, n, K)`` class probabilities of every cell of ``features: (C, n, n)``; ``blocks``
-    replaces ``encoder.forward_embedded`` on the fast path."""
-    z, geo = token_embeddings(core, features, m, w, stride, chunk, fast, blocks)
+    """``(n, n, K)`` class probabilities of every cell of ``features: (C, n, n)``."""
+    z, geo = token_embeddings(core, features, m, w, stride, chunk, fast)
     probs = token_probabilities(core, z, class_from, tau)  # (B, W*W, K)
     return scatter_to_map(probs, geo)
 
@@ -153,9 +152,8 @@ def token_embeddings(
     m: int,
     w: int,
     stride: int = 1,
-    chunk: int = 128,
+    chunk: int = PREDICT_CHUNK,
     fast: bool = True,
-    blocks: Callable[[torch.Tensor], torch.Tensor] | None = None,
 ) -> tuple[torch.Tensor, TilingGeometry]:
     """Unit embeddings ``(B, W*W, D)`` of every token of the dense tiling of ``features:
     (C, n, n)`` at ``stride``, and the tiling (``TilingGeometry.token_centres`` gives each
@@ -165,9 +163,8 @@ def token_embeddings(
     geo = tiling_geometry(x.shape[-1], m, w, stride, x.device)
     encoder = core.encoder_q
     if fast and isinstance(encoder, LWTransformer):
-        run = blocks or encoder.forward_embedded
         e = embed_tokens_by_conv(encoder, x, geo, core.token_input)  # (B, W*W, D)
-        z = torch.cat([run(c) for c in e.split(chunk)])  # (B, W*W, D)
+        z = torch.cat([encoder.forward_embedded(c) for c in e.split(chunk)])  # (B, W*W, D)
     else:
         crops = window_crops(x, geo)  # (B, C, WM, WM)
         z = torch.cat([core.embed(patchify(c, m)) for c in crops.split(chunk)])  # (B, W*W, D)

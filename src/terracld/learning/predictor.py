@@ -6,7 +6,6 @@
 
 from __future__ import annotations
 
-import weakref
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -15,36 +14,33 @@ import numpy as np
 import torch
 
 from terracld.errors import InputError
+from terracld.learning.model_file import ModelRecord
 from terracld.learning.predict import classes_and_confidence, predict_probabilities
-from terracld.levels.drive import DriveLimit
 from terracld.levels.file import explicit_levels
 from terracld.levels.fit import LevelPolicy
 from terracld.levels.policy import Lines, table_lut
-from terracld.model.transformer import LWTransformer
-
-_COMPILED: weakref.WeakKeyDictionary[torch.nn.Module, Any] = weakref.WeakKeyDictionary()
 
 
 class Predictor:
     """A trained model (``model.pt``) applied with a configuration: the class table it gives
     (the model's, or ``levels.mapping``), its level policy and the per-cell stages."""
 
-    def __init__(self, core: torch.nn.Module, meta: dict[str, Any], cfg: Any) -> None:
-        self.core, self.meta, self.cfg = core, meta, cfg
-        self.channels = list(meta["channels"])
-        self.levels = levels_of(meta, cfg)
-        self.policy = policy_of(meta, cfg).with_levels(self.levels)
+    def __init__(self, core: torch.nn.Module, record: ModelRecord, cfg: Any) -> None:
+        self.core, self.record, self.cfg = core, record, cfg
+        self.channels = list(record.channels)
+        self.levels = levels_of(record, cfg)
+        self.policy = policy_of(record, cfg).with_levels(self.levels)
 
     @classmethod
     def load(cls, path: str | Path, cfg: Any) -> Predictor:
-        from terracld.learning.checkpoint import load_model
+        from terracld.learning.model_file import load_model
 
-        core, meta = load_model(path)
-        return cls(core, meta, cfg)
+        core, record = load_model(path)
+        return cls(core, record, cfg)
 
     @property
     def k(self) -> int:
-        return len(self.meta["levels"])
+        return self.record.k
 
     def check_channels(self, channels: Sequence[str], source: str | Path) -> None:
         """An InputError naming ``source`` when ``channels`` are not the model's."""
@@ -58,7 +54,7 @@ class Predictor:
     ) -> tuple[np.ndarray, np.ndarray]:
         """``(n, n)`` uint8 classes (255 outside ``known``, default the observed cells) and
         float32 confidence."""
-        return predict_frame(self.core, self.meta, features, self.cfg, known)
+        return predict_frame(self.core, self.record, features, self.cfg, known)
 
     def level_map(self, cls: np.ndarray, features: np.ndarray | None) -> np.ndarray:
         """``(n, n)`` uint8 levels: the class table, then ``levels.stages``."""
@@ -77,7 +73,7 @@ class Predictor:
 
 def predict_frame(
     core: torch.nn.Module,
-    meta: dict[str, Any],
+    record: ModelRecord,
     features: np.ndarray,
     cfg: Any,
     known: np.ndarray | None = None,
@@ -87,55 +83,43 @@ def predict_frame(
     ``known: (n, n)`` bool, the cells to classify; default the observed cells (last channel).
     """
     x = torch.from_numpy(np.ascontiguousarray(features))
-    probs = frame_probabilities(core, meta, x, cfg)
+    probs = frame_probabilities(core, record, x, cfg)
     return classes_and_confidence(probs, x[-1] if known is None else torch.from_numpy(known))
 
 
 def frame_probabilities(
     core: torch.nn.Module,
-    meta: dict[str, Any],
+    record: ModelRecord,
     x: torch.Tensor,
     cfg: Any,
     stride: int | None = None,
 ) -> torch.Tensor:
     """``(n, n, K)`` class probabilities of one F_t ``x: (C, n, n)`` at ``stride`` (default
-    ``patch.dense_stride``), with the model's class source unless the configuration names one."""
-    blocks = None
-    if cfg.learning.predict_compile and isinstance(core.encoder_q, LWTransformer):
-        if core not in _COMPILED:  # compiled once per model, on its first frame
-            _COMPILED[core] = torch.compile(core.encoder_q.forward_embedded)
-        blocks = _COMPILED[core]
+    ``patch.dense_stride``), from the model's class source."""
     return predict_probabilities(
         core,
         x,
-        meta["patch"],
-        meta["window"],
+        record.patch,
+        record.window,
         stride=cfg.patch.dense_stride if stride is None else stride,
-        chunk=cfg.learning.predict_chunk,
-        class_from=(
-            meta["class_from"]
-            if cfg.learning.predict_class_from == "auto"
-            else cfg.learning.predict_class_from
-        ),
-        tau=meta["tau"],
-        blocks=blocks,
+        class_from=record.class_from,
+        tau=record.tau,
     )
 
 
-def levels_of(meta: dict[str, Any], cfg: Any) -> list[int]:
+def levels_of(record: ModelRecord, cfg: Any) -> list[int]:
     """The model's class -> level table, unless the configuration gives one."""
     if cfg.levels.mapping is not None:
-        return [int(v) for v in explicit_levels(cfg.levels.mapping, len(meta["levels"]))]
-    return list(meta["levels"])
+        return [int(v) for v in explicit_levels(cfg.levels.mapping, record.k)]
+    return list(record.levels)
 
 
-def policy_of(meta: dict[str, Any], cfg: Any) -> LevelPolicy:
+def policy_of(record: ModelRecord, cfg: Any) -> LevelPolicy:
     """The model's level policy (``levels/fit.py``); a model saved without one gets the
     configuration's platform lines, the drive's quantiles it saved and its drive limit."""
-    saved = meta.get("level_policy")
-    if saved is not None:
-        return LevelPolicy.from_dict(saved)
-    stats = meta.get("class_statistics") or {}
+    if record.level_policy is not None:
+        return record.level_policy
+    stats = record.class_statistics or {}
     nan, v = float("nan"), cfg.vehicle
     lines = Lines.of(
         v.max_step,
@@ -145,20 +129,17 @@ def policy_of(meta: dict[str, Any], cfg: Any) -> LevelPolicy:
         stats.get("driven_height", nan),
         stats.get("driven_slope", nan),
     )
-    limit = meta.get("drive_limit")
-    return LevelPolicy(
-        lines, list(meta["levels"]), None if limit is None else DriveLimit.from_dict(limit)
-    )
+    return LevelPolicy(lines, list(record.levels), record.drive_limit)
 
 
 def frame_levels(
-    cls: np.ndarray, levels: list[int], features: np.ndarray, meta: dict[str, Any], cfg: Any
+    cls: np.ndarray, levels: list[int], features: np.ndarray, record: ModelRecord, cfg: Any
 ) -> np.ndarray:
     """``(n, n)`` uint8 levels of one F_t's classes: the class table ``levels``, then the
     configuration's per-cell stages (``levels.stages``, ``levels/policy.py``)."""
-    policy = policy_of(meta, cfg).with_levels(levels)
+    policy = policy_of(record, cfg).with_levels(levels)
     return policy.cell_levels(
-        cls, features, meta["channels"], cfg.levels.stages, cfg.levels.beyond_drive_factor
+        cls, features, list(record.channels), cfg.levels.stages, cfg.levels.beyond_drive_factor
     )
 
 

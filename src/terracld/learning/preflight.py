@@ -1,5 +1,5 @@
 """Checks before training: the key frames' valid tokens with a positive centre cell (under the
-wheels' tracks, observed when ``patch.require_observed_centre``), from which class 0 is learned."""
+wheels' tracks and observed), from which class 0 is learned."""
 
 from __future__ import annotations
 
@@ -13,20 +13,19 @@ import numpy as np
 class PositiveCount:
     frames: int  # key frames
     positive: int  # wheel-track cells (G_p) over all key frames
-    valid_positive: int  # of them, the centres of valid tokens (observed where required)
+    valid_positive: int  # of them, the centres of valid tokens (observed)
 
 
 def count_positives(
     features: Sequence[np.ndarray],  # each (C, n, n), last channel the observed mask
     positives: Sequence[np.ndarray],  # each (n, n) bool
-    require_observed: bool = True,
 ) -> PositiveCount:
     """How many positive cells the key frames hold, and how many can be a valid token."""
     positive = valid = 0
     for f, p in zip(features, positives, strict=True):
         p = np.asarray(p, bool)  # (n, n)
         positive += int(p.sum())
-        valid += int((p & (f[-1] > 0)).sum()) if require_observed else int(p.sum())
+        valid += int((p & (f[-1] > 0)).sum())
     return PositiveCount(len(positives), positive, valid)
 
 

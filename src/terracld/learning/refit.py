@@ -1,4 +1,4 @@
-"""The prototypes refitted to the trained encoder (``learning.refit``; docs/learning.md).
+"""The prototypes refitted to the trained encoder (docs/learning.md).
 
 ``refit_prototypes`` runs eqs. (7)–(8) to their fixed point over the key frames' embeddings,
 without the balancing: ξ = argmax_{c ∈ candidates} z·ψ_c (positives: class 0 only), then
@@ -22,6 +22,11 @@ from sklearn.metrics import adjusted_rand_score
 
 from terracld.learning.pico import LabelDisambiguation
 from terracld.learning.predict import token_embeddings
+from terracld.limits import PREDICT_CHUNK
+
+REFIT_FRAMES = 16  # key frames (spread) whose token embeddings the refit sees
+REFIT_ITERS = 20  # Lloyd iterations of a refit draw
+REFIT_RESTARTS = 5  # refit draws; the one agreeing best with the others is kept
 
 
 @torch.no_grad()
@@ -32,7 +37,7 @@ def key_frame_tokens(
     m: int,
     w: int,
     stride: int,
-    chunk: int = 128,
+    chunk: int = PREDICT_CHUNK,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Unit embeddings ``(N, D)`` of the observed token centres of every frame at ``stride``
     (each such cell once), and whether each centre is a positive ``(N,)``."""
@@ -57,7 +62,7 @@ def refit_prototypes(
     positive: torch.Tensor,  # (N,) bool
     k: int,
     generator: torch.Generator,
-    iters: int = 20,
+    iters: int = REFIT_ITERS,
 ) -> torch.Tensor:
     """``(K, D)`` unit prototypes: spherical k-means of ``z`` with the positives fixed to class
     0 (module docstring). A class left without tokens keeps its draw."""
@@ -92,8 +97,8 @@ def consensus_refit(
     positive: torch.Tensor,
     k: int,
     generator: torch.Generator,
-    iters: int = 20,
-    restarts: int = 5,
+    iters: int = REFIT_ITERS,
+    restarts: int = REFIT_RESTARTS,
     sample: int = 20_000,
 ) -> torch.Tensor:
     """The medoid of ``restarts`` draws of :func:`refit_prototypes` (module docstring): the

@@ -4,7 +4,7 @@ Learning rate (paper IV-C, "exponentially decayed"): ``lr(e) = lr₀ · γ^e``.
 
 Pseudo-label momentum (paper IV-C, "decays polynomially after the initial 10 epochs"):
 
-    m_l(e) = m_l₀                                         for e < e₀ (m_l_decay_start)
+    m_l(e) = m_l₀                                         for e < e₀
     m_l(e) = m_end + (m_l₀ − m_end) · (1 − t)^p,  t = (e − e₀) / max(E − 1 − e₀, 1)
 
 so m_l(e₀) = m_l₀ and m_l(E − 1) = m_end.
@@ -17,8 +17,14 @@ from __future__ import annotations
 
 import math
 
+LR_GAMMA = 0.95  # γ, the learning rate's decay per epoch
+M_L_DECAY_START = 10  # e₀, the epochs m_l stays at m_l₀ (the paper's)
+M_L_END = 0.8  # m_end, m_l at the last epoch (PiCO's end value)
+M_L_POWER = 2.0  # p, the exponent of the m_l decay
+M_THETA_HORIZON = 0.05  # h of the key-encoder momentum
 
-def lr_at(epoch: int, lr0: float, gamma: float) -> float:
+
+def lr_at(epoch: int, lr0: float, gamma: float = LR_GAMMA) -> float:
     return lr0 * gamma**epoch
 
 

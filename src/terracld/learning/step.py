@@ -6,9 +6,9 @@ Order within a step:
    view 2; both aligned to the original patch order by ``token_index``;
 2. masked predicted labels ỹ_q = argmax(softmax(f_c(z_q)) · y) (eq. 5) on the valid tokens;
 3. prototypes updated with the queries of each predicted label (eq. 7, all ranks' queries);
-4. pseudo labels y_n updated toward the prototype argmax within the candidate set (eqs. 8–9),
-   or with ``assign="balanced"`` toward the batch's balanced assignment to the prototypes
-   (Sinkhorn to the class prior, ``LabelDisambiguation.assign_labels``; also ỹ in the warm-up);
+4. pseudo labels y_n updated (eq. 9) toward ξ, the batch's balanced assignment to the
+   prototypes within the candidate sets (eq. 8 balanced by Sinkhorn to the class prior,
+   ``LabelDisambiguation.assign_labels``; also ỹ in the warm-up);
 5. L_cls against the updated y_n (eq. 10), L_cont of the queries against this rank's keys and
    the queue (eq. 6), L_sum = L_cls + λ L_cont (eq. 11);
 6. the keys of all ranks and their predicted labels enqueued (FIFO).
@@ -31,21 +31,23 @@ import torch
 import torch.nn.functional as F
 
 from terracld.config import LearningConfig
+from terracld.learning import schedule
 from terracld.learning.classification import classification_loss
 from terracld.learning.contrastive import contrastive_loss, instance_contrastive_loss
 from terracld.learning.pico import LabelDisambiguation, masked_argmax
 from terracld.learning.pseudo_labels import PseudoLabelStore
-from terracld.learning.schedule import key_momentum, m_l_at
 from terracld.model.windows import patchify
 
 Gather = Callable[[torch.Tensor], torch.Tensor]
+
+PROTOTYPE_SEED_EPOCH = 2  # the epoch at whose first step ψ is seeded from the data, then updated
 
 
 @dataclass(frozen=True)
 class StepParams:
     """What a step reads: the ``learning`` settings (``m_p``, ``tau``, ``lam``, ``loss``,
-    ``prototype_seeding``, ``assign``, ``sinkhorn_eps``, ``seed``), the patch side M and the
-    values of the schedules at the step's epoch (:meth:`at_epoch`)."""
+    ``seed``), the patch side M and the values of the schedules at the step's epoch
+    (:meth:`at_epoch`)."""
 
     learning: LearningConfig
     patch: int  # M
@@ -63,10 +65,17 @@ class StepParams:
         return cls(
             learning=lc,
             patch=patch,
-            m_theta=key_momentum(lc.m_theta, lc.m_theta_horizon, total_steps),
-            m_l=m_l_at(epoch, lc.m_l, lc.m_l_decay_start, lc.epochs, lc.m_l_end, lc.m_l_power),
+            m_theta=schedule.key_momentum(lc.m_theta, schedule.M_THETA_HORIZON, total_steps),
+            m_l=schedule.m_l_at(
+                epoch,
+                lc.m_l,
+                schedule.M_L_DECAY_START,
+                lc.epochs,
+                schedule.M_L_END,
+                schedule.M_L_POWER,
+            ),
             warmup=epoch < lc.warmup_epochs,
-            seeded=epoch >= lc.prototype_seed_epoch,
+            seeded=epoch >= PROTOTYPE_SEED_EPOCH,
         )
 
 
@@ -82,22 +91,15 @@ def align(z: torch.Tensor, token_index: torch.Tensor) -> torch.Tensor:
 def seed_prototypes(
     core: LabelDisambiguation,
     q: torch.Tensor,
-    x: torch.Tensor | None,
+    x: torch.Tensor,
     cand: torch.Tensor,
     p: StepParams,
     gather: Gather = lambda t: t,
 ) -> None:
-    """Seed ψ (and the class prior) from this rank's queries ``q: (N, D)``, their input tokens
-    ``x: (N, C*M*M)`` (``kmeans_tokens`` only) and candidate sets, gathered over ranks."""
+    """Seed ψ and the class prior by k-means of the input tokens from this rank's queries
+    ``q: (N, D)``, their input tokens ``x: (N, C*M*M)`` and candidate sets, gathered over ranks."""
     draws = torch.Generator(device=q.device).manual_seed(p.learning.seed)
-    seeding = p.learning.prototype_seeding
-    if seeding == "kmeans":
-        core.seed_prototypes_by_kmeans(gather(q), gather(cand), draws)
-    elif seeding == "kmeans_tokens":
-        assert x is not None
-        core.seed_prototypes_by_token_kmeans(gather(q), gather(x), gather(cand), draws)
-    else:
-        core.seed_prototypes(gather(q), gather(cand))
+    core.seed_prototypes_by_token_kmeans(gather(q), gather(x), gather(cand), draws)
 
 
 @torch.no_grad()
@@ -108,7 +110,7 @@ def seed_from_batches(
     gather: Gather = lambda t: t,
     tokenize: Callable[[torch.Tensor], torch.Tensor] | None = None,
 ) -> int:
-    """Seed ψ from the first views of several batches at once (``learning.seed_windows``):
+    """Seed ψ from the first views of several batches at once (``trainer.SEED_WINDOWS``):
     the queries, input tokens and candidate sets of every valid token, as
     :func:`train_step` would see them one batch at a time. Returns the tokens used."""
     if tokenize is None:
@@ -119,13 +121,11 @@ def seed_from_batches(
         order, valid = batch["token_index"][:, 0], batch["valid"]
         z, _ = core(tokens)
         qs.append(align(z, order)[valid])
-        if p.learning.prototype_seeding == "kmeans_tokens":
-            xs.append(align(core.token_input(tokens), order)[valid])
+        xs.append(align(core.token_input(tokens), order)[valid])
         cands.append(batch["candidates"][valid])
     if not qs:
         return 0
-    x = torch.cat(xs) if xs else None
-    seed_prototypes(core, torch.cat(qs), x, torch.cat(cands), p, gather)
+    seed_prototypes(core, torch.cat(qs), torch.cat(xs), torch.cat(cands), p, gather)
     return sum(len(q) for q in qs)
 
 
@@ -162,17 +162,13 @@ def train_step(
     cell_rows = rows[:, None].expand_as(valid)[valid]  # (N,)
 
     lc = p.learning
-    if p.seeded and not bool(core.prototypes_seeded):  # the trainer seeds first if asked to
-        x = None
-        if lc.prototype_seeding == "kmeans_tokens":
-            with torch.no_grad():
-                x = align(core.token_input(tokens_q), token_index[:, 0])[valid]  # (N, C*M*M)
+    if p.seeded and not bool(core.prototypes_seeded):  # unless the trainer seeded first
+        with torch.no_grad():
+            x = align(core.token_input(tokens_q), token_index[:, 0])[valid]  # (N, C*M*M)
         seed_prototypes(core, q.detach(), x, cand, p, gather)
 
-    def prototype_labels() -> torch.Tensor:  # (N,) ξ as an index, eq. (8) or balanced
-        if lc.assign == "balanced":
-            return core.assign_labels(q.detach(), cand, lc.sinkhorn_eps)
-        return core.prototype_labels(q.detach(), cand)
+    def prototype_labels() -> torch.Tensor:  # (N,) ξ as an index, eq. (8) balanced
+        return core.assign_labels(q.detach(), cand)
 
     by_classifier = masked_argmax(F.softmax(lo.detach(), dim=1) * cand, cand)  # (N,), eq. (5)
     by_prototypes = prototype_labels()  # (N,)

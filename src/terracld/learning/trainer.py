@@ -39,6 +39,10 @@ from terracld.learning.pseudo_labels import PseudoLabelStore
 from terracld.learning.schedule import lr_at
 from terracld.learning.step import StepParams, seed_from_batches, train_step
 
+MOMENTUM = 0.9  # SGD momentum
+WEIGHT_DECAY = 1e-5  # SGD weight decay
+SEED_WINDOWS = 512  # windows of the seed epoch's draw whose tokens seed the prototypes
+
 LOG_FIELDS = (
     "epoch",
     "lr",
@@ -92,9 +96,7 @@ class Trainer:
         self.progress = progress
         self.on_epoch_end = on_epoch_end
         params = [p for p in core.parameters() if p.requires_grad]
-        self.optimizer = torch.optim.SGD(
-            params, lr=learning.lr, momentum=learning.momentum, weight_decay=learning.weight_decay
-        )
+        self.optimizer = sgd(params, learning.lr)
         self.learner: torch.nn.Module = core
         if dist.is_distributed():
             self.learner = torch.nn.parallel.DistributedDataParallel(
@@ -162,22 +164,21 @@ class Trainer:
         return StepParams.at_epoch(self.learning, self.patch, epoch, total_steps)
 
     def seed_prototypes(self, loader: DataLoader, params: StepParams) -> None:
-        """Seed ψ from up to ``seed_windows`` windows of this epoch's draw (every rank its
+        """Seed ψ from up to ``SEED_WINDOWS`` windows of this epoch's draw (every rank its
         share), before the epoch's first step."""
-        share = -(-self.learning.seed_windows // dist.world_size())  # windows of this rank
+        share = -(-SEED_WINDOWS // dist.world_size())  # windows of this rank
         batches = itertools.islice(loader, max(-(-share // self.learning.batch_size), 1))
         moved = ({k: v.to(self.device) for k, v in b.items()} for b in batches)
         seed_from_batches(self.core, moved, params, gather=dist.all_gather_cat)
 
     def run_epoch(self, epoch: int) -> dict[str, float]:
-        lr = lr_at(epoch, self.learning.lr, self.learning.lr_gamma)
+        lr = lr_at(epoch, self.learning.lr)
         for group in self.optimizer.param_groups:
             group["lr"] = lr
         params = self.step_params(epoch)
         loader = self._loader(epoch)
         self.learner.train()
-        seed_first = params.seeded and self.learning.seed_windows > 0
-        if seed_first and not bool(self.core.prototypes_seeded):
+        if params.seeded and not bool(self.core.prototypes_seeded):
             self.seed_prototypes(self._loader(epoch), params)  # the same draw as the epoch
         sums: dict[str, float] = {}
         counts: dict[str, int] = {}
@@ -229,6 +230,10 @@ class Trainer:
             if self.on_epoch_end is not None:
                 self.on_epoch_end(epoch)
         return self.log
+
+
+def sgd(params: list[torch.nn.Parameter], lr: float) -> torch.optim.SGD:
+    return torch.optim.SGD(params, lr=lr, momentum=MOMENTUM, weight_decay=WEIGHT_DECAY)
 
 
 def log_csv(rows: list[dict[str, float]]) -> str:

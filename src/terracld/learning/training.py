@@ -8,6 +8,7 @@ statistics behind it).
 from __future__ import annotations
 
 import logging
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -18,12 +19,12 @@ from terracld.config import config_to_yaml, write_resolved_config
 from terracld.errors import InputError, TerraError
 from terracld.learning import distributed as dist
 from terracld.learning.build import learner_args, make_learner, make_store
-from terracld.learning.checkpoint import save_model
 from terracld.learning.inputs import FrameInputs, spread_key_frames
+from terracld.learning.model_file import ModelRecord, save_model
 from terracld.learning.predictor import predict_frame
 from terracld.learning.trainer import Progress, Trainer
 from terracld.levels.drive import DriveLimit, drive_limit
-from terracld.levels.evidence import CellTable, frame_cells
+from terracld.levels.evidence import STATS_FRAMES, CellTable, frame_cells
 from terracld.levels.file import explicit_levels
 from terracld.levels.fit import fit_policy
 
@@ -36,12 +37,6 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def class_from(learning: Any) -> str:
-    if learning.predict_class_from != "auto":
-        return learning.predict_class_from
-    return "prototypes" if learning.loss == "cont" or learning.refit != "none" else "classifier"
-
-
 def run_training(
     cfg: Any,
     inputs: FrameInputs,
@@ -49,11 +44,12 @@ def run_training(
     device: torch.device,
     resume: bool = False,
     progress: Progress | None = None,
-) -> tuple[torch.nn.Module, dict[str, Any]]:
-    """Train on the key frames of ``inputs``; the learner and the metadata saved with it."""
+    allow_few_positives: bool = False,
+) -> tuple[torch.nn.Module, ModelRecord]:
+    """Train on the key frames of ``inputs``; the learner and the record saved with it."""
     from terracld.labels.dataset import make_window_dataset
 
-    check_positives(cfg, inputs, out_dir)
+    check_positives(cfg, inputs, out_dir, allow_few_positives)
     if resume and not (out_dir / "checkpoint.pt").exists():
         raise InputError(
             out_dir / "checkpoint.pt", "not found: nothing to resume (train without --resume)"
@@ -74,49 +70,50 @@ def run_training(
     if resume:
         trainer.resume(out_dir / "checkpoint.pt")
     log = trainer.run()
-    if cfg.learning.refit == "kmeans":
-        refit(core, inputs, cfg)
-    meta: dict[str, Any] = {
-        "learner_args": args,
-        "channels": list(inputs.channels),
-        "patch": cfg.patch.m,
-        "window": cfg.patch.w,
-        "tau": cfg.learning.tau,
-        "class_from": class_from(cfg.learning),
-        "key_frames": inputs.frames,
-        "log": log,
-    }
-    key, driven, limit = key_cells(core, meta, inputs, cfg)
+    refit(core, inputs, cfg)
+    record = ModelRecord(
+        learner_args=args,
+        channels=tuple(inputs.channels),
+        patch=cfg.patch.m,
+        window=cfg.patch.w,
+        tau=cfg.learning.tau,
+        class_from="prototypes",  # the refitted prototypes classify
+        key_frames=tuple(inputs.frames),
+        log=tuple(log),
+        levels=(),  # fitted below, from the classes of the key frames
+    )
+    key, driven, limit = key_cells(core, record, inputs, cfg)
     k = cfg.learning.k
     mapping = None if cfg.levels.mapping is None else explicit_levels(cfg.levels.mapping, k)
     fit = fit_policy(key, driven, k, cfg.vehicle, cfg.levels, limit, mapping)
-    meta.update(
-        levels=fit.policy.levels,
+    record = replace(
+        record,
+        levels=tuple(fit.policy.levels),
         class_statistics=fit.statistics(),
-        level_policy=fit.policy.as_dict(),
-        drive_limit=None if limit is None else limit.as_dict(),
+        level_policy=fit.policy,
+        drive_limit=limit,
     )
     if fit.policy.off is not None and dist.rank() == 0:
         logger.warning("%s: %s", out_dir, fit.policy.off)
     if dist.rank() == 0:
         key.save(out_dir / "key_cells.npz")
         driven.save(out_dir / "driven_cells.npz")
-        save_model(out_dir / "model.pt", core, meta)
-    return core, meta
+        save_model(out_dir / "model.pt", core, record)
+    return core, record
 
 
 def key_cells(
-    core: torch.nn.Module, meta: dict[str, Any], inputs: FrameInputs, cfg: Any
+    core: torch.nn.Module, record: ModelRecord, inputs: FrameInputs, cfg: Any
 ) -> tuple[CellTable, CellTable, DriveLimit | None]:
-    """The observed cells of ``levels.stats_frames`` key frames (spread) with their predicted
+    """The observed cells of ``STATS_FRAMES`` key frames (spread) with their predicted
     classes, the observed driven cells of every key frame, and the drive limit; the cells carry
     their cost over the drive's threshold (``levels/evidence.py``)."""
     limit = drive_limit(inputs.features, inputs.positives, inputs.channels)
-    picks = spread_key_frames(range(len(inputs.frames)), cfg.levels.stats_frames)
+    picks = spread_key_frames(range(len(inputs.frames)), STATS_FRAMES)
     key = []
     for i in picks:
         f = inputs.features[i]
-        cls = predict_frame(core, meta, f, cfg)[0]
+        cls = predict_frame(core, record, f, cfg)[0]
         key.append(frame_cells(f, inputs.channels, cls, f[-1] > 0, limit, inputs.positives[i]))
     none = np.full(inputs.features[0].shape[1:], 255, np.uint8)
     driven = [
@@ -127,12 +124,12 @@ def key_cells(
 
 
 def refit(core: torch.nn.Module, inputs: FrameInputs, cfg: Any) -> None:
-    """``learning.refit = kmeans``: the prototypes refitted to the trained encoder over
-    ``learning.refit_frames`` key frames (learning/refit.py); every rank the same."""
-    from terracld.learning.refit import consensus_refit, key_frame_tokens
+    """The prototypes refitted to the trained encoder over ``REFIT_FRAMES`` key frames
+    (learning/refit.py); every rank the same."""
+    from terracld.learning.refit import REFIT_FRAMES, consensus_refit, key_frame_tokens
 
     lc = cfg.learning
-    picks = spread_key_frames(range(len(inputs.frames)), lc.refit_frames)
+    picks = spread_key_frames(range(len(inputs.frames)), REFIT_FRAMES)
     z, positive = key_frame_tokens(
         core,
         [inputs.features[i] for i in picks],
@@ -140,28 +137,27 @@ def refit(core: torch.nn.Module, inputs: FrameInputs, cfg: Any) -> None:
         cfg.patch.m,
         cfg.patch.w,
         cfg.patch.dense_stride,
-        lc.predict_chunk,
     )
     if len(z) < lc.k:
         logger.warning("prototypes kept as trained: %d key-frame tokens, K = %d", len(z), lc.k)
         return
     generator = torch.Generator().manual_seed(lc.seed)
-    psi = consensus_refit(z, positive, lc.k, generator, lc.refit_iters, lc.refit_restarts)
+    psi = consensus_refit(z, positive, lc.k, generator)
     core.prototypes.copy_(psi.to(core.prototypes))
     logger.info("prototypes refitted to the trained encoder over %d tokens", len(z))
 
 
-def check_positives(cfg: Any, inputs: FrameInputs, out_dir: Path) -> None:
-    """Refuse (or with ``learning.positives_check=warn``, warn) when the key frames hold too
-    few valid positive tokens to learn class 0 from (learning/preflight.py)."""
+def check_positives(cfg: Any, inputs: FrameInputs, out_dir: Path, allow_few: bool = False) -> None:
+    """Refuse (or with ``allow_few``, warn) when the key frames hold too few valid positive
+    tokens to learn class 0 from (learning/preflight.py)."""
     from terracld.learning.preflight import count_positives, positives_problem
 
-    count = count_positives(inputs.features, inputs.positives, cfg.patch.require_observed_centre)
+    count = count_positives(inputs.features, inputs.positives)
     problem = positives_problem(count, cfg.learning.min_positives)
     if problem is None:
         return
     source = inputs.source or out_dir
-    if cfg.learning.positives_check == "warn":
+    if allow_few:
         logger.warning("%s: %s", source, problem)
         return
     raise InputError(source, problem + " (--allow-few-positives to train anyway)")

@@ -20,6 +20,8 @@ import numpy as np
 
 from terracld.io import atomic_write_with
 
+STATS_FRAMES = 10  # key frames (spread) whose cells judge each class (levels/fit.py)
+
 
 @dataclass(frozen=True)
 class CellTable:

@@ -44,8 +44,6 @@ def terrain_kwargs(config: TerraConfig) -> dict[str, Any]:
         "length_scale": t.bgk_length_scale,
         "sigma0": t.bgk_sigma0,
         "bilateral_sigma": t.bilateral_sigma,
-        "min_weight": t.min_weight,
-        "fill_value": t.fill_value,
         "scans": t.m_bev_scans,
     }
 
@@ -103,7 +101,6 @@ def build_maps(
     has_poses = sequence.poses is not None
     feed = frames_to_feed(list(sequence.indices), chosen, model.history, has_poses)
     t_body_lidar = config.vehicle.body_to_lidar()
-    dtype = np.float16 if config.terrain.store_float16 else np.float32
     compress = config.terrain.compress_maps
     wanted = set(chosen)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -121,7 +118,7 @@ def build_maps(
             if written:
                 fmap = _timed_map(model, frame, t_body_lidar, summary)
                 heading = yaw_of(_pose(frame) @ np.linalg.inv(t_body_lidar))
-                job = (out_dir, fmap, kind, frame, (dtype, compress), png, sequence.name, heading)
+                job = (out_dir, fmap, kind, frame, compress, png, sequence.name, heading)
                 pending.append(writer.submit(_write, *job))
                 summary.frames_written.append(frame.index)
                 while len(pending) > 2:
@@ -160,16 +157,14 @@ def _write(
     fmap,
     kind: str,
     frame: Any,
-    storage: tuple[type[np.floating], bool],  # dtype, deflate
+    compress: bool,  # deflate
     png: bool,
     seq_name: str,
     heading: float,  # rad, the vehicle's world yaw
 ) -> None:
-    dtype, compress = storage
     save_feature_map(
-        out_dir / map_filename(frame.index), fmap, kind, frame.index, _pose(frame), dtype,
-        compress,
-    )  # fmt: skip
+        out_dir / map_filename(frame.index), fmap, kind, frame.index, _pose(frame), compress
+    )
     if png:
         from terracld.mapping.feature_pictures import render_feature_map
 

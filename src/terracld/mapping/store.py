@@ -23,9 +23,8 @@ key             dtype, shape    meaning
                                 ``features`` are relative to it
 =============== =============== ==========================================================
 
-``float16`` storage (``dtype=np.float16``) halves the size; heights then keep ~3 significant
-digits and variances below 6e-5 m² lose precision. Arrays are stored, not deflated, unless
-``compress=True`` (deflate level 1).
+The reader also takes ``float16`` features and returns them as float32. Arrays are stored, not
+deflated, unless ``compress=True`` (deflate level 1).
 """
 
 from __future__ import annotations
@@ -64,7 +63,6 @@ def save_feature_map(
     kind: str,
     frame: int,
     pose: np.ndarray,
-    dtype: type[np.floating] = np.float32,
     compress: bool = False,
 ) -> Path:
     """Write ``fmap`` atomically to ``path`` (a ``.npz``, deflated with ``compress``); returns
@@ -76,7 +74,7 @@ def save_feature_map(
             tmp,
             compress,
             version=np.int64(FORMAT_VERSION),
-            features=fmap.features.astype(dtype),
+            features=fmap.features.astype(np.float32),
             channels=np.array(fmap.channels),
             kind=np.array(kind),
             x0=np.float64(g.x0),

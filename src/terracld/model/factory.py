@@ -20,9 +20,9 @@ def make_encoder(
     dim: int = 32,
     depth: int = 8,
     heads: int = 4,
-    mlp_ratio: float = 4.0,
+    mlp_ratio: float = 4.0,  # hidden size of the block MLP, as a multiple of D
     dropout: float = 0.0,
-    cnn_width: int = 64,
+    cnn_width: int = 64,  # channel scale of the ablation's CNN encoders (64: the originals)
 ) -> nn.Module:
     """An encoder mapping tokens ``(B, W*W, C*M*M)`` to unit embeddings ``(B, W*W, D)``.
 
@@ -56,7 +56,4 @@ def encoder_kwargs(model_cfg: Any, patch_cfg: Any, in_channels: int) -> dict[str
         "dim": model_cfg.dim,
         "depth": model_cfg.depth,
         "heads": model_cfg.heads,
-        "mlp_ratio": model_cfg.mlp_ratio,
-        "dropout": model_cfg.dropout,
-        "cnn_width": model_cfg.cnn_width,
     }

@@ -33,11 +33,10 @@ class TokenInput(nn.Module):
     scale: torch.Tensor
     height: torch.Tensor
 
-    def __init__(self, channels: Sequence[str], m: int, relative_heights: bool = True) -> None:
+    def __init__(self, channels: Sequence[str], m: int) -> None:
         super().__init__()
         names = list(channels)
         self.m, self.c = m, len(names)
-        self.relative_heights = relative_heights
         self.observed = names.index("observed") if "observed" in names else len(names) - 1
         self.mu = names.index(PREDICTED_HEIGHT) if PREDICTED_HEIGHT in names else -1
         self.var = names.index("var") if "var" in names else -1
@@ -71,7 +70,7 @@ class TokenInput(nn.Module):
         b, t, _ = tokens.shape
         m, h = self.m, self.m // 2
         p = tokens.reshape(b, t, self.c, m, m)  # (B, T, C, M, M)
-        if not self.relative_heights or not bool(self.height.any()):
+        if not bool(self.height.any()):
             return p.reshape(b, t, -1)
         r = self.reference(p[..., h, h])  # (B, T)
         shift = torch.zeros_like(p)

@@ -114,6 +114,15 @@ def _positions(
     return xy[inside & place.free[i, j]]
 
 
+def _placed(
+    rng: np.random.Generator, ground: Ground, kind: ObjectKind, place: Placement
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centres ``xy: (n, 2)``, then heights and radii ``(n,)`` m, drawn in that order."""
+    xy = _positions(rng, ground, kind, place)
+    h = rng.uniform(*kind.height, len(xy))
+    return xy, h, rng.uniform(*kind.radius, len(xy))
+
+
 def _ground_z(ground: Ground, xy: np.ndarray) -> np.ndarray:
     return ground.grid.sample(ground.height, xy[:, 0], xy[:, 1])
 
@@ -127,11 +136,9 @@ def _trees(
     canopy_bottom: tuple[float, float],
     clear_height: float,
 ) -> Primitives:
-    xy = _positions(rng, ground, kind, place)
+    xy, h, r = _placed(rng, ground, kind, place)
     n = len(xy)
     z = _ground_z(ground, xy)
-    h = rng.uniform(*kind.height, n)
-    r = rng.uniform(*kind.radius, n)
     bottom = np.minimum(rng.uniform(*canopy_bottom, n), h * 0.6)
     rz = (h - bottom) / 2
     trunk_r = np.clip(r * 0.08, 0.12, 0.4)
@@ -163,10 +170,8 @@ def _bushes(
     extinction: float,
     obstacle: bool,
 ) -> Primitives:
-    xy = _positions(rng, ground, kind, place)
+    xy, h, r = _placed(rng, ground, kind, place)
     n = len(xy)
-    h = rng.uniform(*kind.height, n)
-    r = rng.uniform(*kind.radius, n)
     centre = np.c_[xy, _ground_z(ground, xy) + h / 2 - 0.05]
     return _make(
         ELLIPSOID,
@@ -181,10 +186,9 @@ def _bushes(
 def _rocks(
     rng: np.random.Generator, ground: Ground, kind: ObjectKind, place: Placement, max_step: float
 ) -> Primitives:
-    xy = _positions(rng, ground, kind, place)
+    xy, h, r = _placed(rng, ground, kind, place)
     n = len(xy)
-    h = rng.uniform(*kind.height, n)
-    r = np.maximum(rng.uniform(*kind.radius, n), h * 0.6)
+    r = np.maximum(r, h * 0.6)
     rz = h * 0.75  # a quarter of the rock is buried
     centre = np.c_[xy, _ground_z(ground, xy) + h - rz]
     return _make(
@@ -195,11 +199,8 @@ def _rocks(
 def _logs(
     rng: np.random.Generator, ground: Ground, kind: ObjectKind, place: Placement
 ) -> Primitives:
-    xy = _positions(rng, ground, kind, place)
-    n = len(xy)
-    h = rng.uniform(*kind.height, n)
-    length = rng.uniform(*kind.radius, n)
-    yaw = rng.uniform(0, np.pi, n)
+    xy, h, length = _placed(rng, ground, kind, place)
+    yaw = rng.uniform(0, np.pi, len(xy))
     centre = np.c_[xy, _ground_z(ground, xy) + h / 2 - 0.05]
     return _make(BOX, centre, np.c_[length, h / 2, h / 2], "log", SOLID, True, yaw)
 
@@ -207,10 +208,7 @@ def _logs(
 def _poles(
     rng: np.random.Generator, ground: Ground, kind: ObjectKind, place: Placement
 ) -> Primitives:
-    xy = _positions(rng, ground, kind, place)
-    n = len(xy)
-    h = rng.uniform(*kind.height, n)
-    r = rng.uniform(*kind.radius, n)
+    xy, h, r = _placed(rng, ground, kind, place)
     return _make(
         CYLINDER,
         np.c_[xy, _ground_z(ground, xy) + (h - 0.3) / 2],

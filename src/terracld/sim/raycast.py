@@ -122,28 +122,10 @@ def _refine(lo, hi, ox, oy, oz, dx, dy, dz, surf, x0, y0, cell):
 
 
 @nb.njit(cache=True)
-def _march(
-    t0,
-    t1,
-    t_limit,
-    ox,
-    oy,
-    oz,
-    dx,
-    dy,
-    dz,
-    lip,
-    height,
-    top,
-    classes,
-    x0,
-    y0,
-    cell,
-    grass_label,
-    grass_ext,
-    u_grass,
-):
+def _march(t0, t1, t_limit, ray, lip, land, grass_label, grass_ext, u_grass):
     """Terrain along [t0, t1]: (t_hit or inf, label, t where marching resumes)."""
+    ox, oy, oz, dx, dy, dz = ray
+    height, top, classes, x0, y0, cell = land
     dxy = math.sqrt(dx * dx + dy * dy)
     min_step = 0.5 * cell
     t = t0
@@ -159,24 +141,7 @@ def _march(
                 i = min(max(math.floor((y - y0) / cell + 0.5), 0), classes.shape[0] - 1)
                 j = min(max(math.floor((x - x0) / cell + 0.5), 0), classes.shape[1] - 1)
                 return t, classes[i, j], t
-            return _in_grass(
-                t,
-                t_limit,
-                ox,
-                oy,
-                oz,
-                dx,
-                dy,
-                dz,
-                height,
-                top,
-                classes,
-                x0,
-                y0,
-                cell,
-                grass_label,
-                -math.log(u_grass) / grass_ext,
-            )
+            return _in_grass(t, t_limit, ray, land, grass_label, -math.log(u_grass) / grass_ext)
         if t >= t1:
             return _INF, 0, t1
         step = d / (lip * dxy + max(0.0, -dz) + 1e-9)
@@ -186,25 +151,10 @@ def _march(
 
 
 @nb.njit(cache=True)
-def _in_grass(
-    t_e,
-    t_limit,
-    ox,
-    oy,
-    oz,
-    dx,
-    dy,
-    dz,
-    height,
-    top,
-    classes,
-    x0,
-    y0,
-    cell,
-    grass_label,
-    free,
-):
+def _in_grass(t_e, t_limit, ray, land, grass_label, free):
     """Inside the grass from ``t_e``: return after ``free`` metres, or hit the ground first."""
+    ox, oy, oz, dx, dy, dz = ray
+    height, top, classes, x0, y0, cell = land
     step = min(0.05, 0.25 * cell)
     t = t_e
     t_hit = t_e + free
@@ -263,36 +213,23 @@ def _object_cos(k, x, y, z, dx, dy, dz, shape, centre, half, cos_yaw, sin_yaw):
     return abs(nx * dx + ny * dy + nz * dz) / norm
 
 
+@nb.njit(cache=True, inline="always")
+def _slab(o, d, lo, size, t_in, t_out):
+    """[t_in, t_out] cut to where ``lo <= o + d * t <= lo + size`` (one axis; empty: inf, -inf)."""
+    if abs(d) < 1e-12:
+        if o < lo or o > lo + size:
+            return _INF, -_INF
+        return t_in, t_out
+    ta, tb = (lo - o) / d, (lo + size - o) / d
+    return max(t_in, min(ta, tb)), min(t_out, max(ta, tb))
+
+
 @nb.njit(cache=True)
-def _cast_one(
-    ox,
-    oy,
-    oz,
-    dx,
-    dy,
-    dz,
-    t_max,
-    seed,
-    ray,
-    scene_f,
-    tile_max,
-    tile_lip,
-    starts,
-    items,
-    height,
-    top,
-    classes,
-    shape,
-    centre,
-    half,
-    cos_yaw,
-    sin_yaw,
-    label,
-    extinction,
-    grass_label,
-    grass_ext,
-    z_ceiling,
-):
+def _cast_one(ray, t_max, seed, index, tiles, ground, prims, grass_label, grass_ext, z_ceiling):
+    ox, oy, oz, dx, dy, dz = ray
+    scene_f, tile_max, tile_lip, starts, items = tiles
+    height, top, classes = ground
+    shape, centre, half, cos_yaw, sin_yaw, label, extinction = prims
     x0, y0, cell, tile, wx0, wy0 = (
         scene_f[0],
         scene_f[1],
@@ -303,20 +240,8 @@ def _cast_one(
     )
     nt = tile_max.shape[0]
     wsize = nt * tile
-    # clip the ray to the world square (2D slab)
-    t_in, t_out = 0.0, t_max
-    if abs(dx) < 1e-12:
-        if ox < wx0 or ox > wx0 + wsize:
-            return _INF, 0, 1.0
-    else:
-        ta, tb = (wx0 - ox) / dx, (wx0 + wsize - ox) / dx
-        t_in, t_out = max(t_in, min(ta, tb)), min(t_out, max(ta, tb))
-    if abs(dy) < 1e-12:
-        if oy < wy0 or oy > wy0 + wsize:
-            return _INF, 0, 1.0
-    else:
-        ta, tb = (wy0 - oy) / dy, (wy0 + wsize - oy) / dy
-        t_in, t_out = max(t_in, min(ta, tb)), min(t_out, max(ta, tb))
+    t_in, t_out = _slab(ox, dx, wx0, wsize, 0.0, t_max)  # clip the ray to the world square
+    t_in, t_out = _slab(oy, dy, wy0, wsize, t_in, t_out)
     if t_in >= t_out:
         return _INF, 0, 1.0
     t = t_in
@@ -329,7 +254,8 @@ def _cast_one(
     ny_t = ((wy0 + (ty + (1 if dy > 0 else 0)) * tile) - oy) / dy if abs(dy) > 1e-12 else _INF
     ddx = tile / abs(dx) if abs(dx) > 1e-12 else _INF
     ddy = tile / abs(dy) if abs(dy) > 1e-12 else _INF
-    u_grass = hash_u01(seed, np.uint64(ray), _SALT_GRASS)
+    land = (height, top, classes, x0, y0, cell)
+    u_grass = hash_u01(seed, np.uint64(index), _SALT_GRASS)
     best_t, best_label, best_k = _INF, 0, -1  # best_k: primitive hit, -2 the terrain
     t_terrain = t  # where terrain marching resumes
     terrain_done = False
@@ -344,7 +270,7 @@ def _cast_one(
             a = max(a, 0.0)
             volume = extinction[k] != _INF
             if volume:
-                free = -math.log(hash_u01(seed, np.uint64(ray), np.uint64(k + 1))) / extinction[k]
+                free = -math.log(hash_u01(seed, np.uint64(index), np.uint64(k + 1))) / extinction[k]
                 if free >= b - a:
                     continue  # passed through the vegetation
                 a += free
@@ -358,19 +284,9 @@ def _cast_one(
                     max(t, t_terrain),
                     seg_end,
                     min(best_t, t_out),
-                    ox,
-                    oy,
-                    oz,
-                    dx,
-                    dy,
-                    dz,
+                    ray,
                     tile_lip[ty, tx],
-                    height,
-                    top,
-                    classes,
-                    x0,
-                    y0,
-                    cell,
+                    land,
                     grass_label,
                     grass_ext,
                     u_grass,
@@ -415,30 +331,7 @@ def _cast_one(
 
 
 @nb.njit(cache=True, parallel=True)
-def cast_rays(
-    origin,
-    dirs,
-    t_max,
-    seed,
-    scene_f,
-    tile_max,
-    tile_lip,
-    starts,
-    items,
-    height,
-    top,
-    classes,
-    shape,
-    centre,
-    half,
-    cos_yaw,
-    sin_yaw,
-    label,
-    extinction,
-    grass_label,
-    grass_ext,
-    z_ceiling,
-):
+def cast_rays(origin, dirs, t_max, seed, tiles, ground, prims, grass_label, grass_ext, z_ceiling):
     """First hit of every unit ray ``dirs: (R, 3)`` from ``origin: (3,)``: ``t: (R,)`` m (inf:
     none), ``labels: (R,)`` ids, ``cosine: (R,)`` of the incidence (1 in vegetation)."""
     n = dirs.shape[0]
@@ -446,34 +339,9 @@ def cast_rays(
     lab_out = np.zeros(n, dtype=np.uint16)
     cos_out = np.ones(n)
     for r in nb.prange(n):
+        ray = (origin[0], origin[1], origin[2], dirs[r, 0], dirs[r, 1], dirs[r, 2])
         t, lab, cosine = _cast_one(
-            origin[0],
-            origin[1],
-            origin[2],
-            dirs[r, 0],
-            dirs[r, 1],
-            dirs[r, 2],
-            t_max,
-            seed,
-            r,
-            scene_f,
-            tile_max,
-            tile_lip,
-            starts,
-            items,
-            height,
-            top,
-            classes,
-            shape,
-            centre,
-            half,
-            cos_yaw,
-            sin_yaw,
-            label,
-            extinction,
-            grass_label,
-            grass_ext,
-            z_ceiling,
+            ray, t_max, seed, r, tiles, ground, prims, grass_label, grass_ext, z_ceiling
         )
         t_out[r] = t
         lab_out[r] = lab

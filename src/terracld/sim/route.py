@@ -36,6 +36,18 @@ class Route:
 
 
 @dataclass(frozen=True)
+class Driving:
+    """Frames at ``rate`` Hz; ``speed / (1 + turn_slowdown * curvature)`` m/s, at least
+    ``min_speed``, and the heading turning at most ``max_yaw_rate`` rad/s."""
+
+    rate: float
+    speed: float
+    min_speed: float
+    turn_slowdown: float
+    max_yaw_rate: float
+
+
+@dataclass(frozen=True)
 class PlanningGrid:
     grid: Grid  # the coarse grid
     allowed: np.ndarray  # (m, m) bool
@@ -217,27 +229,16 @@ def has_cusp(path: np.ndarray, window: float = 1.0) -> bool:
     return bool(len(path) > n and np.abs(heading[n:] - heading[:-n]).max() > np.pi / 2)
 
 
-def drive(
-    path: np.ndarray,
-    frames: int,
-    rate: float,
-    speed: float,
-    min_speed: float,
-    turn_slowdown: float,
-    max_yaw_rate: float,
-) -> Route:
-    """Frames at ``rate`` Hz along ``path: (K, 2)`` at a speed that drops in turns.
-
-    Speed is ``speed / (1 + turn_slowdown * curvature)``, at least ``min_speed``, but never so
-    fast that the heading turns faster than ``max_yaw_rate`` (rad/s).
-    """
+def drive(path: np.ndarray, frames: int, driving: Driving) -> Route:
+    """``frames`` frames along ``path: (K, 2)`` driven as ``driving`` says."""
+    rate, speed, max_yaw_rate = driving.rate, driving.speed, driving.max_yaw_rate
     d = np.gradient(path, SAMPLE, axis=0)  # (K, 2)
     dd = np.gradient(d, SAMPLE, axis=0)
     curvature = np.abs(d[:, 0] * dd[:, 1] - d[:, 1] * dd[:, 0]) / np.maximum(
         np.linalg.norm(d, axis=1) ** 3, 1e-9
     )
     curvature = ndimage.gaussian_filter1d(curvature, 1.0 / SAMPLE)
-    v = np.clip(speed / (1 + turn_slowdown * curvature), min_speed, speed)
+    v = np.clip(speed / (1 + driving.turn_slowdown * curvature), driving.min_speed, speed)
     v = ndimage.gaussian_filter1d(v, 2.0 / SAMPLE, mode="nearest")  # gentle accelerations
     turn = np.abs(np.gradient(np.unwrap(np.arctan2(d[:, 1], d[:, 0])), SAMPLE))  # rad/m
     turn_limit = max_yaw_rate / np.maximum(ndimage.maximum_filter1d(turn, int(2 / SAMPLE)), 1e-9)
@@ -266,16 +267,12 @@ def plan_route(
     clearance_at: Callable[[np.ndarray], np.ndarray],
     required: float,
     frames: int,
-    rate: float,
-    speed: float,
-    min_speed: float,
-    turn_slowdown: float,
-    max_yaw_rate: float,
+    driving: Driving,
     spacing: float,
     sigma: float,
 ) -> Route:
     """A route of ``frames`` frames starting near ``start_xy`` inside ``region`` (plan grid)."""
-    length = frames * speed / rate * 1.2 + 4 * sigma + 5.0
+    length = frames * driving.speed / driving.rate * 1.2 + 4 * sigma + 5.0
     ask = length
     for _ in range(12):  # cutting spurs and smoothing shorten the path: ask for more
         raw = remove_spurs(_waypoint_path(rng, plan, region, start_xy, ask, spacing))
@@ -284,4 +281,4 @@ def plan_route(
             ask *= 1.5
         elif not has_cusp(path[: int(length / SAMPLE) + 1]):
             break
-    return drive(path, frames, rate, speed, min_speed, turn_slowdown, max_yaw_rate)
+    return drive(path, frames, driving)

@@ -14,7 +14,7 @@ key             dtype, shape    meaning
 ``n``           int64 ()        cells a side
 ``frame``       int64 ()        frame number in its sequence
 ``stamp``       float64 ()      s, the scan's timestamp (NaN when the data has none)
-``frame_id``    str ()          name of the world frame (``stream.frame_id``)
+``frame_id``    str ()          name of the world frame (``stream.map_frame``)
 ``levels``      uint8 (K,)      class -> level table
 ``pose``        float64 (4, 4)  the LiDAR's pose (sensor -> world)
 =============== =============== ==========================================================
@@ -61,8 +61,8 @@ def export_arrays(
     frame: int,
     levels: list[int],
     pose: np.ndarray,  # (4, 4)
-    stamp: float = float("nan"),  # s
-    frame_id: str = "world",
+    stamp: float,  # s
+    frame_id: str,
 ) -> dict[str, np.ndarray]:
     """The arrays of one ``P_NNNNNN.npz`` (a superset of ``terracld predict``'s)."""
     return {

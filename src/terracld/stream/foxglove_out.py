@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import threading
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
 import numpy as np
@@ -253,12 +252,7 @@ class FoxgloveSink:
         self.channels["points"].log(m.point_cloud(points, stamp_ns), log_time=stamp_ns)
         self.channels["levels"].log(m.grid(result, z, stamp_ns), log_time=stamp_ns)
 
-    def __exit__(
-        self,
-        kind: type[BaseException] | None,
-        error: BaseException | None,
-        trace: TracebackType | None,
-    ) -> None:
+    def __exit__(self, kind: type[BaseException] | None, *_: object) -> None:
         for channel in self.channels.values():
             channel.close()
         if self.server is not None:

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from terracld.errors import ConfigError, InputError
+from terracld.learning.model_file import ModelRecord
 from terracld.learning.predictor import Predictor
 from terracld.mapping.grid import LocalGrid
 from terracld.mapping.terrain import FeatureMap, TerrainModel, ground_point
@@ -136,11 +137,11 @@ def trained_terrain_kind(model_path: Path) -> str | None:
 def make_stream(cfg: Any, model_path: Path, has_poses: bool = True) -> StreamPredictor:
     """The predictor of ``cfg`` with the learner of ``model_path``; :class:`InputError` when
     the terrain model or its channels differ from the learner's training."""
-    from terracld.learning.checkpoint import load_model
+    from terracld.learning.model_file import load_model
     from terracld.mapping.build import terrain_kwargs
     from terracld.mapping.models import make_terrain_model
 
-    core, meta = load_model(model_path)
+    core, record = load_model(model_path)
     kind = cfg.terrain.kind
     trained = trained_terrain_kind(model_path)
     if trained is not None and trained != kind:
@@ -148,27 +149,27 @@ def make_stream(cfg: Any, model_path: Path, has_poses: bool = True) -> StreamPre
             model_path, f"was trained on terrain.kind={trained}, the stream uses {kind}"
         )
     terrain = make_terrain_model(kind, **terrain_kwargs(cfg))
-    if list(terrain.channels) != list(meta["channels"]):
+    if list(terrain.channels) != list(record.channels):
         raise InputError(
             model_path,
-            f"channels {list(meta['channels'])} differ from terrain.kind={kind}'s "
+            f"channels {list(record.channels)} differ from terrain.kind={kind}'s "
             f"{list(terrain.channels)}",
         )
     predict_config = cfg.model_copy(deep=True)
     stride = cfg.stream.dense_stride
     if stride is not None:
-        if not 1 <= stride <= meta["patch"]:
+        if not 1 <= stride <= record.patch:
             raise ConfigError(
-                f"stream.dense_stride must lie in [1, M={meta['patch']}], got {stride}"
+                f"stream.dense_stride must lie in [1, M={record.patch}], got {stride}"
             )
         predict_config.patch.dense_stride = stride
     return StreamPredictor(
         terrain,
-        Predictor(core, meta, predict_config),
+        Predictor(core, record, predict_config),
         cfg.vehicle.body_to_lidar(),
         cfg.stream.cells,
         has_poses,
-        student_for(cfg, model_path, meta),
+        student_for(cfg, model_path, record),
     )
 
 
@@ -179,7 +180,7 @@ def student_path(cfg: Any, model_path: Path) -> Path:
     return Path(cfg.stream.student) if cfg.stream.student else model_path.parent / STUDENT_FILE
 
 
-def student_for(cfg: Any, model_path: Path, meta: dict[str, Any]) -> Classifier | None:
+def student_for(cfg: Any, model_path: Path, model: ModelRecord) -> Classifier | None:
     """The student ``stream.predictor`` asks for (``auto``: when its file exists), or None.
 
     Raises :class:`InputError` when the student was distilled from other channels or classes.
@@ -191,11 +192,9 @@ def student_for(cfg: Any, model_path: Path, meta: dict[str, Any]) -> Classifier 
     if choice == "teacher" or (choice == "auto" and not path.is_file()):
         return None
     student, record = load_student(path)
-    if list(record.get("channels", [])) != list(meta["channels"]):
+    if list(record.get("channels", [])) != list(model.channels):
         raise InputError(path, f"was distilled on channels {record.get('channels')}, "
-                         f"the model has {list(meta['channels'])}")  # fmt: skip
-    if student.cfg.classes != len(meta["levels"]):
-        raise InputError(
-            path, f"has {student.cfg.classes} classes, the model {len(meta['levels'])}"
-        )
+                         f"the model has {list(model.channels)}")  # fmt: skip
+    if student.cfg.classes != model.k:
+        raise InputError(path, f"has {student.cfg.classes} classes, the model {model.k}")
     return StudentPredictor(student, resolve_dtype(cfg.stream.student_dtype))

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import shutil
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
 import numpy as np
@@ -271,12 +270,7 @@ class BagSink:
             data = self.store.serialize_cdr(msg, msgtype)
             self.writer.write(self.connections[key], stamp_ns, data)
 
-    def __exit__(
-        self,
-        kind: type[BaseException] | None,
-        error: BaseException | None,
-        trace: TracebackType | None,
-    ) -> None:
+    def __exit__(self, kind: type[BaseException] | None, *_: object) -> None:
         if self.writer is None:
             return
         self.writer.close()

@@ -39,7 +39,7 @@ def run_stream(
     chosen: list[int],
     out_dir: Path,
     rate: float,  # Hz, the LiDAR rate to compare with
-    frame_id: str = "world",
+    frame_id: str,  # the world frame of the poses (``stream.map_frame``)
     png_every: int = 0,  # PNGs of every png_every-th chosen frame; 0: none
     mosaic: LevelMosaic | None = None,
     on_frame: Callable[[StreamResult, LatencyLog], None] | None = None,

@@ -1,0 +1,171 @@
+"""The trained model (``model.pt``): the learner's weights and the :class:`ModelRecord` that
+prediction reads beside them.
+
+A ``model.pt`` is a ``torch.save`` dict of format :data:`MODEL_FORMAT`: ``state_dict`` (the
+learner's) and the record's fields as top-level keys, ``version`` among them
+(:data:`RECORD_VERSION`). Version 1 is that layout without the ``version`` key; both load into
+the record. Required in every version: :data:`REQUIRED_KEYS`; ``class_statistics``,
+``level_policy`` and ``drive_limit`` may be absent (None). A file of another format, of a newer
+version or without a required key is refused with one line naming it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from terracld.errors import InputError
+from terracld.io import atomic_path, require_complete
+from terracld.levels.drive import DriveLimit
+from terracld.levels.fit import LevelPolicy
+
+MODEL_FORMAT = "terracld-model-1"
+RECORD_VERSION = 2
+
+REQUIRED_KEYS = (
+    "learner_args",
+    "channels",
+    "patch",
+    "window",
+    "tau",
+    "class_from",
+    "key_frames",
+    "log",
+    "levels",
+)
+
+
+@dataclass(frozen=True)
+class ModelRecord:
+    """What a trained learner was trained on and what prediction with it needs."""
+
+    learner_args: dict[str, Any]  # make_learner's keyword arguments, as trained
+    channels: tuple[str, ...]  # F_t's channels, in order
+    patch: int  # M, cells per patch side
+    window: int  # W, patches per window side
+    tau: float  # the temperature of the prototype scores
+    class_from: str  # "prototypes" or "classifier"
+    key_frames: tuple[int, ...]  # the training frames
+    log: tuple[dict[str, Any], ...]  # one row per epoch (log.csv)
+    levels: tuple[int, ...]  # the level of each of the K classes
+    class_statistics: dict[str, Any] | None = None  # PolicyFit.statistics()
+    level_policy: LevelPolicy | None = None
+    drive_limit: DriveLimit | None = None
+    version: int = RECORD_VERSION  # of the file it was read from; files are written in this one
+
+    @property
+    def k(self) -> int:
+        return len(self.levels)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The record as ``model.pt``'s top-level keys (lists, numbers, dicts) of
+        :data:`RECORD_VERSION`."""
+        return {
+            "version": RECORD_VERSION,
+            "learner_args": self.learner_args,
+            "channels": list(self.channels),
+            "patch": self.patch,
+            "window": self.window,
+            "tau": self.tau,
+            "class_from": self.class_from,
+            "key_frames": list(self.key_frames),
+            "log": list(self.log),
+            "levels": list(self.levels),
+            "class_statistics": self.class_statistics,
+            "level_policy": None if self.level_policy is None else self.level_policy.as_dict(),
+            "drive_limit": None if self.drive_limit is None else self.drive_limit.as_dict(),
+        }
+
+    @classmethod
+    def from_dict(cls, path: str | Path, blob: dict[str, Any]) -> ModelRecord:
+        """The record of a ``model.pt`` dict (``state_dict`` and ``format`` are ignored);
+        :class:`InputError` naming ``path`` for a newer version or a missing key."""
+        version = blob.get("version", 1)
+        if not isinstance(version, int) or not 1 <= version <= RECORD_VERSION:
+            raise InputError(
+                path, f"model record version {version!r}; this version reads 1 to {RECORD_VERSION}"
+            )
+        missing = [key for key in REQUIRED_KEYS if key not in blob]
+        if missing:
+            raise InputError(path, f"not a complete model file (no {', '.join(missing)})")
+        policy, limit = blob.get("level_policy"), blob.get("drive_limit")
+        return cls(
+            learner_args=dict(blob["learner_args"]),
+            channels=tuple(blob["channels"]),
+            patch=blob["patch"],
+            window=blob["window"],
+            tau=blob["tau"],
+            class_from=blob["class_from"],
+            key_frames=tuple(blob["key_frames"]),
+            log=tuple(blob["log"]),
+            levels=tuple(int(v) for v in blob["levels"]),
+            class_statistics=blob.get("class_statistics"),
+            level_policy=None if policy is None else LevelPolicy.from_dict(policy),
+            drive_limit=None if limit is None else DriveLimit.from_dict(limit),
+            version=version,
+        )
+
+
+def save_model(path: str | Path, core: torch.nn.Module, record: ModelRecord) -> None:
+    """The trained model: the learner's state and its record, atomically."""
+    with atomic_path(path) as tmp:
+        blob = {"format": MODEL_FORMAT, "state_dict": core.state_dict(), **record.as_dict()}
+        torch.save(blob, tmp)
+
+
+def load_model(path: str | Path) -> tuple[torch.nn.Module, ModelRecord]:
+    """The learner of a ``model.pt`` (on the CPU, eval mode) and its record."""
+    from terracld.learning.build import make_learner
+
+    path = Path(path)
+    if not path.exists():
+        raise InputError(path, "model file not found")
+    require_complete(path.parent, "training run")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # a torn or foreign file: say so in one line
+        raise InputError(path, f"not a readable model file ({exc})") from None
+    if not isinstance(blob, dict) or blob.get("format") != MODEL_FORMAT:
+        raise InputError(path, f"not a {MODEL_FORMAT} file (a checkpoint.pt is not a model.pt)")
+    if "state_dict" not in blob:
+        raise InputError(path, "not a complete model file (no state_dict)")
+    record = ModelRecord.from_dict(path, blob)
+    core = make_learner(**current_learner_args(path, record.learner_args))
+    missing, unexpected = core.load_state_dict(blob["state_dict"], strict=False)
+    # training-only buffers added since a model was written keep their initial values
+    lost = [k for k in missing if k not in TRAINING_ONLY_BUFFERS]
+    if lost or unexpected:
+        what = ", ".join([*(f"missing {k}" for k in lost), *(f"unknown {k}" for k in unexpected)])
+        raise InputError(path, f"does not fit this version's learner ({what})")
+    return core.eval(), record
+
+
+# Buffers of the learner that prediction never reads; a model.pt without them still loads.
+TRAINING_ONLY_BUFFERS = ("class_prior",)
+
+# ``make_learner`` options that older model files may name: (section, key, the one value this
+# version builds, the configuration setting it came from).
+REMOVED_LEARNER_OPTIONS = (
+    ("encoder_args", "relative_position_bias", False, "model.relative_position_bias"),
+    ("token_input", "log_scales", {}, "model.log_scales"),
+    ("token_input", "relative_heights", True, "model.relative_heights"),
+)
+
+
+def current_learner_args(path: Path, args: dict[str, Any]) -> dict[str, Any]:
+    """``learner_args`` of a model file without the options of :data:`REMOVED_LEARNER_OPTIONS`
+    where they hold the value this version builds; a model trained with another is refused."""
+    args = dict(args)
+    for section, key, built, setting in REMOVED_LEARNER_OPTIONS:
+        part = args.get(section)
+        if not isinstance(part, dict) or key not in part:
+            continue
+        if part[key] != built:
+            raise InputError(
+                path, f"trained with {setting} = {part[key]!r}, which this version does not have"
+            )
+        args[section] = {k: v for k, v in part.items() if k != key}
+    return args
