@@ -89,9 +89,10 @@ def _messages(ts, pts: np.ndarray, stamp_ns: int, odom_ns: int):
     return cloud, odom
 
 
-def write_bag(path: Path, kind: str, odometry: int = 16) -> Path:
+def write_bag(path: Path, kind: str, odometry: int = 16, nan_at: int | None = None) -> Path:
     """A recording of ``scans()`` with ``odometry`` messages at 25 Hz from t = 1.0 s (16: to
-    1.6 s, past the last scan at 1.35 s), offset from the scans' stamps."""
+    1.6 s, past the last scan at 1.35 s), offset from the scans' stamps; odometry message
+    ``nan_at`` holds a NaN position."""
     if kind == "ros1":
         from rosbags.rosbag1 import Writer
 
@@ -113,6 +114,8 @@ def write_bag(path: Path, kind: str, odometry: int = 16) -> Path:
         for k in range(0, odometry):  # odometry from t = 1.0 s, every 40 ms
             odom_ns = start + k * 40_000_000
             _, odom = _messages(ts, scans()[0], start, odom_ns)
+            if k == nan_at:
+                odom.pose.pose.position.x = float("nan")
             writer.write(c_odom, odom_ns, serialize(odom, odom_type))
         for i, pts in enumerate(scans()):
             stamp = start + 50_000_000 + i * SCAN_NS  # scans at 1.05, 1.15, ... s

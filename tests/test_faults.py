@@ -358,7 +358,12 @@ def test_more_poses_than_scans_warns_and_keeps_the_route(tmp_path: Path, capsys)
 
 @pytest.mark.parametrize(
     ("calib", "needle"),
-    [(b"Tr: 1 0 0 0 \xff\n", "not UTF-8"), (b"Tr: 1 0 0 0 0 1 0 0 0 0 1 x\n", "not a number")],
+    [
+        (b"Tr: 1 0 0 0 \xff\n", "not UTF-8"),
+        (b"Tr: 1 0 0 0 0 1 0 0 0 0 1 x\n", "not a number"),
+        (b"Tr: nan 0 0 0 0 1 0 0 0 0 1 0\n", "Tr is not finite"),
+        (b"Tr: 2 0 0 0 0 1 0 0 0 0 1 0\n", "Tr is not a rigid transform"),
+    ],
 )
 def test_a_bad_kitti_calibration(tmp_path: Path, capsys, calib: bytes, needle: str):
     from conftest import straight_poses
@@ -391,3 +396,61 @@ def test_a_model_of_an_incomplete_run_is_refused(tiny, tmp_path: Path, capsys):
     result = cli(capsys, *args, "--model", run / "model.pt", "--out", tmp_path / "p", *SETS, "-q")
     one_line_error(result, run, "this training run is INCOMPLETE")
     assert not (tmp_path / "p").exists()
+
+
+def kitti_sequence(root: Path, calib: bytes | None) -> Path:
+    from conftest import straight_poses
+    from terracld.data.poses import write_poses
+
+    seq = root / "sequences" / "00"
+    (seq / "velodyne").mkdir(parents=True)
+    np.ones((10, 4), np.float32).tofile(seq / "velodyne" / "000000.bin")
+    write_poses(seq / "poses.txt", straight_poses(1))
+    if calib is not None:
+        (seq / "calib.txt").write_bytes(calib)
+    return seq
+
+
+@pytest.mark.parametrize(("calib", "needle"), [(b"P0: 1 0 0 0\n", "no Tr line"), (None, "not found")])
+def test_kitti_poses_without_tr_are_read_as_lidar_poses_with_a_warning(
+    tmp_path: Path, capsys, calib: bytes | None, needle: str
+):
+    seq = kitti_sequence(tmp_path, calib)
+    code, _, err = cli(capsys, "info", tmp_path, "-q")
+    assert code == 0, err
+    assert f"terracld: warning: {seq / 'calib.txt'}: {needle}" in err, err
+
+
+def test_a_bag_whose_odometry_holds_a_nan_position(tmp_path: Path, capsys):
+    from test_data_rosbag import write_bag
+
+    bag = write_bag(tmp_path / "bag", "ros2", nan_at=3)
+    result = cli(capsys, "build-maps", bag, "--seq", "bag", "--out", tmp_path / "maps", "-q")
+    one_line_error(result, bag, "/odom: message 3 holds a pose that is not finite")
+    assert not (tmp_path / "maps").exists()
+
+
+def test_a_full_disk_while_writing_a_checkpoint_keeps_the_last_one(
+    tiny, tmp_path: Path, capsys, monkeypatch
+):
+    import torch
+
+    from terracld.learning.checkpoint import load_checkpoint
+
+    real_save, calls = torch.save, []
+
+    def save_until_the_disk_is_full(obj, f, *args, **kwargs):
+        calls.append(f)
+        if len(calls) == 1:
+            return real_save(obj, f, *args, **kwargs)
+        Path(f).write_bytes(b"PK\x03\x04 torn")
+        raise RuntimeError("[enforce fail at inline_container.cc:778] . PytorchStreamWriter failed")
+
+    monkeypatch.setattr(torch, "save", save_until_the_disk_is_full)
+    run = tmp_path / "run"
+    args = ["train", tiny["data"], "--seq", "00000", "--maps", tiny["maps"], "--epochs", "2"]
+    result = cli(capsys, *args, "--out", run, *SETS, "-q")
+    one_line_error(result, run / "checkpoint.pt", "is the disk full?")
+    monkeypatch.setattr(torch, "save", real_save)
+    assert load_checkpoint(run / "checkpoint.pt")["epoch"] == 1  # the last whole one
+    assert no_stray_files(run) == []

@@ -98,6 +98,19 @@ def atomic_write_with(path: str | Path, writer: Callable[[Path], None]) -> None:
         writer(tmp)
 
 
+def atomic_torch_save(path: str | Path, obj: object) -> None:
+    """``torch.save(obj)`` to ``path`` atomically; a failed write (a full disk: torch raises
+    RuntimeError, not OSError) is one :class:`InputError` and the old file stays."""
+    import torch
+
+    with atomic_path(path) as tmp:
+        try:
+            torch.save(obj, tmp)
+        except RuntimeError as exc:
+            problem = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise InputError(path, f"cannot write ({problem}; is the disk full?)") from None
+
+
 # -- output folders owned by one run -------------------------------------------------------------
 
 

@@ -119,10 +119,12 @@ def cloud_to_points(msg: Any, source: Path) -> tuple[np.ndarray, int]:
 
 
 def _pose_matrix(position: Any, orientation: Any) -> np.ndarray:
+    """The pose ``(4, 4)``; all NaN when a value is not finite."""
+    quat = [orientation.x, orientation.y, orientation.z, orientation.w]
+    if not np.all(np.isfinite([*quat, position.x, position.y, position.z])):
+        return np.full((4, 4), np.nan)
     pose = np.eye(4)
-    pose[:3, :3] = Rotation.from_quat(
-        [orientation.x, orientation.y, orientation.z, orientation.w]
-    ).as_matrix()
+    pose[:3, :3] = Rotation.from_quat(quat).as_matrix()
     pose[:3, 3] = [position.x, position.y, position.z]
     return pose
 
@@ -327,11 +329,12 @@ def _pose_samples(
             return np.zeros(0, np.int64), np.zeros((0, 4, 4))
         topic = _pick(path, topics, ODOMETRY, options.pose_topic, "Odometry")
         conns = [c for c in reader.connections if c.topic == topic]
-        for conn, _, raw in reader.messages(connections=conns):
+        for i, (conn, _, raw) in enumerate(reader.messages(connections=conns)):
             msg = reader.deserialize(raw, conn.msgtype)
             stamp = msg.header.stamp
             times.append(stamp.sec * 1_000_000_000 + stamp.nanosec)
             poses.append(_pose_matrix(msg.pose.pose.position, msg.pose.pose.orientation))
+            _require_finite(path, f"{topic}: message {i}", poses[-1])
     elif options.pose_source == "tf":
         conns = [c for c in reader.connections if c.msgtype in TF and c.topic == "/tf"]
         for conn, _, raw in reader.messages(connections=conns):
@@ -342,11 +345,18 @@ def _pose_samples(
                     stamp = tr.header.stamp
                     times.append(stamp.sec * 1_000_000_000 + stamp.nanosec)
                     poses.append(_pose_matrix(tr.transform.translation, tr.transform.rotation))
+                    where = f"/tf: {options.tf_parent} -> {options.tf_child} message {len(poses) - 1}"
+                    _require_finite(path, where, poses[-1])
         if not times:
             raise InputError(path, f"no /tf transform {options.tf_parent} -> {options.tf_child}")
     else:
         raise TerraError(f"unknown pose source {options.pose_source!r} (odometry or tf)")
     return np.asarray(times, np.int64), np.asarray(poses).reshape(-1, 4, 4)
+
+
+def _require_finite(path: Path, where: str, pose: np.ndarray) -> None:
+    if not np.all(np.isfinite(pose)):
+        raise InputError(path, f"{where} holds a pose that is not finite (NaN or inf)")
 
 
 class BagDataset:

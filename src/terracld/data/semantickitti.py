@@ -12,8 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from terracld.data.base import FolderSequence, register_reader
+from terracld.data.base import FolderSequence, log, register_reader
 from terracld.data.ontology import LEVEL_TABLES, LevelTable, Ontology, get_ontology
+from terracld.data.poses import check_rigid
 from terracld.errors import InputError
 
 
@@ -38,6 +39,9 @@ def read_velo_to_cam(path: Path) -> np.ndarray | None:
                 tr[:3, :] = np.asarray(numbers, dtype=np.float64).reshape(3, 4)
             except ValueError:
                 raise InputError(path, "Tr holds something that is not a number") from None
+            problem = check_rigid(tr)
+            if problem is not None:
+                raise InputError(path, f"Tr {problem}")
             return tr
     return None
 
@@ -73,6 +77,13 @@ class SemanticKittiDataset:
                 self.root / name, f"no such sequence; this dataset has {', '.join(self._dirs)}"
             )
         tr = read_velo_to_cam(path / "calib.txt")
+        if tr is None:
+            what = "no Tr line" if (path / "calib.txt").exists() else "not found"
+            log.warning(
+                "%s: %s (velodyne -> camera); poses.txt is read as the LiDAR's poses",
+                path / "calib.txt",
+                what,
+            )
 
         def to_lidar(poses: np.ndarray) -> np.ndarray:
             if tr is None:

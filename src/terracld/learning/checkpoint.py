@@ -14,7 +14,7 @@ from typing import Any
 import torch
 
 from terracld.errors import InputError
-from terracld.io import atomic_path, require_complete
+from terracld.io import atomic_torch_save, require_complete
 
 FORMAT = "terracld-checkpoint-1"
 
@@ -34,8 +34,7 @@ def set_rng_states(states: dict[str, Any]) -> None:
 
 def save_checkpoint(path: str | Path, state: dict[str, Any]) -> None:
     """Write ``state`` (tensors, numbers, lists, dicts) to ``path`` atomically."""
-    with atomic_path(path) as tmp:
-        torch.save({"format": FORMAT, **state}, tmp)
+    atomic_torch_save(path, {"format": FORMAT, **state})
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
@@ -56,8 +55,7 @@ MODEL_FORMAT = "terracld-model-1"
 
 def save_model(path: str | Path, core: torch.nn.Module, meta: dict[str, Any]) -> None:
     """The trained model: the learner's state and what prediction needs (``meta``)."""
-    with atomic_path(path) as tmp:
-        torch.save({"format": MODEL_FORMAT, "state_dict": core.state_dict(), **meta}, tmp)
+    atomic_torch_save(path, {"format": MODEL_FORMAT, "state_dict": core.state_dict(), **meta})
 
 
 def load_model(path: str | Path) -> tuple[torch.nn.Module, dict[str, Any]]:

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from terracld.errors import InputError
-from terracld.io import atomic_path
+from terracld.io import atomic_torch_save
 from terracld.learning.predict import classes_and_confidence
 from terracld.model.student import CellStudent, StudentConfig
 
@@ -27,16 +27,15 @@ STUDENT_FILE = "student.pt"
 
 
 def save_student(path: str | Path, student: CellStudent, meta: dict[str, Any]) -> None:
-    with atomic_path(path) as tmp:
-        torch.save(
-            {
-                "format": STUDENT_FORMAT,
-                "config": student.cfg.as_dict(),
-                "state_dict": student.state_dict(),
-                **meta,
-            },
-            tmp,
-        )
+    atomic_torch_save(
+        path,
+        {
+            "format": STUDENT_FORMAT,
+            "config": student.cfg.as_dict(),
+            "state_dict": student.state_dict(),
+            **meta,
+        },
+    )
 
 
 def load_student(path: str | Path) -> tuple[CellStudent, dict[str, Any]]:
