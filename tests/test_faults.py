@@ -454,3 +454,30 @@ def test_a_full_disk_while_writing_a_checkpoint_keeps_the_last_one(
     monkeypatch.setattr(torch, "save", real_save)
     assert load_checkpoint(run / "checkpoint.pt")["epoch"] == 1  # the last whole one
     assert no_stray_files(run) == []
+
+
+def test_simulate_with_a_negative_seed(tmp_path: Path, capsys):
+    result = cli(capsys, "simulate", "--out", tmp_path / "sim", "--seed", "-1", "-q")
+    code, _, err = result
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "seed: must be >= 0, got -1" in err, err
+    assert not (tmp_path / "sim").exists()
+
+
+@pytest.mark.parametrize("frames", ["100000000", "100000000000"])
+def test_simulate_a_drive_that_cannot_fit_is_refused_up_front(tmp_path: Path, capsys, frames):
+    import time
+
+    start = time.perf_counter()
+    result = cli(capsys, "simulate", "--out", tmp_path / "sim", "--frames", frames, "-q")
+    line = one_line_error(result, tmp_path / "sim", "GB and about")
+    assert "free" in line and time.perf_counter() - start < 10
+    assert not (tmp_path / "sim").exists()
+
+
+def test_a_sequence_folder_of_a_killed_simulation_is_refused(tmp_path: Path, capsys):
+    seq = write_rellis_sequence(tmp_path / "data")
+    (tmp_path / "data" / MARKER).write_text("terracld simulate started writing here …\n")
+    result = cli(capsys, "build-maps", seq, "--seq", seq.name, "--out", tmp_path / "maps", "-q")
+    one_line_error(result, tmp_path / "data", "this dataset is INCOMPLETE")
+    assert not (tmp_path / "maps").exists()

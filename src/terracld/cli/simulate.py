@@ -35,7 +35,7 @@ def simulate(
     config: Annotated[
         Path | None, typer.Option("--config", help="YAML simulator config (SimConfig).")
     ] = None,
-    quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
 ) -> None:
     """Simulate a world, drive routes through it and write LiDAR scans as RELLIS-3D.
 

@@ -131,6 +131,8 @@ class FolderSequence:
         if not scan_dir.is_dir():
             raise InputError(scan_dir, "scan folder not found")
         require_complete(path, "sequence")
+        for folder in (path.parent, path.parent.parent):  # DATA/SEQ, ROOT/sequences/SEQ
+            require_complete(folder, "dataset")
         paths: dict[int, Path] = {}
         for entry in scan_dir.iterdir():
             if entry.suffix != ".bin":

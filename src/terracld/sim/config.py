@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from terracld.config import VehicleConfig
 from terracld.errors import ConfigError
-from terracld.validators import CountInt, NonNegativeFloat, PositiveFloat
+from terracld.validators import CountInt, NonNegativeFloat, NonNegativeInt, PositiveFloat
 
 WorldStyle = Literal["meadow", "gobi", "hills"]
 
@@ -143,7 +143,7 @@ class PoseNoiseConfig(_Section):
 class SimConfig(_Section):
     """A whole simulated dataset: one world, ``sequences`` routes over it, ``frames`` each."""
 
-    seed: int = 0
+    seed: NonNegativeInt = 0
     frames: CountInt = 600  # scans a sequence
     # routes, each on its own ground: 00000 trains, 00001 validates, 00002 (and any more) test
     sequences: CountInt = 3

@@ -177,9 +177,34 @@ def scan_seed(seed: int, sequence: int, frame: int) -> int:
     )
 
 
+# Bytes a LiDAR ray may take on disk: a float32 (x, y, z, intensity) point and a uint32 label.
+RAY_BYTES = 4 * 4 + 4
+# Rays the simulator casts a second on one core of a 2-core x86-64 machine (for the estimate
+# printed when a dataset does not fit).
+RAYS_PER_SECOND = 2.0e6
+
+
 def _check_out_dir(out_dir: Path) -> None:
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(out_dir, "is a file; the simulator writes a folder here")
+
+
+def check_fits(config: SimConfig, out_dir: Path) -> None:
+    """Refuse a dataset whose scans would not fit on the disk of ``out_dir``, up front."""
+    import shutil
+
+    rays = config.sequences * config.frames * config.lidar.beams * config.lidar.columns
+    need = rays * RAY_BYTES
+    existing = next(p for p in (out_dir, *out_dir.absolute().parents) if p.exists())
+    free = shutil.disk_usage(existing).free
+    if need > free:
+        hours = rays / RAYS_PER_SECOND / 3600
+        raise InputError(
+            out_dir,
+            f"{config.sequences} x {config.frames} scans of {config.lidar.beams} x "
+            f"{config.lidar.columns} rays need up to {need / 1e9:,.1f} GB and about "
+            f"{hours:,.0f} h here; the disk has {free / 1e9:,.1f} GB free (use fewer --frames)",
+        )
 
 
 def scoring_config_text(config: SimConfig) -> str:
@@ -212,6 +237,7 @@ def simulate_dataset(config: SimConfig, out_dir: str | Path, progress: bool = Tr
 
     out_dir = Path(out_dir)
     _check_out_dir(out_dir)
+    check_fits(config, out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out_dir / "sim_config.yaml", config_to_yaml(config))
     atomic_write_text(out_dir / "world_config.yaml", scoring_config_text(config))
