@@ -411,7 +411,9 @@ def kitti_sequence(root: Path, calib: bytes | None) -> Path:
     return seq
 
 
-@pytest.mark.parametrize(("calib", "needle"), [(b"P0: 1 0 0 0\n", "no Tr line"), (None, "not found")])
+@pytest.mark.parametrize(
+    ("calib", "needle"), [(b"P0: 1 0 0 0\n", "no Tr line"), (None, "not found")]
+)
 def test_kitti_poses_without_tr_are_read_as_lidar_poses_with_a_warning(
     tmp_path: Path, capsys, calib: bytes | None, needle: str
 ):
@@ -481,3 +483,53 @@ def test_a_sequence_folder_of_a_killed_simulation_is_refused(tmp_path: Path, cap
     result = cli(capsys, "build-maps", seq, "--seq", seq.name, "--out", tmp_path / "maps", "-q")
     one_line_error(result, tmp_path / "data", "this dataset is INCOMPLETE")
     assert not (tmp_path / "maps").exists()
+
+
+def test_build_maps_rerun_into_a_used_folder_holds_one_runs_maps(tiny, tmp_path: Path, capsys):
+    import shutil
+
+    maps = tmp_path / "maps"
+    shutil.copytree(tiny["maps"], maps)
+    assert len(list(maps.glob("F_*.npz"))) > 2
+    args = ["build-maps", tiny["data"], "--seq", "00000", "--frames", "1", "--out", maps]
+    code, _, err = cli(capsys, *args, *SETS, "--set", "grid.cell_size=0.3", "-q")
+    assert code == 0, err
+    assert sorted(p.name for p in maps.glob("F_*.npz")) == ["F_000001.npz"]
+    assert "removed" in err and "earlier build-maps run" in err
+
+
+def test_predict_on_maps_of_another_grid_than_the_models(tiny, tmp_path: Path, capsys):
+    maps = tmp_path / "maps"
+    args = ["build-maps", tiny["data"], "--seq", "00000", "--frames", "2", "--out", maps]
+    assert cli(capsys, *args, *SETS, "--set", "grid.cell_size=0.3", "-q")[0] == 0
+    predict = ["predict", tiny["data"], "--seq", "00000", "--maps", maps, "--frames", "2"]
+    result = cli(capsys, *predict, "--model", tiny["model"], "--out", tmp_path / "p", *SETS, "-q")
+    one_line_error(result, maps / "F_000002.npz", "cells of 0.3 m")
+    assert not (tmp_path / "p").exists()
+
+
+def test_predict_takes_the_models_own_settings(tiny, tmp_path: Path, capsys):
+    import yaml
+
+    from terracld.learning.checkpoint import load_model
+
+    k = len(load_model(tiny["model"])[1]["levels"])
+    predict = ["predict", tiny["data"], "--seq", "00000", "--maps", tiny["maps"], "--frames", "2"]
+    out = tmp_path / "p"
+    args = [*predict, "--model", tiny["model"], "--out", out, "--no-png", *SETS]
+    code, _, err = cli(capsys, *args, "--set", f"learning.k={k + 3}", "-q")
+    assert code == 0, err
+    assert f"learning.k={k + 3} ignored: the model was trained with {k}" in err
+    assert yaml.safe_load((out / "config.yaml").read_text())["learning"]["k"] == k
+
+
+def test_build_maps_into_the_dataset_is_refused(tiny, tmp_path: Path, capsys):
+    import shutil
+
+    data = tmp_path / "data"
+    shutil.copytree(tiny["data"], data)
+    before = sorted(p.relative_to(data) for p in data.rglob("*"))
+    out = data / "00000" / "maps"
+    args = ["build-maps", data, "--seq", "00000", "--frames", "1", "--out", out]
+    one_line_error(cli(capsys, *args, *SETS, "-q"), out, "lies inside the dataset")
+    assert sorted(p.relative_to(data) for p in data.rglob("*")) == before

@@ -68,6 +68,8 @@ def build_maps(
     cfg = resolve_config(config, overrides, reader)
     if out.exists() and not out.is_dir():
         raise InputError(out, "exists and is not a folder")
+    if data.is_dir() and out.resolve().is_relative_to(data.resolve()):
+        raise InputError(out, f"lies inside the dataset {data}; write the maps outside it")
     dataset = open_from_config(data, cfg.data, cfg.ground_truth, cfg.vehicle.body_to_lidar())
     sequence = dataset.sequence(seq)
     chosen = parse_selection(frames, sequence.indices)

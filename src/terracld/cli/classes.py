@@ -41,6 +41,7 @@ def classes(
     from terracld.errors import InputError
     from terracld.io import atomic_write_text
     from terracld.learning.inputs import frame_inputs, open_sequence, spread_key_frames
+    from terracld.learning.model_settings import with_model_settings
     from terracld.learning.predictor import Predictor
     from terracld.levels.file import write_levels_file
     from terracld.levels.report import (
@@ -55,7 +56,7 @@ def classes(
     )
 
     setup_logging()
-    cfg = resolve_config(config, set_, reader)
+    cfg = with_model_settings(resolve_config(config, set_, reader), model)
     predictor = Predictor.load(model, cfg)
     sequence = open_sequence(cfg, data, seq)
     if frames is None:

@@ -56,6 +56,7 @@ def distill(
     from terracld.errors import InputError
     from terracld.experiment.distill import run_distill, score_on_test, write_record
     from terracld.learning.distill import DistillSettings
+    from terracld.learning.model_settings import with_model_settings
     from terracld.model.student import StudentConfig
 
     setup_logging()
@@ -65,6 +66,7 @@ def distill(
     cfg = resolve_config(config, overrides, reader)
     if not model.is_file():
         raise InputError(model, "model file not found")
+    cfg = with_model_settings(cfg, model)
     out = out if out is not None else model.parent
     if out.exists() and not out.is_dir():
         raise InputError(out, "exists and is not a folder")

@@ -45,6 +45,7 @@ def predict(
     from terracld.io import atomic_write_with
     from terracld.learning.checkpoint import load_model
     from terracld.learning.inputs import frame_inputs, open_sequence
+    from terracld.learning.model_settings import with_model_settings
     from terracld.learning.prediction_pictures import (
         class_legend,
         colour_classes,
@@ -57,6 +58,7 @@ def predict(
 
     setup_logging()
     cfg = resolve_config(config, set_, reader, levels_file)
+    cfg = with_model_settings(cfg, model)
     core, meta = load_model(model)
     if levels_file is not None:
         read_levels_file(levels_file, len(meta["levels"]))  # the model's K, or one line

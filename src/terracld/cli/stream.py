@@ -79,6 +79,7 @@ def stream(
     from terracld.data.selection import parse_selection
     from terracld.errors import InputError
     from terracld.learning.inputs import open_sequence
+    from terracld.learning.model_settings import with_model_settings
     from terracld.stream.mosaic import LevelMosaic
     from terracld.stream.predictor import make_stream
     from terracld.stream.session import run_stream
@@ -90,7 +91,7 @@ def stream(
         raise typer.BadParameter("must lie in [0, 65535]", param_hint="--port")
     if foxglove_wait < 0:
         raise typer.BadParameter("must be >= 0", param_hint="--foxglove-wait")
-    cfg = resolve_config(config, set_, reader, levels_file)
+    cfg = with_model_settings(resolve_config(config, set_, reader, levels_file), model)
     if out.exists() and not out.is_dir():
         raise InputError(out, "exists and is not a folder")
     if bag is not None:

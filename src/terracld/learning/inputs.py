@@ -62,7 +62,22 @@ def load_maps(
     missing = [t for t in frames if not (maps_dir / map_filename(t)).exists()]
     if missing:
         raise InputError(maps_dir, f"has no feature map of frame(s) {missing[:5]} (build-maps)")
-    return maps_dir, [load_feature_map(maps_dir / map_filename(t)) for t in frames]
+    maps = [load_feature_map(maps_dir / map_filename(t)) for t in frames]
+    for t, m in zip(frames, maps, strict=True):
+        check_grid(maps_dir / map_filename(t), m.grid, cfg.grid)
+    return maps_dir, maps
+
+
+def check_grid(path: Path, grid: Any, wanted: Any) -> None:
+    """One line when the map at ``path`` is not of the configured ``grid`` (cell size, side)."""
+    size = grid.cell_size * grid.n
+    if abs(grid.cell_size - wanted.cell_size) > 1e-9 or grid.n != wanted.n_cells:
+        raise InputError(
+            path,
+            f"a map of {grid.n} x {grid.n} cells of {grid.cell_size:g} m ({size:g} m); this run "
+            f"uses {wanted.n_cells} x {wanted.n_cells} cells of {wanted.cell_size:g} m "
+            f"(grid.cell_size, grid.size)",
+        )
 
 
 def frame_inputs(

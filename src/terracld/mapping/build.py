@@ -14,6 +14,7 @@ modelled alone from its own scan, with the identity as its pose.
 from __future__ import annotations
 
 import json
+import logging
 import time
 from collections import deque
 from collections.abc import Callable
@@ -27,9 +28,11 @@ import numpy as np
 from terracld.config import TerraConfig, write_resolved_config
 from terracld.io import atomic_write_text
 from terracld.mapping.models import make_terrain_model
-from terracld.mapping.store import map_filename, save_feature_map
+from terracld.mapping.store import list_feature_maps, map_filename, save_feature_map
 from terracld.mapping.terrain import ground_point
 from terracld.picture import yaw_of
+
+log = logging.getLogger("terracld.mapping")
 
 
 def terrain_kwargs(config: TerraConfig) -> dict[str, Any]:
@@ -107,6 +110,7 @@ def build_maps(
     compress = config.terrain.compress_maps
     wanted = set(chosen)
     out_dir.mkdir(parents=True, exist_ok=True)
+    remove_earlier_maps(out_dir)
     write_resolved_config(config, out_dir)
     summary = BuildSummary(kind, sequence.name, list(model.channels))
     if on_start is not None:
@@ -133,6 +137,16 @@ def build_maps(
     summary.total_s = time.perf_counter() - start
     atomic_write_text(out_dir / "summary.json", summary.to_json())
     return summary
+
+
+def remove_earlier_maps(out_dir: Path) -> None:
+    """Remove the maps (and their PNGs) an earlier run wrote into ``out_dir``: a folder holds
+    the maps of one run, of one grid and one terrain model."""
+    earlier = [*list_feature_maps(out_dir), *sorted((out_dir / "png").glob("F_[0-9]*.png"))]
+    for path in earlier:
+        path.unlink()
+    if earlier:
+        log.warning("%s: removed %d files of an earlier build-maps run", out_dir, len(earlier))
 
 
 def _pose(frame: Any) -> np.ndarray:
