@@ -533,3 +533,24 @@ def test_build_maps_into_the_dataset_is_refused(tiny, tmp_path: Path, capsys):
     args = ["build-maps", data, "--seq", "00000", "--frames", "1", "--out", out]
     one_line_error(cli(capsys, *args, *SETS, "-q"), out, "lies inside the dataset")
     assert sorted(p.relative_to(data) for p in data.rglob("*")) == before
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ("grid:\n  cell_size: [0.2\n", "line 3, column 1"),
+        ("grid: !!python/object:os.system {}\n", "line 1, column 7"),
+        ("grid:\n\tcell_size: 0.2\n", "line 2, column 1"),
+    ],
+)
+def test_invalid_yaml_in_a_config_is_one_line_with_its_place(tmp_path: Path, capsys, text, needle):
+    path = tmp_path / "c.yaml"
+    path.write_text(text)
+    line = one_line_error(cli(capsys, "config", "--config", path), path, "not valid YAML")
+    assert needle in line
+
+
+def test_invalid_yaml_in_an_override_is_one_line(tmp_path: Path, capsys):
+    code, _, err = cli(capsys, "config", "--set", "grid.cell_size=[0.2")
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "value is not valid YAML (line 1, column" in err

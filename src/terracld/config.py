@@ -466,6 +466,16 @@ def _merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def yaml_problem(exc: yaml.YAMLError) -> str:
+    """A YAML error in one line: what is wrong and where (line and column, from 1)."""
+    problem = getattr(exc, "problem", None) or getattr(exc, "context", None) or str(exc)
+    problem = " ".join(str(problem).split())
+    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+    if mark is None:
+        return problem
+    return f"line {mark.line + 1}, column {mark.column + 1}: {problem}"
+
+
 def parse_override(text: str) -> dict[str, Any]:
     """``"grid.cell_size=0.1"`` -> ``{"grid": {"cell_size": 0.1}}`` (the value read as YAML)."""
     key, sep, raw = text.partition("=")
@@ -474,7 +484,8 @@ def parse_override(text: str) -> dict[str, Any]:
     try:
         value = yaml.safe_load(raw) if raw.strip() else None
     except yaml.YAMLError as exc:
-        raise ConfigError(f"override {text!r}: value is not valid YAML ({exc})") from None
+        problem = yaml_problem(exc)
+        raise ConfigError(f"override {text!r}: value is not valid YAML ({problem})") from None
     tree: dict[str, Any] = {}
     node = tree
     parts = key.strip().split(".")
@@ -520,7 +531,7 @@ def load_config(
                 f"{path}: not a text file (byte {exc.start} is not UTF-8): a config is YAML text"
             ) from None
         except yaml.YAMLError as exc:
-            raise ConfigError(f"{path}: not valid YAML ({exc})") from None
+            raise ConfigError(f"{path}: not valid YAML ({yaml_problem(exc)})") from None
         if loaded is not None and not isinstance(loaded, dict):
             raise ConfigError(f"{path}: a config file holds a mapping of sections")
         tree = _merge(tree, loaded or {})

@@ -345,8 +345,8 @@ def _pose_samples(
                     stamp = tr.header.stamp
                     times.append(stamp.sec * 1_000_000_000 + stamp.nanosec)
                     poses.append(_pose_matrix(tr.transform.translation, tr.transform.rotation))
-                    where = f"/tf: {options.tf_parent} -> {options.tf_child} message {len(poses) - 1}"
-                    _require_finite(path, where, poses[-1])
+                    pair = f"{options.tf_parent} -> {options.tf_child}"
+                    _require_finite(path, f"/tf: {pair} message {len(poses) - 1}", poses[-1])
         if not times:
             raise InputError(path, f"no /tf transform {options.tf_parent} -> {options.tf_child}")
     else:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import yaml
 
-from terracld.config import TerraConfig, load_config
+from terracld.config import TerraConfig, load_config, yaml_problem
 from terracld.errors import ConfigError, InputError
 
 log = logging.getLogger("terracld.learning")
@@ -36,7 +36,9 @@ def with_model_settings(cfg: TerraConfig, model_path: Path) -> TerraConfig:
         return cfg
     try:
         tree = yaml.safe_load(saved.read_text())
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+    except yaml.YAMLError as exc:
+        raise InputError(saved, f"not valid YAML ({yaml_problem(exc)})") from None
+    except (OSError, UnicodeDecodeError) as exc:
         raise InputError(saved, f"cannot read the training run's configuration ({exc})") from None
     if not isinstance(tree, dict):
         raise InputError(saved, "not a configuration (a mapping of sections)")

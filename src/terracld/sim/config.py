@@ -15,7 +15,7 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from terracld.config import VehicleConfig
+from terracld.config import VehicleConfig, yaml_problem
 from terracld.errors import ConfigError
 from terracld.validators import CountInt, NonNegativeFloat, NonNegativeInt, PositiveFloat
 
@@ -181,7 +181,9 @@ def load_sim_config(path: str | Path | None = None, **overrides: Any) -> SimConf
             loaded = yaml.safe_load(path.read_text())
         except FileNotFoundError:
             raise ConfigError(f"{path}: config file not found") from None
-        except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{path}: not valid YAML ({yaml_problem(exc)})") from None
+        except (OSError, UnicodeDecodeError) as exc:
             raise ConfigError(f"{path}: cannot read as YAML ({exc})") from None
         if loaded is not None and not isinstance(loaded, dict):
             raise ConfigError(f"{path}: a simulator config holds a mapping of sections")

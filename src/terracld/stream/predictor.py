@@ -121,12 +121,16 @@ def trained_terrain_kind(model_path: Path) -> str | None:
     """The terrain kind of the run that wrote ``model_path`` (its ``config.yaml``), if known."""
     import yaml
 
+    from terracld.config import yaml_problem
+
     saved = model_path.parent / "config.yaml"
     if not saved.is_file():
         return None
     try:
         tree = yaml.safe_load(saved.read_text()) or {}
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+    except yaml.YAMLError as exc:
+        raise InputError(saved, f"not valid YAML ({yaml_problem(exc)})") from None
+    except (OSError, UnicodeDecodeError) as exc:
         raise InputError(saved, f"not a readable config.yaml of a training run ({exc})") from None
     if not isinstance(tree, dict):
         raise InputError(saved, "not a config.yaml of a training run (no sections)")
