@@ -193,6 +193,42 @@ def test_a_bag_path_that_is_a_file_is_refused(world: Path, model: Path, tmp_path
     assert target.read_text() == "x" and not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("target", ["bag", "mcap"])
+def test_an_existing_bag_or_mcap_is_kept_unless_replace(
+    world: Path, model: Path, tmp_path: Path, target: str
+):
+    from typer.testing import CliRunner
+
+    from terracld.cli.main import app
+    from terracld.errors import InputError
+
+    if target == "bag":
+        path = tmp_path / "drive"
+        path.mkdir()
+        (path / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+        option, before = "--bag", (path / "metadata.yaml").read_text()
+    else:
+        path = tmp_path / "drive.mcap"
+        path.write_bytes(b"\x89MCAP0\r\n a ROS 2 bag's own recording")
+        option, before = "--foxglove-mcap", None
+    base = ["stream", str(world), "--seq", "00000", "--frames", "2", "--model", str(model),
+            option, str(path), "-q", *SETS]  # fmt: skip
+    res = CliRunner().invoke(app, [*base, "--out", str(tmp_path / "o")])
+    assert isinstance(res.exception, InputError), res.output
+    assert str(res.exception).startswith(f"{path}: ") and "--replace" in str(res.exception)
+    assert not (tmp_path / "o").exists()
+    if target == "bag":
+        assert (path / "metadata.yaml").read_text() == before
+    else:
+        assert path.read_bytes().endswith(b"own recording")
+    res = CliRunner().invoke(app, [*base, "--out", str(tmp_path / "o2"), "--replace"])
+    assert res.exit_code == 0, res.output
+    if target == "bag":
+        assert (path / "metadata.yaml").read_text() != before
+    else:
+        assert not path.read_bytes().endswith(b"own recording")
+
+
 FOXGLOVE_TOPICS = {
     "/terracld/levels": "foxglove.Grid",
     "/terracld/points": "foxglove.PointCloud",

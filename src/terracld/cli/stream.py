@@ -58,6 +58,10 @@ def stream(
         Path | None,
         typer.Option("--foxglove-mcap", help="Also write the Foxglove channels to this MCAP."),
     ] = None,
+    replace: Annotated[
+        bool,
+        typer.Option("--replace", help="Overwrite an existing --bag folder or --foxglove-mcap."),
+    ] = False,
     reader: ReaderOption = None,
     levels_file: LevelsOption = None,
     config: ConfigOption = None,
@@ -97,9 +101,11 @@ def stream(
     if bag is not None:
         from terracld.stream.rosbag_out import check_bag_target
 
-        check_bag_target(bag)  # before anything is written
+        check_bag_target(bag, replace)  # before anything is written
     if foxglove_mcap is not None and foxglove_mcap.is_dir():
         raise InputError(foxglove_mcap, "is a folder; --foxglove-mcap takes a file name")
+    if foxglove_mcap is not None and foxglove_mcap.exists() and not replace:
+        raise InputError(foxglove_mcap, "exists; --replace overwrites it")
     if cfg.stream.threads:
         import torch
 

@@ -226,10 +226,15 @@ class RosMessages:
         }
 
 
-def check_bag_target(path: Path) -> None:
-    """Refuse an ``--bag`` path that exists and is not a ROS 2 bag (that one is replaced)."""
-    if path.exists() and not (path.is_dir() and (path / "metadata.yaml").is_file()):
+def check_bag_target(path: Path, replace: bool = False) -> None:
+    """Refuse an ``--bag`` path that exists and is not a ROS 2 bag, or is one and ``replace``
+    is not given."""
+    if not path.exists():
+        return
+    if not (path.is_dir() and (path / "metadata.yaml").is_file()):
         raise InputError(path, "exists and is not a ROS 2 bag folder; give a new path")
+    if not replace:
+        raise InputError(path, "a ROS 2 bag is already here; --replace overwrites it")
 
 
 class BagSink:
@@ -240,7 +245,7 @@ class BagSink:
     """
 
     def __init__(self, path: Path, t_body_lidar: np.ndarray, frames: dict[str, str]) -> None:
-        check_bag_target(path)
+        check_bag_target(path, replace=True)
         self.path = path
         self.partial = path.with_name(f".{path.name}.partial")  # holds the bag being written
         self.store = typestore()
