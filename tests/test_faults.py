@@ -554,3 +554,22 @@ def test_invalid_yaml_in_an_override_is_one_line(tmp_path: Path, capsys):
     code, _, err = cli(capsys, "config", "--set", "grid.cell_size=[0.2")
     assert code == 2 and len(err.strip().splitlines()) == 1, err
     assert "value is not valid YAML (line 1, column" in err
+
+
+def test_a_failed_resume_of_a_finished_run_leaves_it_readable(tiny, tmp_path: Path, capsys):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(tiny["model"].parent, run)
+    ckpt = run / "checkpoint.pt"
+    assert ckpt.exists()
+    ckpt.write_bytes(ckpt.read_bytes()[: ckpt.stat().st_size // 3])
+    before = {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()}
+    args = ["train", tiny["data"], "--seq", "00000", "--maps", tiny["maps"], "--epochs", "1"]
+    one_line_error(cli(capsys, *args, "--out", run, "--resume", *SETS, "-q"), ckpt, "checkpoint")
+    assert not (run / MARKER).exists()
+    assert {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()} == before
+    predict = ["predict", tiny["data"], "--seq", "00000", "--maps", tiny["maps"], "--frames", "2"]
+    code, _, err = cli(capsys, *predict, "--model", run / "model.pt", "--out", tmp_path / "p",
+                       "--no-png", *SETS, "-q")  # fmt: skip
+    assert code == 0, err

@@ -26,6 +26,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset, DistributedSampler, RandomSampler
 
 from terracld.config import LearningConfig
+from terracld.errors import InputError
 from terracld.io import atomic_write_text
 from terracld.learning import distributed as dist
 from terracld.learning.checkpoint import (
@@ -125,12 +126,16 @@ class Trainer:
     def resume(self, path: Path) -> None:
         """Continue from a checkpoint: the next epoch, all state and the log so far."""
         state = load_checkpoint(path)
-        self.core.load_state_dict(state["learner"])
-        self.store.load_state_dict(state["store"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        set_rng_states(state["rng"])
-        self.log = list(state["log"])
-        self.start_epoch = int(state["epoch"])
+        try:
+            self.core.load_state_dict(state["learner"])
+            self.store.load_state_dict(state["store"])
+            self.optimizer.load_state_dict(state["optimizer"])
+            set_rng_states(state["rng"])
+            self.log = list(state["log"])
+            self.start_epoch = int(state["epoch"])
+        except (KeyError, RuntimeError, ValueError, TypeError) as exc:
+            problem = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise InputError(path, f"does not fit this run ({problem})") from None
 
     # -- the loop -------------------------------------------------------------------------------
 

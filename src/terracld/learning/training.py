@@ -58,12 +58,9 @@ def run_training(
         raise InputError(
             out_dir / "checkpoint.pt", "not found: nothing to resume (train without --resume)"
         )
-    if dist.rank() == 0:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        saved = out_dir / "config.yaml"
-        if resume and saved.exists() and saved.read_text() != config_to_yaml(cfg):
-            raise TerraError(f"{saved}: --resume with another configuration than the run's")
-        write_resolved_config(cfg, out_dir)
+    saved = out_dir / "config.yaml"
+    if resume and saved.exists() and saved.read_text() != config_to_yaml(cfg):
+        raise TerraError(f"{saved}: --resume with another configuration than the run's")
     dataset = make_window_dataset(inputs.features, inputs.positives, inputs.channels, cfg)
     torch.manual_seed(cfg.learning.seed)
     args = learner_args(cfg, inputs.features[0].shape[0], inputs.channels)
@@ -71,8 +68,11 @@ def run_training(
     fit_token_scale(core, inputs.features, cfg.patch.m)
     store = make_store(np.stack(inputs.positives), cfg.learning.k)
     trainer = Trainer(core, store, dataset, cfg.learning, cfg.patch.m, device, out_dir, progress)
-    if resume:
+    if resume:  # read before anything is written: a failed resume leaves the run as it was
         trainer.resume(out_dir / "checkpoint.pt")
+    if dist.rank() == 0:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        write_resolved_config(cfg, out_dir)
     log = trainer.run()
     if cfg.learning.refit == "kmeans":
         refit(core, inputs, cfg)
