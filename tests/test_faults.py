@@ -573,3 +573,32 @@ def test_a_failed_resume_of_a_finished_run_leaves_it_readable(tiny, tmp_path: Pa
     code, _, err = cli(capsys, *predict, "--model", run / "model.pt", "--out", tmp_path / "p",
                        "--no-png", *SETS, "-q")  # fmt: skip
     assert code == 0, err
+
+
+def test_a_killed_training_frees_its_folder_at_once(tiny, tmp_path: Path):
+    import signal
+    import time
+
+    run = tmp_path / "run"
+    args = ["train", tiny["data"], "--seq", "00000", "--maps", tiny["maps"], "--epochs", "500"]
+    sets = [*SETS, "--set", "learning.workers=1"]
+    cmd = [sys.executable, "-m", "terracld", *map(str, args), "--out", str(run), *sets, "-q"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 120
+        while not (run / "checkpoint.pt").exists() and proc.poll() is None:
+            assert time.monotonic() < deadline, "no checkpoint within 120 s"
+            time.sleep(0.1)
+        children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
+        assert children, "the training has no data-loader worker"
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        with own_output(run, "train"):  # the lock is free at once
+            pass
+        deadline = time.monotonic() + 5
+        while any(Path(f"/proc/{c}").exists() for c in children):
+            assert time.monotonic() < deadline, "the workers outlived their parent"
+            time.sleep(0.05)
+    finally:
+        proc.kill()
+        proc.wait()

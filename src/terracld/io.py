@@ -255,6 +255,26 @@ def own_output(out: str | Path, command: str) -> Iterator[Path]:
         os.close(owner.fd)
 
 
+def release_in_child(_worker_id: int = 0) -> None:
+    """In a forked worker (a DataLoader's ``worker_init_fn``): die with the parent (Linux
+    ``PR_SET_PDEATHSIG``) and close the parent's folder locks, so that a killed run's folder
+    is free at once."""
+    import ctypes
+    import signal
+
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # 1: PR_SET_PDEATHSIG
+    except (AttributeError, OSError):  # not Linux: the worker ends when it finds no parent
+        pass
+    if os.getppid() == 1:  # the parent died before prctl
+        os._exit(0)
+    for owner in _OWNED.values():
+        try:
+            os.close(owner.fd)
+        except OSError:
+            pass
+
+
 def is_incomplete(folder: str | Path) -> bool:
     """True when ``folder`` holds the marker of a run that has not ended well (not ours)."""
     folder = Path(folder)

@@ -27,7 +27,7 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler, RandomSamp
 
 from terracld.config import LearningConfig
 from terracld.errors import InputError
-from terracld.io import atomic_write_text
+from terracld.io import atomic_write_text, release_in_child
 from terracld.learning import distributed as dist
 from terracld.learning.checkpoint import (
     load_checkpoint,
@@ -155,6 +155,7 @@ class Trainer:
             sampler=sampler,
             num_workers=self.learning.workers,
             pin_memory=self.device.type == "cuda",
+            worker_init_fn=release_in_child if self.learning.workers else None,
         )
 
     @property
