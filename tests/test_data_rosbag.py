@@ -89,9 +89,11 @@ def _messages(ts, pts: np.ndarray, stamp_ns: int, odom_ns: int):
     return cloud, odom
 
 
-def write_bag(path: Path, kind: str, odometry: int = 16, nan_at: int | None = None) -> Path:
-    """A recording of ``scans()`` with ``odometry`` messages at 25 Hz from t = 1.0 s (16: to
-    1.6 s, past the last scan at 1.35 s), offset from the scans' stamps; odometry message
+def write_bag(
+    path: Path, kind: str, odometry: int = 16, nan_at: int | None = None, scan_start: float = 1.05
+) -> Path:
+    """A recording of ``scans()`` at 10 Hz from ``scan_start`` s with ``odometry`` messages at
+    25 Hz from t = 1.0 s (16: to 1.6 s, past the last scan at 1.35 s); odometry message
     ``nan_at`` holds a NaN position."""
     if kind == "ros1":
         from rosbags.rosbag1 import Writer
@@ -118,7 +120,7 @@ def write_bag(path: Path, kind: str, odometry: int = 16, nan_at: int | None = No
                 odom.pose.pose.position.x = float("nan")
             writer.write(c_odom, odom_ns, serialize(odom, odom_type))
         for i, pts in enumerate(scans()):
-            stamp = start + 50_000_000 + i * SCAN_NS  # scans at 1.05, 1.15, ... s
+            stamp = round(scan_start * 1e9) + i * SCAN_NS
             cloud, _ = _messages(ts, pts, stamp, stamp)
             writer.write(c_scan, stamp, serialize(cloud, cloud_type))
     if kind == "mcap":  # a bare MCAP file, without the ROS 2 folder around it
@@ -194,10 +196,10 @@ def test_tf_pose_source(tmp_path: Path):
 def test_interpolation_is_linear_and_spherical():
     times = np.array([0.0, 1.0])
     poses = np.stack([body_pose(0), body_pose(1e9)])
-    out, inside = interpolate_poses(times, poses, np.array([0.5, 2.0]))
+    out, gap = interpolate_poses(times, poses, np.array([0.5, 2.0]))
     np.testing.assert_allclose(out[0, :3, 3], [1.0, 0.05, 0.0])
     np.testing.assert_allclose(out[0, :3, :3], Rotation.from_euler("z", 0.25).as_matrix())
-    assert inside.tolist() == [True, False]
+    assert gap.tolist() == [0.0, 1.0]
 
 
 def test_wrong_topic_and_no_poses(tmp_path: Path):
@@ -211,17 +213,29 @@ def test_wrong_topic_and_no_poses(tmp_path: Path):
         open_dataset(tmp_path / "junk.bag").sequence("junk")
 
 
-def test_scans_outside_the_pose_span_have_no_pose(tmp_path: Path):
+def test_scans_outside_the_pose_span_take_the_nearest_pose_up_to_a_limit(tmp_path: Path, caplog):
+    from terracld.data.rosbag import POSE_GAP_LIMIT_S
+
     covered = open_dataset(write_bag(tmp_path / "drive", "ros2-sqlite")).sequence("drive")
     assert covered.pose_ok.all()  # odometry spans 1.0-1.6 s, scans 1.05-1.35 s
-    # Odometry from 1.0 s to 1.28 s (8 messages): the scan at 1.35 s lies past its end.
+    # Odometry from 1.0 s to 1.28 s (8 messages): the scan at 1.35 s lies 0.07 s past its end,
+    # more than one pose interval (0.04 s) and less than the limit: the nearest pose, a warning.
     short = write_bag(tmp_path / "short", "ros2-sqlite", odometry=8)
-    seq = open_dataset(short).sequence("short")
-    assert seq.pose_ok.tolist() == [True, True, True, False]
-    assert seq.frame(3).pose is None and seq.frame(2).pose is not None
+    with caplog.at_level("WARNING"):
+        seq = open_dataset(short).sequence("short")
+    assert seq.pose_ok.all()
+    assert "1 scan(s) lie up to 0.07 s outside the pose messages' time span" in caplog.text
     np.testing.assert_allclose(seq.poses[2], covered.poses[2], atol=1e-9)  # inside: the same
-    with pytest.raises(InputError, match="scan 3 lies outside"):
-        seq.require_poses()
+    # Scans from 1.5 s: the last, at 1.8 s, lies 0.52 s past the poses: refused when read.
+    far = open_dataset(write_bag(tmp_path / "far", "ros2-sqlite", odometry=8, scan_start=1.5))
+    seq = far.sequence("far")
+    assert seq.pose_gap[3] > POSE_GAP_LIMIT_S and seq.pose_ok.tolist() == [True] * 3 + [False]
+    assert seq.frame(2).pose is not None
+    for read in (lambda: seq.frame(3), seq.require_poses):
+        with pytest.raises(
+            InputError, match="scan 3 lies outside the pose messages' time span by 0.52 s"
+        ):
+            read()
 
 
 def test_convert_and_info_accept_a_bag(tmp_path: Path):

@@ -602,3 +602,16 @@ def test_a_killed_training_frees_its_folder_at_once(tiny, tmp_path: Path):
     finally:
         proc.kill()
         proc.wait()
+
+
+@pytest.mark.parametrize("command", ["build-maps", "label"])
+def test_scans_beyond_the_pose_span_are_refused_alike(tmp_path: Path, capsys, command: str):
+    from test_data_rosbag import write_bag
+
+    bag = write_bag(tmp_path / "bag", "ros2", odometry=8, scan_start=1.5)
+    code, out, err = cli(capsys, command, bag, "--seq", "bag", "--out", tmp_path / "o", "-q")
+    warnings = [line for line in err.splitlines() if line.startswith("terracld: warning: ")]
+    assert len(warnings) == 1 and "3 scan(s) lie up to 0.42 s outside" in warnings[0]
+    errors = "\n".join(line for line in err.splitlines() if line not in warnings)
+    one_line_error((code, out, errors), bag, "scan 3 lies outside the pose messages' time span")
+    assert not (tmp_path / "o").exists()

@@ -117,6 +117,8 @@ def stream(
         read_levels_file(levels_file, len(predictor_meta(model)["levels"]))
     predictor = make_stream(cfg, model, has_poses=sequence.poses is not None)
     chosen = parse_selection(frames, sequence.indices)
+    if sequence.poses is not None:
+        sequence.require_poses(chosen)  # a scan beyond the poses' span: refused up front
     out.mkdir(parents=True, exist_ok=True)
     write_resolved_config(cfg, out)
     mosaic = LevelMosaic(cfg.grid.cell_size, cfg.stream.global_radius) if global_map else None

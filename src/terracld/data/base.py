@@ -48,7 +48,7 @@ class SequenceReader(Protocol):
         self, selection: str | Sequence[int] | None = None, keep_padding: bool | None = None
     ) -> Iterator[Frame]: ...
 
-    def require_poses(self) -> np.ndarray: ...
+    def require_poses(self, indices: Sequence[int] | None = None) -> np.ndarray: ...
 
 
 class DatasetReader(Protocol):
@@ -176,7 +176,8 @@ class FolderSequence:
     def has_labels(self) -> bool:
         return self.label_dir is not None
 
-    def require_poses(self) -> np.ndarray:
+    def require_poses(self, indices: Sequence[int] | None = None) -> np.ndarray:
+        """The poses (every scan has one); an InputError when there are none."""
         if self.poses is None:
             raise InputError(self.poses_path, "missing: this needs the sequence's poses")
         return self.poses

@@ -132,21 +132,27 @@ def _pose_matrix(position: Any, orientation: Any) -> np.ndarray:
 def interpolate_poses(
     times: np.ndarray, poses: np.ndarray, query: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Poses ``(Q, 4, 4)`` at ``query`` times from samples ``(S,)``, ``(S, 4, 4)``; and a mask of
-    the query times within the samples' span (others get the nearest sample)."""
+    """Poses ``(Q, 4, 4)`` at ``query`` times from samples ``(S,)``, ``(S, 4, 4)``; and each
+    query's distance in time outside the samples' span (0 inside; those get the nearest
+    sample)."""
     order = np.argsort(times, kind="stable")
     times, poses = times[order], poses[order]
     keep = np.concatenate([[True], np.diff(times) > 0])  # drop duplicate stamps
     times, poses = times[keep], poses[keep]
-    inside = (query >= times[0]) & (query <= times[-1])
+    gap = np.maximum(np.maximum(times[0] - query, query - times[-1]), 0.0)
     if len(times) == 1:
-        return np.repeat(poses, len(query), axis=0), inside & (query == times[0])
+        return np.repeat(poses, len(query), axis=0), gap
     q = np.clip(query, times[0], times[-1])
     out = np.tile(np.eye(4), (len(query), 1, 1))
     out[:, :3, :3] = Slerp(times, Rotation.from_matrix(poses[:, :3, :3]))(q).as_matrix()
     for axis in range(3):
         out[:, axis, 3] = np.interp(q, times, poses[:, axis, 3])
-    return out, inside
+    return out, gap
+
+
+# Seconds a scan may lie outside the pose messages' span and take the nearest pose (with a
+# warning beyond one pose interval): at 2 m/s, 1 m of motion the poses do not show.
+POSE_GAP_LIMIT_S = 0.5
 
 
 @dataclass
@@ -159,21 +165,33 @@ class BagSequence:
     indices: list[int]
     stamps: np.ndarray  # (S,) int64 ns, scan message timestamps in frame order
     poses: np.ndarray | None  # (S, 4, 4) LiDAR -> world at each scan
-    pose_ok: np.ndarray | None  # (S,) bool, scan within the span of the pose messages
+    pose_ok: np.ndarray | None  # (S,) bool, scan within POSE_GAP_LIMIT_S of the pose span
     typestore: Any
     keep_padding: bool = False
+    pose_gap: np.ndarray | None = None  # (S,) s, time outside the span of the pose messages
 
     @property
     def has_labels(self) -> bool:
         return False
 
-    def require_poses(self) -> np.ndarray:
+    def require_poses(self, indices: Sequence[int] | None = None) -> np.ndarray:
+        """The poses; an InputError when there are none or a scan of ``indices`` (all when
+        None) lies beyond ``POSE_GAP_LIMIT_S`` outside their span."""
         if self.poses is None:
             raise InputError(self.path, "has no pose messages: this needs poses")
-        if not self.pose_ok.all():
-            first = int(np.flatnonzero(~self.pose_ok)[0])
-            raise InputError(self.path, f"scan {first} lies outside the pose messages' time span")
+        ok = self.pose_ok if indices is None else self.pose_ok[list(indices)]
+        if not ok.all():
+            chosen = self.indices if indices is None else list(indices)
+            self._refuse(int(chosen[int(np.flatnonzero(~ok)[0])]))
         return self.poses
+
+    def _refuse(self, index: int) -> None:
+        gap = "" if self.pose_gap is None else f" by {self.pose_gap[index]:.2f} s"
+        raise InputError(
+            self.path,
+            f"scan {index} lies outside the pose messages' time span{gap} "
+            f"(a scan may lie up to {POSE_GAP_LIMIT_S} s outside it)",
+        )
 
     def __len__(self) -> int:
         return len(self.indices)
@@ -227,7 +245,9 @@ class BagSequence:
         padding = ~(points[:, :3] != 0).any(axis=1)
         rows = points if keep_padding else points[~padding]
         pose = None
-        if self.poses is not None and self.pose_ok[index]:
+        if self.poses is not None:
+            if not self.pose_ok[index]:
+                self._refuse(index)
             pose = self.poses[index]
         return Frame(
             index,
@@ -299,10 +319,23 @@ def open_bag_sequence(path: Path, options: BagOptions, keep_padding: bool = Fals
             times, samples = _pose_samples(reader, path, topics, options)
     finally:
         reader_cm.__exit__(None, None, None)
-    poses = pose_ok = None
+    poses = pose_ok = gap = None
     if len(times):
-        body, pose_ok = interpolate_poses(times.astype(np.float64), samples, stamps.astype(float))
+        body, gap_ns = interpolate_poses(times.astype(np.float64), samples, stamps.astype(float))
         poses = body @ options.body_to_lidar if options.pose_frame == "body" else body
+        gap = gap_ns / 1e9
+        pose_ok = gap <= POSE_GAP_LIMIT_S
+        interval = float(np.median(np.diff(np.unique(times)))) / 1e9 if len(times) > 1 else 0.0
+        late = pose_ok & (gap > interval)
+        if late.any():
+            log.warning(
+                "%s: %d scan(s) lie up to %.2f s outside the pose messages' time span (more "
+                "than one pose interval, %.3f s); they take the nearest pose",
+                path,
+                int(late.sum()),
+                float(gap[late].max()),
+                interval,
+            )
     name = path.stem if path.is_file() else path.name
     return BagSequence(
         name,
@@ -314,6 +347,7 @@ def open_bag_sequence(path: Path, options: BagOptions, keep_padding: bool = Fals
         pose_ok,
         typestore,
         keep_padding,
+        gap,
     )
 
 

@@ -105,6 +105,8 @@ def build_maps(
     model = make_terrain_model(kind, **terrain_kwargs(config))
     has_poses = sequence.poses is not None
     feed = frames_to_feed(list(sequence.indices), chosen, model.history, has_poses)
+    if has_poses:
+        sequence.require_poses(feed)  # before anything is written
     t_body_lidar = config.vehicle.body_to_lidar()
     dtype = np.float16 if config.terrain.store_float16 else np.float32
     compress = config.terrain.compress_maps
