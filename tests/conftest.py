@@ -68,6 +68,7 @@ def write_rellis_sequence(
         (seq / "os1_cloud_node_semantickitti_label_id").mkdir()
     for i in range(n_frames):
         pts = rng.normal(size=(n_points, 4)).astype(np.float32)
+        pts[:, 3] = np.abs(pts[:, 3])  # a return's intensity is not negative
         pts[::4] = 0.0  # no-return rows
         pts.tofile(seq / "os1_cloud_node_kitti_bin" / f"{i:06d}.bin")
         if labels:

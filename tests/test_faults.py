@@ -575,6 +575,14 @@ def test_a_failed_resume_of_a_finished_run_leaves_it_readable(tiny, tmp_path: Pa
     assert code == 0, err
 
 
+def _alive(pid: str) -> bool:
+    """The process runs (a zombie waiting for its reaper counts as ended)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+
+
 def test_a_killed_training_frees_its_folder_at_once(tiny, tmp_path: Path):
     import signal
     import time
@@ -585,18 +593,17 @@ def test_a_killed_training_frees_its_folder_at_once(tiny, tmp_path: Path):
     cmd = [sys.executable, "-m", "terracld", *map(str, args), "--out", str(run), *sets, "-q"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
-        deadline = time.monotonic() + 120
-        while not (run / "checkpoint.pt").exists() and proc.poll() is None:
-            assert time.monotonic() < deadline, "no checkpoint within 120 s"
-            time.sleep(0.1)
-        children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
-        assert children, "the training has no data-loader worker"
+        deadline, children = time.monotonic() + 120, []
+        while not ((run / "checkpoint.pt").exists() and children):  # a worker of epoch >= 2
+            assert proc.poll() is None and time.monotonic() < deadline, "no worker within 120 s"
+            time.sleep(0.02)
+            children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
         with own_output(run, "train"):  # the lock is free at once
             pass
-        deadline = time.monotonic() + 5
-        while any(Path(f"/proc/{c}").exists() for c in children):
+        deadline = time.monotonic() + 10  # at once, or at the worker's next check of its parent
+        while any(_alive(c) for c in children):
             assert time.monotonic() < deadline, "the workers outlived their parent"
             time.sleep(0.05)
     finally:
@@ -615,3 +622,23 @@ def test_scans_beyond_the_pose_span_are_refused_alike(tmp_path: Path, capsys, co
     errors = "\n".join(line for line in err.splitlines() if line not in warnings)
     one_line_error((code, out, errors), bag, "scan 3 lies outside the pose messages' time span")
     assert not (tmp_path / "o").exists()
+
+
+def test_a_scan_of_three_floats_a_point_is_warned_about(tmp_path: Path, capsys):
+    seq = write_rellis_sequence(tmp_path / "data", n_frames=2, n_points=400, labels=False)
+    rng = np.random.default_rng(0)
+    for scan in sorted((seq / "os1_cloud_node_kitti_bin").glob("*.bin")):
+        xyz = rng.uniform(-30, 30, size=(400, 3)).astype(np.float32)  # 4 800 bytes: 300 rows
+        xyz.tofile(scan)
+    args = ["build-maps", tmp_path / "data", "--seq", "00000", "--frames", "0"]
+    code, _, err = cli(capsys, *args, "--out", tmp_path / "maps", "-q")
+    warnings = [line for line in err.splitlines() if "is it a scan of 4 float32" in line]
+    assert len(warnings) == 1 and "intensities are negative" in warnings[0], err
+    assert "Traceback" not in err
+
+
+def test_a_real_scan_is_not_warned_about(tmp_path: Path, capsys):
+    seq = write_rellis_sequence(tmp_path / "data", n_frames=2, labels=False)
+    args = ["build-maps", tmp_path / "data", "--seq", seq.name, "--frames", "0"]
+    code, _, err = cli(capsys, *args, "--out", tmp_path / "maps", "-q")
+    assert code == 0 and "is it a scan" not in err, err

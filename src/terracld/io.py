@@ -255,10 +255,22 @@ def own_output(out: str | Path, command: str) -> Iterator[Path]:
         os.close(owner.fd)
 
 
+def _close_locks_in_child() -> None:
+    """A forked child holds none of its parent's folder locks: a killed run's folder is free
+    as soon as the run itself is gone."""
+    for owner in _OWNED.values():
+        try:
+            os.close(owner.fd)
+        except OSError:
+            pass
+
+
+os.register_at_fork(after_in_child=_close_locks_in_child)
+
+
 def release_in_child(_worker_id: int = 0) -> None:
     """In a forked worker (a DataLoader's ``worker_init_fn``): die with the parent (Linux
-    ``PR_SET_PDEATHSIG``) and close the parent's folder locks, so that a killed run's folder
-    is free at once."""
+    ``PR_SET_PDEATHSIG``)."""
     import ctypes
     import signal
 
@@ -268,11 +280,6 @@ def release_in_child(_worker_id: int = 0) -> None:
         pass
     if os.getppid() == 1:  # the parent died before prctl
         os._exit(0)
-    for owner in _OWNED.values():
-        try:
-            os.close(owner.fd)
-        except OSError:
-            pass
 
 
 def is_incomplete(folder: str | Path) -> bool:

@@ -85,6 +85,27 @@ def read_scan(path: Path) -> np.ndarray:
         raise InputError(path, f"cannot read the scan ({exc.strerror or exc})") from None
 
 
+# A LiDAR return is nearer than this (the longest-range automotive sensors reach ~300 m).
+MAX_PLAUSIBLE_RANGE = 1000.0  # m
+IMPLAUSIBLE_SHARE = 0.01  # share of rows out of the physical bounds that makes a scan suspect
+
+
+def scan_problem(raw: np.ndarray) -> str | None:
+    """What makes the rows ``(N, 4)`` unlike a LiDAR scan (x, y, z, intensity), e.g. a file of
+    another layout whose size happens to fit; None when they look like one."""
+    finite = np.isfinite(raw).all(axis=1)
+    if finite.mean() < 0.5:
+        return f"{100 * (1 - finite.mean()):.0f} % of its rows hold NaN or inf"
+    rows = raw[finite]
+    far = (np.linalg.norm(rows[:, :3], axis=1) > MAX_PLAUSIBLE_RANGE).mean()
+    if far > IMPLAUSIBLE_SHARE:
+        return f"{100 * far:.0f} % of its points lie beyond {MAX_PLAUSIBLE_RANGE:g} m"
+    negative = (rows[:, 3] < 0).mean()
+    if negative > IMPLAUSIBLE_SHARE:
+        return f"{100 * negative:.0f} % of its intensities are negative"
+    return None
+
+
 def read_label_file(path: Path, n_points: int) -> np.ndarray:
     """Semantic ids ``(N,)`` uint16 from a ``.label`` file (uint32, id in the low 16 bits)."""
     try:
@@ -116,6 +137,7 @@ class FolderSequence:
     poses: np.ndarray | None
     poses_path: Path
     keep_padding: bool = False
+    checked: bool = False  # a scan was checked for plausibility (once a sequence)
 
     @classmethod
     def open(
@@ -188,6 +210,13 @@ class FolderSequence:
         if path is None:
             raise TerraError(f"sequence {self.name} ({self.path}) has no frame {index}")
         raw = read_scan(path)
+        if not self.checked:
+            self.checked = True
+            problem = scan_problem(raw)
+            if problem is not None:
+                log.warning(
+                    "%s: %s; is it a scan of 4 float32 (x, y, z, intensity) a point?", path, problem
+                )
         labels = None
         if self.label_dir is not None:
             labels = read_label_file(self.label_dir / f"{path.stem}.label", len(raw))
