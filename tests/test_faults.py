@@ -358,7 +358,12 @@ def test_more_poses_than_scans_warns_and_keeps_the_route(tmp_path: Path, capsys)
 
 @pytest.mark.parametrize(
     ("calib", "needle"),
-    [(b"Tr: 1 0 0 0 \xff\n", "not UTF-8"), (b"Tr: 1 0 0 0 0 1 0 0 0 0 1 x\n", "not a number")],
+    [
+        (b"Tr: 1 0 0 0 \xff\n", "not UTF-8"),
+        (b"Tr: 1 0 0 0 0 1 0 0 0 0 1 x\n", "not a number"),
+        (b"Tr: nan 0 0 0 0 1 0 0 0 0 1 0\n", "Tr is not finite"),
+        (b"Tr: 2 0 0 0 0 1 0 0 0 0 1 0\n", "Tr is not a rigid transform"),
+    ],
 )
 def test_a_bad_kitti_calibration(tmp_path: Path, capsys, calib: bytes, needle: str):
     from conftest import straight_poses
@@ -391,3 +396,249 @@ def test_a_model_of_an_incomplete_run_is_refused(tiny, tmp_path: Path, capsys):
     result = cli(capsys, *args, "--model", run / "model.pt", "--out", tmp_path / "p", *SETS, "-q")
     one_line_error(result, run, "this training run is INCOMPLETE")
     assert not (tmp_path / "p").exists()
+
+
+def kitti_sequence(root: Path, calib: bytes | None) -> Path:
+    from conftest import straight_poses
+    from terracld.data.poses import write_poses
+
+    seq = root / "sequences" / "00"
+    (seq / "velodyne").mkdir(parents=True)
+    np.ones((10, 4), np.float32).tofile(seq / "velodyne" / "000000.bin")
+    write_poses(seq / "poses.txt", straight_poses(1))
+    if calib is not None:
+        (seq / "calib.txt").write_bytes(calib)
+    return seq
+
+
+@pytest.mark.parametrize(
+    ("calib", "needle"), [(b"P0: 1 0 0 0\n", "no Tr line"), (None, "not found")]
+)
+def test_kitti_poses_without_tr_are_read_as_lidar_poses_with_a_warning(
+    tmp_path: Path, capsys, calib: bytes | None, needle: str
+):
+    seq = kitti_sequence(tmp_path, calib)
+    code, _, err = cli(capsys, "info", tmp_path, "-q")
+    assert code == 0, err
+    assert f"terracld: warning: {seq / 'calib.txt'}: {needle}" in err, err
+
+
+def test_a_bag_whose_odometry_holds_a_nan_position(tmp_path: Path, capsys):
+    from test_data_rosbag import write_bag
+
+    bag = write_bag(tmp_path / "bag", "ros2", nan_at=3)
+    result = cli(capsys, "build-maps", bag, "--seq", "bag", "--out", tmp_path / "maps", "-q")
+    one_line_error(result, bag, "/odom: message 3 holds a pose that is not finite")
+    assert not (tmp_path / "maps").exists()
+
+
+def test_a_full_disk_while_writing_a_checkpoint_keeps_the_last_one(
+    tiny, tmp_path: Path, capsys, monkeypatch
+):
+    import torch
+
+    from terracld.learning.checkpoint import load_checkpoint
+
+    real_save, calls = torch.save, []
+
+    def save_until_the_disk_is_full(obj, f, *args, **kwargs):
+        calls.append(f)
+        if len(calls) == 1:
+            return real_save(obj, f, *args, **kwargs)
+        Path(f).write_bytes(b"PK\x03\x04 torn")
+        raise RuntimeError("[enforce fail at inline_container.cc:778] . PytorchStreamWriter failed")
+
+    monkeypatch.setattr(torch, "save", save_until_the_disk_is_full)
+    run = tmp_path / "run"
+    args = ["train", tiny["data"], "--seq", "00000", "--maps", tiny["maps"], "--epochs", "2"]
+    result = cli(capsys, *args, "--out", run, *SETS, "-q")
+    one_line_error(result, run / "checkpoint.pt", "is the disk full?")
+    monkeypatch.setattr(torch, "save", real_save)
+    assert load_checkpoint(run / "checkpoint.pt")["epoch"] == 1  # the last whole one
+    assert no_stray_files(run) == []
+
+
+def test_simulate_with_a_negative_seed(tmp_path: Path, capsys):
+    result = cli(capsys, "simulate", "--out", tmp_path / "sim", "--seed", "-1", "-q")
+    code, _, err = result
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "seed: must be >= 0, got -1" in err, err
+    assert not (tmp_path / "sim").exists()
+
+
+@pytest.mark.parametrize("frames", ["100000000", "100000000000"])
+def test_simulate_a_drive_that_cannot_fit_is_refused_up_front(tmp_path: Path, capsys, frames):
+    import time
+
+    start = time.perf_counter()
+    result = cli(capsys, "simulate", "--out", tmp_path / "sim", "--frames", frames, "-q")
+    line = one_line_error(result, tmp_path / "sim", "GB and about")
+    assert "free" in line and time.perf_counter() - start < 10
+    assert not (tmp_path / "sim").exists()
+
+
+def test_a_sequence_folder_of_a_killed_simulation_is_refused(tmp_path: Path, capsys):
+    seq = write_rellis_sequence(tmp_path / "data")
+    (tmp_path / "data" / MARKER).write_text("terracld simulate started writing here …\n")
+    result = cli(capsys, "build-maps", seq, "--seq", seq.name, "--out", tmp_path / "maps", "-q")
+    one_line_error(result, tmp_path / "data", "this dataset is INCOMPLETE")
+    assert not (tmp_path / "maps").exists()
+
+
+def test_build_maps_rerun_into_a_used_folder_holds_one_runs_maps(tiny, tmp_path: Path, capsys):
+    import shutil
+
+    maps = tmp_path / "maps"
+    shutil.copytree(tiny["maps"], maps)
+    assert len(list(maps.glob("F_*.npz"))) > 2
+    args = ["build-maps", tiny["data"], "--seq", "00000", "--frames", "1", "--out", maps]
+    code, _, err = cli(capsys, *args, *SETS, "--set", "grid.cell_size=0.3", "-q")
+    assert code == 0, err
+    assert sorted(p.name for p in maps.glob("F_*.npz")) == ["F_000001.npz"]
+    assert "removed" in err and "earlier build-maps run" in err
+
+
+def test_predict_on_maps_of_another_grid_than_the_models(tiny, tmp_path: Path, capsys):
+    maps = tmp_path / "maps"
+    args = ["build-maps", tiny["data"], "--seq", "00000", "--frames", "2", "--out", maps]
+    assert cli(capsys, *args, *SETS, "--set", "grid.cell_size=0.3", "-q")[0] == 0
+    predict = ["predict", tiny["data"], "--seq", "00000", "--maps", maps, "--frames", "2"]
+    result = cli(capsys, *predict, "--model", tiny["model"], "--out", tmp_path / "p", *SETS, "-q")
+    one_line_error(result, maps / "F_000002.npz", "cells of 0.3 m")
+    assert not (tmp_path / "p").exists()
+
+
+def test_predict_takes_the_models_own_settings(tiny, tmp_path: Path, capsys):
+    import yaml
+
+    from terracld.learning.model_file import load_model
+
+    k = load_model(tiny["model"])[1].k
+    predict = ["predict", tiny["data"], "--seq", "00000", "--maps", tiny["maps"], "--frames", "2"]
+    out = tmp_path / "p"
+    args = [*predict, "--model", tiny["model"], "--out", out, "--no-png", *SETS]
+    code, _, err = cli(capsys, *args, "--set", f"learning.k={k + 3}", "-q")
+    assert code == 0, err
+    assert f"learning.k={k + 3} ignored: the model was trained with {k}" in err
+    assert yaml.safe_load((out / "config.yaml").read_text())["learning"]["k"] == k
+
+
+def test_build_maps_into_the_dataset_is_refused(tiny, tmp_path: Path, capsys):
+    import shutil
+
+    data = tmp_path / "data"
+    shutil.copytree(tiny["data"], data)
+    before = sorted(p.relative_to(data) for p in data.rglob("*"))
+    out = data / "00000" / "maps"
+    args = ["build-maps", data, "--seq", "00000", "--frames", "1", "--out", out]
+    one_line_error(cli(capsys, *args, *SETS, "-q"), out, "lies inside the dataset")
+    assert sorted(p.relative_to(data) for p in data.rglob("*")) == before
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ("grid:\n  cell_size: [0.2\n", "line 3, column 1"),
+        ("grid: !!python/object:os.system {}\n", "line 1, column 7"),
+        ("grid:\n\tcell_size: 0.2\n", "line 2, column 1"),
+    ],
+)
+def test_invalid_yaml_in_a_config_is_one_line_with_its_place(tmp_path: Path, capsys, text, needle):
+    path = tmp_path / "c.yaml"
+    path.write_text(text)
+    line = one_line_error(cli(capsys, "config", "--config", path), path, "not valid YAML")
+    assert needle in line
+
+
+def test_invalid_yaml_in_an_override_is_one_line(tmp_path: Path, capsys):
+    code, _, err = cli(capsys, "config", "--set", "grid.cell_size=[0.2")
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "value is not valid YAML (line 1, column" in err
+
+
+def test_a_failed_resume_of_a_finished_run_leaves_it_readable(tiny, tmp_path: Path, capsys):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(tiny["model"].parent, run)
+    ckpt = run / "checkpoint.pt"
+    assert ckpt.exists()
+    ckpt.write_bytes(ckpt.read_bytes()[: ckpt.stat().st_size // 3])
+    before = {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()}
+    args = ["train", tiny["data"], "--seq", "00000", "--maps", tiny["maps"], "--epochs", "1"]
+    one_line_error(cli(capsys, *args, "--out", run, "--resume", *SETS, "-q"), ckpt, "checkpoint")
+    assert not (run / MARKER).exists()
+    assert {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()} == before
+    predict = ["predict", tiny["data"], "--seq", "00000", "--maps", tiny["maps"], "--frames", "2"]
+    code, _, err = cli(capsys, *predict, "--model", run / "model.pt", "--out", tmp_path / "p",
+                       "--no-png", *SETS, "-q")  # fmt: skip
+    assert code == 0, err
+
+
+def _alive(pid: str) -> bool:
+    """The process runs (a zombie waiting for its reaper counts as ended)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+
+
+def test_a_killed_training_frees_its_folder_at_once(tiny, tmp_path: Path):
+    import signal
+    import time
+
+    run = tmp_path / "run"
+    args = ["train", tiny["data"], "--seq", "00000", "--maps", tiny["maps"], "--epochs", "500"]
+    sets = [*SETS, "--set", "learning.workers=1"]
+    cmd = [sys.executable, "-m", "terracld", *map(str, args), "--out", str(run), *sets, "-q"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline, children = time.monotonic() + 120, []
+        while not ((run / "checkpoint.pt").exists() and children):  # a worker of epoch >= 2
+            assert proc.poll() is None and time.monotonic() < deadline, "no worker within 120 s"
+            time.sleep(0.02)
+            children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        with own_output(run, "train"):  # the lock is free at once
+            pass
+        deadline = time.monotonic() + 10  # at once, or at the worker's next check of its parent
+        while any(_alive(c) for c in children):
+            assert time.monotonic() < deadline, "the workers outlived their parent"
+            time.sleep(0.05)
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+@pytest.mark.parametrize("command", ["build-maps", "label"])
+def test_scans_beyond_the_pose_span_are_refused_alike(tmp_path: Path, capsys, command: str):
+    from test_data_rosbag import write_bag
+
+    bag = write_bag(tmp_path / "bag", "ros2", odometry=8, scan_start=1.5)
+    code, out, err = cli(capsys, command, bag, "--seq", "bag", "--out", tmp_path / "o", "-q")
+    warnings = [line for line in err.splitlines() if line.startswith("terracld: warning: ")]
+    assert len(warnings) == 1 and "3 scan(s) lie up to 0.42 s outside" in warnings[0]
+    errors = "\n".join(line for line in err.splitlines() if line not in warnings)
+    one_line_error((code, out, errors), bag, "scan 3 lies outside the pose messages' time span")
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_scan_of_three_floats_a_point_is_warned_about(tmp_path: Path, capsys):
+    seq = write_rellis_sequence(tmp_path / "data", n_frames=2, n_points=400, labels=False)
+    rng = np.random.default_rng(0)
+    for scan in sorted((seq / "os1_cloud_node_kitti_bin").glob("*.bin")):
+        xyz = rng.uniform(-30, 30, size=(400, 3)).astype(np.float32)  # 4 800 bytes: 300 rows
+        xyz.tofile(scan)
+    args = ["build-maps", tmp_path / "data", "--seq", "00000", "--frames", "0"]
+    _, _, err = cli(capsys, *args, "--out", tmp_path / "maps", "-q")
+    warnings = [line for line in err.splitlines() if "is it a scan of 4 float32" in line]
+    assert len(warnings) == 1 and "intensities are negative" in warnings[0], err
+    assert "Traceback" not in err
+
+
+def test_a_real_scan_is_not_warned_about(tmp_path: Path, capsys):
+    seq = write_rellis_sequence(tmp_path / "data", n_frames=2, labels=False)
+    args = ["build-maps", tmp_path / "data", "--seq", seq.name, "--frames", "0"]
+    code, _, err = cli(capsys, *args, "--out", tmp_path / "maps", "-q")
+    assert code == 0 and "is it a scan" not in err, err

@@ -6,10 +6,8 @@ from pathlib import Path
 
 
 class TerraError(Exception):
-    """An error caused by the user's input or configuration, not by a bug.
-
-    The CLI prints ``str(error)`` on one line and exits with status 2; no traceback.
-    """
+    """An error caused by the user's input or configuration, not by a bug: the CLI prints
+    ``str(error)`` on one line and exits with status 2, no traceback."""
 
 
 class InputError(TerraError):

@@ -98,6 +98,19 @@ def atomic_write_with(path: str | Path, writer: Callable[[Path], None]) -> None:
         writer(tmp)
 
 
+def atomic_torch_save(path: str | Path, obj: object) -> None:
+    """``torch.save(obj)`` to ``path`` atomically; a failed write (a full disk: torch raises
+    RuntimeError, not OSError) is one :class:`InputError` and the old file stays."""
+    import torch
+
+    with atomic_path(path) as tmp:
+        try:
+            torch.save(obj, tmp)
+        except RuntimeError as exc:
+            problem = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise InputError(path, f"cannot write ({problem}; is the disk full?)") from None
+
+
 # -- output folders owned by one run -------------------------------------------------------------
 
 
@@ -240,6 +253,33 @@ def own_output(out: str | Path, command: str) -> Iterator[Path]:
     finally:
         del _OWNED[key]
         os.close(owner.fd)
+
+
+def _close_locks_in_child() -> None:
+    """A forked child holds none of its parent's folder locks: a killed run's folder is free
+    as soon as the run itself is gone."""
+    for owner in _OWNED.values():
+        try:
+            os.close(owner.fd)
+        except OSError:
+            pass
+
+
+os.register_at_fork(after_in_child=_close_locks_in_child)
+
+
+def release_in_child(_worker_id: int = 0) -> None:
+    """In a forked worker (a DataLoader's ``worker_init_fn``): die with the parent (Linux
+    ``PR_SET_PDEATHSIG``)."""
+    import ctypes
+    import signal
+
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # 1: PR_SET_PDEATHSIG
+    except (AttributeError, OSError):  # not Linux: the worker ends when it finds no parent
+        pass
+    if os.getppid() == 1:  # the parent died before prctl
+        os._exit(0)
 
 
 def is_incomplete(folder: str | Path) -> bool:

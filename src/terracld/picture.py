@@ -91,8 +91,7 @@ def pixel_direction(yaw: float, layout: str) -> tuple[float, float]:
     """The heading ``yaw`` as ``(dcol, drow)`` in an image of ``layout``.
 
     ``"north_up"``: columns along world x, rows from +y down (the stream's map images);
-    ``"x_up"``: rows from +x down, columns from +y (to the left) to −y (the predict pictures).
-    """
+    ``"x_up"``: rows from +x down, columns from +y (to the left) to −y (the predict pictures)."""
     c, s = math.cos(yaw), math.sin(yaw)
     if layout == "north_up":
         return c, -s
@@ -117,10 +116,8 @@ def annotate_image(
     title: str | None = None,
     scale: int = 1,  # the map is drawn ``scale`` pixels a pixel of ``rgb`` (nearest)
 ) -> np.ndarray:
-    """The map with its scale bar and vehicle drawn on it, and a legend panel at its right.
-
-    Text is what costs (FreeType): the legend panel and the labels are drawn once and reused.
-    """
+    """The map with its scale bar and vehicle drawn on it, and a legend panel at its right; the
+    legend panel and the labels (FreeType text, the costly part) are drawn once and reused."""
     from PIL import Image, ImageDraw
 
     image = Image.fromarray(np.ascontiguousarray(rgb))

@@ -1,15 +1,13 @@
 """The ORDAE-Net-style baseline (Gao et al. 2019): a BEV CNN trained on self-made labels.
 
-Per-cell segmentation of a BEV grid by a fully convolutional network; positives from the
-vehicle's path, negatives from automatically detected obstacles, the rest a *grey* region the
-loss ignores.
+Per-cell segmentation of a BEV grid by a fully convolutional network; positives from the vehicle's
+path, negatives from automatically detected obstacles, the rest a *grey* region the loss ignores.
 
 - Input: the feature map F_t (any channel layout), each channel standardised over the observed
   training cells.
 - Heights relative to the local surface, the mean elevation over a square of
   ``SURFACE_WINDOW`` m around each cell (:func:`relative_heights`).
-- Obstacle negatives: observed, not driven cells whose δz or height exceeds
-  ``obstacle_height`` (m).
+- Obstacle negatives: observed, not driven cells whose δz or height exceeds ``obstacle_height`` (m).
 - Net: a dilated FCN (receptive field 31 cells), sigmoid output p(drivable), binary
   cross-entropy on positive and obstacle cells, the two sets balanced.
 - Levels: p ≥ ``hi`` traversable, p ≤ ``lo`` non-traversable, in between (grey) risky;
@@ -50,7 +48,7 @@ class OrdaeNet(nn.Module):
         self.body = nn.Sequential(*layers)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.body(x)[:, 0]  # (B, n, n)
+        return self.body(x)[:, 0]
 
 
 def local_surface(features: np.ndarray, channels: tuple[str, ...], window: int) -> np.ndarray:
@@ -152,11 +150,8 @@ def fit_ordae(
     hi: float = 0.7,
     seed: int = 0,
 ) -> OrdaeModel:
-    """Train the net on the key frames' positive and obstacle cells (one map a step).
-
-    ``window``: cells of the local surface the heights are taken relative to
-    (:func:`surface_window_cells` of ``SURFACE_WINDOW``).
-    """
+    """Train the net on the key frames' positive and obstacle cells (one map a step); ``window``
+    is the local surface's side in cells (:func:`surface_window_cells` of ``SURFACE_WINDOW``)."""
     torch.manual_seed(seed)
     maps = [relative_heights(m, channels, window) for m in maps]
     mean, std = _standardisation(maps, channels)
@@ -180,7 +175,7 @@ def fit_ordae(
     for _ in range(epochs):
         net.train()
         for f in torch.randperm(len(maps), generator=gen):
-            logits = net(x[f : f + 1])  # (1, n, n)
+            logits = net(x[f : f + 1])
             loss = nn.functional.binary_cross_entropy_with_logits(
                 logits, target[f : f + 1], weight=weight[f : f + 1], reduction="sum"
             ) * len(maps)

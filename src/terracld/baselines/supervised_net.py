@@ -94,11 +94,8 @@ def fit_supervised_net(
     channels: Sequence[str],
     cfg: Any,
 ) -> SupervisedNet:
-    """Train on the key frames ``maps`` (each ``(C, n, n)``) and their level maps.
-
-    ``cfg`` is a ``TerraConfig`` (its ``patch``, ``model`` and ``learning`` sections). Logs a
-    line every tenth epoch.
-    """
+    """Train on the key frames ``maps`` (each ``(C, n, n)``) and their level maps; ``cfg`` is a
+    ``TerraConfig`` (its ``patch``, ``model`` and ``learning`` sections). Logs every tenth epoch."""
     from terracld.learning.training import fit_token_scale
 
     if not any((g != Level.UNKNOWN).any() for g in ground_truth):

@@ -52,6 +52,7 @@ def build_maps(
 
     from terracld.cli.common import open_data, require_folder, setup_logging
     from terracld.data import parse_selection
+    from terracld.errors import InputError
     from terracld.mapping.build import build_maps as run
 
     setup_logging()
@@ -62,6 +63,8 @@ def build_maps(
         overrides.append(f"terrain.compress_maps={str(compress).lower()}")
     cfg = shared.resolve(*overrides)
     require_folder(out)
+    if data.is_dir() and out.resolve().is_relative_to(data.resolve()):
+        raise InputError(out, f"lies inside the dataset {data}; write the maps outside it")
     dataset = open_data(data, cfg)
     sequence = dataset.sequence(seq)
     chosen = parse_selection(frames, sequence.indices)

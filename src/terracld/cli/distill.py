@@ -53,12 +53,14 @@ def distill(
     from terracld.errors import InputError
     from terracld.experiment.distill import run_distill, score_on_test, write_record
     from terracld.learning.distill import DistillSettings
+    from terracld.learning.model_settings import with_model_settings
 
     setup_logging()
     overrides = [] if epochs is None else [f"distill.epochs={epochs}"]
     cfg = shared.resolve(*overrides)
     if not model.is_file():
         raise InputError(model, "model file not found")
+    cfg = with_model_settings(cfg, model)
     out = out if out is not None else model.parent
     require_folder(out)
     if val_seq == seq or (test_seq is not None and test_seq in (seq, val_seq)):

@@ -16,6 +16,9 @@ from typing import Any
 import typer
 
 from terracld.errors import TerraError
+from terracld.threads import configure_threads
+
+configure_threads()  # before any command imports torch
 
 app = typer.Typer(
     name="terracld",

@@ -41,6 +41,7 @@ def predict(
     from terracld.io import atomic_write_with
     from terracld.learning.inputs import frame_inputs, open_sequence
     from terracld.learning.model_file import load_model
+    from terracld.learning.model_settings import with_model_settings
     from terracld.learning.prediction_pictures import (
         class_legend,
         colour_classes,
@@ -52,7 +53,7 @@ def predict(
     from terracld.picture import yaw_of
 
     setup_logging()
-    cfg = shared.resolve()
+    cfg = with_model_settings(shared.resolve(), model)
     core, record = load_model(model)
     if shared.levels_file is not None:
         read_levels_file(shared.levels_file, record.k)  # the model's K, or one line

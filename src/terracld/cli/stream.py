@@ -58,6 +58,10 @@ def stream(
         Path | None,
         typer.Option("--foxglove-mcap", help="Also write the Foxglove channels to this MCAP."),
     ] = None,
+    replace: Annotated[
+        bool,
+        typer.Option("--replace", help="Overwrite an existing --bag folder or --foxglove-mcap."),
+    ] = False,
     shared: Shared = Shared(),
 ) -> None:
     """Write OUT/P_NNNNNN.npz per frame, png/, latency.json; print per-stage latency.
@@ -75,6 +79,7 @@ def stream(
     from terracld.data.selection import parse_selection
     from terracld.errors import InputError
     from terracld.learning.inputs import open_sequence
+    from terracld.learning.model_settings import with_model_settings
     from terracld.stream.mosaic import LevelMosaic
     from terracld.stream.predictor import make_stream
     from terracld.stream.session import run_stream
@@ -86,14 +91,16 @@ def stream(
         raise typer.BadParameter("must lie in [0, 65535]", param_hint="--port")
     if foxglove_wait < 0:
         raise typer.BadParameter("must be >= 0", param_hint="--foxglove-wait")
-    cfg = shared.resolve()
+    cfg = with_model_settings(shared.resolve(), model)
     require_folder(out)
     if bag is not None:
         from terracld.stream.rosbag_out import check_bag_target
 
-        check_bag_target(bag)  # before anything is written
+        check_bag_target(bag, replace)  # before anything is written
     if foxglove_mcap is not None and foxglove_mcap.is_dir():
         raise InputError(foxglove_mcap, "is a folder; --foxglove-mcap takes a file name")
+    if foxglove_mcap is not None and foxglove_mcap.exists() and not replace:
+        raise InputError(foxglove_mcap, "exists; --replace overwrites it")
     if cfg.stream.threads:
         import torch
 
@@ -105,6 +112,8 @@ def stream(
         read_levels_file(shared.levels_file, model_classes(model))
     predictor = make_stream(cfg, model, has_poses=sequence.poses is not None)
     chosen = parse_selection(frames, sequence.indices)
+    if sequence.poses is not None:
+        sequence.require_poses(chosen)  # a scan beyond the poses' span: refused up front
     out.mkdir(parents=True, exist_ok=True)
     write_resolved_config(cfg, out)
     mosaic = LevelMosaic(cfg.grid.cell_size, cfg.stream.global_radius) if global_map else None

@@ -18,11 +18,9 @@ def convert_sequence(
     selection: str | None = None,
     progress: Callable[[Iterable], Iterable] | None = None,
 ) -> int:
-    """Write the selected frames of ``seq`` to ``out_dir`` (one RELLIS-3D sequence folder).
-
-    Frames are renumbered 0, 1, …; ``poses.txt`` holds the LiDAR poses relative to the first
-    written scan; padding rows are kept. Returns the number of frames written.
-    """
+    """Write the selected frames of ``seq`` to ``out_dir`` (one RELLIS-3D sequence folder),
+    renumbered 0, 1, …; ``poses.txt`` holds the LiDAR poses relative to the first written scan;
+    padding rows are kept. Returns the number of frames written."""
     frames = seq.frames(selection, keep_padding=True)
     if progress is not None:
         frames = progress(frames)

@@ -51,11 +51,9 @@ def open_from_config(
     ground_truth: GroundTruthConfig | None = None,
     body_to_lidar: np.ndarray | None = None,
 ) -> DatasetReader:
-    """Open ``root`` with the reader, ontology and level table the configuration names.
-
+    """Open ``root`` with the reader, ontology and level table the configuration names;
     ``body_to_lidar`` (T_BL, from ``VehicleConfig.body_to_lidar()``) turns the body poses of a
-    ROS recording into LiDAR poses.
-    """
+    ROS recording into LiDAR poses."""
     root = Path(root)
     if not root.exists():
         raise InputError(root, "dataset folder not found")

@@ -117,10 +117,12 @@ def cloud_to_points(msg: Any, source: Path) -> tuple[np.ndarray, int]:
 
 
 def _pose_matrix(position: Any, orientation: Any) -> np.ndarray:
+    """The pose ``(4, 4)``; all NaN when a value is not finite."""
+    quat = [orientation.x, orientation.y, orientation.z, orientation.w]
+    if not np.all(np.isfinite([*quat, position.x, position.y, position.z])):
+        return np.full((4, 4), np.nan)
     pose = np.eye(4)
-    pose[:3, :3] = Rotation.from_quat(
-        [orientation.x, orientation.y, orientation.z, orientation.w]
-    ).as_matrix()
+    pose[:3, :3] = Rotation.from_quat(quat).as_matrix()
     pose[:3, 3] = [position.x, position.y, position.z]
     return pose
 
@@ -128,21 +130,27 @@ def _pose_matrix(position: Any, orientation: Any) -> np.ndarray:
 def interpolate_poses(
     times: np.ndarray, poses: np.ndarray, query: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Poses ``(Q, 4, 4)`` at ``query`` times from samples ``(S,)``, ``(S, 4, 4)``; and a mask of
-    the query times within the samples' span (others get the nearest sample)."""
+    """Poses ``(Q, 4, 4)`` at ``query`` times from samples ``(S,)``, ``(S, 4, 4)``; and each
+    query's distance in time outside the samples' span (0 inside; those get the nearest
+    sample)."""
     order = np.argsort(times, kind="stable")
     times, poses = times[order], poses[order]
     keep = np.concatenate([[True], np.diff(times) > 0])  # drop duplicate stamps
     times, poses = times[keep], poses[keep]
-    inside = (query >= times[0]) & (query <= times[-1])
+    gap = np.maximum(np.maximum(times[0] - query, query - times[-1]), 0.0)
     if len(times) == 1:
-        return np.repeat(poses, len(query), axis=0), inside & (query == times[0])
+        return np.repeat(poses, len(query), axis=0), gap
     q = np.clip(query, times[0], times[-1])
     out = np.tile(np.eye(4), (len(query), 1, 1))
     out[:, :3, :3] = Slerp(times, Rotation.from_matrix(poses[:, :3, :3]))(q).as_matrix()
     for axis in range(3):
         out[:, axis, 3] = np.interp(q, times, poses[:, axis, 3])
-    return out, inside
+    return out, gap
+
+
+# Seconds a scan may lie outside the pose messages' span and take the nearest pose (with a
+# warning beyond one pose interval): at 2 m/s, 1 m of motion the poses do not show.
+POSE_GAP_LIMIT_S = 0.5
 
 
 @dataclass
@@ -155,21 +163,33 @@ class BagSequence:
     indices: list[int]
     stamps: np.ndarray  # (S,) int64 ns, scan message timestamps in frame order
     poses: np.ndarray | None  # (S, 4, 4) LiDAR -> world at each scan
-    pose_ok: np.ndarray | None  # (S,) bool, scan within the span of the pose messages
+    pose_ok: np.ndarray | None  # (S,) bool, scan within POSE_GAP_LIMIT_S of the pose span
     typestore: Any
     keep_padding: bool = False
+    pose_gap: np.ndarray | None = None  # (S,) s, time outside the span of the pose messages
 
     @property
     def has_labels(self) -> bool:
         return False
 
-    def require_poses(self) -> np.ndarray:
+    def require_poses(self, indices: Sequence[int] | None = None) -> np.ndarray:
+        """The poses; an InputError when there are none or a scan of ``indices`` (all when
+        None) lies beyond ``POSE_GAP_LIMIT_S`` outside their span."""
         if self.poses is None:
             raise InputError(self.path, "has no pose messages: this needs poses")
-        if not self.pose_ok.all():
-            first = int(np.flatnonzero(~self.pose_ok)[0])
-            raise InputError(self.path, f"scan {first} lies outside the pose messages' time span")
+        ok = self.pose_ok if indices is None else self.pose_ok[list(indices)]
+        if not ok.all():
+            chosen = self.indices if indices is None else list(indices)
+            self._refuse(int(chosen[int(np.flatnonzero(~ok)[0])]))
         return self.poses
+
+    def _refuse(self, index: int) -> None:
+        gap = "" if self.pose_gap is None else f" by {self.pose_gap[index]:.2f} s"
+        raise InputError(
+            self.path,
+            f"scan {index} lies outside the pose messages' time span{gap} "
+            f"(a scan may lie up to {POSE_GAP_LIMIT_S} s outside it)",
+        )
 
     def __len__(self) -> int:
         return len(self.indices)
@@ -221,7 +241,9 @@ class BagSequence:
         padding = ~(points[:, :3] != 0).any(axis=1)
         rows = points if keep_padding else points[~padding]
         pose = None
-        if self.poses is not None and self.pose_ok[index]:
+        if self.poses is not None:
+            if not self.pose_ok[index]:
+                self._refuse(index)
             pose = self.poses[index]
         return Frame(
             index,
@@ -293,10 +315,23 @@ def open_bag_sequence(path: Path, options: BagOptions, keep_padding: bool = Fals
             times, samples = _pose_samples(reader, path, topics, options)
     finally:
         reader_cm.__exit__(None, None, None)
-    poses = pose_ok = None
+    poses = pose_ok = gap = None
     if len(times):
-        body, pose_ok = interpolate_poses(times.astype(np.float64), samples, stamps.astype(float))
+        body, gap_ns = interpolate_poses(times.astype(np.float64), samples, stamps.astype(float))
         poses = body @ options.body_to_lidar if options.pose_frame == "body" else body
+        gap = gap_ns / 1e9
+        pose_ok = gap <= POSE_GAP_LIMIT_S
+        interval = float(np.median(np.diff(np.unique(times)))) / 1e9 if len(times) > 1 else 0.0
+        late = pose_ok & (gap > interval)
+        if late.any():
+            log.warning(
+                "%s: %d scan(s) lie up to %.2f s outside the pose messages' time span (more "
+                "than one pose interval, %.3f s); they take the nearest pose",
+                path,
+                int(late.sum()),
+                float(gap[late].max()),
+                interval,
+            )
     name = path.stem if path.is_file() else path.name
     return BagSequence(
         name,
@@ -308,6 +343,7 @@ def open_bag_sequence(path: Path, options: BagOptions, keep_padding: bool = Fals
         pose_ok,
         typestore,
         keep_padding,
+        gap,
     )
 
 
@@ -323,11 +359,12 @@ def _pose_samples(
             return np.zeros(0, np.int64), np.zeros((0, 4, 4))
         topic = _pick(path, topics, ODOMETRY, options.pose_topic, "Odometry")
         conns = [c for c in reader.connections if c.topic == topic]
-        for conn, _, raw in reader.messages(connections=conns):
+        for i, (conn, _, raw) in enumerate(reader.messages(connections=conns)):
             msg = reader.deserialize(raw, conn.msgtype)
             stamp = msg.header.stamp
             times.append(stamp.sec * 1_000_000_000 + stamp.nanosec)
             poses.append(_pose_matrix(msg.pose.pose.position, msg.pose.pose.orientation))
+            _require_finite(path, f"{topic}: message {i}", poses[-1])
     elif options.pose_source == "tf":
         conns = [c for c in reader.connections if c.msgtype in TF and c.topic == "/tf"]
         for conn, _, raw in reader.messages(connections=conns):
@@ -338,11 +375,18 @@ def _pose_samples(
                     stamp = tr.header.stamp
                     times.append(stamp.sec * 1_000_000_000 + stamp.nanosec)
                     poses.append(_pose_matrix(tr.transform.translation, tr.transform.rotation))
+                    pair = f"{options.tf_parent} -> {options.tf_child}"
+                    _require_finite(path, f"/tf: {pair} message {len(poses) - 1}", poses[-1])
         if not times:
             raise InputError(path, f"no /tf transform {options.tf_parent} -> {options.tf_child}")
     else:
         raise TerraError(f"unknown pose source {options.pose_source!r} (odometry or tf)")
     return np.asarray(times, np.int64), np.asarray(poses).reshape(-1, 4, 4)
+
+
+def _require_finite(path: Path, where: str, pose: np.ndarray) -> None:
+    if not np.all(np.isfinite(pose)):
+        raise InputError(path, f"{where} holds a pose that is not finite (NaN or inf)")
 
 
 class BagDataset(NamedSequences):

@@ -12,7 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from terracld.data.base import FolderSequence, NamedSequences, register_reader
+from terracld.data.base import FolderSequence, NamedSequences, log, register_reader
+from terracld.data.poses import check_rigid
 from terracld.errors import InputError
 
 
@@ -37,6 +38,9 @@ def read_velo_to_cam(path: Path) -> np.ndarray | None:
                 tr[:3, :] = np.asarray(numbers, dtype=np.float64).reshape(3, 4)
             except ValueError:
                 raise InputError(path, "Tr holds something that is not a number") from None
+            problem = check_rigid(tr)
+            if problem is not None:
+                raise InputError(path, f"Tr {problem}")
             return tr
     return None
 
@@ -58,6 +62,13 @@ class SemanticKittiDataset(NamedSequences):
     def sequence(self, name: str) -> FolderSequence:
         path = self.sequence_path(name)
         tr = read_velo_to_cam(path / "calib.txt")
+        if tr is None:
+            what = "no Tr line" if (path / "calib.txt").exists() else "not found"
+            log.warning(
+                "%s: %s (velodyne -> camera); poses.txt is read as the LiDAR's poses",
+                path / "calib.txt",
+                what,
+            )
 
         def to_lidar(poses: np.ndarray) -> np.ndarray:
             if tr is None:

@@ -1,8 +1,7 @@
 """Fig. 9a-like pictures: a level map (traversable / risky / non-traversable / unknown).
 
-Drawn in the world's axes, x to the right and y up, as
-:mod:`terracld.labels.positive_pictures`, with the legend of the levels, a scale bar in
-metres and the vehicle's position and heading.
+Drawn in the world's axes, x to the right and y up, as :mod:`terracld.labels.positive_pictures`,
+with the legend of the levels, a scale bar in metres and the vehicle's position and heading.
 """
 
 from __future__ import annotations

@@ -57,7 +57,7 @@ def mapped_confusion(counts: np.ndarray, levels: Sequence[int]) -> ConfusionMatr
     """The confusion matrix of mapping class c to ``levels[c]`` (unclassified: no prediction)."""
     k = counts.shape[0] - 1
     out = np.zeros((N_LEVELS, N_LEVELS + 1), np.int64)
-    for c in range(k):  # K is a handful: a loop over classes, not cells
+    for c in range(k):
         level = int(levels[c])
         out[:, NO_PREDICTION if level == Level.UNKNOWN else level] += counts[c]
     out[:, NO_PREDICTION] += counts[k]

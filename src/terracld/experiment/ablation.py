@@ -90,11 +90,9 @@ def run_ablations(
     out_dir: Path,
     require: tuple[str, ...] = (),
 ) -> dict[str, dict[str, dict[str, Any]]]:
-    """Run each variant of ``groups`` once (``run_variant(config, folder) -> metrics``).
-
-    Variants equal to one already run, or whose folder holds a run with the same configuration,
-    are not rerun. Returns ``{group: {variant: metrics}}`` and writes it to ``OUT/ablation.json``.
-    """
+    """Run each variant of ``groups`` once (``run_variant(config, folder) -> metrics``), except
+    those equal to one already run or whose folder holds a run with the same configuration.
+    Returns ``{group: {variant: metrics}}`` and writes it to ``OUT/ablation.json``."""
     unknown = [g for g in groups if g not in GROUPS]
     if unknown:
         from terracld.errors import TerraError

@@ -17,11 +17,9 @@ if TYPE_CHECKING:
 class CldMethod:
     """Contrastive label disambiguation (paper III): ``terracld train`` + ``predict`` in memory.
 
-    The training run (checkpoints, ``log.csv``, ``model.pt``) is written to ``work_dir``. The
-    K → level table and the per-cell stages come from the model's own classes on the key
-    frames, the drive and the platform's limits (``levels/policy.py``), never from ground
-    truth.
-    """
+    The training run (checkpoints, ``log.csv``, ``model.pt``) is written to ``work_dir``. The K →
+    level table and the per-cell stages come from the model's own classes on the key frames, the
+    drive and the platform's limits (``levels/policy.py``), never from ground truth."""
 
     name = "cld"
 

@@ -124,8 +124,7 @@ class SupervisedMethod:
 
     One tree ensemble per candidate of ``absolute`` (whether the trees see the absolute heights
     mu, mu_obs; ``absolute`` first): with a validation route the one of best validation mIoU is
-    kept, else the first.
-    """
+    kept, else the first."""
 
     name = "supervised"
 
@@ -215,10 +214,8 @@ GROUND_TRUTH_METHODS = ("supervised", "supervised_net")
 
 
 def make_method(name: str, config: TerraConfig, work_dir: Path | None = None) -> Method:
-    """The method called ``name`` with its parameters from the configuration.
-
-    ``work_dir`` is where a method that trains keeps its run (checkpoints, logs).
-    """
+    """The method called ``name`` with its parameters from the configuration; a method that
+    trains keeps its run (checkpoints, logs) in ``work_dir``."""
     b = config.baselines
     if name == "rule":
         return RuleMethod(b.rule_quantile, b.rule_risky_factor, RISKY_FACTOR_CHOICES)

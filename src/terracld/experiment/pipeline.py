@@ -79,10 +79,8 @@ def run_experiment_command(
     val_seq: str | None = None,
     val_frames: str | None = None,
 ) -> dict[str, dict[str, Any]]:
-    """Run, write ``metrics.json`` / maps / ``results.json``, the t-SNE and ``report.md``.
-
-    ``ablation``: a ``terracld ablation`` folder whose tables the report shows (read first).
-    """
+    """Run, write ``metrics.json`` / maps / ``results.json``, the t-SNE and ``report.md``;
+    ``ablation``: a ``terracld ablation`` folder whose tables the report shows (read first)."""
     from terracld.experiment.ablation import default_variants, read_ablation
     from terracld.experiment.report import render_k_plot, write_report
 

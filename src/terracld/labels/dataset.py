@@ -29,11 +29,9 @@ from terracld.labels.windows import (
 
 
 class WindowDataset(Dataset):
-    """``windows_per_frame`` windows of every key frame per epoch, on the frame's patch lattice.
-
-    ``features[f]: (C, n, n)`` float32 (last channel: observed mask), ``positives[f]: (n, n)``
-    bool, the positive cells G_p of the same grid.
-    """
+    """``windows_per_frame`` windows of every key frame per epoch, on the frame's patch lattice,
+    of ``features[f]: (C, n, n)`` float32 (last channel: observed mask) and ``positives[f]:
+    (n, n)`` bool, the positive cells G_p of the same grid."""
 
     def __init__(
         self,

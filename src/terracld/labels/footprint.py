@@ -51,8 +51,8 @@ def _homogeneous(contacts: np.ndarray) -> np.ndarray:
 
 def world_contacts(poses_wb: np.ndarray, contacts: np.ndarray) -> np.ndarray:
     """World xyz ``(T, 4, 3)`` of the contacts ``(4, 2)`` carried by ``poses_wb: (T, 4, 4)``."""
-    pts = _homogeneous(np.asarray(contacts, np.float64))  # (4, 4)
-    return np.einsum("tab,kb->tka", poses_wb, pts)[..., :3]  # (T, 4, 3)
+    pts = _homogeneous(np.asarray(contacts, np.float64))
+    return np.einsum("tab,kb->tka", poses_wb, pts)[..., :3]
 
 
 def relative_contacts(
@@ -73,8 +73,7 @@ def rasterise_quads(quads_xy: np.ndarray, grid: LocalGrid) -> np.ndarray:
 
     Each quad (vertices in polygon order, either orientation, convex) is tested over its own
     bounding box of cells: all quads are batched as ``(T, bh, bw)`` blocks of candidate cells,
-    ``bh × bw`` the largest box, with one half-plane test per edge. Returns ``(n, n)`` bool.
-    """
+    ``bh × bw`` the largest box, with one half-plane test per edge. Returns ``(n, n)`` bool."""
     out = np.zeros((grid.n, grid.n), bool)
     if len(quads_xy) == 0:
         return out
@@ -91,7 +90,7 @@ def rasterise_quads(quads_xy: np.ndarray, grid: LocalGrid) -> np.ndarray:
     jj = lo[:, 1, None, None] + np.arange(bw)[None, None, :]  # (T, 1, bw)
     cx = grid.x0 + (ii + 0.5) * s  # (T, bh, 1)
     cy = grid.y0 + (jj + 0.5) * s  # (T, 1, bw)
-    a = quads_xy  # (T, 4, 2)
+    a = quads_xy
     b = np.roll(quads_xy, -1, axis=1)  # next vertex of each edge
     ex, ey = (b - a)[..., 0], (b - a)[..., 1]  # (T, 4)
     # cross(edge, centre - a) per edge, as (T, 4, bh, bw)
@@ -117,9 +116,8 @@ def positive_mask(
     """G_p of F_t: ``(n, n)`` bool, the union of the footprints of poses t − past … t + future.
 
     ``poses_wb: (S, 4, 4)`` are the body poses of the drive (index = frame), ``contacts: (4, 2)``
-    the wheel contacts in {B} (lf, rf, lr, rr), ``grid`` the LocalGrid of F_t.
-    """
+    the wheel contacts in {B} (lf, rf, lr, rr), ``grid`` the LocalGrid of F_t."""
     taus = interval(t, past, future, len(poses_wb))
-    xyz = world_contacts(poses_wb[taus], contacts)  # (T, 4, 3)
+    xyz = world_contacts(poses_wb[taus], contacts)
     quads = xyz[:, QUAD_ORDER, :2]  # (T, 4, 2), polygon order, gravity-aligned grid: drop z
     return rasterise_quads(quads, grid)

@@ -106,8 +106,7 @@ def lattice_origins(n: int, m: int, w: int, phase: int, border_pad: int = 0) -> 
     """``(A,)`` int64 window corners along one axis on the patch lattice of ``phase``.
 
     The corners ``lo + (phase mod M) + q·M`` inside :func:`origin_range`; every patch of every
-    such window starts at a lattice cell, so all windows of a frame share one set of patches.
-    """
+    such window starts at a lattice cell, so all windows of a frame share one set of patches."""
     lo, hi = origin_range(n, m, w, border_pad)
     first = lo + phase % m
     if first > hi:  # a map barely larger than a window: the lattice through lo
@@ -154,10 +153,8 @@ def _centre_cells(size: int, m: int) -> np.ndarray:
 def augment_window(
     window: np.ndarray, m: int, w: int, aug: Augmentation, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray]:
-    """One augmented view ``(C, WM, WM)`` of ``window`` and its token index ``(W·W,)`` int64.
-
-    ``token_index[p]`` is the original patch that token ``p`` of the view holds.
-    """
+    """One augmented view ``(C, WM, WM)`` of ``window`` and its token index ``(W·W,)`` int64:
+    ``token_index[p]`` is the original patch that token ``p`` of the view holds."""
     view = window.copy()
     observed = view[-1] > 0  # (WM, WM)
     if aug.elevation_noise > 0 and aug.height_channels:
@@ -173,7 +170,7 @@ def augment_window(
     view, index = np.rot90(view, k, axes=(1, 2)), np.rot90(index, k)
     if flip:
         view, index = view[:, :, ::-1], index[:, ::-1]
-    return np.ascontiguousarray(view), index.reshape(-1).copy()  # (C, WM, WM), (W·W,)
+    return np.ascontiguousarray(view), index.reshape(-1).copy()
 
 
 # -- dense tiling for inference -----------------------------------------------------------------
@@ -211,15 +208,13 @@ def axis_window_starts(n: int, m: int, w: int, shift: int) -> list[int]:
 def axis_windows(
     n: int, m: int, w: int, shifts: Sequence[int]
 ) -> tuple[list[int], list[int], np.ndarray]:
-    """Window corners along one axis (map coordinates), their shifts and token centres ``(A, W)``.
-
-    The windows of :func:`axis_window_starts` of each shift, which cover every cell.
-    """
+    """Window corners along one axis (map coordinates), their shifts and token centres ``(A, W)``
+    of the windows of :func:`axis_window_starts` of each shift, which cover every cell."""
     corners, of_shift, centres = [], [], []
     for a in shifts:
         done = np.zeros(n, bool)  # cells already a centre of this shift's windows
         for start in axis_window_starts(n, m, w, a):
-            c = start + np.arange(w) * m + m // 2  # (W,)
+            c = start + np.arange(w) * m + m // 2
             keep = (c >= 0) & (c < n)
             keep[keep] &= ~done[c[keep]]  # an overlapped window predicts only its new cells
             done[c[keep]] = True
@@ -245,11 +240,9 @@ def _nearest_computed(n: int, m: int, shifts: Sequence[int]) -> np.ndarray:
 def dense_tiling(
     features: torch.Tensor | np.ndarray, m: int, w: int, stride: int = 1
 ) -> DenseTiling:
-    """All shifted windows of ``features: (C, n, n)`` for a dense per-cell prediction.
-
-    The crops are gathered by one indexing of a strided view of the zero-padded map, on
-    the input's device; no Python loop over windows.
-    """
+    """All shifted windows of ``features: (C, n, n)`` for a dense per-cell prediction, gathered
+    by one indexing of a strided view of the zero-padded map on the input's device (no Python
+    loop over windows)."""
     x = torch.as_tensor(features)
     c, n, n_j = x.shape
     if n != n_j:
@@ -259,8 +252,8 @@ def dense_tiling(
     shifts = list(range(0, m, stride))
     size = w * m
     corners, axis_shifts, axis_centres = axis_windows(n, m, w, shifts)
-    lo = -min(corners)  # padding before the map
-    hi = max(corners) + size - n  # and after it
+    lo = -min(corners)  # padding before and after the map
+    hi = max(corners) + size - n
     padded = torch.nn.functional.pad(x, (lo, max(hi, 0), lo, max(hi, 0)))  # (C, P, P)
     dev = x.device
     starts = torch.as_tensor(corners, device=dev) + lo  # (A,) corners in padded coordinates
@@ -289,4 +282,4 @@ def scatter_tokens(values: torch.Tensor, tiling: DenseTiling) -> torch.Tensor:
     keep = flat_centres[:, 0] >= 0
     out = torch.zeros((n, n, *values.shape[2:]), dtype=values.dtype, device=values.device)
     out[flat_centres[keep, 0], flat_centres[keep, 1]] = flat_values[keep]
-    return out[tiling.nearest_i][:, tiling.nearest_j]  # (n, n, ...)
+    return out[tiling.nearest_i][:, tiling.nearest_j]

@@ -31,11 +31,9 @@ def make_learner(
 def learner_args(
     cfg: Any, in_channels: int, channels: Sequence[str] | None = None
 ) -> dict[str, Any]:
-    """``make_learner`` keyword arguments from a ``TerraConfig`` (saved with the model).
-
-    With the feature map's ``channels`` named, the encoders see tokens through a
-    ``TokenInput`` (relative heights, unit-scale channels).
-    """
+    """``make_learner`` keyword arguments from a ``TerraConfig`` (saved with the model); with the
+    feature map's ``channels`` named, the encoders see tokens through a ``TokenInput`` (relative
+    heights, unit-scale channels)."""
     args: dict[str, Any] = {
         "encoder_args": encoder_kwargs(cfg.model, cfg.patch, in_channels),
         "k": cfg.learning.k,

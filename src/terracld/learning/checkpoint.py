@@ -14,7 +14,7 @@ from typing import Any
 import torch
 
 from terracld.errors import InputError
-from terracld.io import atomic_path
+from terracld.io import atomic_torch_save
 
 FORMAT = "terracld-checkpoint-1"
 
@@ -34,8 +34,7 @@ def set_rng_states(states: dict[str, Any]) -> None:
 
 def save_checkpoint(path: str | Path, state: dict[str, Any]) -> None:
     """Write ``state`` (tensors, numbers, lists, dicts) to ``path`` atomically."""
-    with atomic_path(path) as tmp:
-        torch.save({"format": FORMAT, **state}, tmp)
+    atomic_torch_save(path, {"format": FORMAT, **state})
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:

@@ -34,8 +34,7 @@ class _BankLogSumExp(torch.autograd.Function):
     def forward(ctx, q: torch.Tensor, bank: torch.Tensor, tau: float, chunk: int, block: int):  # type: ignore[override]
         out = torch.empty(q.shape[0], dtype=q.dtype, device=q.device)  # (N,)
         grad = torch.empty_like(q)  # (N, D), d lse / d q
-        # exp(1/τ) · L must stay finite: unshifted up to 1/τ = 60 (exp(60) = 1e26), else
-        # shifted by 1/τ (one more sweep).
+        # exp(1/τ) · L must stay finite: unshifted up to 1/τ = 60 (exp(60) = 1e26), else by 1/τ
         shift = 1.0 / tau if 1.0 / tau > 60.0 else 0.0
         bank_t = bank.T.contiguous()  # (D, L)
         for s in range(0, q.shape[0], chunk):
@@ -63,10 +62,8 @@ class _BankLogSumExp(torch.autograd.Function):
 def bank_logsumexp(
     q: torch.Tensor, bank: torch.Tensor, tau: float, chunk: int = CHUNK, block: int = BLOCK
 ):
-    """``(N,)`` log-sum-exp of unit ``q: (N, D)`` against unit ``bank: (L, D)`` at τ.
-
-    Tiles of ``chunk`` anchors × ``block`` bank entries (4 MB at the defaults).
-    """
+    """``(N,)`` log-sum-exp of unit ``q: (N, D)`` against unit ``bank: (L, D)`` at τ, over
+    tiles of ``chunk`` anchors × ``block`` bank entries."""
     return _BankLogSumExp.apply(q, bank.detach(), tau, chunk, block)
 
 
@@ -91,7 +88,7 @@ def contrastive_loss(
     has = n_pos > 0
     pos_mean = (q * sums[q_labels]).sum(dim=1) / (n_pos.clamp_min(1) * tau)  # (N,)
     lse = bank_logsumexp(q, bank, tau, chunk)  # (N,)
-    per_anchor = lse - pos_mean  # (N,)
+    per_anchor = lse - pos_mean
     if not bool(has.any()):
         return q.sum() * 0.0
     return per_anchor[has].mean()
@@ -101,9 +98,7 @@ def instance_contrastive_loss(
     q: torch.Tensor, k: torch.Tensor, bank: torch.Tensor, tau: float, chunk: int = CHUNK
 ) -> torch.Tensor:
     """The warm-up form (PiCO before ``prot_start``): each query's only positive is its key.
-
-    ``q, k: (N, D)`` a query and its own key per row; ``bank: (L, D)`` the contrast set
-    (which holds ``k``); ``mean_i [logsumexp_j(q_i·b_j/τ) − q_i·k_i/τ]`` (MoCo's InfoNCE).
-    """
+    ``q, k: (N, D)`` a query and its own key per row, ``bank: (L, D)`` the contrast set (which
+    holds ``k``): ``mean_i [logsumexp_j(q_i·b_j/τ) − q_i·k_i/τ]`` (MoCo's InfoNCE)."""
     pos = (q * k.detach()).sum(dim=1) / tau  # (N,)
     return (bank_logsumexp(q, bank, tau, chunk) - pos).mean()

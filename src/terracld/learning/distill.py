@@ -64,10 +64,8 @@ def channel_scale(features: Sequence[np.ndarray], known: Sequence[np.ndarray]) -
 def soft_cross_entropy(
     logits: torch.Tensor, target: torch.Tensor, weight: torch.Tensor
 ) -> torch.Tensor:
-    """Mean over weighted cells of −Σ_k target_k log softmax(logits)_k.
-
-    ``logits, target: (B, K, H, W)``, ``weight: (B, H, W)``.
-    """
+    """Mean over weighted cells of −Σ_k target_k log softmax(logits)_k, with
+    ``logits, target: (B, K, H, W)`` and ``weight: (B, H, W)``."""
     ce = -(target * F.log_softmax(logits, dim=1)).sum(dim=1)  # (B, H, W)
     return (ce * weight).sum() / weight.sum().clamp(min=1.0)
 
@@ -108,10 +106,8 @@ def train_student(
     levels: list[int],
     on_epoch: Callable[[dict], None] | None = None,
 ) -> tuple[dict[str, torch.Tensor], list[dict]]:
-    """Fit ``student`` to the teacher on ``train``; the state that agrees best on ``val``.
-
-    Returns that state and one row per epoch (loss, validation class and level agreement).
-    """
+    """Fit ``student`` to the teacher on ``train``; returns the state that agrees best on ``val``
+    and one row per epoch (loss, validation class and level agreement)."""
     gen = torch.Generator().manual_seed(settings.seed)
     opt = torch.optim.Adam(student.parameters(), settings.lr, weight_decay=settings.weight_decay)
     steps = settings.epochs * -(-len(train) // settings.batch)

@@ -18,7 +18,7 @@ from typing import Any
 import torch
 
 from terracld.errors import InputError
-from terracld.io import atomic_path, require_complete
+from terracld.io import atomic_torch_save, require_complete
 from terracld.levels.drive import DriveLimit
 from terracld.levels.fit import LevelPolicy
 
@@ -111,9 +111,8 @@ class ModelRecord:
 
 def save_model(path: str | Path, core: torch.nn.Module, record: ModelRecord) -> None:
     """The trained model: the learner's state and its record, atomically."""
-    with atomic_path(path) as tmp:
-        blob = {"format": MODEL_FORMAT, "state_dict": core.state_dict(), **record.as_dict()}
-        torch.save(blob, tmp)
+    blob = {"format": MODEL_FORMAT, "state_dict": core.state_dict(), **record.as_dict()}
+    atomic_torch_save(path, blob)
 
 
 def load_model(path: str | Path) -> tuple[torch.nn.Module, ModelRecord]:

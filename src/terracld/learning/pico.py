@@ -34,10 +34,8 @@ SINKHORN_EPS = 0.05  # ε of the balanced assignment's exp(z·ψ / ε)
 
 
 class Classifier(nn.Module):
-    """f_c: a 2-layer MLP from an embedding to K class scores.
-
-    Its input is the unit embedding times √D, so each component has unit scale.
-    """
+    """f_c: a 2-layer MLP from an embedding to K class scores; its input is the unit embedding
+    times √D, so each component has unit scale."""
 
     def __init__(self, dim: int, k: int, hidden: int = 64) -> None:
         super().__init__()
@@ -139,7 +137,7 @@ class LabelDisambiguation(nn.Module):
         sums.index_add_(0, labels, z.to(sums.dtype))
         counts = torch.bincount(labels, minlength=self.k).to(sums.dtype)  # (K,)
         mean = sums / counts.clamp_min(1.0)[:, None]  # (K, D)
-        hit = counts > 0  # (K,) classes with queries; the others are left as they are
+        hit = counts > 0
         moved = F.normalize(m_p * self.prototypes[hit] + (1.0 - m_p) * mean[hit], dim=1)
         self.prototypes[hit] = moved  # momentum once a step, whatever n_c
 
@@ -193,7 +191,7 @@ class LabelDisambiguation(nn.Module):
     @torch.no_grad()
     def prototype_labels(self, z: torch.Tensor, candidates: torch.Tensor) -> torch.Tensor:
         """ξ of eq. (8) as an index: ``argmax_c z·ψ_c`` within the candidate set, ``(N,)``."""
-        return masked_argmax(z @ self.prototypes.T, candidates)  # (N, K) -> (N,)
+        return masked_argmax(z @ self.prototypes.T, candidates)
 
     @torch.no_grad()
     def assign_labels(

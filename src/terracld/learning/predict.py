@@ -4,10 +4,9 @@ Tiling: that of :func:`terracld.labels.windows.dense_tiling`.
 
 Fast path (LW-Transformer): the linear patch embedding E = W·x + b is a convolution of the
 zero-padded map with the ``(D, C, M, M)`` kernel W, so it is computed once per cell by one
-``conv2d`` and each token's embedding is gathered from it; no ``(B, C, W·M, W·M)`` crops are
-made. Only the transformer blocks then run per window, in chunks of ``chunk`` (default
-``PREDICT_CHUNK``). Other encoders
-take the plain path: crops → tokens → encoder. Both give the same result.
+``conv2d`` and each token's embedding is gathered from it; no ``(B, C, W·M, W·M)`` crops are made.
+Only the transformer blocks then run per window, in chunks of ``chunk`` (default ``PREDICT_CHUNK``).
+Other encoders take the plain path: crops → tokens → encoder. Both give the same result.
 
 Per cell: class = argmax of the classifier's softmax (or of softmax(z·ψ/τ) over the
 prototypes), confidence = its maximum. Cells whose observed mask is 0 are unknown.
@@ -53,7 +52,7 @@ class TilingGeometry:
         gj = self.centres[None, :, None, :].expand(a, a, w, w)  # column of token
         outside = (gi < 0) | (gj < 0)
         c = torch.stack([gi.masked_fill(outside, -1), gj.masked_fill(outside, -1)], dim=-1)
-        return c.reshape(a * a, w * w, 2)  # (B, W*W, 2)
+        return c.reshape(a * a, w * w, 2)
 
 
 def tiling_geometry(
@@ -79,11 +78,9 @@ def embed_tokens_by_conv(
     geo: TilingGeometry,
     token_input: torch.nn.Module | None = None,
 ) -> torch.Tensor:
-    """E of every token of every window, ``(A*A, W*W, D)``, from convolutions of ``x``.
-
-    With a :class:`~terracld.model.token_input.TokenInput` the tokens are seen through it, in
-    its affine form E(p) = conv(x / s, W)(p) + b − r_p · conv(v / s, W_h)(p).
-    """
+    """E of every token of every window, ``(A*A, W*W, D)``, from convolutions of ``x``; with a
+    :class:`~terracld.model.token_input.TokenInput` the tokens are seen through it, in its affine
+    form E(p) = conv(x / s, W)(p) + b − r_p · conv(v / s, W_h)(p)."""
     c = x.shape[0]
     m, w, n = geo.m, geo.w, geo.n
     lo = int(-geo.starts.min().clamp(max=0))
@@ -103,7 +100,7 @@ def embed_tokens_by_conv(
         r = F.pad(front.reference(x.permute(1, 2, 0)), (lo, hi, lo, hi))  # (P, P)
         h = m // 2
         e = e - r[ci + h, cj + h][None] * corr[:, ci, cj]  # (D, A, A, W, W)
-    return e.permute(1, 2, 3, 4, 0).reshape(a * a, w * w, -1)  # (B, W*W, D)
+    return e.permute(1, 2, 3, 4, 0).reshape(a * a, w * w, -1)
 
 
 def window_crops(x: torch.Tensor, geo: TilingGeometry) -> torch.Tensor:
@@ -115,7 +112,7 @@ def window_crops(x: torch.Tensor, geo: TilingGeometry) -> torch.Tensor:
     every = padded.unfold(1, size, 1).unfold(2, size, 1)  # (C, ·, ·, WM, WM) view
     s = geo.starts + lo  # (A,)
     crops = every.permute(1, 2, 0, 3, 4)[s[:, None], s[None, :]]  # (A, A, C, WM, WM)
-    return crops.reshape(-1, *crops.shape[2:])  # (B, C, WM, WM)
+    return crops.reshape(-1, *crops.shape[2:])
 
 
 def token_probabilities(
@@ -155,19 +152,18 @@ def token_embeddings(
     chunk: int = PREDICT_CHUNK,
     fast: bool = True,
 ) -> tuple[torch.Tensor, TilingGeometry]:
-    """Unit embeddings ``(B, W*W, D)`` of every token of the dense tiling of ``features:
-    (C, n, n)`` at ``stride``, and the tiling (``TilingGeometry.token_centres`` gives each
-    token's cell)."""
+    """Unit embeddings ``(B, W*W, D)`` of every token of the dense tiling of ``features: (C, n, n)``
+    at ``stride``, and the tiling (``TilingGeometry.token_centres`` gives each token's cell)."""
     core.eval()
     x = features.to(next(core.parameters()).device, torch.float32)
     geo = tiling_geometry(x.shape[-1], m, w, stride, x.device)
     encoder = core.encoder_q
     if fast and isinstance(encoder, LWTransformer):
         e = embed_tokens_by_conv(encoder, x, geo, core.token_input)  # (B, W*W, D)
-        z = torch.cat([encoder.forward_embedded(c) for c in e.split(chunk)])  # (B, W*W, D)
+        z = torch.cat([encoder.forward_embedded(c) for c in e.split(chunk)])
     else:
         crops = window_crops(x, geo)  # (B, C, WM, WM)
-        z = torch.cat([core.embed(patchify(c, m)) for c in crops.split(chunk)])  # (B, W*W, D)
+        z = torch.cat([core.embed(patchify(c, m)) for c in crops.split(chunk)])
     return z, geo
 
 
@@ -178,7 +174,7 @@ def scatter_to_map(values: torch.Tensor, geo: TilingGeometry) -> torch.Tensor:
     keep = centres[:, 0] >= 0
     out = values.new_zeros((geo.n, geo.n, *values.shape[2:]))
     out[centres[keep, 0], centres[keep, 1]] = flat[keep]
-    return out[geo.nearest][:, geo.nearest]  # (n, n, ...)
+    return out[geo.nearest][:, geo.nearest]
 
 
 def classes_and_confidence(

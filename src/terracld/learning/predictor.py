@@ -78,10 +78,8 @@ def predict_frame(
     cfg: Any,
     known: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``(n, n)`` uint8 classes (255 outside ``known``) and float32 confidence of one F_t.
-
-    ``known: (n, n)`` bool, the cells to classify; default the observed cells (last channel).
-    """
+    """``(n, n)`` uint8 classes (255 outside ``known``) and float32 confidence of one F_t;
+    ``known: (n, n)`` bool, the cells to classify, defaults to the observed cells (last channel)."""
     x = torch.from_numpy(np.ascontiguousarray(features))
     probs = frame_probabilities(core, record, x, cfg)
     return classes_and_confidence(probs, x[-1] if known is None else torch.from_numpy(known))

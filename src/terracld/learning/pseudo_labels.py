@@ -3,12 +3,11 @@
 A sample is a cell of a key frame (the centre of a patch): the store is keyed by (key frame,
 centre cell), ``labels: (F, n, n, K)``, initialised to the candidate set normalised, y / Σy.
 
-Gathered y_n is always restricted to the token's own candidate set and renormalised, so a
-positive (candidates {0}) reads one-hot class 0, and only ambiguous tokens update the store
-(the caller filters them). Update (eq. 7):
-y_n ← m_l · y_n + (1 − m_l) · ξ, with ξ the one-hot of the prototype argmax within the
-candidate set; a key's first update sets y_n ← ξ. A key drawn more than once in a step gets
-one update with the mean of its ξ (order-free, equal on every rank).
+Gathered y_n is always restricted to the token's own candidate set and renormalised, so a positive
+(candidates {0}) reads one-hot class 0, and only ambiguous tokens update the store (the caller
+filters them). Update (eq. 7): y_n ← m_l · y_n + (1 − m_l) · ξ, with ξ the one-hot of the prototype
+argmax within the candidate set; a key's first update sets y_n ← ξ. A key drawn more than once in a
+step gets one update with the mean of its ξ (order-free, equal on every rank).
 """
 
 from __future__ import annotations

@@ -101,9 +101,7 @@ def consensus_refit(
     restarts: int = REFIT_RESTARTS,
     sample: int = 20_000,
 ) -> torch.Tensor:
-    """The medoid of ``restarts`` draws of :func:`refit_prototypes` (module docstring): the
-    draw whose partition of ``sample`` tokens has the largest summed adjusted Rand index with
-    the other draws' (ties: the first)."""
+    """The :func:`medoid` of ``restarts`` draws of :func:`refit_prototypes` on ``sample`` tokens."""
     draws = [refit_prototypes(z, positive, k, generator, iters) for _ in range(restarts)]
     if restarts < 3:
         return draws[0]

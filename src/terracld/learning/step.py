@@ -45,9 +45,8 @@ PROTOTYPE_SEED_EPOCH = 2  # the epoch at whose first step ψ is seeded from the 
 
 @dataclass(frozen=True)
 class StepParams:
-    """What a step reads: the ``learning`` settings (``m_p``, ``tau``, ``lam``, ``loss``,
-    ``seed``), the patch side M and the values of the schedules at the step's epoch
-    (:meth:`at_epoch`)."""
+    """What a step reads: the ``learning`` settings (``m_p``, ``tau``, ``lam``, ``loss``, ``seed``),
+    the patch side M and the values of the schedules at the step's epoch (:meth:`at_epoch`)."""
 
     learning: LearningConfig
     patch: int  # M
@@ -80,12 +79,10 @@ class StepParams:
 
 
 def align(z: torch.Tensor, token_index: torch.Tensor) -> torch.Tensor:
-    """Reorder ``z: (B, T, D)`` of one view into the original patch order.
-
-    ``token_index: (B, T)``: the original patch held at each of the view's token positions.
-    """
+    """Reorder ``z: (B, T, D)`` of one view into the original patch order; ``token_index:
+    (B, T)`` is the original patch held at each of the view's token positions."""
     inverse = token_index.argsort(dim=1)  # (B, T): view position of each original patch
-    return z.gather(1, inverse[..., None].expand(-1, -1, z.shape[-1]))  # (B, T, D)
+    return z.gather(1, inverse[..., None].expand(-1, -1, z.shape[-1]))
 
 
 def seed_prototypes(
@@ -143,8 +140,7 @@ def train_step(
 
     ``learner`` is ``core`` or its DistributedDataParallel wrapper; ``rows: (B,)`` the
     store's key-frame rows of the windows; ``gather`` concatenates a tensor over ranks.
-    ``tokenize`` turns one view into tokens (default ``patchify`` with M = ``p.patch``).
-    """
+    ``tokenize`` turns one view into tokens (default ``patchify`` with M = ``p.patch``)."""
     if tokenize is None:
         tokenize = lambda v: patchify(v, p.patch)  # noqa: E731
     views = batch["views"]  # (B, 2, C, W*M, W*M)
@@ -171,7 +167,7 @@ def train_step(
         return core.assign_labels(q.detach(), cand)
 
     by_classifier = masked_argmax(F.softmax(lo.detach(), dim=1) * cand, cand)  # (N,), eq. (5)
-    by_prototypes = prototype_labels()  # (N,)
+    by_prototypes = prototype_labels()
     pred = by_prototypes if lc.loss == "cont" or p.warmup else by_classifier
     if p.seeded:
         core.update_prototypes(gather(q.detach()), gather(pred), lc.m_p)
@@ -185,7 +181,6 @@ def train_step(
         stats["positives"] = float((cand.sum(dim=1) == 1).float().mean())
     loss = q.sum() * 0.0
     y_n = store.gather(cell_rows, cells, cand)  # (N, K)
-    # warm-up, prototypes seeded: f_c learns the prototypes' labels (module docstring)
     target = xi if p.warmup and p.seeded else y_n  # (N, K)
     if bool(amb.any()):  # how far the ambiguous tokens' y_n has left uniform (1/K)
         stats["yn_max"] = float(y_n[amb].max(dim=1).values.mean())

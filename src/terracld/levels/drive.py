@@ -17,11 +17,9 @@ LIMIT_QUANTILE = 0.99
 
 @dataclass(frozen=True)
 class DriveLimit:
-    """The travel cost of ``mapping/cost.py``, scaled on the driven cells.
-
-    ``scales`` are the ``quantile`` of the slope, step and roughness terms over the driven cells
-    of the key frames, ``threshold`` the ``quantile`` of the summed cost over them.
-    """
+    """The travel cost of ``mapping/cost.py``, scaled on the driven cells: ``scales`` are the
+    ``quantile`` of the slope, step and roughness terms over the driven cells of the key frames,
+    ``threshold`` the ``quantile`` of the summed cost over them."""
 
     scales: tuple[float, float, float]  # q_θ (rad), q_s (m), q_r (m)
     quantile: float

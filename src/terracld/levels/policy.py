@@ -23,9 +23,8 @@ terrain, is traversable): its level follows the distribution of its cells, so a 
 cells lie a little to either side of a line keeps its level as long as most of them do. Risky
 means what it says: passable with care, between what the vehicle drove and what it cannot.
 
-Per-cell stages (``levels.stages``) follow the class table; each changes a cell from its
-class's level on that cell's own evidence (``risky_fallback`` on whether the table has a risky
-class too):
+Per-cell stages (``levels.stages``) follow the class table; each changes a cell from its class's
+level on that cell's own evidence (``risky_fallback`` on whether the table has a risky class too):
 
 - ``beyond_drive``: a cell whose travel cost (:class:`DriveLimit`) exceeds
   ``levels.beyond_drive_factor`` times the drive's own is non-traversable, unless it is a risky

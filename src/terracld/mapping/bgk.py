@@ -18,8 +18,7 @@ Bilateral range term on the elevation difference::
     w_ij = k(d_ij) · exp( −(μ̂_j − r_i)² / (2 σ_r²) )
 
 with the reference r_i = μ̂_i for an observed cell, and for an unobserved cell (a hole) the
-kernel-weighted median of its observed neighbours' μ̂_j (weights k(d_ij)). σ_r → ∞ gives
-plain BGK.
+kernel-weighted median of its observed neighbours' μ̂_j (weights k(d_ij)). σ_r → ∞ gives plain BGK.
 
 Prediction, each observed cell one datum (not weighted by point counts)::
 

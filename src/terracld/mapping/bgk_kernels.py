@@ -26,10 +26,8 @@ def exp_neg(u):  # pragma: no cover - compiled
 
 @nb.njit(cache=True, nogil=True)
 def runs(mask, gap=0):  # pragma: no cover - compiled
-    """Runs of True in each row of ``mask: (H, W)``: row ``(R,)``, first and end column ``(R,)``.
-
-    Runs of a row less than ``gap`` cells apart are joined (the cells between are computed too).
-    """
+    """Runs of True in each row of ``mask: (H, W)``: row ``(R,)``, first and end column ``(R,)``;
+    runs of a row less than ``gap`` cells apart are joined (the cells between are computed too)."""
     h, w = mask.shape
     row = np.empty(h * ((w + 1) // 2), np.int64)
     first = np.empty_like(row)
@@ -146,13 +144,12 @@ def finish_observed(s0, s1, s2, mu_obs, m, todo, mu, var, ok):  # pragma: no cov
 def hole_predict(
     mu_obs, var_obs, observed, ci, cj, di, dj, kw, inv_2sr2, min_weight, m, mu, var, ok
 ):  # pragma: no cover - compiled
-    """μ, Σ and the mask of the holes ``ci, cj`` (window coordinates, at least the stencil's
-    radius from the border; the inputs C-contiguous) written at ``(ci − m,
-    cj − m)`` of ``mu, var, ok``: plain kernel weight W⁰ (no prediction below ``min_weight``),
-    reference r = the kernel-weighted median of the observed neighbours' μ̂ (the smallest value
-    whose cumulative weight, in ascending order of value, reaches half of W⁰), range terms
-    exp(−(u_j − min u)) with u_j = (μ̂_j − r)²/(2σ_r²), then the sums of
-    :mod:`~terracld.mapping.bgk` relative to r."""
+    """μ, Σ and the mask of the holes ``ci, cj`` (window coordinates, at least the stencil's radius
+    from the border; the inputs C-contiguous) written at ``(ci − m, cj − m)`` of ``mu, var, ok``:
+    plain kernel weight W⁰ (no prediction below ``min_weight``), reference r = the kernel-weighted
+    median of the observed neighbours' μ̂ (the smallest value whose cumulative weight, in ascending
+    order of value, reaches half of W⁰), range terms exp(−(u_j − min u)) with
+    u_j = (μ̂_j − r)²/(2σ_r²), then the sums of :mod:`~terracld.mapping.bgk` relative to r."""
     w = mu_obs.shape[1]
     k = di.shape[0]
     flat_mu, flat_var, flat_obs = mu_obs.ravel(), var_obs.ravel(), observed.ravel()

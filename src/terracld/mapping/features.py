@@ -18,13 +18,12 @@ name            unit  meaning
 Normal: from differences of the predicted μ, g = (∂μ/∂x, ∂μ/∂y), central where both neighbours
 are predicted, one-sided where only one is; n = (−g_x, −g_y, 1) / ‖·‖ and θ_n = atan ‖g‖.
 
-Concavity (after Moosmann et al. 2009): between cell a and a 4-neighbour b, with p = (x, y, μ)
-the cell's surface point, the angle between normals is
-θ_ab = atan2(‖n_a × n_b‖, n_a · n_b), signed by the local convexity criterion
-sign((n_b − n_a) · (p_b − p_a)): positive when the surface bends down between them (convex:
-ridge, top edge of a step), negative when it bends up (concave: valley, foot of a step).
-θ̄_c is the mean of θ_ab over the neighbours that have a normal; θ_ab is 0 where the test is
-within 1e-12 m of 0.
+Concavity (after Moosmann et al. 2009): between cell a and a 4-neighbour b, with p = (x, y, μ) the
+cell's surface point, the angle between normals is θ_ab = atan2(‖n_a × n_b‖, n_a · n_b), signed by
+the local convexity criterion sign((n_b − n_a) · (p_b − p_a)): positive when the surface bends down
+between them (convex: ridge, top edge of a step), negative when it bends up (concave: valley, foot
+of a step). θ̄_c is the mean of θ_ab over the neighbours that have a normal; θ_ab is 0 where the
+test is within 1e-12 m of 0.
 
 Unobserved cells carry ``fill`` in ``mu_obs``, ``var_obs``, ``dz``; unpredicted cells in ``mu``,
 ``var``, ``normal_angle``, ``concavity``. No channel ever holds NaN.
@@ -85,16 +84,14 @@ def unit_normals(gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
 def concavity(
     normals: np.ndarray, mu: np.ndarray, ok: np.ndarray, cell_size: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Mean signed concavity angle on the inner ``(H − 2, W − 2)`` cells, and a mask.
-
-    ``normals: (3, H, W)``, ``mu: (H, W)`` and ``ok: (H, W)`` (the cell has a normal).
-    """
+    """Mean signed concavity angle on the inner ``(H − 2, W − 2)`` cells, and a mask, of
+    ``normals: (3, H, W)``, ``mu: (H, W)`` and ``ok: (H, W)`` (the cell has a normal)."""
     h, w = mu.shape
     c = (slice(1, h - 1), slice(1, w - 1))
     n_a, mu_a = normals[:, 1 : h - 1, 1 : w - 1], mu[c]  # (3, H−2, W−2), (H−2, W−2)
     total = np.zeros(mu_a.shape)
     count = np.zeros(mu_a.shape)
-    for di, dj in ((-1, 0), (1, 0), (0, -1), (0, 1)):  # the 4 neighbours (not a loop over cells)
+    for di, dj in ((-1, 0), (1, 0), (0, -1), (0, 1)):
         nb = (slice(1 + di, h - 1 + di), slice(1 + dj, w - 1 + dj))
         n_b = normals[:, nb[0], nb[1]]  # (3, H−2, W−2)
         dp = np.stack(
@@ -190,10 +187,8 @@ def _edges(nrm, has_n, mu, s, da, db):  # pragma: no cover - compiled
 def geometry(
     mu: np.ndarray, predicted: np.ndarray, cell_size: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The fast :func:`geometry_reference`: compiled passes, NumPy's SIMD arctan2 between.
-
-    Each 4-neighbour edge's angle is symmetric, so it is computed once for both its cells.
-    """
+    """The fast :func:`geometry_reference`: compiled passes, NumPy's SIMD arctan2 between; each
+    4-neighbour edge's angle is symmetric, so it is computed once for both its cells."""
     nrm, has_n, slope = _normals(mu, predicted, cell_size)  # (3, G, G), (G, G), (G, G)
     sx, cx, vx = _edges(nrm, has_n, mu, cell_size, 1, 0)  # (G − 1, G): edge to +x
     sy, cy, vy = _edges(nrm, has_n, mu, cell_size, 0, 1)  # (G, G − 1): edge to +y

@@ -274,7 +274,7 @@ class FusedGrid:
     ) -> np.ndarray:
         """Slots of the tiles from ``(ti0, tj0)`` (−1: absent); allocates where ``create``."""
         lut = np.full(shape, -1, np.int64)
-        for a in range(shape[0]):  # over tiles of the window, not cells
+        for a in range(shape[0]):
             for b in range(shape[1]):
                 key = (ti0 + a, tj0 + b)
                 slot = self.slots.get(key, -1)

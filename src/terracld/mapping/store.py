@@ -23,8 +23,7 @@ key             dtype, shape    meaning
                                 ``features`` are relative to it
 =============== =============== ==========================================================
 
-The reader also takes ``float16`` features and returns them as float32. Arrays are stored, not
-deflated, unless ``compress=True`` (deflate level 1).
+The reader also takes ``float16`` features and returns them as float32.
 """
 
 from __future__ import annotations
@@ -65,8 +64,7 @@ def save_feature_map(
     pose: np.ndarray,
     compress: bool = False,
 ) -> Path:
-    """Write ``fmap`` atomically to ``path`` (a ``.npz``, deflated with ``compress``); returns
-    the path."""
+    """Write ``fmap`` atomically to ``path`` (``.npz``, deflated with ``compress``); returns it."""
     path = Path(path)
     g = fmap.grid
     with atomic_path(path) as tmp:

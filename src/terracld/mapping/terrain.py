@@ -47,8 +47,6 @@ class FeatureMap:
 
 
 class TerrainModel(Protocol):
-    """What every terrain model offers."""
-
     channels: tuple[str, ...]
     history: int | None  # scans before t that F_t uses (None: all of them)
 
@@ -125,7 +123,7 @@ class FusedTerrainModel:
         self.fused.fuse(points_world, sensor_pose)
 
     def update_sensor(self, points: np.ndarray, sensor_pose: np.ndarray) -> None:
-        self.fused.fuse(points, sensor_pose, sensor_frame=True)  # transformed while fused
+        self.fused.fuse(points, sensor_pose, sensor_frame=True)
 
     def reset(self) -> None:
         self.fused = FusedGrid(*self._fused_args)
@@ -172,7 +170,6 @@ class FusedTerrainModel:
         self.recomputed = 1.0
         if not self.incremental or c is None or c.stats.count.shape != st.count.shape:
             return None, (np.zeros(shape), np.zeros(shape), np.zeros(shape, np.bool_))
-        # every cell within the stencil's bounding box of a changed one
         need, out = _reuse(
             st.count, st.mean, st.m2, c.stats.count, c.stats.mean, c.stats.m2,
             *c.out, i0 - c.i0, j0 - c.j0, r, self._reach,
@@ -239,10 +236,8 @@ def _reuse(
 
 
 def ground_point(lidar_pose: np.ndarray, t_body_lidar: np.ndarray) -> np.ndarray:
-    """World xyz ``(3,)`` of the body origin on the ground: the translation of T_WL · T_BL⁻¹.
-
-    ``t_body_lidar`` is T_BL, the LiDAR's pose in the body frame (``VehicleConfig.body_to_lidar``).
-    """
+    """World xyz ``(3,)`` of the body origin on the ground: the translation of T_WL · T_BL⁻¹, with
+    T_BL = ``t_body_lidar`` the LiDAR's pose in the body frame (``VehicleConfig.body_to_lidar``)."""
     return (lidar_pose @ np.linalg.inv(t_body_lidar))[:3, 3]
 
 

@@ -4,9 +4,8 @@ Both take the same tokens as the LW-Transformer, ``(B, W*W, C*M*M)``, and return
 embeddings ``(B, W*W, D)``, but encode each patch on its own. ``width`` scales every layer
 (64 gives the original channel counts).
 
-ResNet-18-style: a 3×3 stem without max-pool, four
-stages of two basic blocks with strides 1, 2, 2, 2 (11 → 11 → 6 → 3 → 2), global average
-pooling and a linear head to D.
+ResNet-18-style: a 3×3 stem without max-pool, four stages of two basic blocks with strides 1, 2, 2,
+2 (11 → 11 → 6 → 3 → 2), global average pooling and a linear head to D.
 
 AlexNet-style: five 3×3 convolutions (channels 1, 3, 6, 4, 4 × width) with ReLU and two 2×2
 max-pools (11 → 5 → 2), then a 2-layer MLP head to D.

@@ -24,10 +24,8 @@ def make_encoder(
     dropout: float = 0.0,
     cnn_width: int = 64,  # channel scale of the ablation's CNN encoders (64: the originals)
 ) -> nn.Module:
-    """An encoder mapping tokens ``(B, W*W, C*M*M)`` to unit embeddings ``(B, W*W, D)``.
-
-    Every encoder has an ``out_dim`` attribute (D).
-    """
+    """An encoder mapping tokens ``(B, W*W, C*M*M)`` to unit embeddings ``(B, W*W, D)``, with
+    an ``out_dim`` attribute (D)."""
     if kind == "lw_transformer":
         cfg = LWTransformerConfig(
             in_dim=in_channels * patch * patch,

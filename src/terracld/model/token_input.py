@@ -7,10 +7,9 @@ height channels are taken relative to its own centre cell instead (docs/design.m
                μ̂(c_p)     elif it is observed, else 0;
     x'_h(q)  = x_h(q) − r_p · v_h(q)     for each height channel h and cell q of patch p,
 
-with v_h(q) = 1 where channel h holds a value at q (observed for μ̂, z_min, z_max; predicted
-for μ) and 0 on fill. Then every channel is divided by its scale s_c (``scale``, fitted on
-the training key frames: the standard deviation over observed cells of the relative tokens):
-x''_c = x'_c / s_c.
+with v_h(q) = 1 where channel h holds a value at q (observed for μ̂, z_min, z_max; predicted for μ)
+and 0 on fill. Then every channel is divided by its scale s_c (``scale``, fitted on the training key
+frames: the standard deviation over observed cells of the relative tokens): x''_c = x'_c / s_c.
 
 The embedding of every token of a map is then one convolution plus a per-token correction
 (``learning/predict.py``): E(p) = conv(x / s, W)(p) + b − r_p · conv(v / s, W_h)(p).
@@ -79,8 +78,8 @@ class TokenInput(nn.Module):
 
     def forward(self, tokens: torch.Tensor) -> torch.Tensor:
         b, t, _ = tokens.shape
-        p = self.relative(tokens).reshape(b, t, self.c, self.m, self.m)  # (B, T, C, M, M)
-        return (p / self.scale[:, None, None]).reshape(b, t, -1)  # (B, T, C*M*M)
+        p = self.relative(tokens).reshape(b, t, self.c, self.m, self.m)
+        return (p / self.scale[:, None, None]).reshape(b, t, -1)
 
     @torch.no_grad()
     def fit_scale(self, tokens: torch.Tensor) -> None:

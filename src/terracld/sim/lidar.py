@@ -34,9 +34,9 @@ def beam_directions(
         else np.zeros(beams)
     )
     az = -2 * np.pi * np.arange(columns)[:, None] / columns + offsets[None, :]  # (C, B)
-    el = np.broadcast_to(elev[None, :], az.shape)  # (C, B)
+    el = np.broadcast_to(elev[None, :], az.shape)
     dirs = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=-1)
-    return dirs.reshape(columns * beams, 3)  # (C * B, 3), column-major rows like the real scans
+    return dirs.reshape(columns * beams, 3)
 
 
 @dataclass(frozen=True)

@@ -275,10 +275,8 @@ def build_objects(
     canopy_bottom: tuple[float, float],
     clear_height: float,
 ) -> Primitives:
-    """Every object of a world; none on water, the concrete pad or the road.
-
-    Trees whose canopy comes lower than ``clear_height`` are obstacles by their canopy.
-    """
+    """Every object of a world; none on water, the concrete pad or the road. Trees whose canopy
+    comes lower than ``clear_height`` are obstacles by their canopy."""
     free = ~np.isin(ground.classes, [class_id(c) for c in ("water", "concrete", "asphalt")])
     side = ground.grid.n * ground.grid.cell
     place = Placement(

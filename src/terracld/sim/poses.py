@@ -42,10 +42,8 @@ def transform(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
 def body_poses(
     grid: Grid, height: np.ndarray, xy: np.ndarray, yaw: np.ndarray, contacts: np.ndarray
 ) -> np.ndarray:
-    """World-from-body poses ``(F, 4, 4)`` of frames at ``xy: (F, 2)``, ``yaw: (F,)``.
-
-    ``contacts: (4, 2)`` are the wheel contacts in {B}.
-    """
+    """World-from-body poses ``(F, 4, 4)`` of frames at ``xy: (F, 2)``, ``yaw: (F,)``, with the
+    wheel contacts ``contacts: (4, 2)`` in {B}."""
     c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]  # (F, 1)
     wx = xy[:, :1] + c * contacts[None, :, 0] - s * contacts[None, :, 1]  # (F, 4)
     wy = xy[:, 1:] + s * contacts[None, :, 0] + c * contacts[None, :, 1]  # (F, 4)
@@ -64,7 +62,6 @@ def body_poses(
     rz[:, 2, 2] = 1.0
     poses = np.tile(np.eye(4), (len(yaw), 1, 1))
     poses[:, :3, :3] = rz @ tilt
-    # The plane's value at {B}'s origin is the body height; its xy is the route point.
     poses[:, :3, 3] = np.c_[xy, a]
     return poses
 
@@ -94,8 +91,7 @@ def add_pose_noise(
 
     The heading error is a random walk of ``yaw_drift_per_metre * sqrt(D)`` rad after ``D``
     metres and turns every later motion increment; the position gains its own random walk of
-    ``drift_per_metre * sqrt(D)`` m; white noise (``position_std``, ``yaw_std``) is added on top.
-    """
+    ``drift_per_metre * sqrt(D)`` m; white noise (``position_std``, ``yaw_std``) is added on top."""
     delta = np.diff(poses[:, :3, 3], axis=0)  # (F-1, 3) true motion increments
     step = np.r_[0.0, np.linalg.norm(delta, axis=1)]  # (F,) metres driven each frame
     yaw_err = np.cumsum(rng.normal(0, 1, len(poses)) * np.sqrt(step)) * yaw_drift_per_metre

@@ -1,12 +1,11 @@
 """Exact ray casting against a heightfield with grass and analytic primitives (numba).
 
-A ray walks the world's square tiles in order (2D DDA, Amanatides & Woo 1987). In each tile it
-tests the primitives binned there (a 2D spatial hash) and, where the ray is not above the tile's
-highest surface, marches the heightfield: sphere-tracing-like steps bounded by the tile's
-Lipschitz constant, a bisection to refine a crossing. The first surface met is the grass top
-(ground + grass height); inside grass and vegetation primitives a return happens after an
-exponentially distributed path, unless the ground or the exit comes first. Randomness is a hash
-of (seed, ray, object).
+A ray walks the world's square tiles in order (2D DDA, Amanatides & Woo 1987). In each tile it tests
+the primitives binned there (a 2D spatial hash) and, where the ray is not above the tile's highest
+surface, marches the heightfield: sphere-tracing-like steps bounded by the tile's Lipschitz
+constant, a bisection to refine a crossing. The first surface met is the grass top (ground + grass
+height); inside grass and vegetation primitives a return happens after an exponentially distributed
+path, unless the ground or the exit comes first. Randomness is a hash of (seed, ray, object).
 """
 
 from __future__ import annotations

@@ -67,7 +67,7 @@ def planning_grid(
     m = world_grid.n // f
     crop = (slice(0, m * f), slice(0, m * f))
     worst = clearance_m[crop].reshape(m, f, m, f).min(axis=(1, 3))  # (m, m)
-    mean_cost = cost[crop].reshape(m, f, m, f).mean(axis=(1, 3))  # (m, m)
+    mean_cost = cost[crop].reshape(m, f, m, f).mean(axis=(1, 3))
     cell = world_grid.cell * f
     grid = Grid(
         x0=world_grid.x0 - world_grid.cell / 2 + cell / 2,

@@ -67,10 +67,8 @@ def build_world(
     max_step: float,
     clear_height: float,
 ) -> World:
-    """The world of ``seed``: same arguments, same world.
-
-    ``clear_height`` (m): canopies lower than this block the way (the vehicle's top).
-    """
+    """The world of ``seed`` (same arguments, same world); canopies lower than ``clear_height``
+    (m, the vehicle's top) block the way."""
     rng = np.random.default_rng(np.random.SeedSequence([seed, 0x57]))
     ground = build_ground(rng, Grid.centred(size, cell), style)
     groves = rng.poisson(style.groves * size * size / 1e4)

@@ -168,11 +168,9 @@ class _SubscribeWatch:
 
 
 class FoxgloveSink:
-    """A stream sink logging to a Foxglove WebSocket server and/or an MCAP file.
-
-    ``port``: serve on 127.0.0.1:port (0: any free port; None: no server); ``mcap``: also
-    write these channels to that file (replaced if it exists, atomically at the end).
-    """
+    """A stream sink logging to a Foxglove WebSocket server and/or an MCAP file. ``port``: serve
+    on 127.0.0.1:port (0: any free port; None: no server); ``mcap``: also write these channels to
+    that file (replaced if it exists, atomically at the end)."""
 
     def __init__(
         self,
