@@ -9,6 +9,10 @@ Each measurement runs in a fresh process, alone and then beside one and two busy
   model and its student, made first), as a ratio of the LiDAR period and of the p95 alone.
 
     .venv/bin/python benchmarks/contention.py [--work DIR] [--frames 60] [--key-frames 20]
+        [--repeat 3]
+
+Each training figure is the median of ``--repeat`` runs. ``OMP_WAIT_POLICY=ACTIVE`` in the
+environment shows the speed with spinning OpenMP threads (terracld sets PASSIVE otherwise).
 
 Targets (2 cores): training beside one busy process ≥ 0.45 of the speed alone; stream p95
 beside one ≤ 1.2 of the LiDAR period.
@@ -18,11 +22,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 TERRACLD = [sys.executable, "-m", "terracld"]
 BUSY = [sys.executable, "-c", "while True: pass"]
@@ -30,16 +37,16 @@ BUSY = [sys.executable, "-c", "while True: pass"]
 
 def measure_training(key_frames: int) -> dict:
     """Windows/s of one epoch of the training loop (run in a child process)."""
-    import numpy as np
+    from terracld.threads import configure_threads
+
+    configure_threads()  # before torch is imported, as the terracld command does
     import torch
 
     from terracld.config import load_config
     from terracld.labels.dataset import make_window_dataset
     from terracld.learning.build import learner_args, make_learner, make_store
     from terracld.learning.trainer import Trainer
-    from terracld.threads import configure_threads
 
-    configure_threads()
     channels = ("mu_obs", "var_obs", "mu", "var", "dz", "normal_angle", "concavity", "observed")
     cfg = load_config(overrides=[f"learning.key_frames={key_frames}"])
     n, lc = cfg.grid.n_cells, cfg.learning
@@ -120,6 +127,7 @@ def main() -> None:
     ap.add_argument("--work", type=Path, default=None, help="folder kept between runs")
     ap.add_argument("--frames", type=int, default=60, help="frames streamed")
     ap.add_argument("--key-frames", type=int, default=20, help="key frames of the epoch timed")
+    ap.add_argument("--repeat", type=int, default=3, help="training runs per condition")
     ap.add_argument("--child-train", type=int, default=None, help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child_train is not None:
@@ -127,11 +135,17 @@ def main() -> None:
         return
     work = a.work or Path(tempfile.mkdtemp(prefix="terracld-contention-"))
     child = [sys.executable, __file__, "--child-train", str(a.key_frames)]
-    train = {busy: run_child(child, busy) for busy in (0, 1, 2)}
+    train = {}
+    for busy in (0, 1, 2):
+        runs = [run_child(child, busy) for _ in range(a.repeat)]
+        speed = float(np.median([r["windows_per_s"] for r in runs]))
+        train[busy] = {"windows_per_s": speed, "threads": runs[0]["threads"]}
     data, model = prepare_stream(work, a.frames)
     stream = {b: stream_p95(data, model, a.frames, work / f"stream{b}", b) for b in (0, 1, 2)}
     alone_w, alone_p = train[0]["windows_per_s"], stream[0]["p95_ms"]
-    print(f"training threads {train[0]['threads']}; stream on {data} (00001, {a.frames} frames)")
+    policy = os.environ.get("OMP_WAIT_POLICY", "PASSIVE (terracld's)")
+    print(f"training threads {train[0]['threads']}, OMP_WAIT_POLICY {policy}, median of "
+          f"{a.repeat}; stream on {data} (00001, {a.frames} frames)")  # fmt: skip
     print("busy | training windows/s  ratio | stream p95 ms  / period  / alone")
     for busy in (0, 1, 2):
         w, p = train[busy]["windows_per_s"], stream[busy]["p95_ms"]

@@ -28,12 +28,11 @@ MODEL_SETTINGS: tuple[tuple[str, str | None], ...] = (
 )
 
 
-def with_model_settings(cfg: TerraConfig, model_path: Path) -> TerraConfig:
-    """``cfg`` with the :data:`MODEL_SETTINGS` of the run that wrote ``model_path`` (its
-    ``config.yaml``; ``cfg`` unchanged when the model lies without one)."""
+def run_config(model_path: Path) -> dict | None:
+    """The sections of the ``config.yaml`` beside ``model_path``; None when there is none."""
     saved = Path(model_path).parent / "config.yaml"
     if not saved.is_file():
-        return cfg
+        return None
     try:
         tree = yaml.safe_load(saved.read_text())
     except yaml.YAMLError as exc:
@@ -41,7 +40,17 @@ def with_model_settings(cfg: TerraConfig, model_path: Path) -> TerraConfig:
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(saved, f"cannot read the training run's configuration ({exc})") from None
     if not isinstance(tree, dict):
-        raise InputError(saved, "not a configuration (a mapping of sections)")
+        raise InputError(saved, "not a configuration of a training run (no sections)")
+    return tree
+
+
+def with_model_settings(cfg: TerraConfig, model_path: Path) -> TerraConfig:
+    """``cfg`` with the :data:`MODEL_SETTINGS` of the run that wrote ``model_path`` (its
+    ``config.yaml``; ``cfg`` unchanged when the model lies without one)."""
+    saved = Path(model_path).parent / "config.yaml"
+    tree = run_config(model_path)
+    if tree is None:
+        return cfg
     ours = cfg.model_dump(mode="json")
     defaults = TerraConfig().model_dump(mode="json")
     changed: list[str] = []

@@ -176,9 +176,9 @@ def scan_seed(seed: int, sequence: int, frame: int) -> int:
 
 # Bytes a LiDAR ray may take on disk: a float32 (x, y, z, intensity) point and a uint32 label.
 RAY_BYTES = 4 * 4 + 4
-# Rays the simulator casts a second on one core of a 2-core x86-64 machine (for the estimate
-# printed when a dataset does not fit).
-RAYS_PER_SECOND = 2.0e6
+# Rays a second of a whole simulation on a 2-core x86-64 machine (3 x 150 scans of 64 x 1024
+# in 53 s, world and files included), for the estimate printed when a dataset does not fit.
+RAYS_PER_SECOND = 5.5e5
 
 
 def _check_out_dir(out_dir: Path) -> None:

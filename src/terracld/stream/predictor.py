@@ -120,21 +120,9 @@ Classifier = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 def trained_terrain_kind(model_path: Path) -> str | None:
     """The terrain kind of the run that wrote ``model_path`` (its ``config.yaml``), if known."""
-    import yaml
+    from terracld.learning.model_settings import run_config
 
-    from terracld.config import yaml_problem
-
-    saved = model_path.parent / "config.yaml"
-    if not saved.is_file():
-        return None
-    try:
-        tree = yaml.safe_load(saved.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise InputError(saved, f"not valid YAML ({yaml_problem(exc)})") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(saved, f"not a readable config.yaml of a training run ({exc})") from None
-    if not isinstance(tree, dict):
-        raise InputError(saved, "not a config.yaml of a training run (no sections)")
+    tree = run_config(model_path) or {}
     return (tree.get("terrain") or {}).get("kind")
 
 
