@@ -102,6 +102,7 @@ stream:
   map_frame: map
   base_frame: base_link
   sensor_frame: lidar
+  odom_frame: null
   predictor: auto
   student: null
   student_dtype: auto

@@ -62,6 +62,7 @@ def read_bag(path: Path) -> dict[str, list[tuple[int, object]]]:
         "/terracld/grid_map": "grid_map_msgs/msg/GridMap",
         "/terracld/points": "sensor_msgs/msg/PointCloud2",
         "/tf": "tf2_msgs/msg/TFMessage",
+        "/tf_static": "tf2_msgs/msg/TFMessage",
     }
     return out
 
@@ -81,8 +82,57 @@ def test_the_bag_is_mcap_and_complete(run: Path):
     assert (bag / "metadata.yaml").is_file() and (bag / "drive.mcap").is_file()
     assert not (run / ".drive.partial").exists()
     messages = read_bag(bag)
+    static = messages.pop("/tf_static")
+    assert [frame_of(t) for t, _ in static] == [CHOSEN[0]]  # once, at the first frame
     for topic, rows in messages.items():
         assert [frame_of(t) for t, _ in rows] == list(CHOSEN), topic  # one a frame, in order
+
+
+def humble_reads(info: dict) -> None:
+    """The checks of ROS 2 Humble's rosbag2_storage (metadata_io.cpp) on ``metadata.yaml``:
+    every field read as its C++ type; for version >= 4 ``offered_qos_profiles`` as a string
+    (a sequence there is yaml-cpp's "bad conversion")."""
+    assert isinstance(info["version"], int) and info["version"] <= 5
+    assert isinstance(info["storage_identifier"], str)
+    assert isinstance(info["duration"]["nanoseconds"], int)
+    assert isinstance(info["starting_time"]["nanoseconds_since_epoch"], int)
+    assert isinstance(info["message_count"], int)
+    for entry in info["topics_with_message_count"]:
+        topic = entry["topic_metadata"]
+        for key in ("name", "type", "serialization_format", "offered_qos_profiles"):
+            assert isinstance(topic[key], str), (topic["name"], key)
+        assert isinstance(entry["message_count"], int)
+    assert isinstance(info["compression_format"], str)
+    assert isinstance(info["compression_mode"], str)
+    assert all(isinstance(p, str) for p in info["relative_file_paths"])
+    for f in info["files"]:
+        assert isinstance(f["path"], str) and isinstance(f["message_count"], int)
+
+
+def jazzy_reads(info: dict) -> list[dict]:
+    """Jazzy's rules: below version 9 the QoS profiles are a YAML string of a list; the
+    profiles of every topic, parsed."""
+    import yaml
+
+    assert info["version"] < 9
+    profiles = []
+    for entry in info["topics_with_message_count"]:
+        parsed = yaml.safe_load(entry["topic_metadata"]["offered_qos_profiles"])
+        assert isinstance(parsed, list) and parsed, entry["topic_metadata"]["name"]
+        profiles.append({"topic": entry["topic_metadata"]["name"], **parsed[0]})
+    return profiles
+
+
+def test_the_bag_metadata_opens_in_humble_and_jazzy_with_latched_maps(run: Path):
+    import yaml
+
+    info = yaml.safe_load((run / "drive" / "metadata.yaml").read_text())
+    info = info["rosbag2_bagfile_information"]
+    humble_reads(info)
+    qos = {p["topic"]: p for p in jazzy_reads(info)}
+    for topic in ("/terracld/levels", "/terracld/grid_map", "/tf_static"):
+        assert qos[topic]["durability"] == 1 and qos[topic]["reliability"] == 1, topic  # TL, R
+    assert qos["/terracld/points"]["reliability"] == 2  # best effort, as sensor data
 
 
 def test_levels_are_the_exported_maps(run: Path):
@@ -150,6 +200,9 @@ def test_points_and_tf_are_the_scans_and_poses(run: Path, world: Path):
     t_bl = cfg.vehicle.body_to_lidar()
     sequence = open_dataset(world).sequence("00000")
     messages = read_bag(run / "drive")
+    ((_, static),) = messages["/tf_static"]
+    (mount,) = static.transforms
+    assert (mount.header.frame_id, mount.child_frame_id) == ("base_link", "lidar")
     for (stamp, cloud), (tf_stamp, tf) in zip(
         messages["/terracld/points"], messages["/tf"], strict=True
     ):
@@ -161,8 +214,8 @@ def test_points_and_tf_are_the_scans_and_poses(run: Path, world: Path):
         np.testing.assert_array_equal(points, sequence.frame(frame).points[:, :4])
         pose = load_export(run / f"P_{frame:06d}.npz").arrays["pose"]
         got = {}
-        for t in tf.transforms:
-            assert ns(t.header) == stamp
+        for t in [*tf.transforms, mount]:
+            assert ns(t.header) == stamp or t is mount
             matrix = np.eye(4)
             q = t.transform.rotation
             matrix[:3, :3] = Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix()
@@ -372,3 +425,19 @@ def test_a_taken_port_is_one_line(world: Path, model: Path, tmp_path: Path):
     assert isinstance(res.exception, TerraError)
     assert str(res.exception).startswith(f"--port {port}: ") and "\n" not in str(res.exception)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["o"]  # no MCAP left, half or whole
+
+
+def test_an_odom_frame_sits_between_map_and_the_vehicle():
+    from terracld.stream.rosbag_out import RosMessages
+
+    t_bl = np.eye(4)
+    t_bl[2, 3] = 1.4
+    lidar = np.eye(4)
+    lidar[:3, 3] = [5.0, -2.0, 1.4]
+    plain = RosMessages(typestore(), t_bl).tf(lidar, 10**9).transforms
+    assert [(t.header.frame_id, t.child_frame_id) for t in plain] == [("map", "base_link")]
+    chain = RosMessages(typestore(), t_bl, odom_frame="odom").tf(lidar, 10**9).transforms
+    pairs = [(t.header.frame_id, t.child_frame_id) for t in chain]
+    assert pairs == [("map", "odom"), ("odom", "base_link")]
+    assert chain[0].transform.translation.x == 0.0 and chain[0].transform.rotation.w == 1.0
+    assert chain[1].transform.translation.x == plain[0].transform.translation.x == 5.0

@@ -304,6 +304,7 @@ class StreamConfig(_Section):
     map_frame: str = "map"
     base_frame: str = "base_link"
     sensor_frame: str = "lidar"
+    odom_frame: str | None = None  # a name: map -> odom (identity) and odom -> base_link on /tf
     # the distilled student, the LW-Transformer at dense_stride, or auto: student if present
     predictor: Literal["auto", "student", "teacher"] = "auto"
     student: str | None = None  # path of a student.pt; None: student.pt beside model.pt

@@ -176,7 +176,8 @@ def open_sinks(
     if bag is not None:
         from terracld.stream.rosbag_out import BagSink
 
-        sinks.append(outputs.enter_context(BagSink(bag, t_body_lidar, frames)))
+        bag_frames = {**frames, "odom_frame": cfg.stream.odom_frame}
+        sinks.append(outputs.enter_context(BagSink(bag, t_body_lidar, bag_frames)))
     if foxglove or mcap is not None:
         from terracld.stream.foxglove_out import FoxgloveMessages, FoxgloveSink
 

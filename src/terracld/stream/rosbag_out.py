@@ -12,9 +12,17 @@ topic                  type                           content
                                                       channel of F_t as computed; frame map
 ``/terracld/points``   ``sensor_msgs/msg/PointCloud2`` the scan, x y z intensity float32; frame
                                                       lidar
-``/tf``                ``tf2_msgs/msg/TFMessage``     map → base_link (the vehicle) and
-                                                      base_link → lidar (the mounting)
+``/tf``                ``tf2_msgs/msg/TFMessage``     map → base_link (the vehicle), or with
+                                                      ``stream.odom_frame`` map → odom
+                                                      (identity) and odom → base_link
+``/tf_static``         ``tf2_msgs/msg/TFMessage``     base_link → lidar (the mounting), once
 ====================== ============================== =========================================
+
+The map topics are recorded with the QoS a map publisher offers (reliable, transient local,
+depth 1), so that ``ros2 bag play`` serves Nav2's latched subscribers; ``/tf_static`` likewise,
+the scan as sensor data (best effort, volatile). ``metadata.yaml`` is written in the layout of
+rosbag2 version 5 (QoS profiles as a YAML string), the newest that ROS 2 Humble reads; Iron,
+Jazzy and later read it too.
 
 Array layouts. Our maps are indexed ``[i, j]``, i along world x, j along world y, cell (0, 0) at
 the corner ``(x0, y0)`` (``mapping/grid.py``). An OccupancyGrid is row-major with rows along y:
@@ -43,7 +51,60 @@ TOPICS = {
     "grid_map": ("/terracld/grid_map", "grid_map_msgs/msg/GridMap"),
     "points": ("/terracld/points", "sensor_msgs/msg/PointCloud2"),
     "tf": ("/tf", "tf2_msgs/msg/TFMessage"),
+    "tf_static": ("/tf_static", "tf2_msgs/msg/TFMessage"),
 }
+METADATA_VERSION = 5  # rosbag2's metadata layout of ROS 2 Humble
+
+
+def qos(latched: bool, reliable: bool = True, depth: int = 1) -> Any:
+    """A recorded QoS profile: reliable or best effort; transient local when ``latched``."""
+    from rosbags.interfaces import (
+        Qos,
+        QosDurability,
+        QosHistory,
+        QosLiveliness,
+        QosReliability,
+        QosTime,
+    )
+
+    forever = QosTime(sec=2147483647, nsec=4294967295)  # rclcpp's infinite duration
+    return Qos(
+        history=QosHistory.KEEP_LAST,
+        depth=depth,
+        reliability=QosReliability.RELIABLE if reliable else QosReliability.BEST_EFFORT,
+        durability=QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE,
+        deadline=forever,
+        lifespan=forever,
+        liveliness=QosLiveliness.AUTOMATIC,
+        liveliness_lease_duration=forever,
+        avoid_ros_namespace_conventions=False,
+    )
+
+
+def topic_qos() -> dict[str, Any]:
+    """Topic key -> the QoS profile it is recorded with."""
+    return {
+        "levels": qos(latched=True),
+        "grid_map": qos(latched=True),
+        "points": qos(latched=False, reliable=False, depth=5),
+        "tf": qos(latched=False, depth=100),
+        "tf_static": qos(latched=True),
+    }
+
+
+def humble_metadata(text: str) -> str:
+    """rosbags' version 8 ``metadata.yaml`` rewritten in the version 5 layout: the keys of
+    versions 6 to 8 (``custom_data``, ``ros_distro``, ``type_description_hash``) dropped."""
+    import yaml
+
+    tree = yaml.safe_load(text)
+    info = tree["rosbag2_bagfile_information"]
+    info["version"] = METADATA_VERSION
+    for key in ("custom_data", "ros_distro"):
+        info.pop(key, None)
+    for topic in info["topics_with_message_count"]:
+        topic["topic_metadata"].pop("type_description_hash", None)
+    return yaml.safe_dump(tree, sort_keys=False)
 OCCUPANCY = {Level.TRAVERSABLE: 0, Level.RISKY: 50, Level.NON_TRAVERSABLE: 100}  # else −1
 MAP_LAYERS = ("level", "class", "confidence")  # then the channels of F_t
 
@@ -118,10 +179,12 @@ class RosMessages:
         map_frame: str = "map",
         base_frame: str = "base_link",
         sensor_frame: str = "lidar",
+        odom_frame: str | None = None,
     ) -> None:
         self.t = store.types
         self.t_body_lidar = t_body_lidar
         self.map_frame, self.base_frame, self.sensor_frame = map_frame, base_frame, sensor_frame
+        self.odom_frame = odom_frame
 
     def header(self, stamp_ns: int, frame_id: str) -> Any:
         stamp = self.t["builtin_interfaces/msg/Time"](
@@ -206,16 +269,24 @@ class RosMessages:
         )
 
     def tf(self, lidar_pose: np.ndarray, stamp_ns: int) -> Any:
+        """map → base_link, or map → odom (identity) and odom → base_link."""
         body = body_pose(lidar_pose, self.t_body_lidar)
-        return self.t["tf2_msgs/msg/TFMessage"](
-            transforms=[
-                self.transform(body, self.map_frame, self.base_frame, stamp_ns),
-                self.transform(self.t_body_lidar, self.base_frame, self.sensor_frame, stamp_ns),
+        if self.odom_frame is None:
+            chain = [self.transform(body, self.map_frame, self.base_frame, stamp_ns)]
+        else:
+            chain = [
+                self.transform(np.eye(4), self.map_frame, self.odom_frame, stamp_ns),
+                self.transform(body, self.odom_frame, self.base_frame, stamp_ns),
             ]
-        )
+        return self.t["tf2_msgs/msg/TFMessage"](transforms=chain)
+
+    def tf_static(self, stamp_ns: int) -> Any:
+        """base_link → lidar, the LiDAR's mounting."""
+        mount = self.transform(self.t_body_lidar, self.base_frame, self.sensor_frame, stamp_ns)
+        return self.t["tf2_msgs/msg/TFMessage"](transforms=[mount])
 
     def frame(self, result: StreamResult, points: np.ndarray, stamp_ns: int) -> dict[str, Any]:
-        """Topic key -> message, every one stamped ``stamp_ns``."""
+        """Topic key -> message (``/tf_static`` not among them), every one stamped ``stamp_ns``."""
         z = result.fmap.z_ground if result.fmap is not None else float(result.pose[2, 3])
         return {
             "levels": self.occupancy_grid(result.level, result.grid, z, stamp_ns),
@@ -251,6 +322,7 @@ class BagSink:
         self.messages = RosMessages(self.store, t_body_lidar, **frames)
         self.writer: Any = None
         self.connections: dict[str, Any] = {}
+        self.static_written = False
 
     def __enter__(self) -> BagSink:
         from rosbags.rosbag2 import StoragePlugin, Writer
@@ -260,17 +332,24 @@ class BagSink:
             shutil.rmtree(self.partial, ignore_errors=True)  # of an earlier killed run
             self.partial.mkdir()
             self.writer = Writer(
-                self.partial / self.path.name, version=9, storage_plugin=StoragePlugin.MCAP
+                self.partial / self.path.name, version=8, storage_plugin=StoragePlugin.MCAP
             )
             self.writer.open()
         except OSError as error:
             raise InputError(self.path, f"cannot write the bag: {error.strerror}") from None
+        profiles = topic_qos()
         for key, (topic, msgtype) in TOPICS.items():
-            self.connections[key] = self.writer.add_connection(topic, msgtype, typestore=self.store)
+            self.connections[key] = self.writer.add_connection(
+                topic, msgtype, typestore=self.store, offered_qos_profiles=[profiles[key]]
+            )
         return self
 
     def add(self, result: StreamResult, points: np.ndarray, stamp_ns: int) -> None:
-        for key, msg in self.messages.frame(result, points, stamp_ns).items():
+        messages = self.messages.frame(result, points, stamp_ns)
+        if not self.static_written:
+            messages["tf_static"] = self.messages.tf_static(stamp_ns)
+            self.static_written = True
+        for key, msg in messages.items():
             msgtype = TOPICS[key][1]
             data = self.store.serialize_cdr(msg, msgtype)
             self.writer.write(self.connections[key], stamp_ns, data)
@@ -282,6 +361,8 @@ class BagSink:
         if kind is not None:
             shutil.rmtree(self.partial, ignore_errors=True)
             return
+        metadata = self.partial / self.path.name / "metadata.yaml"
+        metadata.write_text(humble_metadata(metadata.read_text()))
         if self.path.exists():
             shutil.rmtree(self.path)
         (self.partial / self.path.name).rename(self.path)
