@@ -257,3 +257,42 @@ def test_asking_for_a_missing_student_is_one_line(world: Path, model: Path, tmp_
     )  # fmt: skip
     assert res.returncode == 2
     assert res.stderr.strip().count("\n") == 0 and "student file not found" in res.stderr
+
+
+def ros1_map_server(pixel: tuple[int, int], free: float, occupied: float) -> int:
+    """ROS 1 map_server's image_loader, scale mode, grey + alpha: thresholds first, alpha
+    only between them."""
+    grey, alpha = pixel
+    occ = (255 - grey) / 255.0
+    if occ > occupied:
+        return 100
+    if occ < free:
+        return 0
+    if alpha < 255:
+        return -1
+    return int(1 + 98 * (occ - free) / (occupied - free))
+
+
+def nav2_map_server(pixel: tuple[int, int], free: float, occupied: float) -> int:
+    """Nav2's map_io, scale mode: a pixel not opaque is unknown, then the thresholds."""
+    grey, alpha = pixel
+    if alpha != 255:
+        return -1
+    occ = 1.0 - grey / 255.0
+    if occ > occupied:
+        return 100
+    if occ < free:
+        return 0
+    return int(np.rint((occ - free) / (occupied - free) * 100.0))
+
+
+@pytest.mark.parametrize(
+    ("loader", "risky"), [(ros1_map_server, 61), (nav2_map_server, 62)], ids=["ros1", "nav2"]
+)
+def test_both_map_loaders_read_unknown_cells_as_unknown(loader, risky: int):
+    from terracld.stream.export import FREE_THRESH, OCCUPIED_THRESH
+
+    level = np.array([[Level.TRAVERSABLE, Level.RISKY, Level.NON_TRAVERSABLE, Level.UNKNOWN]])
+    pixels = cost_image(level)[0]
+    got = [loader(tuple(int(v) for v in p), FREE_THRESH, OCCUPIED_THRESH) for p in pixels]
+    assert got == [0, risky, 100, -1]

@@ -44,7 +44,10 @@ from terracld.picture import annotate_image, pixel_direction, yaw_of
 VERSION = 1
 # map_server "scale" mode: occupancy = (255 − grey) / 255, transparent pixels unknown.
 COST_GREY = {Level.TRAVERSABLE: 255, Level.RISKY: 128, Level.NON_TRAVERSABLE: 0}
-FREE_THRESH, OCCUPIED_THRESH = 0.25, 0.65  # risky (occupancy 0.5) -> cost 61 of 100
+# Unknown cells: transparent, and a grey between the thresholds, because ROS 1 map_server
+# thresholds the grey before it looks at alpha (Nav2 looks at alpha first).
+UNKNOWN_GREY = 128
+FREE_THRESH, OCCUPIED_THRESH = 0.25, 0.65  # risky (occupancy 0.5): cost 62 (Nav2), 61 (ROS 1)
 COLOUR_SCALE = 2  # pixels a cell side in the colour picture (the cost image: one)
 MAX_COLOUR_SIDE = 2000  # pixels; larger maps (a long global map) get one pixel a cell
 
@@ -98,7 +101,7 @@ def level_colours(level: np.ndarray) -> np.ndarray:
 
 def cost_image(level: np.ndarray) -> np.ndarray:
     """``(..., 2)`` uint8 grey + alpha for map_server's scale mode (unknown transparent)."""
-    grey = np.zeros(level.shape, np.uint8)
+    grey = np.full(level.shape, UNKNOWN_GREY, np.uint8)
     for value, g in COST_GREY.items():
         grey[level == value] = g
     alpha = np.where(level == Level.UNKNOWN, 0, 255).astype(np.uint8)
