@@ -301,8 +301,11 @@ def message_class(schema_name: str, schema: bytes):
     return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema_name))
 
 
-async def client(url: str, want_grids: int, timeout: float) -> tuple[list[dict], list]:
-    """Connect as Foxglove does, subscribe to every channel; advertised channels and messages."""
+async def client(
+    url: str, want_grids: int, timeout: float, leave: bool = False
+) -> tuple[list[dict], list]:
+    """Connect as Foxglove does, subscribe to every channel; advertised channels and messages.
+    With ``leave``: unsubscribe and close after ``want_grids`` grids, as a closed tab does."""
     import websockets
 
     channels: dict[int, dict] = {}
@@ -329,6 +332,9 @@ async def client(url: str, want_grids: int, timeout: float) -> tuple[list[dict],
                 received.append((sub, log_time, frame[13:]))
                 grids = [r for r in received if channels[r[0]]["topic"] == "/terracld/levels"]
                 if len(grids) >= want_grids:
+                    if leave:
+                        ids = list(channels)
+                        await ws.send(json.dumps({"op": "unsubscribe", "subscriptionIds": ids}))
                     break
         except websockets.ConnectionClosed:
             pass  # the stream ended
@@ -348,6 +354,17 @@ def start_stream(world: Path, model: Path, out: Path) -> tuple[subprocess.Popen,
             return proc, line.split()[1]
     proc.wait(timeout=30)
     pytest.fail(f"no server line; exit {proc.returncode}: {proc.stdout.read()}")
+
+
+def test_a_client_that_leaves_makes_no_error_line(world: Path, model: Path, tmp_path: Path):
+    proc, url = start_stream(world, model, tmp_path)
+    try:
+        _, received = asyncio.run(client(url, want_grids=1, timeout=120, leave=True))
+    finally:
+        code = proc.wait(timeout=120)
+    rest = proc.stderr.read()
+    assert code == 0, rest
+    assert received and "error" not in rest.lower(), rest
 
 
 def decode_grid(grid, n: int) -> dict[str, np.ndarray]:

@@ -156,15 +156,20 @@ class FoxgloveMessages:
         return SceneUpdate(entities=[entity])
 
 
-class _SubscribeWatch:
-    """A server listener that notes when a client subscribes to the levels channel."""
+def _subscribe_watch() -> Any:
+    """A server listener (every callback of the SDK's ``ServerListener``, so a client leaving
+    finds ``on_unsubscribe``) that notes when a client subscribes to the levels channel."""
+    from foxglove import ServerListener
 
-    def __init__(self) -> None:
-        self.subscribed = threading.Event()
+    class SubscribeWatch(ServerListener):
+        def __init__(self) -> None:
+            self.subscribed = threading.Event()
 
-    def on_subscribe(self, client: Any, channel: Any) -> None:
-        if channel.topic == TOPICS["levels"]:
-            self.subscribed.set()
+        def on_subscribe(self, client: Any, channel: Any) -> None:
+            if channel.topic == TOPICS["levels"]:
+                self.subscribed.set()
+
+    return SubscribeWatch()
 
 
 class FoxgloveSink:
@@ -183,7 +188,7 @@ class FoxgloveSink:
         self.mcap = mcap
         self.server: Any = None
         self.writer: Any = None
-        self.watch = _SubscribeWatch()
+        self.watch = _subscribe_watch()
 
     @property
     def port(self) -> int:
