@@ -82,7 +82,7 @@ def run_child(args: list[str], busy: int) -> dict:
 
 
 def prepare_stream(work: Path, frames: int) -> tuple[Path, Path]:
-    """A simulated drive, a model trained for one epoch and its student (one epoch)."""
+    """A simulated drive, a model trained for one epoch and its student (ten epochs)."""
     data, run = work / "data", work / "run"
 
     def call(*args: str) -> None:
@@ -97,7 +97,7 @@ def prepare_stream(work: Path, frames: int) -> tuple[Path, Path]:
              "--set", "learning.key_frames=10")  # fmt: skip
     if not (run / "student.pt").exists():
         call("distill", str(data), "--model", str(run / "model.pt"), "--seq", "00000",
-             "--val-seq", "00001", "--epochs", "1")  # fmt: skip
+             "--val-seq", "00001", "--epochs", "10")  # fmt: skip
     return data, run / "model.pt"
 
 

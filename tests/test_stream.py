@@ -204,16 +204,31 @@ def student(world: Path, model: Path, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("student")
     invoke(
         "distill", str(world), "--model", str(model), "--seq", "00000", "--val-seq", "00001",
-        "--frames", "0:16:3", "--val-frames", "0:16:5", "--epochs", "2", "--out", str(out),
+        "--frames", "0:16:3", "--val-frames", "0:16:5", "--epochs", "12", "--out", str(out),
     )  # fmt: skip
     return out / "student.pt"
+
+
+def test_a_student_no_better_than_one_class_everywhere_is_refused(
+    world: Path, model: Path, tmp_path: Path
+):
+    res = subprocess.run(
+        [sys.executable, "-m", "terracld", "distill", str(world), "--model", str(model),
+         "--seq", "00000", "--val-seq", "00001", "--frames", "0:16:3", "--val-frames", "0:16:5",
+         "--epochs", "1", "--out", str(tmp_path), "-q"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert res.returncode == 2 and res.stderr.strip().count("\n") == 0, res.stderr
+    assert "not written" in res.stderr and "most common class" in res.stderr
+    assert not (tmp_path / "student.pt").exists()
 
 
 def test_distill_writes_a_student_and_its_record(student: Path):
     record = json.loads((student.parent / "distill.json").read_text())
     assert record["train_frames"] == [0, 3, 6, 9, 12, 15] and record["val_frames"] == [0, 5, 10, 15]
-    assert record["best_epoch"] in (0, 1) and 0 <= record["val_level_agreement"] <= 1
-    assert (student.parent / "distill_log.csv").read_text().count("\n") == 3  # header + 2 epochs
+    assert 0 <= record["best_epoch"] < 12 and 0 <= record["val_level_agreement"] <= 1
+    assert record["val_class_agreement"] > record["val_majority_share"]
+    assert (student.parent / "distill_log.csv").read_text().count("\n") == 13  # header + 12 epochs
     assert not (student.parent / "config.yaml").exists()  # a model folder keeps its own
 
 

@@ -103,7 +103,9 @@ def distill(
     write_record(out, record)
     Console().print(
         f"student: epoch {record['best_epoch']} agrees with the teacher on "
-        f"{record['val_level_agreement']:.4f} of the levels of {val_seq}"
+        f"{record['val_class_agreement']:.4f} of the classes and "
+        f"{record['val_level_agreement']:.4f} of the levels of {val_seq} (answering the most "
+        f"common class everywhere: {record['val_majority_share']:.4f})"
     )
     for name, row in record.get("test", {}).items():
         Console().print(

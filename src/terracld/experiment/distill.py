@@ -28,11 +28,18 @@ import numpy as np
 import torch
 
 from terracld.config import TerraConfig
+from terracld.errors import TerraError
 from terracld.evaluation.metrics import ConfusionMatrix
 from terracld.experiment.inputs import iter_feature_maps, iter_frame_inputs
 from terracld.experiment.protocol import Progress, no_progress
 from terracld.io import atomic_write_text
-from terracld.learning.distill import DistillSet, DistillSettings, channel_scale, train_student
+from terracld.learning.distill import (
+    DistillSet,
+    DistillSettings,
+    channel_scale,
+    majority_share,
+    train_student,
+)
 from terracld.learning.model_file import ModelRecord
 from terracld.learning.student_model import (
     STUDENT_FILE,
@@ -120,6 +127,14 @@ def run_distill(
     student.load_state_dict(state)
     student.eval()
     best = max(rows, key=lambda r: (r["val_level_agreement"], r["val_class_agreement"]))
+    floor = majority_share(val.target, val.known)
+    if best["val_class_agreement"] <= floor:
+        raise TerraError(
+            f"{out_dir / STUDENT_FILE}: not written: the student agrees with the teacher on "
+            f"{best['val_class_agreement']:.3f} of the classes of {val_seq}, no more than "
+            f"answering its most common class everywhere ({floor:.3f}); distill longer "
+            f"(--epochs, distill.epochs={settings.epochs}) or on more frames"
+        )
     record = {
         "teacher": str(model_path),
         "channels": list(model.channels),
@@ -132,6 +147,7 @@ def run_distill(
         "best_epoch": best["epoch"],
         "val_class_agreement": best["val_class_agreement"],
         "val_level_agreement": best["val_level_agreement"],
+        "val_majority_share": floor,
         "teacher_s": teacher_s,
         "fit_s": time.perf_counter() - tic,
     }

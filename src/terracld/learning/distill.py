@@ -70,6 +70,15 @@ def soft_cross_entropy(
     return (ce * weight).sum() / weight.sum().clamp(min=1.0)
 
 
+def majority_share(target: torch.Tensor, known: torch.Tensor) -> float:
+    """Share of the known cells of the teacher's most common class: the class agreement of a
+    student that answers that one class everywhere."""
+    cls = target.argmax(dim=1)[known]
+    if cls.numel() == 0:
+        return 0.0
+    return float(torch.bincount(cls.long()).max()) / cls.numel()
+
+
 def agreement(
     student_cls: torch.Tensor, teacher_cls: torch.Tensor, known: torch.Tensor, levels: list[int]
 ) -> tuple[float, float]:
