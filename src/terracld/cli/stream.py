@@ -198,10 +198,15 @@ def latency_table(summary: dict, predictor: str):
     from rich.table import Table
 
     period = summary["lidar_period_ms"]
-    verdict = "keeps up" if summary["keeps_up"] else "does NOT keep up" + (
-        "; `terracld distill` writes a student beside model.pt that does"
-        if "student" not in predictor
-        else "; fewer frames (--frames) or a quieter computer"
+    verdict = (
+        "keeps up"
+        if summary["keeps_up"]
+        else "does NOT keep up"
+        + (
+            "; `terracld distill` writes a student beside model.pt that does"
+            if "student" not in predictor
+            else "; fewer frames (--frames) or a quieter computer"
+        )
     )
     table = Table(
         title=f"stream latency, {summary['frames']} frames, {predictor}",

@@ -105,6 +105,8 @@ def humble_metadata(text: str) -> str:
     for topic in info["topics_with_message_count"]:
         topic["topic_metadata"].pop("type_description_hash", None)
     return yaml.safe_dump(tree, sort_keys=False)
+
+
 OCCUPANCY = {Level.TRAVERSABLE: 0, Level.RISKY: 50, Level.NON_TRAVERSABLE: 100}  # else −1
 MAP_LAYERS = ("level", "class", "confidence")  # then the channels of F_t
 
