@@ -311,3 +311,33 @@ def test_both_map_loaders_read_unknown_cells_as_unknown(loader, risky: int):
     pixels = cost_image(level)[0]
     got = [loader(tuple(int(v) for v in p), FREE_THRESH, OCCUPIED_THRESH) for p in pixels]
     assert got == [0, risky, 100, -1]
+
+
+def test_kitti_times_stamp_the_frames(tmp_path: Path):
+    from terracld.data.base import open_dataset
+    from terracld.errors import InputError
+    from terracld.stream.sinks import frame_stamps_ns
+
+    seq = tmp_path / "sequences" / "00"
+    (seq / "velodyne").mkdir(parents=True)
+    for i in range(3):
+        np.ones((10, 4), np.float32).tofile(seq / "velodyne" / f"{i:06d}.bin")
+    (seq / "times.txt").write_text("0.000000e+00\n1.037359e-01\n2.073381e-01\n")
+    sequence = open_dataset(tmp_path).sequence("00")
+    assert frame_stamps_ns(sequence, 10.0) == {0: 0, 1: 103735900, 2: 207338100}
+    (seq / "times.txt").write_text("0.0\n0.2\n0.1\n")
+    with pytest.raises(InputError, match="not finite and non-decreasing"):
+        open_dataset(tmp_path).sequence("00")
+
+
+def test_realtime_streams_no_faster_than_the_data(world: Path, model: Path, tmp_path: Path):
+    from terracld.data.selection import parse_selection
+
+    chosen = parse_selection(FRAMES, list(range(100)))
+    span = (chosen[-1] - chosen[0]) / 10.0  # the world's frames are stamped at 10 Hz
+    stream(world, model, tmp_path / "fast", "--png-every", "0")
+    stream(world, model, tmp_path / "paced", "--png-every", "0", "--realtime")
+    walls = [
+        json.loads((tmp_path / k / "latency.json").read_text())["wall_s"] for k in ("fast", "paced")
+    ]
+    assert walls[0] < span <= walls[1]

@@ -58,6 +58,14 @@ def stream(
         Path | None,
         typer.Option("--foxglove-mcap", help="Also write the Foxglove channels to this MCAP."),
     ] = None,
+    realtime: Annotated[
+        bool,
+        typer.Option(
+            "--realtime",
+            help="Pace the frames at the data's own stamps (a bag's, KITTI's times.txt; else "
+            "stream.rate), for replay into live tools.",
+        ),
+    ] = False,
     replace: Annotated[
         bool,
         typer.Option("--replace", help="Overwrite an existing --bag folder or --foxglove-mcap."),
@@ -148,6 +156,7 @@ def stream(
             mosaic,
             on_frame=advance,
             sinks=sinks,
+            realtime=realtime,
         )
     Console().print(latency_table(log.summary(), predictor.description))
     Console().print(f"wrote {log.frames} maps to {out} (latency.json, docs/stream.md)")

@@ -106,6 +106,22 @@ def scan_problem(raw: np.ndarray) -> str | None:
     return None
 
 
+def read_times(path: Path, indices: list[int]) -> np.ndarray | None:
+    """KITTI's ``times.txt`` (one time in s a line, frame by frame) as ns of ``indices``; None
+    when the file is absent."""
+    if not path.is_file():
+        return None
+    try:
+        times = np.loadtxt(path, dtype=np.float64, ndmin=1)
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        raise InputError(path, f"not a times file (one number a line): {exc}") from None
+    if times.ndim != 1 or len(times) <= indices[-1]:
+        raise InputError(path, f"has {len(times)} times but the sequence has frame {indices[-1]}")
+    if not np.isfinite(times).all() or np.any(np.diff(times) < 0):
+        raise InputError(path, "its times are not finite and non-decreasing")
+    return np.round(times[indices] * 1e9).astype(np.int64)
+
+
 def read_label_file(path: Path, n_points: int) -> np.ndarray:
     """Semantic ids ``(N,)`` uint16 from a ``.label`` file (uint32, id in the low 16 bits)."""
     try:
@@ -138,6 +154,7 @@ class FolderSequence:
     poses_path: Path
     keep_padding: bool = False
     checked: bool = False  # a scan was checked for plausibility (once a sequence)
+    stamps: np.ndarray | None = None  # (S,) int64 ns of each frame, from times.txt (KITTI)
 
     @classmethod
     def open(
@@ -192,7 +209,11 @@ class FolderSequence:
                 )
                 poses = poses[: indices[-1] + 1]
         labels = label_dir if label_dir.is_dir() else None
-        return cls(name, path, scan_dir, labels, indices, paths, poses, poses_path, keep_padding)
+        stamps = read_times(path / "times.txt", indices)
+        return cls(
+            name, path, scan_dir, labels, indices, paths, poses, poses_path, keep_padding,
+            stamps=stamps,
+        )  # fmt: skip
 
     @property
     def has_labels(self) -> bool:

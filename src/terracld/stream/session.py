@@ -44,13 +44,15 @@ def run_stream(
     mosaic: LevelMosaic | None = None,
     on_frame: Callable[[StreamResult, LatencyLog], None] | None = None,
     sinks: Sequence[StreamSink] = (),  # more outputs: a ROS 2 bag, Foxglove (``sinks.py``)
+    realtime: bool = False,  # pace the chosen frames at their stamps (else at once)
 ) -> LatencyLog:
     """Stream ``chosen`` frames of ``sequence`` into ``out_dir``; the latency of each stage."""
     has_poses = sequence.poses is not None
     feed = frames_to_feed(list(sequence.indices), chosen, predictor.terrain.history, has_poses)
     wanted = set(chosen)
     stamps = scan_stamps(sequence)
-    stamps_ns = frame_stamps_ns(sequence, rate) if sinks else {}
+    stamps_ns = frame_stamps_ns(sequence, rate) if sinks or realtime else {}
+    paced: tuple[float, int] | None = None  # (wall s, stamp ns) of the first chosen frame
     log = LatencyLog(rate)
     last: StreamResult | None = None
     frames = iter(sequence.frames(feed))
@@ -64,6 +66,12 @@ def run_stream(
         if frame.index not in wanted:
             predictor.fuse(frame)
             continue
+        if realtime:
+            if paced is None:
+                paced = (time.perf_counter(), stamps_ns[frame.index])
+            wait = paced[0] + (stamps_ns[frame.index] - paced[1]) * 1e-9 - time.perf_counter()
+            if wait > 0:
+                time.sleep(wait)
         result = last = predictor.step(frame)
         tic = time.perf_counter()
         _write(result, predictor, out_dir, stamps, frame_id, png_every, log.frames, mosaic)

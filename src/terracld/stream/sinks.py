@@ -22,8 +22,8 @@ class StreamSink(Protocol):
 
 
 def frame_stamps_ns(sequence: Any, rate: float) -> dict[int, int]:
-    """Frame number -> scan time (ns): a recording's message stamps, else ``frame / rate`` (folder
-    layouts have no scan times: their frames are stamped at ``rate`` Hz from t = 0)."""
+    """Frame number -> scan time (ns): a recording's message stamps or KITTI's ``times.txt``,
+    else ``frame / rate`` (stamped at ``rate`` Hz from t = 0)."""
     stamps = getattr(sequence, "stamps", None)
     if stamps is not None:
         return {int(i): int(t) for i, t in zip(sequence.indices, stamps, strict=True)}
