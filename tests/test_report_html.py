@@ -105,3 +105,5 @@ def test_report_html_embeds_every_figure_and_table_row(tmp_path: Path):
     check_html_report(tmp_path / "report.md")
     page = (tmp_path / "report.html").read_text()
     assert "<title>a report</title>" in page and "cell_size: 0.2" in page  # the configuration
+    folded = page.split("<details>", 1)[1].split("</details>", 1)[0]  # folded, one click away
+    assert "<summary><strong>Configuration</strong>" in folded and "cell_size: 0.2" in folded

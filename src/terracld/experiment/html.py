@@ -48,11 +48,25 @@ def markdown_to_html(markdown: str, folder: Path) -> str:
                 image = folder / src
                 if image.is_file():
                     child.attrSet("src", data_uri(image))
-    body = md.renderer.render(tokens, md.options, {})
+    body = fold_configuration(md.renderer.render(tokens, md.options, {}))
     return (
         '<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
         f"<title>{html.escape(title)}</title>\n<style>{STYLE}</style>\n</head>\n"
         f"<body>\n{body}</body>\n</html>\n"
+    )
+
+
+def fold_configuration(body: str) -> str:
+    """The ``Configuration`` section's code block folded (``<details>``), open on a click."""
+    import re
+
+    return re.sub(
+        r"<h2>Configuration</h2>\n(<pre>.*?</pre>)",
+        r"<details><summary><strong>Configuration</strong> (the resolved settings)</summary>"
+        r"\n\1</details>",
+        body,
+        count=1,
+        flags=re.DOTALL,
     )
 
 

@@ -43,7 +43,7 @@ def render_tsne(
 
     from terracld.io import atomic_write_with
 
-    fig, ax = plt.subplots(figsize=(5.5, 5), dpi=110)
+    fig, ax = plt.subplots(figsize=(7.5, 5), dpi=110)
     present = np.unique(classes)
     cmap = plt.get_cmap("tab10" if len(present) <= 10 else "tab20")  # K = 12 by default
     for k, c in enumerate(present):
@@ -58,7 +58,7 @@ def render_tsne(
     ax.scatter(*prototypes_xy.T, marker="*", s=260, color="black", edgecolor="white", zorder=3)
     for k, (x, y) in enumerate(prototypes_xy):
         ax.annotate(f"c{k}", (x, y), xytext=(6, 6), textcoords="offset points", fontsize=9)
-    ax.legend(fontsize=7, markerscale=3, loc="best")
+    ax.legend(fontsize=7, markerscale=3, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.set_xticks([])
     ax.set_yticks([])
     ax.set_title(title, fontsize=9)
