@@ -99,6 +99,10 @@ def train(
             f"{last['windows_per_s']:.1f} windows/s; levels per class {list(record.levels)}; "
             f"model {out / 'model.pt'}"
         )
+        console.print(
+            "to stream at LiDAR rate at full resolution, `terracld distill DATA --model "
+            f"{out / 'model.pt'} --seq S --val-seq V` writes a student beside it (docs/stream.md)"
+        )
     finally:
         dist.shutdown()
 
