@@ -111,6 +111,21 @@ def atomic_torch_save(path: str | Path, obj: object) -> None:
             raise InputError(path, f"cannot write ({problem}; is the disk full?)") from None
 
 
+def read_torch_file(path: Path, fmt: str, what: str, hint: str = "") -> dict:
+    """The dict a ``torch.save`` wrote at ``path`` with ``"format": fmt``; one
+    :class:`InputError` for a torn or foreign file (``what`` names the kind, ``hint`` follows
+    a wrong format)."""
+    import torch
+
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # a torn or foreign file: say so in one line
+        raise InputError(path, f"not a readable {what} ({exc})") from None
+    if not isinstance(blob, dict) or blob.get("format") != fmt:
+        raise InputError(path, f"not a {fmt} file{hint}")
+    return blob
+
+
 # -- output folders owned by one run -------------------------------------------------------------
 
 

@@ -14,7 +14,7 @@ from typing import Any
 import torch
 
 from terracld.errors import InputError
-from terracld.io import atomic_torch_save
+from terracld.io import atomic_torch_save, read_torch_file
 
 FORMAT = "terracld-checkpoint-1"
 
@@ -41,10 +41,4 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if not path.exists():
         raise InputError(path, "checkpoint not found (nothing to resume)")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:  # a torn or foreign file: say so in one line
-        raise InputError(path, f"not a readable checkpoint ({exc})") from None
-    if not isinstance(state, dict) or state.get("format") != FORMAT:
-        raise InputError(path, f"not a {FORMAT} file")
-    return state
+    return read_torch_file(path, FORMAT, "checkpoint")

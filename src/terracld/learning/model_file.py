@@ -18,7 +18,7 @@ from typing import Any
 import torch
 
 from terracld.errors import InputError
-from terracld.io import atomic_torch_save, require_complete
+from terracld.io import atomic_torch_save, read_torch_file, require_complete
 from terracld.levels.drive import DriveLimit
 from terracld.levels.fit import LevelPolicy
 
@@ -123,12 +123,8 @@ def load_model(path: str | Path) -> tuple[torch.nn.Module, ModelRecord]:
     if not path.exists():
         raise InputError(path, "model file not found")
     require_complete(path.parent, "training run")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:  # a torn or foreign file: say so in one line
-        raise InputError(path, f"not a readable model file ({exc})") from None
-    if not isinstance(blob, dict) or blob.get("format") != MODEL_FORMAT:
-        raise InputError(path, f"not a {MODEL_FORMAT} file (a checkpoint.pt is not a model.pt)")
+    hint = " (a checkpoint.pt is not a model.pt)"
+    blob = read_torch_file(path, MODEL_FORMAT, "model file", hint)
     if "state_dict" not in blob:
         raise InputError(path, "not a complete model file (no state_dict)")
     record = ModelRecord.from_dict(path, blob)

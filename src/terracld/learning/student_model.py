@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from terracld.errors import InputError
-from terracld.io import atomic_torch_save
+from terracld.io import atomic_torch_save, read_torch_file
 from terracld.learning.predict import classes_and_confidence
 from terracld.model.student import CellStudent, StudentConfig
 
@@ -43,12 +43,7 @@ def load_student(path: str | Path) -> tuple[CellStudent, dict[str, Any]]:
     path = Path(path)
     if not path.is_file():
         raise InputError(path, "student file not found (terracld distill writes one)")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:  # a torn or foreign file: one line
-        raise InputError(path, f"not a readable student file ({exc})") from None
-    if not isinstance(blob, dict) or blob.get("format") != STUDENT_FORMAT:
-        raise InputError(path, f"not a {STUDENT_FORMAT} file")
+    blob = read_torch_file(path, STUDENT_FORMAT, "student file")
     cfg = dict(blob.pop("config"))
     cfg["dilations"] = tuple(cfg["dilations"])
     student = CellStudent(StudentConfig(**cfg))
