@@ -110,3 +110,4 @@ distill:
   train_frames: 0:100000:10
   val_frames: 0:100000:30
   epochs: 30
+  with_training: true

@@ -318,6 +318,7 @@ class DistillConfig(_Section):
     train_frames: str = "0:100000:10"  # frames of the training drive the teacher answers on
     val_frames: str = "0:100000:30"  # frames of the validation drive that choose the epoch
     epochs: int = Field(30, ge=1)  # training runs in stream.student_dtype, stream.threads
+    with_training: bool = True  # train and experiment write a student beside model.pt
 
 
 class TerraConfig(_Section):

@@ -42,6 +42,22 @@ MapsOption = Annotated[
     Path | None, typer.Option("--maps", help="A build-maps folder holding F_t of the frames.")
 ]
 EpochsOption = Annotated[int | None, typer.Option("--epochs", help="learning.epochs.")]
+StudentOption = Annotated[
+    bool,
+    typer.Option(
+        "--student/--no-student",
+        help="Write student.pt beside the trained model.pt: the fast predictor of terracld "
+        "stream (distill.with_training).",
+    ),
+]
+NO_STUDENT = ("distill.with_training=false",)
+
+
+def student_overrides(student: bool) -> tuple[str, ...]:
+    """The ``--set`` of ``--no-student``."""
+    return () if student else NO_STUDENT
+
+
 LevelsOption = Annotated[
     Path | None,
     typer.Option(

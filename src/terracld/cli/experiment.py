@@ -8,7 +8,14 @@ from typing import Annotated
 
 import typer
 
-from terracld.cli.common import EpochsOption, OutOption, Shared, shared_options
+from terracld.cli.common import (
+    EpochsOption,
+    OutOption,
+    Shared,
+    StudentOption,
+    shared_options,
+    student_overrides,
+)
 
 DataOption = Annotated[Path, typer.Option("--data", "-d", help="Dataset root (RELLIS-3D layout).")]
 TrainSeqOption = Annotated[str, typer.Option("--train-seq", help="Sequence the vehicle drove.")]
@@ -83,6 +90,7 @@ def experiment(
     tsne: Annotated[bool, typer.Option("--tsne/--no-tsne", help="t-SNE of the embeddings.")] = True,
     ablation: AblationOption = None,
     epochs: EpochsOption = None,
+    student: StudentOption = True,
     shared: Shared = Shared(),
 ) -> None:
     """Build the terrain models, label the training drive, train (or fit), choose and score on
@@ -97,7 +105,7 @@ def experiment(
     from terracld.experiment.pipeline import run_experiment_command
 
     setup_logging()
-    cfg = shared.resolve(*epochs_override(epochs))
+    cfg = shared.resolve(*epochs_override(epochs), *student_overrides(student))
     if shared.levels_file is not None:
         from terracld.levels.file import read_levels_file
 
@@ -130,7 +138,17 @@ def experiment(
             f"  ({m['frames']} test frames)"
             + (f"  validation mIoU {val['miou']:.4f}" if val else "")
         )
+    echo_student(metrics, out)
     typer.echo(f"report: {out / 'report.html'} (and report.md)")
+
+
+def echo_student(metrics: dict, out: Path) -> None:
+    """The line on the student written after our method's training."""
+    from terracld.experiment.distill import student_line
+
+    student = metrics.get("cld", {}).get("student")
+    if student is not None:
+        typer.echo(student_line(student | {"path": out / "runs" / "cld" / "student.pt"}))
 
 
 @shared_options()
@@ -162,7 +180,8 @@ def ablation(
     from terracld.experiment.report import render_k_plot, write_report
 
     setup_logging()
-    base = shared.resolve(*epochs_override(epochs))
+    # the variants compare figures: no student after each training
+    base = shared.resolve("distill.with_training=false", *epochs_override(epochs))
     chosen = [g.strip() for g in groups.split(",") if g.strip()]
     progress = rich_progress(shared.quiet)
 

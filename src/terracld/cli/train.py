@@ -7,7 +7,15 @@ from typing import Annotated
 
 import typer
 
-from terracld.cli.common import DataArgument, EpochsOption, MapsOption, Shared, shared_options
+from terracld.cli.common import (
+    DataArgument,
+    EpochsOption,
+    MapsOption,
+    Shared,
+    StudentOption,
+    shared_options,
+    student_overrides,
+)
 
 
 @shared_options()
@@ -29,6 +37,15 @@ def train(
         bool, typer.Option("--resume", help="Continue OUT/checkpoint.pt of a stopped run.")
     ] = False,
     epochs: EpochsOption = None,
+    val_seq: Annotated[
+        str | None,
+        typer.Option(
+            "--val-seq",
+            help="Validation drive that chooses the student's epoch (distill.val_frames); "
+            "default: every 4th key frame, held out.",
+        ),
+    ] = None,
+    student: StudentOption = True,
     allow_few_positives: Annotated[
         bool,
         typer.Option(
@@ -39,7 +56,8 @@ def train(
     ] = False,
     shared: Shared = Shared(),
 ) -> None:
-    """Train; writes OUT/config.yaml, log.csv, checkpoint.pt (each epoch) and model.pt.
+    """Train; writes OUT/config.yaml, log.csv, checkpoint.pt (each epoch), model.pt and the
+    student (student.pt, distill.json) that terracld stream uses at LiDAR rate.
 
     Under ``torchrun --nproc_per_node=N`` it trains with DistributedDataParallel.
     """
@@ -54,7 +72,7 @@ def train(
     from terracld.learning.training import resolve_device, run_training
 
     setup_logging()
-    cfg = shared.resolve(*epochs_override(epochs))
+    cfg = shared.resolve(*epochs_override(epochs), *student_overrides(student))
     if resume and not (out / "checkpoint.pt").is_file():
         raise InputError(
             out / "checkpoint.pt", "not found: nothing to resume (train without --resume)"
@@ -69,6 +87,11 @@ def train(
     try:
         sequence = open_sequence(cfg, data, seq)
         sequence.require_poses()
+        if val_seq is not None and val_seq == sequence.name:
+            raise typer.BadParameter(
+                "must differ from the training sequence", param_hint="--val-seq"
+            )
+        validation = open_sequence(cfg, data, val_seq) if val_seq is not None else None
         if frames is None:
             chosen = spread_key_frames(sequence.indices, cfg.learning.key_frames)
         else:
@@ -84,7 +107,7 @@ def train(
             dist.barrier()
         progress, bar = _progress(console, cfg.learning.epochs)
         with bar:
-            _, record = run_training(
+            core, record = run_training(
                 cfg,
                 inputs,
                 out,
@@ -99,12 +122,30 @@ def train(
             f"{last['windows_per_s']:.1f} windows/s; levels per class {list(record.levels)}; "
             f"model {out / 'model.pt'}"
         )
-        console.print(
-            "to stream at LiDAR rate at full resolution, `terracld distill DATA --model "
-            f"{out / 'model.pt'} --seq S --val-seq V` writes a student beside it (docs/stream.md)"
-        )
+        if cfg.distill.with_training and dist.rank() == 0:
+            _student(cfg, core, record, inputs, validation, out, console)
     finally:
         dist.shutdown()
+
+
+def _student(cfg, core, record, inputs, validation, out: Path, console) -> None:
+    """The student beside ``model.pt``, its epoch chosen on ``validation`` (a sequence) or on
+    held-out key frames."""
+    from terracld.data.selection import parse_selection
+    from terracld.experiment.distill import drive_maps, student_line, student_with_training
+
+    val_maps, val_name = [], ""
+    if validation is not None:
+        chosen = parse_selection(cfg.distill.val_frames, validation.indices)
+        with console.status(f"feature maps of {validation.name}"):
+            val_maps = list(drive_maps(cfg, validation, chosen))
+        val_name = f"validation drive {validation.name}"
+    key_maps = [(x, tuple(inputs.channels)) for x in inputs.features]
+    with console.status("distilling the student (terracld distill for a longer one)"):
+        done = student_with_training(cfg, core, record, key_maps, val_maps, val_name, out)
+    console.print(student_line(done | {"path": out / "student.pt"}))
+    if not done.get("written"):
+        console.print("terracld stream at full resolution keeps up with a student (docs/stream.md)")
 
 
 def _progress(console, epochs: int):

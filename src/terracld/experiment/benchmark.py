@@ -141,8 +141,9 @@ def world_settings(
     world: str, settings: BenchmarkSettings, config_file: Path | None
 ) -> TerraConfig:
     """The configuration of one world: its ground-truth table (and a checks.yaml vehicle),
-    the user's file, then --set."""
-    return load_config(config_file, list(settings.overrides), base=world_run(world, settings).base)
+    no student after training (the benchmark scores the methods), the user's file, then --set."""
+    overrides = ["distill.with_training=false", *settings.overrides]
+    return load_config(config_file, overrides, base=world_run(world, settings).base)
 
 
 def run_key(config: TerraConfig, data: Path, run: WorldRun, method: str) -> str:

@@ -30,6 +30,8 @@ class CldMethod:
         self.core = None
         self.record: ModelRecord | None = None
         self.levels: list[int] = []
+        self.key_maps: list[tuple[np.ndarray, tuple[str, ...]]] = []
+        self.student: dict[str, Any] | None = None  # the record of the student after training
 
     def fit(self, frames: list[FrameData]) -> None:
         from terracld.learning.inputs import FrameInputs
@@ -50,6 +52,25 @@ class CldMethod:
         self.core.eval()
         self.predictor = Predictor(self.core, self.record, self.config)
         self.levels = self.predictor.levels
+        self.key_maps = [(f.features, f.channels) for f in frames]
+
+    def finish(self, val_frames: list[FrameData], val_seq: str | None, progress: Any) -> None:
+        """Write the student beside ``model.pt`` (``distill.with_training``), its epoch chosen on
+        ``val_frames`` (the validation drive; held-out key frames when there are none)."""
+        from terracld.experiment.distill import student_with_training
+
+        if self.config.distill.with_training and self.record is not None:
+            self.student = student_with_training(
+                self.config,
+                self.core,
+                self.record,
+                self.key_maps,
+                [(f.features, f.channels) for f in val_frames],
+                f"validation drive {val_seq}",
+                self.work_dir,
+                progress,
+            )
+        self.key_maps = []
 
     def classes(self, frame: FrameData) -> tuple[np.ndarray, np.ndarray]:
         """Per-cell class ``(n, n)`` uint8 (255: no elevation) and confidence ``(n, n)``."""

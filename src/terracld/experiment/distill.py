@@ -20,6 +20,7 @@ import csv
 import io
 import json
 import time
+from collections.abc import Iterable, Iterator
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -67,23 +68,31 @@ def teacher_probabilities(
 
 def teacher_set(
     cfg: TerraConfig,
-    sequence: Any,
-    frames: list[int],
+    maps: Iterable[tuple[np.ndarray, tuple[str, ...]]],
+    count: int,
     core: torch.nn.Module,
     model: ModelRecord,
     progress: Progress = no_progress,
     description: str = "",
 ) -> DistillSet:
-    """F_t of ``frames`` and the teacher's full-resolution answers on them."""
+    """The ``count`` maps ``(F_t (C, n, n), channels)`` of ``maps`` and the teacher's
+    full-resolution answers on them."""
     feats, targets, known = [], [], []
-    maps = iter_feature_maps(cfg, sequence, frames)
-    for _, fmap in progress(maps, len(frames), description):
-        x = fmap.features.astype(np.float32)  # (C, n, n)
+    for features, channels in progress(maps, count, description):
+        x = features.astype(np.float32)  # (C, n, n)
         probs = teacher_probabilities(core, model, x, cfg, stride=1)  # (n, n, K)
         feats.append(torch.from_numpy(x))
         targets.append(probs.permute(2, 0, 1).to(torch.float16))  # (K, n, n)
-        known.append(torch.from_numpy(valid_cells(x, tuple(fmap.channels))))
+        known.append(torch.from_numpy(valid_cells(x, tuple(channels))))
     return DistillSet(torch.stack(feats), torch.stack(targets), torch.stack(known))
+
+
+def drive_maps(
+    cfg: TerraConfig, sequence: Any, frames: list[int]
+) -> Iterator[tuple[np.ndarray, tuple[str, ...]]]:
+    """F_t of ``frames`` of ``sequence``, from a fresh terrain model as the vehicle saw them."""
+    for _, fmap in iter_feature_maps(cfg, sequence, frames):
+        yield fmap.features, tuple(fmap.channels)
 
 
 def run_distill(
@@ -96,29 +105,56 @@ def run_distill(
     val_frames: list[int],
     out_dir: Path,
     settings: DistillSettings,
-    student_cfg: StudentConfig | None = None,
     progress: Progress = no_progress,
     on_epoch: Any = None,
 ) -> tuple[CellStudent, dict[str, Any]]:
     """Distil the teacher of ``model_path``; writes ``OUT/student.pt`` and the epoch log."""
     from terracld.learning.model_file import load_model
-    from terracld.learning.predictor import levels_of
 
     torch.manual_seed(settings.seed)
     core, model = load_model(model_path)
-    levels = levels_of(model, cfg)
     tic = time.perf_counter()
     train = teacher_set(
-        cfg, dataset.sequence(train_seq), train_frames, core, model, progress,
-        f"teacher on {train_seq}",
+        cfg, drive_maps(cfg, dataset.sequence(train_seq), train_frames), len(train_frames),
+        core, model, progress, f"teacher on {train_seq}",
     )  # fmt: skip
     val = teacher_set(
-        cfg, dataset.sequence(val_seq), val_frames, core, model, progress, f"teacher on {val_seq}"
-    )
-    teacher_s = time.perf_counter() - tic
-    k = model.k
-    scfg = student_cfg or StudentConfig()
-    scfg = StudentConfig(**(asdict(scfg) | {"in_channels": train.features.shape[1], "classes": k}))
+        cfg, drive_maps(cfg, dataset.sequence(val_seq), val_frames), len(val_frames),
+        core, model, progress, f"teacher on {val_seq}",
+    )  # fmt: skip
+    sources = {
+        "teacher": str(model_path),
+        "train_seq": train_seq,
+        "val_seq": val_seq,
+        "train_frames": train_frames,
+        "val_frames": val_frames,
+        "teacher_s": time.perf_counter() - tic,
+    }
+    return fit_student(cfg, model, train, val, out_dir, settings, sources, on_epoch)
+
+
+def fit_student(
+    cfg: TerraConfig,
+    model: ModelRecord,
+    train: DistillSet,
+    val: DistillSet,
+    out_dir: Path,
+    settings: DistillSettings,
+    sources: dict[str, Any],
+    on_epoch: Any = None,
+    remedy: str = "",
+) -> tuple[CellStudent, dict[str, Any]]:
+    """Fit a student to the teacher's answers on ``train``, keep the epoch that agrees best on
+    ``val`` and write ``OUT/student.pt`` and ``distill_log.csv``; ``sources`` (where the maps
+    came from) goes into the record.
+
+    Raises :class:`TerraError`, writing nothing, when the kept student agrees with the teacher
+    on no more of ``val``'s classes than answering its most common class everywhere."""
+    from terracld.learning.predictor import levels_of
+
+    torch.manual_seed(settings.seed)
+    levels = levels_of(model, cfg)
+    scfg = StudentConfig(in_channels=train.features.shape[1], classes=model.k)
     student = CellStudent(scfg)
     scale = channel_scale(list(train.features.numpy()), list(train.known.numpy()))
     student.scale.copy_(torch.as_tensor(scale, dtype=torch.float32))
@@ -128,27 +164,23 @@ def run_distill(
     student.eval()
     best = max(rows, key=lambda r: (r["val_level_agreement"], r["val_class_agreement"]))
     floor = majority_share(val.target, val.known)
+    val_seq = sources.get("val_seq", "the validation maps")
     if best["val_class_agreement"] <= floor:
         raise TerraError(
             f"{out_dir / STUDENT_FILE}: not written: the student agrees with the teacher on "
             f"{best['val_class_agreement']:.3f} of the classes of {val_seq}, no more than "
-            f"answering its most common class everywhere ({floor:.3f}); distill longer "
-            f"(--epochs, distill.epochs={settings.epochs}) or on more frames"
+            f"answering its most common class everywhere ({floor:.3f}); "
+            + (remedy or f"distill longer (--epochs, now {settings.epochs}) or on more frames")
         )
     record = {
-        "teacher": str(model_path),
+        **sources,
         "channels": list(model.channels),
         "levels": [int(v) for v in levels],
-        "train_seq": train_seq,
-        "val_seq": val_seq,
-        "train_frames": train_frames,
-        "val_frames": val_frames,
         "settings": asdict(settings) | {"dtype": str(settings.dtype).removeprefix("torch.")},
         "best_epoch": best["epoch"],
         "val_class_agreement": best["val_class_agreement"],
         "val_level_agreement": best["val_level_agreement"],
         "val_majority_share": floor,
-        "teacher_s": teacher_s,
         "fit_s": time.perf_counter() - tic,
     }
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -210,3 +242,80 @@ def _csv(rows: list[dict]) -> str:
     writer.writeheader()
     writer.writerows(rows)
     return buf.getvalue()
+
+
+STUDENT_KEY_FRAMES = 24  # key frames the student learns from at the end of training
+STUDENT_EPOCHS = 12  # of that student: with the teacher's answers, about 1.5 min on 2 cores
+STUDENT_BATCH = 2  # maps a step: twice the steps of distill's 4 in the same time
+STUDENT_VAL_MAPS = 10  # validation maps that choose its epoch and give its agreement
+HELD_OUT_EVERY = 4  # without a validation drive, every 4th key frame validates
+
+
+def student_with_training(
+    cfg: TerraConfig,
+    core: torch.nn.Module,
+    model: ModelRecord,
+    key_maps: list[tuple[np.ndarray, tuple[str, ...]]],
+    val_maps: list[tuple[np.ndarray, tuple[str, ...]]],
+    val_name: str,
+    out_dir: Path,
+    progress: Progress = no_progress,
+) -> dict[str, Any]:
+    """Distil the freshly trained teacher into ``OUT/student.pt`` beside its ``model.pt``.
+
+    The student learns from :data:`STUDENT_KEY_FRAMES` of the key frames' maps; its epoch is
+    chosen on :data:`STUDENT_VAL_MAPS` of ``val_maps`` (the validation drive), or, when there
+    are none, on every :data:`HELD_OUT_EVERY`-th key frame, which it then does not learn from.
+    Returns the record with ``written``; a student no better than the teacher's most common
+    class is not written (``written: False`` and the ``reason``), the model stays usable."""
+    from terracld.learning.inputs import spread_key_frames
+    from terracld.learning.student_model import resolve_dtype
+
+    if not val_maps:
+        val_name = "held-out key frames of the training drive"
+        val_maps = key_maps[HELD_OUT_EVERY - 1 :: HELD_OUT_EVERY]
+        key_maps = [m for i, m in enumerate(key_maps) if i % HELD_OUT_EVERY != HELD_OUT_EVERY - 1]
+    if not key_maps or not val_maps:
+        return {"written": False, "reason": "too few key frames to distil a student"}
+    train_maps = [key_maps[i] for i in spread_key_frames(range(len(key_maps)), STUDENT_KEY_FRAMES)]
+    val_maps = [val_maps[i] for i in spread_key_frames(range(len(val_maps)), STUDENT_VAL_MAPS)]
+    tic = time.perf_counter()
+    train = teacher_set(cfg, train_maps, len(train_maps), core, model, progress, "student: teacher")
+    val = teacher_set(cfg, val_maps, len(val_maps), core, model, progress, "student: validation")
+    sources = {
+        "teacher": str(out_dir / "model.pt"),
+        "train_seq": "key frames of the training drive",
+        "val_seq": val_name,
+        "train_frames": len(train_maps),
+        "val_frames": len(val_maps),
+        "teacher_s": time.perf_counter() - tic,
+    }
+    settings = DistillSettings(
+        epochs=STUDENT_EPOCHS,
+        batch=STUDENT_BATCH,
+        seed=cfg.learning.seed,
+        dtype=resolve_dtype(cfg.stream.student_dtype),
+    )
+    core.eval()
+    try:
+        remedy = f"terracld distill DATA --model {out_dir / 'model.pt'} --seq S --val-seq V"
+        _, record = fit_student(
+            cfg, model, train, val, out_dir, settings, sources, remedy=remedy + " distils longer"
+        )
+    except TerraError as exc:
+        return {"written": False, "reason": str(exc)}
+    write_record(out_dir, record | {"config": cfg.model_dump(mode="json")})
+    return record | {"written": True}
+
+
+def student_line(record: dict[str, Any]) -> str:
+    """One console line on the student written (or not) after training."""
+    if not record.get("written"):
+        return f"no student written: {record.get('reason', 'distillation turned off')}"
+    return (
+        f"student {record.get('path', 'student.pt')}: agrees with the teacher on "
+        f"{record['val_class_agreement']:.4f} of the classes and "
+        f"{record['val_level_agreement']:.4f} of the levels of the {record['val_seq']} "
+        f"(most common class everywhere: {record['val_majority_share']:.4f}); "
+        "terracld stream uses it"
+    )

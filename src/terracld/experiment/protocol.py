@@ -255,8 +255,21 @@ def run_experiment(
 
     validation: dict[str, MethodResult] = {}
     chosen: dict[str, dict[str, Any]] = {}
+    val_inputs: list[FrameData] = []
     if val_seq is not None:
-        validation, chosen = _validate(config, dataset, val_seq, vals, fitted, progress)
+        val_inputs = list(
+            progress(
+                iter_frame_inputs(config, dataset, val_seq, vals, with_positive=False),
+                len(vals),
+                f"validation frames of {val_seq}",
+            )
+        )
+        validation, chosen = _validate(val_seq, val_inputs, fitted)
+    for method in fitted.values():
+        finish = getattr(method, "finish", None)  # what a method writes once it has chosen
+        if finish is not None:
+            finish(val_inputs, val_seq, progress)
+    del val_inputs
 
     figure_at = set(spread_key_frames(tests, n_figures)) if n_figures else set()
     figures: dict[int, dict[str, np.ndarray]] = {}
@@ -292,21 +305,9 @@ def run_experiment(
 
 
 def _validate(
-    config: TerraConfig,
-    dataset: Any,
-    val_seq: str,
-    vals: list[int],
-    fitted: dict[str, Any],
-    progress: Progress,
+    val_seq: str, frames: list[FrameData], fitted: dict[str, Any]
 ) -> tuple[dict[str, MethodResult], dict[str, dict[str, Any]]]:
     """Each method's choices on the validation frames (``select``), then its scores there."""
-    frames: list[FrameData] = list(
-        progress(
-            iter_frame_inputs(config, dataset, val_seq, vals, with_positive=False),
-            len(vals),
-            f"validation frames of {val_seq}",
-        )
-    )
     chosen: dict[str, dict[str, Any]] = {}
     scores: dict[str, MethodResult] = {}
     for name, method in fitted.items():
@@ -340,6 +341,9 @@ def write_experiment(
             keys = ("pa", "miou", "iou", "coverage", "frames", "confusion", "oracle", "attribution")
             m["validation"] = {k: v[k] for k in keys if k in v}
             m["chosen_on_validation"] = result.chosen.get(name, {})
+        student = getattr(result.fitted.get(name), "student", None)
+        if student is not None:
+            m["student"] = {k: v for k, v in student.items() if k != "settings"}
         metrics[name] = m
         target = out_dir if single else out_dir / name
         atomic_write_text(target / "metrics.json", json.dumps(m, indent=2) + "\n")

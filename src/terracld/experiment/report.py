@@ -310,6 +310,9 @@ def render_k_plot(path: Path, table: dict[str, dict[str, Any]]) -> None:
     plt.close(fig)
 
 
+CONFIGURATION_HEADING = "## Configuration"
+
+
 def write_report(
     path: Path,
     title: str,
@@ -369,9 +372,31 @@ def write_report(
         parts += ["## Maps (like the paper's Fig. 9)", ""]
         parts += [f"![maps]({f})" for f in figures]
         parts.append("")
-    parts += ["## Configuration", "", "```yaml", config_yaml.rstrip(), "```", ""]
+    parts += [CONFIGURATION_HEADING, "", "```yaml", config_yaml.rstrip(), "```", ""]
     atomic_write_text(path, "\n".join(parts))
     write_html_report(path)  # report.html beside it, self-contained
+
+
+def add_section(path: Path, section: list[str]) -> None:
+    """Put ``section`` (Markdown lines, its ``## `` heading first) into the report at ``path``
+    before its configuration, in place of a section of the same heading, and write
+    ``report.html`` again."""
+    from terracld.experiment.html import write_html_report
+    from terracld.io import atomic_write_text
+
+    lines = path.read_text(encoding="utf-8").split("\n")
+    heading = section[0]
+    if heading in lines:  # the same section written before: replace it
+        start = lines.index(heading)
+        end = next(
+            (k for k in range(start + 1, len(lines)) if lines[k].startswith("## ")), len(lines)
+        )
+        del lines[start:end]
+    at = lines.index(CONFIGURATION_HEADING) if CONFIGURATION_HEADING in lines else len(lines)
+    body = list(section) if section[-1] == "" else [*section, ""]
+    lines[at:at] = body
+    atomic_write_text(path, "\n".join(lines))
+    write_html_report(path)
 
 
 def benchmark_markdown(table: dict[str, Any]) -> str:
