@@ -111,3 +111,8 @@ distill:
   val_frames: 0:100000:30
   epochs: 30
   with_training: true
+learn:
+  snapshot_every_s: 30.0
+  reservoir: 50
+  key_every_s: 1.0
+  horizon_s: 300.0

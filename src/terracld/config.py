@@ -312,6 +312,15 @@ class StreamConfig(_Section):
     student_dtype: Literal["auto", "bfloat16", "float32"] = "auto"
 
 
+class LearnConfig(_Section):
+    """``terracld stream --learn``: the learner beside the stream (stream/learner.py)."""
+
+    snapshot_every_s: float = Field(30.0, gt=0)  # s of drive between published snapshots
+    reservoir: int = Field(50, ge=2)  # key frames held (learning.key_frames of an offline run)
+    key_every_s: float = Field(1.0, gt=0)  # s of drive between key frames offered
+    horizon_s: float = Field(300.0, gt=0)  # s of drive the schedule spans learning.epochs over
+
+
 class DistillConfig(_Section):
     """``terracld distill``: the per-cell student of the LW-Transformer (learning/distill.py)."""
 
@@ -337,6 +346,7 @@ class TerraConfig(_Section):
     levels: LevelsConfig = Field(default_factory=LevelsConfig)
     stream: StreamConfig = Field(default_factory=StreamConfig)
     distill: DistillConfig = Field(default_factory=DistillConfig)
+    learn: LearnConfig = Field(default_factory=LearnConfig)
 
     @model_validator(mode="after")
     def _window_fits(self) -> TerraConfig:

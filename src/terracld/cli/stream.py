@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from contextlib import ExitStack
 from pathlib import Path
 from typing import Annotated
@@ -10,7 +11,6 @@ import typer
 
 from terracld.cli.common import (
     FramesOption,
-    ModelOption,
     OutOption,
     SeqOption,
     Shared,
@@ -30,7 +30,10 @@ def stream(
     data: Annotated[
         Path, typer.Argument(help="Dataset root, sequence folder, ROS 1/2 bag or MCAP file.")
     ],
-    model: ModelOption,
+    model: Annotated[
+        Path | None,
+        typer.Option("--model", "-m", help="model.pt of a training run (with --learn: a prior)."),
+    ] = None,
     out: OutOption = Path("stream"),
     seq: SeqOption = None,
     frames: FramesOption = "all",
@@ -70,6 +73,14 @@ def stream(
         bool,
         typer.Option("--replace", help="Overwrite an existing --bag folder or --foxglove-mcap."),
     ] = False,
+    learn: Annotated[
+        bool,
+        typer.Option(
+            "--learn",
+            help="Learn while driving: a learner process trains on the drive so far and the "
+            "loop swaps in its snapshots (learn.*; docs/stream.md). With --realtime for replays.",
+        ),
+    ] = False,
     shared: Shared = Shared(),
 ) -> None:
     """Write OUT/P_NNNNNN.npz per frame, png/, latency.json; print per-stage latency.
@@ -99,7 +110,13 @@ def stream(
         raise typer.BadParameter("must lie in [0, 65535]", param_hint="--port")
     if foxglove_wait < 0:
         raise typer.BadParameter("must be >= 0", param_hint="--foxglove-wait")
-    cfg = with_model_settings(shared.resolve(), model)
+    if model is None and not learn:
+        raise typer.BadParameter("is required (or --learn)", param_hint="--model")
+    if model is not None and not model.is_file():
+        raise InputError(model, "model file not found")
+    cfg = shared.resolve()
+    if model is not None:
+        cfg = with_model_settings(cfg, model)
     require_folder(out)
     if bag is not None:
         from terracld.stream.rosbag_out import check_bag_target
@@ -117,13 +134,18 @@ def stream(
     if shared.levels_file is not None:
         from terracld.levels.file import read_levels_file
 
-        read_levels_file(shared.levels_file, model_classes(model))
-    predictor = make_stream(cfg, model, has_poses=sequence.poses is not None)
+        read_levels_file(shared.levels_file, model_classes(model) if model else cfg.learning.k)
     chosen = parse_selection(frames, sequence.indices)
+    if learn:
+        sequence.require_poses(chosen)  # the labels come from the drive's own poses
+    else:
+        predictor = make_stream(cfg, model, has_poses=sequence.poses is not None)
     if sequence.poses is not None:
         sequence.require_poses(chosen)  # a scan beyond the poses' span: refused up front
     out.mkdir(parents=True, exist_ok=True)
     write_resolved_config(cfg, out)
+    if learn:
+        predictor = outputs_learning(cfg, model, sequence, out)
     mosaic = LevelMosaic(cfg.grid.cell_size, cfg.stream.global_radius) if global_map else None
     err = Console(stderr=True)
     with (
@@ -145,24 +167,57 @@ def stream(
             status = f"{log.achieved_hz:5.1f} Hz · frame {result.frame} · {total:4.0f} ms"
             progress.update(task, advance=1, status=status)
 
-        log = run_stream(
-            sequence,
-            predictor,
-            chosen,
-            out,
-            cfg.stream.rate,
-            cfg.stream.map_frame,
-            png_every,
-            mosaic,
-            on_frame=advance,
-            sinks=sinks,
-            realtime=realtime,
-        )
+        try:
+            log = run_stream(
+                sequence,
+                predictor,
+                chosen,
+                out,
+                cfg.stream.rate,
+                cfg.stream.map_frame,
+                png_every,
+                mosaic,
+                on_frame=advance,
+                sinks=sinks,
+                realtime=realtime,
+            )
+        finally:
+            if learn:
+                progress.stop()
+                predictor.finish()
     Console().print(latency_table(log.summary(), predictor.description))
     Console().print(f"wrote {log.frames} maps to {out} (latency.json, docs/stream.md)")
     for path in (bag, foxglove_mcap):
         if path is not None:
             Console().print(f"wrote {path}")
+    if learn:
+        from terracld.stream.learner import LEARN_DIR, SNAPSHOTS_FILE
+
+        listing = out / LEARN_DIR / SNAPSHOTS_FILE
+        count = len(json.loads(listing.read_text())) if listing.is_file() else 0
+        Console().print(f"the learner published {count} snapshots: {listing}")
+
+
+def outputs_learning(cfg, model: Path | None, sequence, out: Path):
+    """The learning stream of ``--learn`` and its learner's process (started)."""
+    from terracld.learning.predictor import Predictor
+    from terracld.mapping.build import terrain_kwargs
+    from terracld.mapping.models import make_terrain_model
+    from terracld.stream.live import LearnerLink, LearningStream
+    from terracld.stream.sinks import frame_stamps_ns
+
+    prior = None
+    if model is not None:
+        prior_cfg = cfg.model_copy(deep=True)
+        prior_cfg.patch.dense_stride = cfg.stream.dense_stride or cfg.patch.dense_stride
+        prior = Predictor.load(model, prior_cfg)
+    terrain = make_terrain_model(cfg.terrain.kind, **terrain_kwargs(cfg))
+    if prior is not None:
+        prior.check_channels(terrain.channels, model)
+    stamps = {i: t * 1e-9 for i, t in frame_stamps_ns(sequence, cfg.stream.rate).items()}
+    link = LearnerLink(cfg, out, model)
+    echo = lambda line: typer.echo(line, err=True)  # noqa: E731
+    return LearningStream(terrain, cfg, link, out, stamps, prior, on_event=echo)
 
 
 def open_sinks(

@@ -70,6 +70,26 @@ def run_training(
         out_dir.mkdir(parents=True, exist_ok=True)
         write_resolved_config(cfg, out_dir)
     log = trainer.run()
+    record, key, driven = finish_model(core, inputs, cfg, args, log)
+    if record.level_policy.off is not None and dist.rank() == 0:
+        logger.warning("%s: %s", out_dir, record.level_policy.off)
+    if dist.rank() == 0:
+        key.save(out_dir / "key_cells.npz")
+        driven.save(out_dir / "driven_cells.npz")
+        save_model(out_dir / "model.pt", core, record)
+    return core, record
+
+
+def finish_model(
+    core: torch.nn.Module,
+    inputs: FrameInputs,
+    cfg: Any,
+    args: dict[str, Any],
+    log: list[dict[str, float]],
+) -> tuple[ModelRecord, CellTable, CellTable]:
+    """The prototypes of ``core`` refitted to its encoder on the key frames of ``inputs``, and
+    the record saved with it (level policy fitted on the key frames' classes and the drive),
+    with the key frames' and the driven cells behind the policy."""
     refit(core, inputs, cfg)
     record = ModelRecord(
         learner_args=args,
@@ -93,13 +113,7 @@ def run_training(
         level_policy=fit.policy,
         drive_limit=limit,
     )
-    if fit.policy.off is not None and dist.rank() == 0:
-        logger.warning("%s: %s", out_dir, fit.policy.off)
-    if dist.rank() == 0:
-        key.save(out_dir / "key_cells.npz")
-        driven.save(out_dir / "driven_cells.npz")
-        save_model(out_dir / "model.pt", core, record)
-    return core, record
+    return record, key, driven
 
 
 def key_cells(

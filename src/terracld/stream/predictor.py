@@ -39,6 +39,7 @@ class StreamResult:
     pose: np.ndarray  # (4, 4) float64 LiDAR pose, sensor -> world
     timings: dict[str, float] = field(default_factory=dict)  # ms per stage
     fmap: FeatureMap | None = None  # F_t the map was predicted from (for the bag's grid_map)
+    source: str = ""  # what classified it, when that changes during a drive (stream --learn)
 
 
 def _ms(tic: float) -> float:

@@ -86,7 +86,10 @@ def run_stream(
     if mosaic is not None:
         body = None if last is None else last.pose @ np.linalg.inv(predictor.t_body_lidar)
         write_global_map(out_dir, mosaic, predictor.levels, frame_id, body)
-    atomic_write_text(out_dir / "latency.json", json.dumps(log.summary(), indent=2))
+    summary = log.summary()
+    if hasattr(predictor, "summary"):  # a learning stream's swaps
+        summary["learn"] = predictor.summary()
+    atomic_write_text(out_dir / "latency.json", json.dumps(summary, indent=2))
     return log
 
 
@@ -112,6 +115,8 @@ def _write(
         stamps.get(result.frame, float("nan")),
         frame_id,
     )
+    if result.source:
+        arrays["source"] = np.asarray(result.source)
     write_export(out_dir / export_filename(result.frame), arrays)
     if png_every and count % png_every == 0:
         stem = f"map_{result.frame:06d}"

@@ -1,0 +1,391 @@
+"""The learner of ``terracld stream --learn``: the model learns the terrain while the vehicle
+drives, in a process of its own beside the stream's loop.
+
+The loop sends, in drive order, every fused frame's pose and stamp and every key frame's F_t
+(one each ``learn.key_every_s`` s of drive; the poses travel with the next key frame). The
+learner
+
+1. labels a key frame at drive position i (G_p: the footprints of the poses i − past … i +
+   future, ``labels.*``) once the pose of i + future has arrived or the vehicle has left the
+   key frame's map, from the poses reached: no label holds a pose the vehicle has not
+   reached (:class:`Labeller`);
+2. keeps at most ``learn.reservoir`` labelled key frames, a uniform sample of all so far
+   (:class:`Reservoir`, Vitter's algorithm R);
+3. trains the LW-Transformer and the prototypes on them without end, one pass over the
+   reservoir a round, at the epoch of the schedule that the drive's time has reached
+   (``learning.epochs`` spread over ``learn.horizon_s`` s of drive, then the last epoch's);
+4. publishes, each ``learn.snapshot_every_s`` s of drive: ``OUT/learn/snapshot_NNN.pt`` (the
+   model, its prototypes refitted and its level policy fitted on the reservoir, as
+   ``terracld train`` writes ``model.pt``) and ``OUT/learn/snapshots.json`` (every snapshot's
+   drive time, frames seen, key frames, class table); before its first, ``OUT/learn/rule.json``:
+   the rule-based baseline fitted on the first labelled key frames. Every file is written
+   atomically, so a killed learner leaves whole files.
+
+The learner runs at a lower priority on one thread, and dies with the loop.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import logging
+import os
+import queue
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from terracld.io import atomic_write_text
+from terracld.labels.footprint import positive_mask
+from terracld.mapping.grid import LocalGrid
+
+log = logging.getLogger("terracld.learn")
+
+LEARN_DIR = "learn"
+SNAPSHOTS_FILE = "snapshots.json"
+RULE_FILE = "rule.json"
+NICE = 10  # the learner yields the CPU to the loop
+
+
+@dataclass
+class KeyFrame:
+    """A labelled key frame of the reservoir."""
+
+    uid: int  # order of arrival among key frames
+    position: int  # position in the drive (frames fused before it)
+    frame: int  # the frame's number in its recording
+    features: np.ndarray  # (C, n, n) float32 F_t
+    positive: np.ndarray  # (n, n) bool G_p
+    grid: LocalGrid
+    labelled_until: int  # drive position of the last pose its label used
+
+
+def rss_mb() -> float:
+    """This process's resident memory (MB); NaN where /proc is absent."""
+    try:
+        pages = int(Path("/proc/self/statm").read_text().split()[1])
+    except OSError:
+        return float("nan")
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+class Reservoir:
+    """At most ``capacity`` key frames, a uniform sample of all offered (algorithm R)."""
+
+    def __init__(self, capacity: int, seed: int = 0) -> None:
+        self.capacity = capacity
+        self.items: list[KeyFrame] = []
+        self.offered = 0
+        self.rng = np.random.default_rng(seed)
+
+    def offer(self, item: KeyFrame) -> int | None:
+        """Keep ``item`` with probability capacity / offered; the slot it took, or None."""
+        self.offered += 1
+        if len(self.items) < self.capacity:
+            self.items.append(item)
+            return len(self.items) - 1
+        slot = int(self.rng.integers(0, self.offered))
+        if slot < self.capacity:
+            self.items[slot] = item
+            return slot
+        return None
+
+
+class Labeller:
+    """Poses of the drive as they arrive, and key frames waiting for the poses of their label."""
+
+    def __init__(self, cfg: Any) -> None:
+        self.past, self.future = cfg.labels.past_frames, cfg.labels.future_frames
+        self.contacts = np.asarray(cfg.vehicle.contact_points())
+        self.t_lidar_body = np.linalg.inv(cfg.vehicle.body_to_lidar())
+        self.poses: dict[int, np.ndarray] = {}  # drive position -> T^WB
+        self.reached = -1  # the last drive position whose pose has arrived
+        self.pending: list[tuple[int, int, np.ndarray, LocalGrid]] = []
+        self.uids = 0
+
+    def add_pose(self, position: int, lidar_pose: np.ndarray) -> None:
+        self.poses[position] = lidar_pose @ self.t_lidar_body
+        self.reached = max(self.reached, position)
+
+    def add_key(self, position: int, frame: int, features: np.ndarray, grid: LocalGrid) -> None:
+        self.pending.append((position, frame, features, grid))
+
+    def left(self, grid: LocalGrid) -> bool:
+        """Whether the vehicle, at its last pose, has left ``grid`` by more than its wheelbase:
+        until it comes back, no later pose adds to that map's G_p."""
+        xy = self.poses[self.reached][:2, 3] if self.reached in self.poses else None
+        if xy is None:
+            return False
+        margin = float(np.abs(self.contacts).max())
+        side = grid.n * grid.cell_size
+        inside = (grid.x0 - margin <= xy[0] <= grid.x0 + side + margin) and (
+            grid.y0 - margin <= xy[1] <= grid.y0 + side + margin
+        )
+        return not inside
+
+    def ready(self, final: bool = False) -> list[KeyFrame]:
+        """The key frames whose label is complete, labelled from the poses reached: the pose
+        of position + future has arrived, or the vehicle has left the key frame's map (a later
+        return to it is not waited for), or the drive has ended (``final``)."""
+        done, waiting = [], []
+        for position, frame, features, grid in self.pending:
+            if position + self.future <= self.reached or final or self.left(grid):
+                done.append(self._label(position, frame, features, grid))
+            else:
+                waiting.append((position, frame, features, grid))
+        self.pending = waiting
+        oldest = min([p for p, *_ in waiting], default=self.reached) - self.past
+        for position in [p for p in self.poses if p < oldest]:
+            del self.poses[position]
+        return done
+
+    def _label(self, position: int, frame: int, features: np.ndarray, grid: LocalGrid) -> KeyFrame:
+        lo = max(position - self.past, 0)
+        hi = min(position + self.future, self.reached)
+        span = [p for p in range(lo, hi + 1) if p in self.poses]
+        local = np.stack([self.poses[p] for p in span])  # (S, 4, 4) T^WB, reached poses only
+        t = span.index(position)
+        positive = positive_mask(local, t, grid, self.contacts, self.past, self.future)
+        self.uids += 1
+        return KeyFrame(self.uids, position, frame, features, positive, grid, span[-1])
+
+
+class OnlineLearner:
+    """Labelling, reservoir, training rounds and snapshots, driven by :meth:`handle` and
+    :meth:`work`; the process of :func:`learner_main` runs one."""
+
+    def __init__(self, cfg: Any, out_dir: Path, prior: Path | None = None) -> None:
+        self.cfg = cfg.model_copy(deep=True)
+        self.cfg.learning.workers = 0  # one thread: no loader processes
+        self.dir = out_dir / LEARN_DIR
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.labeller = Labeller(cfg)
+        self.reservoir = Reservoir(cfg.learn.reservoir, cfg.learning.seed)
+        self.prior = prior
+        self.first_stamp: float | None = None
+        self.drive_s = 0.0
+        self.frames_seen = 0
+        self.channels: tuple[str, ...] = ()
+        self.core: torch.nn.Module | None = None
+        self.args: dict[str, Any] = {}
+        self.trainer: Any = None
+        self.slots: list[int] = []  # uid of the key frame each store row was made for
+        self.changed = False
+        self.rounds = 0
+        self.log_rows: list[dict[str, float]] = []
+        self.snapshots: list[dict[str, Any]] = []
+        self.rule_written = False
+        self.stopped = False
+        self.start = time.perf_counter()
+
+    # -- what the loop sends ---------------------------------------------------------------------
+
+    def handle(self, message: tuple) -> None:
+        """``("frames", poses, key)``: ``poses`` a list of ``(position, stamp, T^WL)`` of the
+        frames fused since the last message, ``key`` None or ``(position, frame, F_t,
+        channels, grid)``; ``("stop", poses)``: the drive has ended."""
+        kind, poses = message[0], message[1]
+        for position, stamp, pose in poses:
+            self.labeller.add_pose(position, pose)
+            self.first_stamp = stamp if self.first_stamp is None else self.first_stamp
+            self.drive_s = stamp - self.first_stamp
+            self.frames_seen = position + 1
+        if kind == "frames" and message[2] is not None:
+            position, frame, features, channels, grid = message[2]
+            self.channels = tuple(channels)
+            self.labeller.add_key(position, frame, features.astype(np.float32), grid)
+        elif kind == "stop":
+            self.stopped = True
+        for item in self.labeller.ready(final=self.stopped):
+            if self.reservoir.offer(item) is not None:
+                self.changed = True
+
+    # -- training --------------------------------------------------------------------------------
+
+    @property
+    def epoch(self) -> int:
+        """The schedule's epoch at the drive's time."""
+        epochs = self.cfg.learning.epochs
+        return min(int(epochs * self.drive_s / self.cfg.learn.horizon_s), epochs - 1)
+
+    def inputs(self) -> Any:
+        from terracld.learning.inputs import FrameInputs
+
+        items = self.reservoir.items
+        return FrameInputs(
+            frames=[k.frame for k in items],
+            features=[k.features for k in items],
+            positives=[k.positive for k in items],
+            channels=self.channels,
+            grids=[k.grid for k in items],
+        )
+
+    def _build(self) -> None:
+        """The learner (from the prior's weights when given) and its trainer."""
+        from terracld.learning.build import learner_args, make_learner, make_store
+        from terracld.learning.trainer import Trainer
+        from terracld.learning.training import fit_token_scale
+
+        inputs = self.inputs()
+        torch.manual_seed(self.cfg.learning.seed)
+        if self.prior is not None:
+            from terracld.learning.model_file import load_model
+
+            self.core, record = load_model(self.prior)
+            self.args = dict(record.learner_args)
+        else:
+            self.args = learner_args(self.cfg, inputs.features[0].shape[0], inputs.channels)
+            self.core = make_learner(**self.args)
+            fit_token_scale(self.core, inputs.features, self.cfg.patch.m)
+        store = make_store(np.stack(inputs.positives), self.cfg.learning.k)
+        self.trainer = Trainer(
+            self.core, store, [], self.cfg.learning, self.cfg.patch.m, torch.device("cpu")
+        )
+
+    def _refresh(self) -> None:
+        """The trainer's windows and pseudo-label rows for the reservoir as it is; the rows of
+        key frames still held keep their labels."""
+        from terracld.labels.dataset import make_window_dataset
+        from terracld.learning.build import make_store
+
+        inputs = self.inputs()
+        store = make_store(np.stack(inputs.positives), self.cfg.learning.k)
+        old = self.trainer.store
+        for row, item in enumerate(self.reservoir.items):
+            if row < len(self.slots) and self.slots[row] == item.uid:
+                store.labels[row] = old.labels[row]
+                store.started[row] = old.started[row]
+        self.trainer.store = store
+        self.trainer.dataset = make_window_dataset(
+            inputs.features, inputs.positives, inputs.channels, self.cfg
+        )
+        self.slots = [item.uid for item in self.reservoir.items]
+        self.changed = False
+
+    def train_round(self) -> None:
+        """One pass over the reservoir at the schedule's epoch."""
+        if self.core is None:
+            self._build()
+        if self.changed:
+            self._refresh()
+        row = self.trainer.run_epoch(self.epoch)
+        self.rounds += 1
+        self.log_rows.append(row | {"drive_s": self.drive_s, "round": self.rounds})
+
+    # -- publication -----------------------------------------------------------------------------
+
+    def publish_rule(self) -> None:
+        from terracld.baselines.rule import fit_rule
+
+        inputs = self.inputs()
+        b = self.cfg.baselines
+        rule = fit_rule(
+            inputs.features, inputs.positives, inputs.channels, b.rule_quantile,
+            b.rule_risky_factor,
+        )  # fmt: skip
+        body = {
+            "scales": list(rule.scales),
+            "t_traversable": rule.t_traversable,
+            "t_risky": rule.t_risky,
+            "key_frames": len(inputs.frames),
+            "drive_s": self.drive_s,
+        }
+        atomic_write_text(self.dir / RULE_FILE, json.dumps(body, indent=2))
+        self.rule_written = True
+
+    def publish_snapshot(self) -> dict[str, Any]:
+        """``snapshot_NNN.pt`` of the learner as it is now, listed in ``snapshots.json``."""
+        from terracld.learning.model_file import save_model
+        from terracld.learning.training import finish_model
+
+        core = copy.deepcopy(self.core)
+        core.eval()
+        inputs = self.inputs()
+        record, _, _ = finish_model(core, inputs, self.cfg, self.args, self.log_rows[-50:])
+        number = len(self.snapshots)
+        path = self.dir / f"snapshot_{number:03d}.pt"
+        save_model(path, core, record)
+        entry = {
+            "snapshot": number,
+            "file": path.name,
+            "drive_s": round(self.drive_s, 3),
+            "wall_s": round(time.perf_counter() - self.start, 3),
+            "frames_seen": self.frames_seen,
+            "key_frames_offered": self.reservoir.offered,
+            "key_frames_held": len(self.reservoir.items),
+            "rounds": self.rounds,
+            "epoch": self.epoch,
+            "levels": [int(v) for v in record.levels],
+            "rss_mb": round(rss_mb(), 1),
+        }
+        self.snapshots.append(entry)
+        atomic_write_text(self.dir / SNAPSHOTS_FILE, json.dumps(self.snapshots, indent=2))
+        return entry
+
+    def due(self) -> bool:
+        """Whether the drive has passed the next snapshot's time with a round trained since."""
+        every = self.cfg.learn.snapshot_every_s
+        trained = self.rounds > (self.snapshots[-1]["rounds"] if self.snapshots else 0)
+        return trained and self.drive_s >= every * (len(self.snapshots) + 1)
+
+    def ready(self) -> bool:
+        """Whether the reservoir holds enough observed driven cells to learn class 0 from
+        (``learning.min_positives``, as ``terracld train`` asks)."""
+        from terracld.learning.preflight import count_positives
+
+        if not self.reservoir.items:
+            return False
+        if not self.changed and self.core is not None:
+            return True
+        inputs = self.inputs()
+        count = count_positives(inputs.features, inputs.positives)
+        return count.valid_positive >= self.cfg.learning.min_positives
+
+    def work(self) -> bool:
+        """One step of work: the rule, a round, a snapshot; False when there is nothing to do
+        (no key frame with enough driven cells yet)."""
+        if not self.ready():
+            return False
+        if not self.rule_written:
+            self.publish_rule()
+        if self.due():
+            self.publish_snapshot()
+            return True
+        self.train_round()
+        return True
+
+
+def learner_main(cfg_json: str, out_dir: str, inbox: Any, prior: str | None) -> None:
+    """The learner process: lower priority, one thread, dies with its parent."""
+    from terracld.config import TerraConfig
+    from terracld.io import release_in_child
+
+    release_in_child()
+    try:
+        os.nice(NICE)
+    except OSError:
+        pass
+    torch.set_num_threads(1)
+    cfg = TerraConfig.model_validate_json(cfg_json)
+    learner = OnlineLearner(cfg, Path(out_dir), None if prior is None else Path(prior))
+    while True:
+        busy = learner.reservoir.items and not learner.stopped
+        try:
+            message = inbox.get(timeout=0.0 if busy else 0.2)
+            learner.handle(message)
+            while True:  # everything waiting, before the next round
+                learner.handle(inbox.get_nowait())
+        except queue.Empty:
+            pass
+        if learner.stopped:  # the last snapshot: trained on every key frame of the drive
+            if learner.ready():
+                if not learner.rule_written:
+                    learner.publish_rule()
+                learner.train_round()
+                learner.publish_snapshot()
+            return
+        learner.work()

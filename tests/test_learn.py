@@ -1,0 +1,262 @@
+"""Learning while driving (``terracld stream --learn``): labels only from poses reached, a
+bounded reservoir, snapshots published and swapped in, and a loop that outlives its learner."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from terracld.cli.main import app
+from terracld.config import load_config
+from terracld.data.factory import open_from_config
+from terracld.experiment.inputs import iter_feature_maps
+from terracld.labels.footprint import body_poses, positive_mask
+from terracld.stream.learner import (
+    LEARN_DIR,
+    RULE_FILE,
+    SNAPSHOTS_FILE,
+    KeyFrame,
+    Labeller,
+    OnlineLearner,
+    Reservoir,
+)
+from test_experiment import TINY
+
+LEARN = [
+    *TINY,
+    "learn.snapshot_every_s=1.0",
+    "learn.key_every_s=1.0",
+    "learn.reservoir=6",
+    "labels.past_frames=3",
+    "labels.future_frames=3",
+]
+
+
+def test_a_key_frame_is_labelled_only_once_its_last_pose_is_reached(tiny_world_3):
+    cfg = load_config(overrides=[*TINY, "labels.past_frames=2", "labels.future_frames=3"])
+    dataset = open_from_config(
+        tiny_world_3, cfg.data, cfg.ground_truth, cfg.vehicle.body_to_lidar()
+    )
+    seq = dataset.sequence("00000")
+    poses = seq.poses
+    labeller = Labeller(cfg)
+    fmaps = dict(iter_feature_maps(cfg, seq, [5]))
+    for position in range(16):
+        labeller.add_pose(position, poses[position])
+        if position == 5:
+            labeller.add_key(5, 5, fmaps[5].features, fmaps[5].grid)
+        ready = labeller.ready()
+        if position < 8:
+            assert ready == []  # pose 5 + 3 not reached yet
+        if position == 8:
+            (item,) = ready
+            assert item.labelled_until == 8 <= labeller.reached
+            wb = body_poses(poses, cfg.vehicle.body_to_lidar())
+            contacts = np.asarray(cfg.vehicle.contact_points())
+            offline = positive_mask(wb, 5, fmaps[5].grid, contacts, 2, 3)
+            np.testing.assert_array_equal(item.positive, offline)  # as training labels it
+            assert item.positive.any()
+
+
+def test_the_reservoir_never_holds_a_label_from_a_pose_not_yet_reached(tiny_world_3, tmp_path):
+    cfg = load_config(overrides=[*LEARN, "labels.future_frames=4"])
+    learner = OnlineLearner(cfg, tmp_path)
+    dataset = open_from_config(
+        tiny_world_3, cfg.data, cfg.ground_truth, cfg.vehicle.body_to_lidar()
+    )
+    seq = dataset.sequence("00000")
+    for position, (t, fmap) in enumerate(iter_feature_maps(cfg, seq, list(seq.indices))):
+        key = (position, t, fmap.features, fmap.channels, fmap.grid)
+        learner.handle(("frames", [(position, position * 0.5, seq.poses[t])], key))
+        for item in learner.reservoir.items:
+            assert item.labelled_until <= learner.labeller.reached
+        assert len(learner.labeller.pending) <= 5  # the keys waiting for 4 more poses
+    assert len(learner.reservoir.items) == 6  # learn.reservoir, of 12 labelled so far
+    assert learner.reservoir.offered == 16 - 4
+
+
+def test_the_reservoir_is_bounded_and_a_uniform_sample():
+    counts = np.zeros(100)
+    for seed in range(200):
+        reservoir = Reservoir(10, seed)
+        for uid in range(100):
+            reservoir.offer(KeyFrame(uid, uid, uid, np.zeros(1), np.zeros(1, bool), None, uid))
+        assert len(reservoir.items) == 10 and reservoir.offered == 100
+        counts[[k.uid for k in reservoir.items]] += 1
+    # each of the 100 is kept with probability 1/10: 20 of 200 times, early as late
+    assert abs(counts[:50].mean() - 20) < 3 and abs(counts[50:].mean() - 20) < 3
+
+
+@pytest.fixture(scope="module")
+def learned(tiny_world_3, tmp_path_factory):
+    """An OnlineLearner fed route 00000 in-process, with its rule and two snapshots."""
+    out = tmp_path_factory.mktemp("learned")
+    cfg = load_config(overrides=LEARN)
+    learner = OnlineLearner(cfg, out)
+    dataset = open_from_config(
+        tiny_world_3, cfg.data, cfg.ground_truth, cfg.vehicle.body_to_lidar()
+    )
+    seq = dataset.sequence("00000")
+    for position, (t, fmap) in enumerate(iter_feature_maps(cfg, seq, list(seq.indices))):
+        key = (position, t, fmap.features, fmap.channels, fmap.grid)
+        pose = (position, position * 0.5, seq.poses[t])
+        learner.handle(("frames", [pose], key if position % 2 == 0 else None))
+        learner.work()
+    learner.handle(("stop", []))
+    while learner.work() and len(learner.snapshots) < 2:
+        pass
+    return cfg, out, learner
+
+
+def test_the_learner_publishes_the_rule_then_snapshots(learned):
+    from terracld.learning.model_file import load_model
+
+    cfg, out, _ = learned
+    rule = json.loads((out / LEARN_DIR / RULE_FILE).read_text())
+    assert rule["key_frames"] >= 1 and rule["t_risky"] > rule["t_traversable"] > 0
+    entries = json.loads((out / LEARN_DIR / SNAPSHOTS_FILE).read_text())
+    assert [e["snapshot"] for e in entries] == list(range(len(entries))) and len(entries) >= 2
+    for a, b in itertools.pairwise(entries):
+        assert b["drive_s"] >= a["drive_s"] and b["rounds"] > a["rounds"]
+    first = entries[0]
+    assert first["drive_s"] >= cfg.learn.snapshot_every_s and first["frames_seen"] >= 3
+    assert 1 <= first["key_frames_held"] <= cfg.learn.reservoir
+    _, record = load_model(out / LEARN_DIR / first["file"])
+    assert list(record.levels) == first["levels"] and len(record.levels) == cfg.learning.k
+
+
+class FakeLink:
+    def __init__(self) -> None:
+        self.sent: list[tuple] = []
+        self.dropped, self.death = 0, None
+
+    def alive(self) -> bool:
+        return self.death is None
+
+    def send(self, message: tuple) -> None:
+        self.sent.append(message)
+
+
+def stream_frames(cfg, world: Path):
+    dataset = open_from_config(world, cfg.data, cfg.ground_truth, cfg.vehicle.body_to_lidar())
+    return list(dataset.sequence("00001").frames(list(range(16))))
+
+
+def learning_stream(cfg, out: Path, link):
+    from terracld.mapping.build import terrain_kwargs
+    from terracld.mapping.models import make_terrain_model
+    from terracld.stream.live import LearningStream
+
+    events: list[str] = []
+    terrain = make_terrain_model(cfg.terrain.kind, **terrain_kwargs(cfg))
+    stamps = {i: i * 0.5 for i in range(16)}
+    return LearningStream(terrain, cfg, link, out, stamps, on_event=events.append), events
+
+
+def test_the_loop_maps_by_rule_then_swaps_in_each_snapshot_between_frames(
+    learned, tiny_world_3, tmp_path
+):
+    import shutil
+
+    cfg, source, _ = learned
+    stream, events = learning_stream(cfg, tmp_path, FakeLink())
+    frames = stream_frames(cfg, tiny_world_3)
+    first = stream.step(frames[0])
+    assert first.source == "rule (platform limits)"
+    assert (first.level != 255).any()  # never an empty map
+    (tmp_path / LEARN_DIR).mkdir(exist_ok=True)
+    shutil.copy(source / LEARN_DIR / RULE_FILE, tmp_path / LEARN_DIR / RULE_FILE)
+    assert stream.step(frames[1]).source.startswith("rule (fitted on")
+    for name in ("snapshot_000.pt", SNAPSHOTS_FILE):
+        shutil.copy(source / LEARN_DIR / name, tmp_path / LEARN_DIR / name)
+    entries = json.loads((tmp_path / LEARN_DIR / SNAPSHOTS_FILE).read_text())[:1]
+    (tmp_path / LEARN_DIR / SNAPSHOTS_FILE).write_text(json.dumps(entries))
+    third = stream.step(frames[2])
+    assert third.source == "snapshot 0" and (third.cls != 255).any()
+    assert stream.levels == entries[0]["levels"]
+    assert [s["source"] for s in stream.swaps][-1] == "snapshot 0"
+    assert stream.swaps[-1]["frame_position"] == 2  # swapped before frame 2, not during
+    assert any("now snapshot 0" in e for e in events)
+    sent = stream.link.sent  # the first frame is a key frame: it goes at once, with its pose
+    assert sent[0][0] == "frames" and [p[0] for p in sent[0][1]] == [0] and sent[0][2][0] == 0
+
+
+def test_a_killed_learner_leaves_the_loop_running(tiny_world_3, tmp_path):
+    from terracld.stream.live import LearnerLink
+
+    cfg = load_config(overrides=LEARN)
+    link = LearnerLink(cfg, tmp_path, None)
+    stream, events = learning_stream(cfg, tmp_path, link)
+    frames = stream_frames(cfg, tiny_world_3)
+    stream.step(frames[0])
+    os.kill(link.process.pid, signal.SIGKILL)
+    link.process.join(10)
+    for frame in frames[1:6]:
+        result = stream.step(frame)
+        assert (result.level != 255).any()
+    deaths = [e for e in events if "ended with exit code" in e]
+    assert len(deaths) == 1 and "streaming on with" in deaths[0]
+    assert stream.summary()["learner_death"] is not None
+    link.stop([], timeout=1.0)
+
+
+def test_stream_learn_end_to_end(tiny_world_3, tmp_path):
+    out = tmp_path / "out"
+    sets = [a for s in [*LEARN, "stream.rate=2.0"] for a in ("--set", s)]  # the world's LiDAR
+    args = ["stream", str(tiny_world_3), "--seq", "00000", "--learn", "--out", str(out)]
+    tic = time.perf_counter()
+    res = CliRunner().invoke(app, [*args, "--realtime", "--png-every", "0", "-q", *sets])
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    assert time.perf_counter() - tic >= 7.0  # 16 scans at 2 Hz, at their stamps
+    latency = json.loads((out / "latency.json").read_text())
+    assert latency["frames"] == 16 and latency["learn"]["learner_death"] is None
+    assert latency["learn"]["swaps"]  # the rule at least, before any snapshot
+    entries = json.loads((out / LEARN_DIR / SNAPSHOTS_FILE).read_text())
+    assert entries and (out / LEARN_DIR / entries[-1]["file"]).is_file()
+    sources = set()
+    for path in sorted(out.glob("P_*.npz")):
+        with np.load(path) as z:
+            sources.add(str(z["source"]))
+            assert (z["level"] != 255).any()
+    assert "rule (platform limits)" in sources or any(s.startswith("rule") for s in sources)
+
+
+def test_a_key_frame_is_labelled_once_the_vehicle_has_left_its_map(tiny_world_3):
+    """With the default 300 future frames, the label waits only until the track leaves F_t."""
+    small = [
+        "grid.size=8.0",
+        "patch.m=3",
+        "patch.w=4",
+        "patch.dense_stride=1",
+    ]  # 4 m from the centre to the edge
+    cfg = load_config(overrides=[*TINY, *small])
+    dataset = open_from_config(
+        tiny_world_3, cfg.data, cfg.ground_truth, cfg.vehicle.body_to_lidar()
+    )
+    seq = dataset.sequence("00000")
+    labeller = Labeller(cfg)
+    fmap = dict(iter_feature_maps(cfg, seq, [2]))[2]
+    labelled_at = None
+    for position in range(16):
+        labeller.add_pose(position, seq.poses[position])
+        if position == 2:
+            labeller.add_key(2, 2, fmap.features, fmap.grid)
+        ready = labeller.ready()
+        if ready:
+            labelled_at, item = position, ready[0]
+            break
+    assert labelled_at is not None and labelled_at < 2 + cfg.labels.future_frames
+    assert item.labelled_until == labelled_at  # the poses reached, none beyond
+    wb = body_poses(seq.poses[: labelled_at + 1], cfg.vehicle.body_to_lidar())
+    contacts = np.asarray(cfg.vehicle.contact_points())
+    reached = positive_mask(wb, 2, fmap.grid, contacts, cfg.labels.past_frames, 300)
+    np.testing.assert_array_equal(item.positive, reached)
+    assert item.positive.any()
