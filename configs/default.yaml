@@ -116,3 +116,4 @@ learn:
   reservoir: 50
   key_every_s: 1.0
   horizon_s: 300.0
+  keep: 20

@@ -67,7 +67,9 @@ def world(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def model(world: Path, tmp_path_factory) -> Path:
     run = tmp_path_factory.mktemp("run")
-    invoke("train", str(world), "--seq", "00000", "--out", str(run), "--epochs", "1")
+    invoke(
+        "train", str(world), "--seq", "00000", "--out", str(run), "--epochs", "1", "--no-student"
+    )
     return run / "model.pt"
 
 
@@ -204,7 +206,7 @@ def student(world: Path, model: Path, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("student")
     invoke(
         "distill", str(world), "--model", str(model), "--seq", "00000", "--val-seq", "00001",
-        "--frames", "0:16:3", "--val-frames", "0:16:5", "--epochs", "12", "--out", str(out),
+        "--frames", "0:16:3", "--val-frames", "0:16:5", "--epochs", "30", "--out", str(out),
     )  # fmt: skip
     return out / "student.pt"
 
@@ -226,9 +228,9 @@ def test_a_student_no_better_than_one_class_everywhere_is_refused(
 def test_distill_writes_a_student_and_its_record(student: Path):
     record = json.loads((student.parent / "distill.json").read_text())
     assert record["train_frames"] == [0, 3, 6, 9, 12, 15] and record["val_frames"] == [0, 5, 10, 15]
-    assert 0 <= record["best_epoch"] < 12 and 0 <= record["val_level_agreement"] <= 1
+    assert 0 <= record["best_epoch"] < 30 and 0 <= record["val_level_agreement"] <= 1
     assert record["val_class_agreement"] > record["val_majority_share"]
-    assert (student.parent / "distill_log.csv").read_text().count("\n") == 13  # header + 12 epochs
+    assert (student.parent / "distill_log.csv").read_text().count("\n") == 31  # header + 30 epochs
     assert not (student.parent / "config.yaml").exists()  # a model folder keeps its own
 
 

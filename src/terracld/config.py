@@ -319,6 +319,7 @@ class LearnConfig(_Section):
     reservoir: int = Field(50, ge=2)  # key frames held (learning.key_frames of an offline run)
     key_every_s: float = Field(1.0, gt=0)  # s of drive between key frames offered
     horizon_s: float = Field(300.0, gt=0)  # s of drive the schedule spans learning.epochs over
+    keep: int = Field(20, ge=1)  # snapshot files kept on disk, the newest (each is listed)
 
 
 class DistillConfig(_Section):

@@ -241,11 +241,12 @@ class FolderSequence:
         labels = None
         if self.label_dir is not None:
             labels = read_label_file(self.label_dir / f"{path.stem}.label", len(raw))
-        finite = np.isfinite(raw[:, :3]).all(axis=1)
-        n_nonfinite = int(len(raw) - finite.sum())
+        x, y, z = raw[:, 0], raw[:, 1], raw[:, 2]
+        finite = np.isfinite(x + y + z)  # a NaN or inf in any coordinate makes the sum one
+        n_nonfinite = int(len(raw) - np.count_nonzero(finite))
         if n_nonfinite:
             log.warning("%s: dropped %d points with NaN or inf coordinates", path, n_nonfinite)
-        padding = finite & ~(raw[:, :3] != 0).any(axis=1)  # no-return rows are (0, 0, 0)
+        padding = (x == 0) & (y == 0) & (z == 0)  # no-return rows are (0, 0, 0)
         keep_padding = self.keep_padding if keep_padding is None else keep_padding
         keep = finite if keep_padding else finite & ~padding
         pose = self.poses[index] if self.poses is not None else None

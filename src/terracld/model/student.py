@@ -21,7 +21,7 @@ from torch import nn
 class StudentConfig:
     in_channels: int = 8  # C of F_t
     classes: int = 4  # K, the teacher's classes
-    width: int = 32  # channels of every hidden layer
+    width: int = 24  # channels of every hidden layer: one core at 10 Hz on a 200 × 200 map
     first_kernel: int = 5  # cells, side of the first convolution
     dilations: tuple[int, ...] = field(default=(2, 4, 1))  # of the 3 × 3 layers after it
 

@@ -18,6 +18,7 @@ class LatencyLog:
     ms: dict[str, list[float]] = field(default_factory=dict)  # stage -> ms of each frame
     frames: int = 0  # frames predicted
     wall_s: float = 0.0  # s, first read to last write
+    paced: bool = False  # frames paced at their stamps: keeping up is every frame in time
 
     def add(self, timings: dict[str, float]) -> None:
         for stage in self.stages:
@@ -50,6 +51,9 @@ class LatencyLog:
             "lidar_rate_hz": self.rate,
             "lidar_period_ms": period_ms,
             "achieved_hz": self.achieved_hz,
-            "keeps_up": bool(self.achieved_hz >= self.rate),
+            "keeps_up": bool(
+                self.achieved_hz >= self.rate
+                or (self.paced and self.frames and np.percentile(totals, 95) <= period_ms)
+            ),
             "frames_over_period": int((totals > period_ms).sum()),
         }

@@ -16,8 +16,9 @@ learner
    (``learning.epochs`` spread over ``learn.horizon_s`` s of drive, then the last epoch's);
 4. publishes, each ``learn.snapshot_every_s`` s of drive: ``OUT/learn/snapshot_NNN.pt`` (the
    model, its prototypes refitted and its level policy fitted on the reservoir, as
-   ``terracld train`` writes ``model.pt``) and ``OUT/learn/snapshots.json`` (every snapshot's
-   drive time, frames seen, key frames, class table); before its first, ``OUT/learn/rule.json``:
+   ``terracld train`` writes ``model.pt``; the newest ``learn.keep`` stay on disk) and
+   ``OUT/learn/snapshots.json`` (every snapshot's drive time, frames seen, key frames, class
+   table, the learner's memory); before its first, ``OUT/learn/rule.json``:
    the rule-based baseline fitted on the first labelled key frames. Every file is written
    atomically, so a killed learner leaves whole files.
 
@@ -324,6 +325,10 @@ class OnlineLearner:
         }
         self.snapshots.append(entry)
         atomic_write_text(self.dir / SNAPSHOTS_FILE, json.dumps(self.snapshots, indent=2))
+        for old in self.snapshots[: -self.cfg.learn.keep]:  # listed, its file removed
+            if old["file"] is not None:
+                (self.dir / old["file"]).unlink(missing_ok=True)
+                old["file"] = None
         return entry
 
     def due(self) -> bool:

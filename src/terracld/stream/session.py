@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import json
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -52,11 +54,59 @@ def run_stream(
     wanted = set(chosen)
     stamps = scan_stamps(sequence)
     stamps_ns = frame_stamps_ns(sequence, rate) if sinks or realtime else {}
-    paced: tuple[float, int] | None = None  # (wall s, stamp ns) of the first chosen frame
-    log = LatencyLog(rate)
+    log = LatencyLog(rate, paced=realtime)
     last: StreamResult | None = None
     frames = iter(sequence.frames(feed))
     start = time.perf_counter()
+    with FileWriter() as writer:
+        last = _loop(
+            frames, wanted, predictor, out_dir, stamps, stamps_ns, frame_id, png_every,
+            mosaic, on_frame, sinks, realtime, log, start, writer,
+        )  # fmt: skip
+    log.wall_s = time.perf_counter() - start
+    if mosaic is not None:
+        body = None if last is None else last.pose @ np.linalg.inv(predictor.t_body_lidar)
+        write_global_map(out_dir, mosaic, predictor.levels, frame_id, body)
+    summary = log.summary()
+    if hasattr(predictor, "summary"):  # a learning stream's swaps
+        summary["learn"] = predictor.summary()
+    atomic_write_text(out_dir / "latency.json", json.dumps(summary, indent=2))
+    return log
+
+
+class FileWriter:
+    """Writes the maps' files on a thread of their own, at most ``depth`` behind the loop
+    (compression releases the GIL: it runs beside the next frame's work). A failed write is
+    raised at the next submission or at the end."""
+
+    def __init__(self, depth: int = 8) -> None:
+        self.depth = depth
+        self.pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="terracld-write")
+        self.pending: deque[Future] = deque()
+
+    def submit(self, fn: Callable[..., Any], *args: Any) -> None:
+        while self.pending and (len(self.pending) >= self.depth or self.pending[0].done()):
+            self.pending.popleft().result()
+        self.pending.append(self.pool.submit(fn, *args))
+
+    def __enter__(self) -> FileWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        try:
+            while self.pending:
+                self.pending.popleft().result()
+        finally:
+            self.pool.shutdown(wait=True)
+
+
+def _loop(
+    frames, wanted, predictor, out_dir, stamps, stamps_ns, frame_id, png_every, mosaic,
+    on_frame, sinks, realtime, log, start, writer,
+) -> StreamResult | None:  # fmt: skip
+    """The stream's loop over ``frames``; the last map."""
+    last = None
+    paced: tuple[float, int] | None = None  # (wall s, stamp ns) of the first chosen frame
     while True:
         tic = time.perf_counter()
         frame = next(frames, None)
@@ -74,7 +124,7 @@ def run_stream(
                 time.sleep(wait)
         result = last = predictor.step(frame)
         tic = time.perf_counter()
-        _write(result, predictor, out_dir, stamps, frame_id, png_every, log.frames, mosaic)
+        _write(result, predictor, out_dir, stamps, frame_id, png_every, log.frames, mosaic, writer)
         for sink in sinks:
             sink.add(result, frame.points, stamps_ns[frame.index])
         result.timings.update(read=read_ms, write=(time.perf_counter() - tic) * 1e3)
@@ -82,15 +132,7 @@ def run_stream(
         log.wall_s = time.perf_counter() - start
         if on_frame is not None:
             on_frame(result, log)
-    log.wall_s = time.perf_counter() - start
-    if mosaic is not None:
-        body = None if last is None else last.pose @ np.linalg.inv(predictor.t_body_lidar)
-        write_global_map(out_dir, mosaic, predictor.levels, frame_id, body)
-    summary = log.summary()
-    if hasattr(predictor, "summary"):  # a learning stream's swaps
-        summary["learn"] = predictor.summary()
-    atomic_write_text(out_dir / "latency.json", json.dumps(summary, indent=2))
-    return log
+    return last
 
 
 def _write(
@@ -102,6 +144,7 @@ def _write(
     png_every: int,
     count: int,  # chosen frames written before this one
     mosaic: LevelMosaic | None,
+    writer: FileWriter,
 ) -> None:
     grid = result.grid
     arrays = export_arrays(
@@ -117,13 +160,14 @@ def _write(
     )
     if result.source:
         arrays["source"] = np.asarray(result.source)
-    write_export(out_dir / export_filename(result.frame), arrays)
+    writer.submit(write_export, out_dir / export_filename(result.frame), arrays)
     if png_every and count % png_every == 0:
         stem = f"map_{result.frame:06d}"
         body = result.pose @ np.linalg.inv(predictor.t_body_lidar)  # T^WB
-        write_map_images(
-            out_dir / "png", stem, result.level, grid.cell_size, grid.x0, grid.y0, body
-        )
+        writer.submit(
+            write_map_images,
+            out_dir / "png", stem, result.level, grid.cell_size, grid.x0, grid.y0, body,
+        )  # fmt: skip
     if mosaic is not None:
         mosaic.add(result.level, grid)
         centre = grid.x0 + grid.n * grid.cell_size / 2, grid.y0 + grid.n * grid.cell_size / 2
