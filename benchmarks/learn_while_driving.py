@@ -9,7 +9,7 @@ trained on the same whole drive, both scored on another route of the same world.
 4. Score, on the scored route: the rule-based baseline fitted on the offline run's key frames
    (the floor), the offline model, and every snapshot the learner published.
 
-    .venv/bin/python benchmarks/learn_while_driving.py --work DIR [--seconds 300]
+    .venv/bin/python benchmarks/learn_while_driving.py --work DIR [--seconds 300] [--set k=v]
 
 Prints each snapshot's mIoU over the offline model's (targets after 30, 60, 120, 300 s: 0.80,
 0.90, 0.95, 1.00), the loop's p95 over the LiDAR period (target ≤ 1.2) and the loop's and the
@@ -50,7 +50,7 @@ def score(data: Path, work: Path, test_step: int) -> dict[str, dict]:
     from terracld.mapping.cost import valid_cells
     from terracld.sim.worlds import world_config
 
-    cfg = load_config(None, [], base=world_config("meadow"))
+    cfg = load_config(data / "world_config.yaml", [], base=world_config("meadow"))
     dataset = open_from_config(data, cfg.data, cfg.ground_truth, cfg.vehicle.body_to_lidar())
     offline = work / "offline" / "model.pt"
     _, record = load_model(offline)
@@ -107,7 +107,12 @@ def main() -> None:
     ap.add_argument("--work", type=Path, required=True, help="folder of the drive and runs")
     ap.add_argument("--seconds", type=float, default=300.0, help="length of the drive (s)")
     ap.add_argument("--test-step", type=int, default=30, help="score every N-th frame")
+    ap.add_argument(
+        "--set", dest="sets", action="append", default=[], help="a setting of train and stream"
+    )
     a = ap.parse_args()
+    sets = [arg for value in a.sets for arg in ("--set", value)]
+    sets = ["--config", str(a.work / "data" / "world_config.yaml"), *sets]  # the world's table
     work = a.work
     data = work / "data"
     frames = int(a.seconds * RATE)
@@ -120,12 +125,12 @@ def main() -> None:
     if not (work / "offline" / "model.pt").is_file():
         times["train_s"] = terracld(
             "train", str(data), "--seq", "00000", "--out", str(work / "offline"),
-            "--no-student", "-q",
+            "--no-student", "-q", *sets,
         )  # fmt: skip
     if not (work / "learn" / "latency.json").is_file():
         times["stream_s"] = terracld(
             "stream", str(data), "--seq", "00000", "--learn", "--realtime",
-            "--out", str(work / "learn"), "--png-every", "0", "-q",
+            "--out", str(work / "learn"), "--png-every", "0", "-q", *sets,
         )  # fmt: skip
     scores = score(data, work, a.test_step)
     latency = json.loads((work / "learn" / "latency.json").read_text())

@@ -23,7 +23,7 @@ def base_args(name: str, root: Path) -> list[str]:
     values.update(seq="00000", train_seq="00000", test_seq="00000", val_seq="00000")
     args: list[str] = []
     for p in COMMANDS[name].params:
-        if not (p.required or p.name == "out"):
+        if not (p.required or p.name in ("out", "model")):
             continue
         value = values[p.name]
         args += [value] if p.param_type_name == "argument" else [p.opts[0], value]

@@ -96,7 +96,7 @@ def stream(
     from terracld.cli.common import require_folder, setup_logging
     from terracld.config import write_resolved_config
     from terracld.data.selection import parse_selection
-    from terracld.errors import InputError
+    from terracld.errors import ConfigError, InputError
     from terracld.learning.inputs import open_sequence
     from terracld.learning.model_settings import with_model_settings
     from terracld.stream.mosaic import LevelMosaic
@@ -111,10 +111,10 @@ def stream(
     if foxglove_wait < 0:
         raise typer.BadParameter("must be >= 0", param_hint="--foxglove-wait")
     if model is None and not learn:
-        raise typer.BadParameter("is required (or --learn)", param_hint="--model")
+        raise ConfigError("--model: required (or --learn, which learns while driving)")
+    cfg = shared.resolve()
     if model is not None and not model.is_file():
         raise InputError(model, "model file not found")
-    cfg = shared.resolve()
     if model is not None:
         cfg = with_model_settings(cfg, model)
     require_folder(out)

@@ -32,7 +32,7 @@ from terracld.config import TerraConfig
 from terracld.errors import TerraError
 from terracld.evaluation.metrics import ConfusionMatrix
 from terracld.experiment.inputs import iter_feature_maps, iter_frame_inputs
-from terracld.experiment.protocol import Progress, no_progress
+from terracld.experiment.progress import Progress, no_progress
 from terracld.io import atomic_write_text
 from terracld.learning.distill import (
     DistillSet,

@@ -17,7 +17,6 @@ from __future__ import annotations
 import json
 import logging
 import time
-from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -31,17 +30,12 @@ from terracld.evaluation.metrics import N_LEVELS, ConfusionMatrix
 from terracld.evaluation.oracle import OracleAccumulator
 from terracld.experiment.inputs import FrameData, iter_frame_inputs
 from terracld.experiment.methods import GROUND_TRUTH_METHODS, make_method
+from terracld.experiment.progress import Progress, no_progress
 from terracld.io import atomic_write_text
 from terracld.learning.inputs import spread_key_frames
 from terracld.picture import yaw_of
 
 log = logging.getLogger("terracld.experiment")
-
-Progress = Callable[[Iterable, int, str], Iterable]
-
-
-def no_progress(items: Iterable, total: int, description: str) -> Iterable:
-    return items
 
 
 @dataclass

@@ -19,7 +19,7 @@ import numpy as np
 from terracld.config import TerraConfig
 from terracld.errors import InputError, TerraError
 from terracld.evaluation.metrics import ConfusionMatrix, Scores
-from terracld.experiment.protocol import Progress, no_progress
+from terracld.experiment.progress import Progress, no_progress
 
 PICTURES = "real"  # folder of the check's picture, inside the report's folder
 HEADING = "## Real scans: a sim-to-real check (not a benchmark)"
