@@ -117,3 +117,4 @@ learn:
   key_every_s: 1.0
   horizon_s: 300.0
   keep: 20
+  dense_stride: null

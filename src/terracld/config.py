@@ -320,6 +320,8 @@ class LearnConfig(_Section):
     key_every_s: float = Field(1.0, gt=0)  # s of drive between key frames offered
     horizon_s: float = Field(300.0, gt=0)  # s of drive the schedule spans learning.epochs over
     keep: int = Field(20, ge=1)  # snapshot files kept on disk, the newest (each is listed)
+    # the loop's tiling stride while learning (one core shared with nothing): null, patch.m
+    dense_stride: int | None = Field(None, ge=1)
 
 
 class DistillConfig(_Section):

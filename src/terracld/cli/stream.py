@@ -200,16 +200,20 @@ def stream(
 
 def outputs_learning(cfg, model: Path | None, sequence, out: Path):
     """The learning stream of ``--learn`` and its learner's process (started)."""
+    from terracld.errors import ConfigError
     from terracld.learning.predictor import Predictor
     from terracld.mapping.build import terrain_kwargs
     from terracld.mapping.models import make_terrain_model
     from terracld.stream.live import LearnerLink, LearningStream
     from terracld.stream.sinks import frame_stamps_ns
 
+    stride = cfg.learn.dense_stride
+    if stride is not None and not 1 <= stride <= cfg.patch.m:
+        raise ConfigError(f"learn.dense_stride must lie in [1, M={cfg.patch.m}], got {stride}")
     prior = None
     if model is not None:
         prior_cfg = cfg.model_copy(deep=True)
-        prior_cfg.patch.dense_stride = cfg.stream.dense_stride or cfg.patch.dense_stride
+        prior_cfg.patch.dense_stride = cfg.learn.dense_stride or cfg.patch.m
         prior = Predictor.load(model, prior_cfg)
     terrain = make_terrain_model(cfg.terrain.kind, **terrain_kwargs(cfg))
     if prior is not None:
@@ -267,7 +271,9 @@ def latency_table(summary: dict, predictor: str):
         if summary["keeps_up"]
         else "does NOT keep up"
         + (
-            "; `terracld distill` writes a student beside model.pt that does"
+            "; a coarser learn.dense_stride, or a quieter computer"
+            if predictor.startswith("learning")
+            else "; `terracld distill` writes a student beside model.pt that does"
             if "student" not in predictor
             else "; fewer frames (--frames) or a quieter computer"
         )

@@ -140,7 +140,13 @@ class LearningStream(StreamPredictor):
 
     @property
     def description(self) -> str:
-        return f"learning while driving, teacher at dense stride {self.cfg.stream.dense_stride}"
+        return f"learning while driving, teacher at dense stride {self.stride}"
+
+    @property
+    def stride(self) -> int:
+        """The tiling stride of the loop's teacher: ``learn.dense_stride``, else ``patch.m``
+        (one tiling a map: the loop's deadline leaves no room for more beside the learner)."""
+        return self.cfg.learn.dense_stride or self.cfg.patch.m
 
     # -- the learner's side ----------------------------------------------------------------------
 
@@ -175,8 +181,7 @@ class LearningStream(StreamPredictor):
             if newest["snapshot"] > self.snapshot:
                 core, record = load_model(self.dir / newest["file"])
                 predict_config = self.cfg.model_copy(deep=True)
-                stride = self.cfg.stream.dense_stride or self.cfg.patch.dense_stride
-                predict_config.patch.dense_stride = stride
+                predict_config.patch.dense_stride = self.stride
                 self.predictor = Predictor(core, record, predict_config)
                 self.levels = self.predictor.levels
                 self.snapshot = newest["snapshot"]
