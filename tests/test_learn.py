@@ -270,3 +270,18 @@ def test_stream_without_a_model_needs_learn(tiny_world_3, tmp_path):
     res = subprocess.run(args, capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and res.stderr.strip().count("\n") == 0, res.stderr
     assert "--model" in res.stderr and "--learn" in res.stderr
+
+
+def test_a_failed_learner_names_its_reason_and_the_loop_goes_on(tiny_world_3, tmp_path):
+    from terracld.stream.live import LearnerLink
+
+    cfg = load_config(overrides=LEARN)
+    link = LearnerLink(cfg, tmp_path, None)
+    link.send(("frames", [("not", "a pose")], None))  # the learner cannot read it
+    link.process.join(60)
+    assert not link.alive() and "exit code 1" in link.death and "ValueError" in link.death
+    assert (tmp_path / LEARN_DIR / "error.txt").is_file()
+    stream, events = learning_stream(cfg, tmp_path, link)
+    result = stream.step(stream_frames(cfg, tiny_world_3)[0])
+    assert (result.level != 255).any() and len(events) == 1
+    link.stop([], timeout=1.0)

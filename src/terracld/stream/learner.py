@@ -49,6 +49,7 @@ log = logging.getLogger("terracld.learn")
 LEARN_DIR = "learn"
 SNAPSHOTS_FILE = "snapshots.json"
 RULE_FILE = "rule.json"
+ERROR_FILE = "error.txt"  # why the learner stopped, when it failed
 NICE = 10  # the learner yields the CPU to the loop
 
 
@@ -284,10 +285,13 @@ class OnlineLearner:
 
         inputs = self.inputs()
         b = self.cfg.baselines
-        rule = fit_rule(
-            inputs.features, inputs.positives, inputs.channels, b.rule_quantile,
-            b.rule_risky_factor,
-        )  # fmt: skip
+        try:
+            rule = fit_rule(
+                inputs.features, inputs.positives, inputs.channels, b.rule_quantile,
+                b.rule_risky_factor,
+            )  # fmt: skip
+        except ValueError:  # no driven cell with an elevation yet: tried again next round
+            return
         body = {
             "scales": list(rule.scales),
             "t_traversable": rule.t_traversable,
@@ -377,6 +381,15 @@ def learner_main(cfg_json: str, out_dir: str, inbox: Any, prior: str | None) -> 
     torch.set_num_threads(1)
     cfg = TerraConfig.model_validate_json(cfg_json)
     learner = OnlineLearner(cfg, Path(out_dir), None if prior is None else Path(prior))
+    try:
+        serve(learner, inbox)
+    except BaseException as exc:  # the loop reports it; the reason stays beside the snapshots
+        atomic_write_text(learner.dir / ERROR_FILE, f"{type(exc).__name__}: {exc}\n")
+        raise
+
+
+def serve(learner: OnlineLearner, inbox: Any) -> None:
+    """Messages in, rounds and snapshots out, until the drive has ended."""
     while True:
         busy = learner.reservoir.items and not learner.stopped
         try:

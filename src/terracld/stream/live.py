@@ -26,7 +26,13 @@ from terracld.data.ontology import Level
 from terracld.learning.predictor import Predictor
 from terracld.mapping.cost import cost_terms, valid_cells
 from terracld.mapping.terrain import TerrainModel, ground_point
-from terracld.stream.learner import LEARN_DIR, RULE_FILE, SNAPSHOTS_FILE, learner_main
+from terracld.stream.learner import (
+    ERROR_FILE,
+    LEARN_DIR,
+    RULE_FILE,
+    SNAPSHOTS_FILE,
+    learner_main,
+)
 from terracld.stream.predictor import StreamPredictor, StreamResult
 
 log = logging.getLogger("terracld.learn")
@@ -55,12 +61,14 @@ class LearnerLink:
         self.process.start()
         self.dropped = 0
         self.death: str | None = None  # why the learner stopped early, once noticed
+        self.error_file = out_dir / LEARN_DIR / ERROR_FILE
 
     def alive(self) -> bool:
         if self.death is None and not self.process.is_alive():
-            self.death = (
-                f"the learner (pid {self.process.pid}) ended with exit code {self.process.exitcode}"
-            )
+            code = self.process.exitcode
+            self.death = f"the learner (pid {self.process.pid}) ended with exit code {code}"
+            if self.error_file.is_file():
+                self.death += f" ({self.error_file.read_text().strip()})"
         return self.death is None
 
     def send(self, message: tuple) -> None:
