@@ -40,30 +40,35 @@ LEARN = [
 ]
 
 
-def test_a_key_frame_is_labelled_only_once_its_last_pose_is_reached(tiny_world_3):
+def test_a_key_frame_is_labelled_at_once_and_again_when_its_last_pose_is_reached(tiny_world_3):
     cfg = load_config(overrides=[*TINY, "labels.past_frames=2", "labels.future_frames=3"])
     dataset = open_from_config(
         tiny_world_3, cfg.data, cfg.ground_truth, cfg.vehicle.body_to_lidar()
     )
     seq = dataset.sequence("00000")
     poses = seq.poses
+    wb = body_poses(poses, cfg.vehicle.body_to_lidar())
+    contacts = np.asarray(cfg.vehicle.contact_points())
     labeller = Labeller(cfg)
     fmaps = dict(iter_feature_maps(cfg, seq, [5]))
+    grid = fmaps[5].grid
     for position in range(16):
         labeller.add_pose(position, poses[position])
         if position == 5:
-            labeller.add_key(5, 5, fmaps[5].features, fmaps[5].grid)
+            first = labeller.add_key(5, 5, fmaps[5].features, grid)
+            assert first.labelled_until == 5 and not first.complete  # the track behind it
+            behind = positive_mask(wb[:6], 5, grid, contacts, 2, 3)
+            np.testing.assert_array_equal(first.positive, behind)
         ready = labeller.ready()
         if position < 8:
             assert ready == []  # pose 5 + 3 not reached yet
         if position == 8:
             (item,) = ready
-            assert item.labelled_until == 8 <= labeller.reached
-            wb = body_poses(poses, cfg.vehicle.body_to_lidar())
-            contacts = np.asarray(cfg.vehicle.contact_points())
-            offline = positive_mask(wb, 5, fmaps[5].grid, contacts, 2, 3)
+            assert item.labelled_until == 8 <= labeller.reached and item.complete
+            offline = positive_mask(wb, 5, grid, contacts, 2, 3)
             np.testing.assert_array_equal(item.positive, offline)  # as training labels it
-            assert item.positive.any()
+            assert item.positive.sum() > first.positive.sum()
+            assert item.uid != first.uid  # a new pseudo-label row for the new label
 
 
 def test_the_reservoir_never_holds_a_label_from_a_pose_not_yet_reached(tiny_world_3, tmp_path):
@@ -79,8 +84,8 @@ def test_the_reservoir_never_holds_a_label_from_a_pose_not_yet_reached(tiny_worl
         for item in learner.reservoir.items:
             assert item.labelled_until <= learner.labeller.reached
         assert len(learner.labeller.pending) <= 5  # the keys waiting for 4 more poses
-    assert len(learner.reservoir.items) == 6  # learn.reservoir, of 12 labelled so far
-    assert learner.reservoir.offered == 16 - 4
+    assert len(learner.reservoir.items) == 6  # learn.reservoir, of the 16 offered
+    assert learner.reservoir.offered == 16
 
 
 def test_the_reservoir_is_bounded_and_a_uniform_sample():
@@ -254,7 +259,7 @@ def test_a_key_frame_is_labelled_once_the_vehicle_has_left_its_map(tiny_world_3)
             labelled_at, item = position, ready[0]
             break
     assert labelled_at is not None and labelled_at < 2 + cfg.labels.future_frames
-    assert item.labelled_until == labelled_at  # the poses reached, none beyond
+    assert item.labelled_until == labelled_at and item.complete  # the poses reached, no more
     wb = body_poses(seq.poses[: labelled_at + 1], cfg.vehicle.body_to_lidar())
     contacts = np.asarray(cfg.vehicle.contact_points())
     reached = positive_mask(wb, 2, fmap.grid, contacts, cfg.labels.past_frames, 300)

@@ -6,11 +6,11 @@ The loop sends, in drive order, every fused frame's pose and stamp and every key
 learner
 
 1. labels a key frame at drive position i (G_p: the footprints of the poses i − past … i +
-   future, ``labels.*``) once the pose of i + future has arrived or the vehicle has left the
-   key frame's map, from the poses reached: no label holds a pose the vehicle has not
-   reached (:class:`Labeller`);
+   future, ``labels.*``) from the poses reached: at once (the track behind the vehicle), and
+   again once the pose of i + future has arrived or the vehicle has left the key frame's map;
+   no label holds a pose the vehicle has not reached (:class:`Labeller`);
 2. keeps at most ``learn.reservoir`` labelled key frames, a uniform sample of all so far
-   (:class:`Reservoir`, Vitter's algorithm R);
+   (:class:`Reservoir`, Vitter's algorithm R; a relabelled one takes its own place);
 3. trains the LW-Transformer and the prototypes on them without end, one pass over the
    reservoir a round, at the epoch of the schedule that the drive's time has reached
    (``learning.epochs`` spread over ``learn.horizon_s`` s of drive, then the last epoch's);
@@ -57,13 +57,14 @@ NICE = 10  # the learner yields the CPU to the loop
 class KeyFrame:
     """A labelled key frame of the reservoir."""
 
-    uid: int  # order of arrival among key frames
-    position: int  # position in the drive (frames fused before it)
+    uid: int  # order of labelling: a relabelled key frame gets a new one
+    position: int  # position in the drive (frames fused before it): the key frame's identity
     frame: int  # the frame's number in its recording
     features: np.ndarray  # (C, n, n) float32 F_t
     positive: np.ndarray  # (n, n) bool G_p
     grid: LocalGrid
     labelled_until: int  # drive position of the last pose its label used
+    complete: bool = True  # False: labelled from the poses so far, relabelled when complete
 
 
 def rss_mb() -> float:
@@ -96,6 +97,15 @@ class Reservoir:
             return slot
         return None
 
+    def relabel(self, item: KeyFrame) -> int | None:
+        """Put ``item`` in place of the held key frame of its position; that slot, or None
+        when it is not held (sampling was decided when the key frame was first offered)."""
+        for slot, held in enumerate(self.items):
+            if held.position == item.position:
+                self.items[slot] = item
+                return slot
+        return None
+
 
 class Labeller:
     """Poses of the drive as they arrive, and key frames waiting for the poses of their label."""
@@ -113,8 +123,13 @@ class Labeller:
         self.poses[position] = lidar_pose @ self.t_lidar_body
         self.reached = max(self.reached, position)
 
-    def add_key(self, position: int, frame: int, features: np.ndarray, grid: LocalGrid) -> None:
+    def add_key(self, position: int, frame: int, features: np.ndarray, grid: LocalGrid) -> KeyFrame:
+        """The key frame labelled at once from the poses reached (the track behind the
+        vehicle); it waits to be labelled again from its whole span (:meth:`ready`)."""
         self.pending.append((position, frame, features, grid))
+        item = self._label(position, frame, features, grid)
+        item.complete = False
+        return item
 
     def left(self, grid: LocalGrid) -> bool:
         """Whether the vehicle, at its last pose, has left ``grid`` by more than its wheelbase:
@@ -130,7 +145,7 @@ class Labeller:
         return not inside
 
     def ready(self, final: bool = False) -> list[KeyFrame]:
-        """The key frames whose label is complete, labelled from the poses reached: the pose
+        """The key frames whose label is complete, labelled again from the poses reached: the pose
         of position + future has arrived, or the vehicle has left the key frame's map (a later
         return to it is not waited for), or the drive has ended (``final``)."""
         done, waiting = [], []
@@ -199,11 +214,13 @@ class OnlineLearner:
         if kind == "frames" and message[2] is not None:
             position, frame, features, channels, grid = message[2]
             self.channels = tuple(channels)
-            self.labeller.add_key(position, frame, features.astype(np.float32), grid)
+            item = self.labeller.add_key(position, frame, features.astype(np.float32), grid)
+            if self.reservoir.offer(item) is not None:
+                self.changed = True
         elif kind == "stop":
             self.stopped = True
         for item in self.labeller.ready(final=self.stopped):
-            if self.reservoir.offer(item) is not None:
+            if self.reservoir.relabel(item) is not None:
                 self.changed = True
 
     # -- training --------------------------------------------------------------------------------
