@@ -40,6 +40,18 @@ LEARN = [
 ]
 
 
+def drive(learner: OnlineLearner, cfg, world: Path, key_every: int):
+    """Route 00000 sent to ``learner`` as the loop sends it (2 Hz), a key frame every
+    ``key_every`` frames; yields after each frame."""
+    dataset = open_from_config(world, cfg.data, cfg.ground_truth, cfg.vehicle.body_to_lidar())
+    seq = dataset.sequence("00000")
+    for position, (t, fmap) in enumerate(iter_feature_maps(cfg, seq, list(seq.indices))):
+        key = (position, t, fmap.features, fmap.channels, fmap.grid)
+        pose = (position, position * 0.5, seq.poses[t])
+        learner.handle(("frames", [pose], key if position % key_every == 0 else None))
+        yield position
+
+
 def test_a_key_frame_is_labelled_at_once_and_again_when_its_last_pose_is_reached(tiny_world_3):
     cfg = load_config(overrides=[*TINY, "labels.past_frames=2", "labels.future_frames=3"])
     dataset = open_from_config(
@@ -74,13 +86,7 @@ def test_a_key_frame_is_labelled_at_once_and_again_when_its_last_pose_is_reached
 def test_the_reservoir_never_holds_a_label_from_a_pose_not_yet_reached(tiny_world_3, tmp_path):
     cfg = load_config(overrides=[*LEARN, "labels.future_frames=4"])
     learner = OnlineLearner(cfg, tmp_path)
-    dataset = open_from_config(
-        tiny_world_3, cfg.data, cfg.ground_truth, cfg.vehicle.body_to_lidar()
-    )
-    seq = dataset.sequence("00000")
-    for position, (t, fmap) in enumerate(iter_feature_maps(cfg, seq, list(seq.indices))):
-        key = (position, t, fmap.features, fmap.channels, fmap.grid)
-        learner.handle(("frames", [(position, position * 0.5, seq.poses[t])], key))
+    for _ in drive(learner, cfg, tiny_world_3, key_every=1):
         for item in learner.reservoir.items:
             assert item.labelled_until <= learner.labeller.reached
         assert len(learner.labeller.pending) <= 5  # the keys waiting for 4 more poses
@@ -106,14 +112,7 @@ def learned(tiny_world_3, tmp_path_factory):
     out = tmp_path_factory.mktemp("learned")
     cfg = load_config(overrides=LEARN)
     learner = OnlineLearner(cfg, out)
-    dataset = open_from_config(
-        tiny_world_3, cfg.data, cfg.ground_truth, cfg.vehicle.body_to_lidar()
-    )
-    seq = dataset.sequence("00000")
-    for position, (t, fmap) in enumerate(iter_feature_maps(cfg, seq, list(seq.indices))):
-        key = (position, t, fmap.features, fmap.channels, fmap.grid)
-        pose = (position, position * 0.5, seq.poses[t])
-        learner.handle(("frames", [pose], key if position % 2 == 0 else None))
+    for _ in drive(learner, cfg, tiny_world_3, key_every=2):
         learner.work()
     learner.handle(("stop", []))
     while learner.work() and len(learner.snapshots) < 2:
