@@ -55,13 +55,7 @@ def model(data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     cfg = load_config(KITTI, TINY)
     dataset = open_from_config(data, cfg.data, cfg.ground_truth, cfg.vehicle.body_to_lidar())
     frames = list(iter_frame_inputs(cfg, dataset, "01", [0, 1, 2], with_ground_truth=False))
-    inputs = FrameInputs(
-        frames=[f.index for f in frames],
-        features=[f.features for f in frames],
-        positives=[f.positive for f in frames],
-        channels=frames[0].channels,
-        grids=[f.grid for f in frames],
-    )
+    inputs = FrameInputs.of_frames(frames)
     out = tmp_path_factory.mktemp("tiny_model")
     with pytest.MonkeyPatch.context() as mp:  # the tiny_schedule fixture, for this module
         mp.setattr(step, "PROTOTYPE_SEED_EPOCH", 1)

@@ -38,13 +38,7 @@ class CldMethod:
         from terracld.learning.predictor import Predictor
         from terracld.learning.training import resolve_device, run_training
 
-        inputs = FrameInputs(
-            frames=[f.index for f in frames],
-            features=[f.features for f in frames],
-            positives=[f.positive for f in frames],
-            channels=frames[0].channels,
-            grids=[f.grid for f in frames],
-        )
+        inputs = FrameInputs.of_frames(frames)
         device = resolve_device(self.config.learning.device)
         self.core, self.record = run_training(
             self.config, inputs, self.work_dir, device, progress=self.progress

@@ -25,6 +25,17 @@ class FrameInputs:
     grids: list[Any]  # terracld.mapping.grid.LocalGrid of each frame
     source: Path | None = None  # where they were read from (named in messages)
 
+    @classmethod
+    def of_frames(cls, frames: Sequence[Any]) -> FrameInputs:
+        """The key frames of an experiment's ``FrameData`` (``experiment/inputs.py``)."""
+        return cls(
+            frames=[f.index for f in frames],
+            features=[f.features for f in frames],
+            positives=[f.positive for f in frames],
+            channels=frames[0].channels,
+            grids=[f.grid for f in frames],
+        )
+
 
 def spread_key_frames(indices: Sequence[int], count: int) -> list[int]:
     """``count`` frames spread evenly along a sequence (all of them if it has fewer)."""

@@ -142,6 +142,7 @@ class LearningStream(StreamPredictor):
         self.has_poses = True
         self.student = None
         self._key_due = False
+        self.told_death = False  # the learner's death has been reported
         self.poses: list[tuple[int, float, np.ndarray]] = []  # fused, not sent yet
         self.first_stamp: float | None = None
         self.drive_s = 0.0
@@ -174,8 +175,8 @@ class LearningStream(StreamPredictor):
         """Swap in the newest published snapshot (or rule), between two frames."""
         from terracld.learning.model_file import load_model
 
-        if not self.link.alive() and not getattr(self, "_told_death", False):
-            self._told_death = True
+        if not self.link.alive() and not self.told_death:
+            self.told_death = True
             self.on_event(f"learner: {self.link.death}; streaming on with {self.source}")
         listing = self.dir / SNAPSHOTS_FILE
         try:
