@@ -1,4 +1,4 @@
-"""The real KITTI drive in ../shared/data/kitti-odometry-00 (10 scans, 7.7 m, poses, no labels).
+"""The real KITTI drive in ../shared/data/kitti-odometry-00 (10 scans, poses, no labels).
 
 Skipped, with the reason, where that folder is absent. Each figure is one that a wrong pose
 chain fails: the fused map's sharpness is computed for the reader's LiDAR poses and for the
@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +29,11 @@ from terracld.mapping.terrain import FeatureMap, ground_point
 REPO = Path(__file__).resolve().parents[1]
 KITTI = REPO.parent / "shared" / "data" / "kitti-odometry-00"
 KITTI_PRESET = REPO / "configs" / "kitti.yaml"
-SHARP = 0.05  # m, median √Σ̂ of the road-like cells after ten scans (issue 13)
+SHARP = 0.05  # m, median √Σ̂ of the road-like cells after ten scans: a paved road's relief
+# and the HDL-64E's ranging noise (2 cm) leave less; a pose chain off by degrees smears more
+ON_ROAD = 0.06  # m, the road under the car about the ground point: KITTI gives the Velodyne's
+# height to the centimetre, a road's camber (2.5 %) over half the track adds 0.02 m, the
+# ranging noise 0.02 m
 ROAD_NEAR = 15.0  # m, road-like cells: observed, within this of the vehicle ...
 ROAD_HEIGHT = 0.3  # m, ... and within this of its ground height
 
@@ -97,6 +102,36 @@ def distance_to_path(points: np.ndarray, path: np.ndarray) -> np.ndarray:
     return np.linalg.norm(points[:, None] - foot, axis=2).min(axis=1)
 
 
+def described_route(kitti: Path) -> float:
+    """m, the route the data's README states ("The vehicle drives X m over the ten scans")."""
+    text = (kitti / "README.md").read_text()
+    match = re.search(r"drives ([0-9.]+) m over the ten scans", text)
+    assert match, f"{kitti / 'README.md'} no longer states the route"
+    return float(match.group(1))
+
+
+def blind_zone(points: np.ndarray, half_width: float, min_range: float) -> tuple[float, float]:
+    """m, the nearest return ahead and behind the sensor (``points: (P, 4)``, sensor frame)
+    within ``half_width`` of its x axis, beyond ``min_range`` (the car's own returns): the
+    ground closer than these is hidden from the scan by the car itself."""
+    lane = points[
+        (np.abs(points[:, 1]) <= half_width) & (np.linalg.norm(points[:, :3], axis=1) > min_range)
+    ]
+    return float(lane[lane[:, 0] > 0, 0].min()), float(-lane[lane[:, 0] < 0, 0].max())
+
+
+def beyond_blind_zones(fmap: FeatureMap, poses: np.ndarray, zones) -> np.ndarray:
+    """``(n, n)`` bool: the cells of ``fmap`` beyond the blind zone ``(ahead, behind)`` of at
+    least one scan, along its heading (``poses: (S, 4, 4)``, the LiDAR's)."""
+    xs, ys = fmap.grid.centres()
+    out = np.zeros(xs.shape, bool)
+    for pose, (ahead, behind) in zip(poses, zones, strict=True):
+        heading = pose[:2, 0] / np.linalg.norm(pose[:2, 0])
+        along = (xs - pose[0, 3]) * heading[0] + (ys - pose[1, 3]) * heading[1]
+        out |= (along >= ahead) | (along <= -behind)
+    return out
+
+
 def camera_poses_and_tr(kitti: Path) -> tuple[np.ndarray, np.ndarray]:
     seq = kitti / "sequences" / "00"
     return read_poses(seq / "poses.txt"), read_velo_to_cam(seq / "calib.txt")
@@ -105,14 +140,21 @@ def camera_poses_and_tr(kitti: Path) -> tuple[np.ndarray, np.ndarray]:
 def test_reader_gives_ten_frames_and_lidar_poses_through_tr(kitti: Path, sequence):
     assert sequence.indices == list(range(10))
     assert not sequence.has_labels
-    assert route_length(sequence.poses) == pytest.approx(7.7, abs=0.05)
     cam, tr = camera_poses_and_tr(kitti)
     assert tr is not None
     np.testing.assert_allclose(sequence.poses, np.linalg.inv(tr) @ cam @ tr, atol=1e-9)
-    # LiDAR poses: the car drives along the LiDAR's x (forward), the camera's poses along z
+    # the route: the Velodyne's path is the camera's moved by Tr, so its length is the camera's
+    # to the few millimetres the car's small turn moves the 0.3 m lever, and the data states it
+    route = route_length(sequence.poses)
+    assert route == pytest.approx(route_length(cam), abs=0.01)
+    assert route == pytest.approx(described_route(kitti), abs=0.005)
+    # at 10 Hz a car in town moves 0.3-1.5 m a scan (11-54 km/h)
+    steps = np.linalg.norm(np.diff(sequence.poses[:, :3, 3], axis=0), axis=1)
+    assert np.all((steps > 0.3) & (steps < 1.5)), steps
+    # LiDAR poses: the car drives straight along the LiDAR's x (forward), the camera's along z
     travel = sequence.poses[-1, :3, 3] - sequence.poses[0, :3, 3]
-    assert travel[0] > 7.5 and abs(travel[2]) < 0.3
-    assert abs(cam[-1, 2, 3]) > 7.5 and abs(cam[-1, 0, 3]) < 0.5
+    assert travel[0] > 0.99 * route and abs(travel[2]) < 0.05 * route
+    assert abs(cam[-1, 2, 3]) > 0.99 * route and abs(cam[-1, 0, 3]) < 0.05 * route
     assert 120_000 < len(sequence.frame(0).points) < 126_000
 
 
@@ -127,14 +169,16 @@ def test_kitti_preset_puts_the_ground_point_on_the_road(preset, sequence, scans)
         if under.sum() >= 20:  # the road under the car, seen from the scans before
             heights.append(float(np.median(fmap.channel("mu_obs")[under])))
     assert len(heights) >= 5
-    assert max(abs(h) for h in heights) <= 0.15, heights
-    # The Warthog's mounting (LiDAR 1.4 m up) puts the ground point 0.3 m above the road.
+    assert max(abs(h) for h in heights) <= ON_ROAD, heights
+    # The Warthog's mounting puts the ground point as much above the road as its LiDAR is
+    # lower than the KITTI car's.
     warthog = load_config(REPO / "configs" / "warthog.yaml")
     t_bl = warthog.vehicle.body_to_lidar()
     last = fused_maps(warthog, scans, sequence.poses)[-1]
     under = footprint_cells(last, sequence.poses[-1] @ np.linalg.inv(t_bl), v.length, v.width)
     under &= last.channel("observed") > 0
-    assert np.median(last.channel("mu_obs")[under]) < -0.25
+    offset = warthog.vehicle.lidar_xyz[2] - preset.vehicle.lidar_xyz[2]  # m, < 0
+    assert np.median(last.channel("mu_obs")[under]) == pytest.approx(offset, abs=ON_ROAD)
 
 
 def _rot_y(angle: float) -> np.ndarray:
@@ -181,16 +225,23 @@ def test_wheel_track_positives_lie_on_flat_cells_of_the_driven_lane(preset, sequ
     positive = lf.positive
     observed = fmap.channel("observed") > 0
     assert positive.sum() > 300
-    assert (positive & observed).sum() >= 0.7 * positive.sum()
+    # The car hides the ground close around it from its own LiDAR (bonnet ahead, roof and
+    # tailgate behind): a positive cell can be observed only where it lies beyond one scan's
+    # blind zone, measured on that scan. Those are observed, and only those.
+    v = preset.vehicle
+    zones = [blind_zone(p, v.track / 2, preset.terrain.min_range) for p in scans]
+    visible = beyond_blind_zones(fmap, sequence.poses, zones)
+    assert (positive & visible).sum() >= 0.5 * positive.sum()
+    assert (positive & visible & observed).sum() >= 0.9 * (positive & visible).sum()
+    assert (positive & ~visible & observed).sum() <= 0.1 * (positive & ~visible).sum()
     assert np.median(fmap.channel("dz")[positive & observed]) <= 0.05
     # the lane: a strip as wide as the track along the path of the body's origin, from half a
     # wheelbase behind the first pose to half a wheelbase ahead of the last
-    v = preset.vehicle
+    xs, ys = fmap.grid.centres()
     body = sequence.poses @ np.linalg.inv(v.body_to_lidar())  # (S, 4, 4)
     ahead = body[-1, :2, 3] + v.wheelbase / 2 * body[-1, :2, 0]
     behind = body[0, :2, 3] - v.wheelbase / 2 * body[0, :2, 0]
     path = np.vstack([behind, body[:, :2, 3], ahead])  # (S + 2, 2)
-    xs, ys = fmap.grid.centres()
     cells = np.c_[xs[positive], ys[positive]]  # (P, 2)
     cell = preset.grid.cell_size
     assert distance_to_path(cells, path).max() <= v.track / 2 + cell
@@ -199,7 +250,7 @@ def test_wheel_track_positives_lie_on_flat_cells_of_the_driven_lane(preset, sequ
     nearest = np.linalg.norm(samples[:, None] - cells[None], axis=2).min(axis=1)
     assert nearest.max() <= cell
     # and the road there is where the car's wheels were: heights near the ground point
-    assert np.abs(np.median(fmap.channel("mu_obs")[positive & observed])) <= 0.15
+    assert np.abs(np.median(fmap.channel("mu_obs")[positive & observed])) <= ON_ROAD
 
 
 def test_tilted_poses_are_levelled_to_the_same_map(kitti: Path, preset, scans, caplog):
