@@ -16,6 +16,7 @@ from terracld.experiment.ablation import GROUPS, run_ablations
 from terracld.experiment.benchmark import QUICK
 from terracld.experiment.protocol import run_experiment, write_experiment
 from terracld.experiment.report import ablation_table, methods_table
+from terracld.experiment.split import Split
 
 # the tiny model of `terracld benchmark --quick` (one epoch, D = 8, one block)
 TINY = list(QUICK.overrides)
@@ -37,13 +38,12 @@ def test_experiment_scores_every_method_and_writes_the_outputs(tiny_world: Path,
     result = run_experiment(
         config,
         tiny_world,
-        "00000",
-        "00001",
+        Split.of("00000", "00001", test_frames="0:16:4"),
         ["rule", "cld"],
-        test_frames="0:16:4",
         work_dir=tmp_path / "runs",
     )
-    assert result.train_frames == [0, 8, 15] and result.test_frames == [0, 4, 8, 12]
+    assert [k.index for k in result.train_frames] == [0, 8, 15]
+    assert [k.index for k in result.test_frames] == [0, 4, 8, 12]
     metrics = write_experiment(result, config, tmp_path, {})
     for name in ("rule", "cld"):
         saved = json.loads((tmp_path / name / "metrics.json").read_text())
@@ -77,11 +77,12 @@ def test_ground_truth_reaches_only_the_upper_bound(tiny_world: Path, tmp_path: P
         lambda name, cfg, work_dir=None: Spy() if name == "spy" else real(name, cfg, work_dir),
     )
     config = load_config(overrides=TINY)
-    run_experiment(config, tiny_world, "00000", "00001", ["spy"], test_frames="0")
+    run_experiment(config, tiny_world, Split.of("00000", "00001", test_frames="0"), ["spy"])
     assert all(levels is None for levels in seen["levels"])
     assert any(p.any() for p in seen["positive"])
     for bound in ("supervised", "supervised_net"):
-        run_experiment(config, tiny_world, "00000", "00001", ["spy", bound], test_frames="0")
+        split = Split.of("00000", "00001", test_frames="0")
+        run_experiment(config, tiny_world, split, ["spy", bound])
         assert all(levels is None for levels in seen["levels"])  # even beside an upper bound
 
 

@@ -15,6 +15,7 @@ from terracld.experiment import methods
 from terracld.experiment import protocol as runner
 from terracld.experiment.pipeline import run_experiment_command
 from terracld.experiment.protocol import run_experiment
+from terracld.experiment.split import Split
 from test_experiment import TINY
 
 
@@ -114,13 +115,9 @@ def test_a_test_routes_frames_never_reach_a_fit(
     result = run_experiment(
         config,
         tiny_world_3,
-        "00000",
-        "00002",
+        Split.of("00000", "00002", "00001", val_frames="0:16:8", test_frames="0:16:8"),
         ["rule", "ordae", "supervised", "supervised_net", "cld"],
-        test_frames="0:16:8",
         work_dir=tmp_path / "runs",
-        val_seq="00001",
-        val_frames="0:16:8",
     )
     names = {c[0] for c in calls}
     assert {
@@ -143,7 +140,7 @@ def test_a_test_routes_frames_never_reach_a_fit(
     assert {s for n, _, s in calls if n.endswith("select") for s in s} == {"00001"}
     assert any(scored) and not all(scored)  # the test route was predicted, validation too
     assert result.sequences == {"training": "00000", "validation": "00001", "test": "00002"}
-    assert result.val_frames == [0, 8]
+    assert result.val_frames == [("00001", 0), ("00001", 8)]
     # The oracle diagnostic reads our per-cell classes: K classes, the model's own levels.
     oracle = result.methods["cld"].metrics(result.test_frames)["oracle"]
     assert len(oracle["classes"]) == config.learning.k
@@ -164,14 +161,10 @@ def test_validation_choices_are_made_there_and_recorded(
     metrics = run_experiment_command(
         config,
         tiny_world_3,
-        "00000",
-        "00002",
+        Split.of("00000", "00002", "00001", val_frames="0:16:4", test_frames="0:16:8"),
         ["rule", "ordae"],
         tmp_path,
-        test_frames="0:16:8",
         tsne=False,
-        val_seq="00001",
-        val_frames="0:16:4",
     )
     rule = json.loads((tmp_path / "rule" / "metrics.json").read_text())
     assert rule == json.loads(json.dumps(metrics["rule"]))
@@ -202,12 +195,8 @@ def test_the_chosen_value_is_the_one_used_on_the_test_route(
         return run_experiment(
             config,
             tiny_world_3,
-            "00000",
-            "00002",
+            Split.of("00000", "00002", "00001", val_frames="0:16:8", test_frames="0:16:8"),
             ["rule"],
-            test_frames="0:16:8",
-            val_seq="00001",
-            val_frames="0:16:8",
         )
 
     runs = {}
@@ -222,12 +211,9 @@ def test_the_chosen_value_is_the_one_used_on_the_test_route(
 def test_sequences_must_differ(tiny_world_3: Path):
     from terracld.errors import TerraError
 
-    with pytest.raises(TerraError, match="must differ"):
+    with pytest.raises(TerraError, match="in the validation and the test sequences"):
+        Split.of("00000", "00002", "00002")
+    with pytest.raises(TerraError, match="lacks"):
         run_experiment(
-            load_config(overrides=TINY),
-            tiny_world_3,
-            "00000",
-            "00002",
-            ["rule"],
-            val_seq="00002",
+            load_config(overrides=TINY), tiny_world_3, Split.of("00000", "00007"), ["rule"]
         )

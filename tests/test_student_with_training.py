@@ -102,14 +102,16 @@ def test_an_experiment_chooses_the_students_epoch_on_its_validation_drive(
 ):
     from terracld.config import load_config
     from terracld.experiment.pipeline import run_experiment_command
+    from terracld.experiment.split import Split
     from test_experiment import TINY as EXPERIMENT_TINY
 
     monkeypatch.setattr(distill_mod, "teacher_probabilities", rule_teacher)
     monkeypatch.setattr(distill_mod, "STUDENT_EPOCHS", 40)  # the tiny maps give few steps
     config = load_config(overrides=[*EXPERIMENT_TINY, "learning.epochs=1"])
     metrics = run_experiment_command(
-        config, tiny_world_3, "00000", "00002", ["cld"], tmp_path,
-        test_frames="0:16:8", tsne=False, val_seq="00001", val_frames="0:16:4",
+        config, tiny_world_3,
+        Split.of("00000", "00002", "00001", val_frames="0:16:4", test_frames="0:16:8"),
+        ["cld"], tmp_path, tsne=False,
     )  # fmt: skip
     student = metrics["cld"]["student"]
     assert student["written"], student

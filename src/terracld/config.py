@@ -151,6 +151,9 @@ class LabelConfig(_Section):
 
     past_frames: NonNegativeInt = 300  # frames before t whose contacts label F_t (t_p = t - this)
     future_frames: NonNegativeInt = 300  # frames after t (t_f = t + this); offline labelling
+    # the poses poses.txt records past the last scan (the vehicle's later path) label the
+    # cells they cross in the terrain model of the scans there are
+    after_last_scan: bool = True
 
 
 class PatchConfig(_Section):

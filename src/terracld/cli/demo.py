@@ -143,6 +143,7 @@ def demo(
     from terracld.errors import ConfigError, InputError
     from terracld.experiment.ablation import read_ablation
     from terracld.experiment.pipeline import run_experiment_command
+    from terracld.experiment.split import Split
     from terracld.sim.worlds import world_config
 
     setup_logging()
@@ -168,13 +169,9 @@ def demo(
     metrics = run_experiment_command(
         cfg,
         data,
-        "00000",
-        "00002",
+        Split.of("00000", "00002", "00001", val_frames=val_frames, test_frames=test_frames),
         names,
         out / "experiment",
-        val_seq="00001",
-        val_frames=val_frames,
-        test_frames=test_frames,
         progress=rich_progress(shared.quiet),
         title=f"terracld demo: simulated {world} world",
         ablation=ablation,

@@ -18,27 +18,35 @@ from terracld.cli.common import (
 )
 
 DataOption = Annotated[Path, typer.Option("--data", "-d", help="Dataset root (RELLIS-3D layout).")]
-TrainSeqOption = Annotated[str, typer.Option("--train-seq", help="Sequence the vehicle drove.")]
-TestSeqOption = Annotated[str, typer.Option("--test-seq", help="Labelled sequence to score on.")]
+TrainSeqOption = Annotated[
+    str,
+    typer.Option("--train-seq", help="Sequences the vehicle drove: 00, 00-05 or 00,03."),
+]
+TestSeqOption = Annotated[
+    str, typer.Option("--test-seq", help="Labelled sequences to score on: 08, 08-10 or 08,10.")
+]
 ValSeqOption = Annotated[
     str | None,
     typer.Option(
         "--val-seq",
-        help="Labelled validation sequence: scored, and what a method chooses is chosen on it.",
+        help="Labelled validation sequences (06 or 06,07): scored, and what a method chooses "
+        "is chosen on them.",
     ),
 ]
 ValFramesOption = Annotated[
-    str | None, typer.Option("--val-frames", help="Validation frames; default every 5th.")
+    str | None,
+    typer.Option("--val-frames", help="Validation frames of each sequence; default every 5th."),
 ]
 TrainFramesOption = Annotated[
     str | None,
     typer.Option(
         "--train-frames",
-        help="Key frames (0-49, 0:2000:40, ...); default learning.key_frames spread evenly.",
+        help="Key frames of each training sequence (0-49, 0:2000:40, ...); default "
+        "learning.key_frames spread evenly over all of them.",
     ),
 ]
 TestFramesOption = Annotated[
-    str | None, typer.Option("--test-frames", help="Test frames; default all.")
+    str | None, typer.Option("--test-frames", help="Test frames of each sequence; default all.")
 ]
 AblationOption = Annotated[
     Path | None,
@@ -103,6 +111,7 @@ def experiment(
     from terracld.errors import TerraError
     from terracld.experiment.methods import METHOD_NAMES
     from terracld.experiment.pipeline import run_experiment_command
+    from terracld.experiment.split import Split
 
     setup_logging()
     cfg = shared.resolve(*epochs_override(epochs), *student_overrides(student))
@@ -116,20 +125,16 @@ def experiment(
     bad = [m for m in methods if m not in METHOD_NAMES]
     if bad:
         raise TerraError(f"unknown method {bad[0]!r} ({', '.join(METHOD_NAMES)})")
+    split = Split.of(train_seq, test_seq, val_seq, train_frames, val_frames, test_frames)
     metrics = run_experiment_command(
         cfg,
         data,
-        train_seq,
-        test_seq,
+        split,
         methods,
         out,
-        train_frames,
-        test_frames,
         progress=rich_progress(shared.quiet),
         tsne=tsne,
         ablation=ablation,
-        val_seq=val_seq,
-        val_frames=val_frames,
     )
     for name, m in metrics.items():
         val = m.get("validation")
@@ -178,27 +183,18 @@ def ablation(
     from terracld.experiment.ablation import default_variants, run_ablations
     from terracld.experiment.protocol import run_experiment, write_experiment
     from terracld.experiment.report import render_k_plot, write_report
+    from terracld.experiment.split import Split, role_name
 
     setup_logging()
     # the variants compare figures: no student after each training
     base = shared.resolve("distill.with_training=false", *epochs_override(epochs))
     chosen = [g.strip() for g in groups.split(",") if g.strip()]
     progress = rich_progress(shared.quiet)
+    split = Split.of(train_seq, test_seq, val_seq, train_frames, val_frames, test_frames)
 
     def run_variant(cfg, folder: Path) -> dict:
         result = run_experiment(
-            cfg,
-            data,
-            train_seq,
-            test_seq,
-            ["cld"],
-            train_frames,
-            test_frames,
-            n_figures=1,
-            progress=progress,
-            work_dir=folder / "runs",
-            val_seq=val_seq,
-            val_frames=val_frames,
+            cfg, data, split, ["cld"], n_figures=1, progress=progress, work_dir=folder / "runs"
         )
         m = write_experiment(result, cfg, folder, {"variant": folder.name})["cld"]
         val = m.get("validation")
@@ -214,9 +210,9 @@ def ablation(
         render_k_plot(out / "k_plot.png", table["k"])
     meta = {
         "data": str(data),
-        "training sequence": train_seq,
-        **({"validation sequence": val_seq} if val_seq else {}),
-        "test sequence": test_seq,
+        "training sequence": role_name(split.train),
+        **({"validation sequence": role_name(split.val)} if split.val else {}),
+        "test sequence": role_name(split.test),
         "groups": ", ".join(chosen),
     }
     write_report(

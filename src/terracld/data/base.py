@@ -14,7 +14,7 @@ import re
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -61,6 +61,16 @@ class DatasetReader(Protocol):
     def sequences(self) -> list[str]: ...
 
     def sequence(self, name: str) -> SequenceReader: ...
+
+
+def drive_poses(seq: Any, after_last_scan: bool) -> np.ndarray:
+    """The LiDAR poses of the drive ``(S [+ A], 4, 4)``, index = frame: the scans' poses and,
+    with ``after_last_scan``, the later path that ``poses.txt`` records past the last scan."""
+    poses = seq.require_poses()
+    after = getattr(seq, "path_after", None)  # readers without a later path have none
+    if not after_last_scan or after is None or not len(after):
+        return poses
+    return np.concatenate([poses, after])
 
 
 def read_scan(path: Path) -> np.ndarray:
@@ -155,6 +165,8 @@ class FolderSequence:
     keep_padding: bool = False
     checked: bool = False  # a scan was checked for plausibility (once a sequence)
     stamps: np.ndarray | None = None  # (S,) int64 ns of each frame, from times.txt (KITTI)
+    # (A, 4, 4) LiDAR poses of poses.txt past the last scan: the vehicle's later path
+    path_after: np.ndarray | None = None
 
     @classmethod
     def open(
@@ -187,7 +199,7 @@ class FolderSequence:
         if not paths:
             raise InputError(scan_dir, "empty sequence: no .bin scans")
         indices = sorted(paths)
-        poses = None
+        poses = path_after = None
         if poses_path.exists():
             poses = read_poses(poses_path)
             if pose_transform is not None:
@@ -198,21 +210,14 @@ class FolderSequence:
                     f"has {len(poses)} poses but the sequence has frame {indices[-1]} "
                     f"(line {indices[-1] + 1} needed): poses.txt is short",
                 )
-            if len(poses) > indices[-1] + 1:
-                log.warning(
-                    "%s: has %d poses but the last scan is frame %d: the %d poses after it "
-                    "are ignored (do the scans and poses.txt belong together?)",
-                    poses_path,
-                    len(poses),
-                    indices[-1],
-                    len(poses) - indices[-1] - 1,
-                )
-                poses = poses[: indices[-1] + 1]
+            path_after = poses[indices[-1] + 1 :]
+            poses = poses[: indices[-1] + 1]
         labels = label_dir if label_dir.is_dir() else None
         stamps = read_times(path / "times.txt", indices)
         return cls(
             name, path, scan_dir, labels, indices, paths, poses, poses_path, keep_padding,
             stamps=stamps,
+            path_after=path_after if path_after is not None and len(path_after) else None,
         )  # fmt: skip
 
     @property

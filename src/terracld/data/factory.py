@@ -106,6 +106,9 @@ class LevelledDataset:
             seq.poses, self._body_to_lidar, self._mode, self._tolerance
         )
         if levelled:
+            after = getattr(seq, "path_after", None)
+            if after is not None:  # the later path turns with the scans' poses
+                seq.path_after = poses[0] @ np.linalg.inv(seq.poses[0]) @ after
             seq.poses = poses
             log.warning(
                 "%s: the world frame of the poses is tilted %.1f° from the drive's mean up "

@@ -185,6 +185,7 @@ def run_benchmark(
     """Simulate every world, run every method on it, write ``benchmark.{md,json}``."""
     from terracld.experiment.pipeline import run_experiment_command
     from terracld.experiment.protocol import no_progress
+    from terracld.experiment.split import Split
     from terracld.sim.simulate import simulate_once
 
     table: dict[str, Any] = {
@@ -224,13 +225,9 @@ def run_benchmark(
                 metrics = run_experiment_command(
                     config,
                     data,
-                    TRAIN,
-                    TEST,
+                    Split.of(TRAIN, TEST, VAL, None, run.val_frames, run.test_frames),
                     [method],
                     folder,
-                    val_seq=VAL,
-                    val_frames=run.val_frames,
-                    test_frames=run.test_frames,
                     progress=progress or no_progress,
                     tsne=False,
                     title=f"terracld benchmark: {world}, {method}",

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from terracld.config import TerraConfig
-from terracld.data.base import DatasetReader, SequenceReader
+from terracld.data.base import DatasetReader, SequenceReader, drive_poses
 from terracld.evaluation.gt_runner import ground_truth_frames
 from terracld.labels.footprint import body_poses, positive_mask
 from terracld.mapping.build import frames_to_feed, terrain_kwargs
@@ -33,6 +33,7 @@ class FrameData:
     positive: np.ndarray | None  # (n, n) bool, G_p (None without poses)
     levels: np.ndarray | None  # (n, n) uint8 Level, ground truth (None when not asked for)
     sequence: str = ""  # the sequence the frame belongs to
+    positive_after_scans: int = 0  # cells of G_p that only the path past the last scan crosses
 
 
 def iter_feature_maps(
@@ -69,8 +70,10 @@ def iter_frame_inputs(
     t_body_lidar = config.vehicle.body_to_lidar()
     g = config.grid
     poses_wb = None
+    lab = config.labels
     if with_positive:
-        poses_wb = body_poses(seq.require_poses(), t_body_lidar)
+        poses_wb = body_poses(drive_poses(seq, lab.after_last_scan), t_body_lidar)
+    n_scanned = 0 if seq.poses is None else len(seq.poses)
     gt_iter = None
     if with_ground_truth:
         gt = config.ground_truth
@@ -86,13 +89,14 @@ def iter_frame_inputs(
             gt.future_frames,
         )
     contacts = np.asarray(config.vehicle.contact_points())
-    lab = config.labels
     for t, fmap in iter_feature_maps(config, seq, chosen, kind):
-        positive = None
+        positive, after = None, 0
         if poses_wb is not None:
-            positive = positive_mask(
-                poses_wb, t, fmap.grid, contacts, lab.past_frames, lab.future_frames
-            )
+            window = (contacts, lab.past_frames, lab.future_frames)
+            positive = positive_mask(poses_wb, t, fmap.grid, *window)
+            if len(poses_wb) > n_scanned:
+                scanned = positive_mask(poses_wb[:n_scanned], t, fmap.grid, *window)
+                after = int((positive & ~scanned).sum())
         levels = None
         if gt_iter is not None:
             gt_frame = next(gt_iter)
@@ -100,5 +104,5 @@ def iter_frame_inputs(
                 raise RuntimeError(f"frame {t}: ground truth and F_t are not on the same grid")
             levels = gt_frame.levels
         yield FrameData(
-            t, fmap.features, tuple(fmap.channels), fmap.grid, positive, levels, seq_name
+            t, fmap.features, tuple(fmap.channels), fmap.grid, positive, levels, seq_name, after
         )

@@ -9,13 +9,21 @@ from typing import Any
 import numpy as np
 
 from terracld.config import TerraConfig, config_to_yaml
-from terracld.experiment.protocol import Progress, no_progress, run_experiment, write_experiment
+from terracld.experiment.protocol import (
+    ExperimentResult,
+    Progress,
+    figure_paths,
+    no_progress,
+    run_experiment,
+    write_experiment,
+)
+from terracld.experiment.split import Split
 
 log = logging.getLogger("terracld.experiment")
 
 
 def tsne_figure(
-    result: Any, config: TerraConfig, data: Path, test_seq: str, out: Path, samples: int = 3000
+    result: Any, config: TerraConfig, data: Path, out: Path, samples: int = 3000
 ) -> str | None:
     """The t-SNE of our method's embeddings on the figure frames; its path relative to ``out``."""
     from terracld.data.factory import open_from_config
@@ -32,11 +40,10 @@ def tsne_figure(
     dataset = open_from_config(
         data, config.data, config.ground_truth, config.vehicle.body_to_lidar()
     )
-    seq = dataset.sequence(test_seq)
     void = tuple(dataset.ontology.id_of(n) for n in dataset.levels.ignored)
     zs, classes = [], []
-    for index, frame in result.figure_inputs.items():
-        scan = seq.frame(index)
+    for key, frame in result.figure_inputs.items():
+        scan = dataset.sequence(key.sequence).frame(key.index)
         cls = cell_majority_class(scan.points_world()[:, :2], scan.labels, frame.grid, void)
         z = embedding_map(cld.core, cld.record, frame.features, config.patch.m)  # (n, n, D)
         known = (cls >= 0) & (frame.features[-1] > 0.5)
@@ -58,26 +65,41 @@ def tsne_figure(
         c_all,
         names,
         proto_xy,
-        f"t-SNE of patch embeddings, test sequence {test_seq}",
+        f"t-SNE of patch embeddings, test sequence {result.sequences['test']}",
     )
     return "tsne.png"
+
+
+def experiment_meta(result: ExperimentResult, data: Path, methods: list[str]) -> dict[str, Any]:
+    """What the report's header says of the run: the data, each role's sequences and frames."""
+    roles = result.sequences
+    pos = result.positives
+    meta = {
+        "data": str(data),
+        "training sequence": f"{roles['training']} ({len(result.train_frames)} key frames; "
+        f"{pos.get('cells', 0)} positive cells, {pos.get('after_last_scan', 0)} of them only "
+        "from the path past the last scan)",
+    }
+    if "validation" in roles:
+        meta["validation sequence"] = (
+            f"{roles['validation']} ({len(result.val_frames)} frames; what the methods choose "
+            "is chosen here)"
+        )
+    meta["test sequence"] = f"{roles['test']} ({len(result.test_frames)} frames; scored only)"
+    meta["methods"] = ", ".join(methods)
+    return meta
 
 
 def run_experiment_command(
     config: TerraConfig,
     data: Path,
-    train_seq: str,
-    test_seq: str,
+    split: Split,
     methods: list[str],
     out: Path,
-    train_frames: str | None = None,
-    test_frames: str | None = None,
     progress: Progress = no_progress,
     tsne: bool = True,
     title: str | None = None,
     ablation: Path | None = None,
-    val_seq: str | None = None,
-    val_frames: str | None = None,
 ) -> dict[str, dict[str, Any]]:
     """Run, write ``metrics.json`` / maps / ``results.json``, the t-SNE and ``report.md``;
     ``ablation``: a ``terracld ablation`` folder whose tables the report shows (read first)."""
@@ -86,36 +108,15 @@ def run_experiment_command(
 
     table = read_ablation(ablation) if ablation is not None else None
 
-    result = run_experiment(
-        config,
-        data,
-        train_seq,
-        test_seq,
-        methods,
-        train_frames,
-        test_frames,
-        progress=progress,
-        work_dir=out / "runs",
-        val_seq=val_seq,
-        val_frames=val_frames,
-    )
-    meta = {
-        "data": str(data),
-        "training sequence": f"{train_seq} ({len(result.train_frames)} key frames)",
-    }
-    if val_seq is not None:
-        meta["validation sequence"] = (
-            f"{val_seq} ({len(result.val_frames)} frames; what the methods choose is chosen here)"
-        )
-    meta["test sequence"] = f"{test_seq} ({len(result.test_frames)} frames; scored only)"
-    meta["methods"] = ", ".join(methods)
+    result = run_experiment(config, data, split, methods, progress=progress, work_dir=out / "runs")
+    meta = experiment_meta(result, data, methods)
     metrics = write_experiment(result, config, out, meta)
     images = {}
     if tsne:
-        path = tsne_figure(result, config, data, test_seq, out)
+        path = tsne_figure(result, config, data, out)
         if path:
             images["t-SNE of the embeddings (like the paper's Fig. 6c)"] = path
-    figures = [f"maps/maps_{i:06d}.png" for i in sorted(result.figure_frames)]
+    figures = figure_paths(result)
     if table is not None:
         meta["ablations"] = str(ablation)
         if "k" in table:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import logging
 import time
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -31,6 +32,13 @@ from terracld.evaluation.oracle import OracleAccumulator
 from terracld.experiment.inputs import FrameData, iter_frame_inputs
 from terracld.experiment.methods import GROUND_TRUTH_METHODS, make_method
 from terracld.experiment.progress import Progress, no_progress
+from terracld.experiment.split import (
+    FrameKey,
+    Split,
+    frame_label,
+    role_name,
+    spread_over,
+)
 from terracld.io import atomic_write_text
 from terracld.learning.inputs import spread_key_frames
 from terracld.picture import yaw_of
@@ -47,6 +55,7 @@ class MethodResult:
     oracle: OracleAccumulator | None = None  # the diagnostic that uses ground truth
     trained: dict[str, Any] | None = None  # the statistics the class table was made from
     cells: list[Any] = field(default_factory=list)  # CellTable per frame, methods with classes
+    by_sequence: dict[str, ConfusionMatrix] = field(default_factory=dict)  # sequence -> its own
 
     def score(self, method: Any, frame: FrameData) -> np.ndarray:
         """Predict ``frame``, add it to the confusion matrix and the oracle diagnostic; the
@@ -55,6 +64,9 @@ class MethodResult:
         arrays = predict_arrays(method, frame)
         self.predict_ms.append((time.perf_counter() - tic) * 1e3)
         self.confusion.update(frame.levels, arrays["level"])
+        self.by_sequence.setdefault(frame.sequence, ConfusionMatrix()).update(
+            frame.levels, arrays["level"]
+        )
         if self.oracle is None:
             self.oracle = OracleAccumulator(k=int(getattr(method, "n_classes", N_LEVELS)))
             self.trained = getattr(method, "class_statistics", None)
@@ -71,8 +83,7 @@ class MethodResult:
         if self.cells:
             CellTable.concat(self.cells).save(path)
 
-    def metrics(self, frames: list[int], method: Any = None) -> dict[str, Any]:
-        s = self.confusion.scores()
+    def metrics(self, frames: list[FrameKey], method: Any = None) -> dict[str, Any]:
         oracle = {}
         if self.oracle is not None:
             oracle = {"oracle": with_key_frame_statistics(self.oracle.result(), self.trained)}
@@ -87,21 +98,33 @@ class MethodResult:
             )
         return {
             "method": self.name,
-            "pa": s.pa,
-            "miou": s.miou,
-            "iou": {
-                "traversable": s.traversable,
-                "risky": s.risky,
-                "non_traversable": s.non_traversable,
+            **scores_json(self.confusion, len(frames)),
+            "per_sequence": {
+                name: scores_json(cm, sum(k.sequence == name for k in frames))
+                for name, cm in self.by_sequence.items()
             },
-            "coverage": s.coverage,
-            "frames": len(frames),
-            "scored_cells": s.n_scored,
             "confusion": self.confusion.counts.tolist(),
             "fit_seconds": self.fit_s,
             "predict_ms_median": float(np.median(self.predict_ms)) if self.predict_ms else None,
             **oracle,
         }
+
+
+def scores_json(confusion: ConfusionMatrix, frames: int) -> dict[str, Any]:
+    """PA, mIoU, per-level IoU and coverage of one confusion matrix."""
+    s = confusion.scores()
+    return {
+        "pa": s.pa,
+        "miou": s.miou,
+        "iou": {
+            "traversable": s.traversable,
+            "risky": s.risky,
+            "non_traversable": s.non_traversable,
+        },
+        "coverage": s.coverage,
+        "frames": frames,
+        "scored_cells": s.n_scored,
+    }
 
 
 def with_key_frame_statistics(
@@ -147,20 +170,30 @@ def predict_arrays(method: Any, frame: FrameData) -> dict[str, np.ndarray]:
 @dataclass
 class ExperimentResult:
     methods: dict[str, MethodResult]
-    train_frames: list[int]
-    test_frames: list[int]
-    figure_frames: dict[int, dict[str, np.ndarray]]  # frame -> {"gt" | method: level map}
-    figure_grids: dict[int, Any]
-    figure_inputs: dict[int, FrameData]  # the inputs of the figure frames (for the t-SNE)
+    train_frames: list[FrameKey]
+    test_frames: list[FrameKey]
+    figure_frames: dict[FrameKey, dict[str, np.ndarray]]  # frame -> {"gt" | method: level map}
+    figure_grids: dict[FrameKey, Any]
+    figure_inputs: dict[FrameKey, FrameData]  # the inputs of the figure frames (for the t-SNE)
     fitted: dict[str, Any]  # method name -> the fitted method object
-    figure_yaws: dict[int, float] = field(default_factory=dict)  # rad, vehicle heading
-    sequences: dict[str, str] = field(default_factory=dict)  # role -> sequence name
+    split: Split
+    figure_yaws: dict[FrameKey, float] = field(default_factory=dict)  # rad, vehicle heading
     validation: dict[str, MethodResult] = field(default_factory=dict)  # scored on validation
-    val_frames: list[int] = field(default_factory=list)
+    val_frames: list[FrameKey] = field(default_factory=list)
     chosen: dict[str, dict[str, Any]] = field(default_factory=dict)  # method -> its choices
+    positives: dict[str, int] = field(default_factory=dict)  # G_p cells of the key frames
+
+    @property
+    def sequences(self) -> dict[str, str]:
+        """Role -> its sequences as one label (``00-05``)."""
+        return {role: role_name(names) for role, names in self.split.roles().items()}
+
+    def frame_label(self, key: FrameKey) -> str:
+        """The test frame's name in file names."""
+        return frame_label(key, len(self.split.test) == 1)
 
 
-VAL_STEP = 5  # default validation frames: every 5th of the validation sequence
+VAL_STEP = 5  # default validation frames: every 5th of each validation sequence
 
 
 def choose_frames(
@@ -173,22 +206,42 @@ def choose_frames(
     return sorted(indices)[::default_step]
 
 
+def role_frames(
+    dataset: Any, names: Sequence[str], spec: str | None, default_count: int | None, step: int = 1
+) -> list[FrameKey]:
+    """The chosen frames of every sequence of a role, in order: ``spec`` in each sequence, or
+    ``default_count`` frames spread over all of them, or every ``step``-th of each."""
+    if spec is None and default_count is not None:
+        every = [FrameKey(n, i) for n in names for i in sorted(dataset.sequence(n).indices)]
+        return spread_over(every, default_count)
+    return [
+        FrameKey(n, i)
+        for n in names
+        for i in choose_frames(dataset.sequence(n).indices, spec, None, step)
+    ]
+
+
+def iter_role_inputs(
+    config: TerraConfig, dataset: Any, keys: list[FrameKey], **kwargs: Any
+) -> Iterator[FrameData]:
+    """:func:`iter_frame_inputs` of each sequence of ``keys`` in turn (each its own terrain
+    model, labels and ground truth)."""
+    for name in dict.fromkeys(k.sequence for k in keys):
+        chosen = [k.index for k in keys if k.sequence == name]
+        yield from iter_frame_inputs(config, dataset, name, chosen, **kwargs)
+
+
 def run_experiment(
     config: TerraConfig,
     data: Path,
-    train_seq: str,
-    test_seq: str,
+    split: Split,
     methods: list[str],
-    train_frames: str | None = None,
-    test_frames: str | None = None,
     n_figures: int = 3,
     progress: Progress = no_progress,
     work_dir: Path | None = None,
-    val_seq: str | None = None,
-    val_frames: str | None = None,
 ) -> ExperimentResult:
-    """Fit ``methods`` on the training drive, choose and score on the validation frames (if
-    ``val_seq``), score on the test frames."""
+    """Fit ``methods`` on the training drives, choose and score on the validation frames (when
+    the split has validation sequences), score on the test frames."""
     from terracld.errors import InputError, TerraError
 
     if not methods:
@@ -196,23 +249,16 @@ def run_experiment(
     dataset = open_from_config(
         data, config.data, config.ground_truth, config.vehicle.body_to_lidar()
     )
-    train = dataset.sequence(train_seq)
-    test = dataset.sequence(test_seq)
-    roles = {"training": train_seq, "validation": val_seq, "test": test_seq}
-    named = [s for s in roles.values() if s is not None]
-    if len(set(named)) != len(named):
-        raise TerraError(
-            "training, validation and test sequences must differ, got "
-            + ", ".join(f"{k} {v}" for k, v in roles.items() if v is not None)
-        )
-    if not test.has_labels:
-        raise InputError(test.path, "has no labels: the test sequence is scored against them")
-    val = dataset.sequence(val_seq) if val_seq is not None else None
-    if val is not None and not val.has_labels:
-        raise InputError(val.path, "has no labels: the validation sequence is scored on them")
-    keys = choose_frames(train.indices, train_frames, config.learning.key_frames)
-    tests = choose_frames(test.indices, test_frames, None)
-    vals = choose_frames(val.indices, val_frames, None, VAL_STEP) if val is not None else []
+    split.check(dataset.sequences(), data)
+    for role in ("validation", "test"):
+        for name in split.roles().get(role, ()):
+            seq = dataset.sequence(name)
+            if not seq.has_labels:
+                raise InputError(seq.path, f"has no labels: the {role} sequence is scored on them")
+    keys = role_frames(dataset, split.train, split.train_frames, config.learning.key_frames)
+    tests = role_frames(dataset, split.test, split.test_frames, None)
+    vals = role_frames(dataset, split.val, split.val_frames, None, VAL_STEP)
+    train_name = role_name(split.train)
     need_train_gt = any(m in GROUND_TRUTH_METHODS for m in methods)
     fitted = {
         name: make_method(name, config, None if work_dir is None else work_dir / name)
@@ -222,15 +268,19 @@ def run_experiment(
 
     train_inputs: list[FrameData] = list(
         progress(
-            iter_frame_inputs(config, dataset, train_seq, keys, with_ground_truth=need_train_gt),
+            iter_role_inputs(config, dataset, keys, with_ground_truth=need_train_gt),
             len(keys),
-            f"key frames of {train_seq}",
+            f"key frames of {train_name}",
         )
     )
     if not any(f.positive.any() for f in train_inputs):
         raise TerraError(
-            f"no positive cell in the key frames of {train_seq}: did the vehicle move?"
+            f"no positive cell in the key frames of {train_name}: did the vehicle move?"
         )
+    positives = {
+        "cells": int(sum(f.positive.sum() for f in train_inputs)),
+        "after_last_scan": int(sum(f.positive_after_scans for f in train_inputs)),
+    }
     for name, method in fitted.items():
         tic = time.perf_counter()
         log.info("fitting %s", name)
@@ -243,45 +293,48 @@ def run_experiment(
         try:
             method.fit(frames)
         except ValueError as exc:  # the method cannot learn from these frames
-            raise TerraError(f"{name} on {train_seq}: {exc}") from None
+            raise TerraError(f"{name} on {train_name}: {exc}") from None
         results[name].fit_s = time.perf_counter() - tic
     del train_inputs
 
     validation: dict[str, MethodResult] = {}
     chosen: dict[str, dict[str, Any]] = {}
     val_inputs: list[FrameData] = []
-    if val_seq is not None:
+    val_name = role_name(split.val) if split.val else None
+    if split.val:
         val_inputs = list(
             progress(
-                iter_frame_inputs(config, dataset, val_seq, vals, with_positive=False),
+                iter_role_inputs(config, dataset, vals, with_positive=False),
                 len(vals),
-                f"validation frames of {val_seq}",
+                f"validation frames of {val_name}",
             )
         )
-        validation, chosen = _validate(val_seq, val_inputs, fitted)
+        validation, chosen = _validate(val_name, val_inputs, fitted)
     for method in fitted.values():
         finish = getattr(method, "finish", None)  # what a method writes once it has chosen
         if finish is not None:
-            finish(val_inputs, val_seq, progress)
+            finish(val_inputs, val_name, progress)
     del val_inputs
 
-    figure_at = set(spread_key_frames(tests, n_figures)) if n_figures else set()
-    figures: dict[int, dict[str, np.ndarray]] = {}
-    grids: dict[int, Any] = {}
-    kept: dict[int, FrameData] = {}
-    frames_iter = iter_frame_inputs(config, dataset, test_seq, tests, with_positive=False)
-    for frame in progress(frames_iter, len(tests), f"test frames of {test_seq}"):
+    figure_at = set(spread_over(tests, n_figures)) if n_figures else set()
+    figures: dict[FrameKey, dict[str, np.ndarray]] = {}
+    grids: dict[FrameKey, Any] = {}
+    kept: dict[FrameKey, FrameData] = {}
+    yaws: dict[FrameKey, float] = {}
+    t_bl_inv = np.linalg.inv(config.vehicle.body_to_lidar())
+    frames_iter = iter_role_inputs(config, dataset, tests, with_positive=False)
+    for frame in progress(frames_iter, len(tests), f"test frames of {role_name(split.test)}"):
         maps = {"gt": frame.levels}
         for name, method in fitted.items():
             maps[name] = results[name].score(method, frame)
-        if frame.index in figure_at:
-            figures[frame.index] = maps
-            grids[frame.index] = frame.grid
-            kept[frame.index] = frame
-    yaws = {}
-    if test.poses is not None:
-        t_bl_inv = np.linalg.inv(config.vehicle.body_to_lidar())
-        yaws = {t: yaw_of(test.poses[t] @ t_bl_inv) for t in figures}
+        key = FrameKey(frame.sequence, frame.index)
+        if key in figure_at:
+            figures[key] = maps
+            grids[key] = frame.grid
+            kept[key] = frame
+            poses = dataset.sequence(frame.sequence).poses
+            if poses is not None:
+                yaws[key] = yaw_of(poses[frame.index] @ t_bl_inv)
     return ExperimentResult(
         results,
         keys,
@@ -290,16 +343,17 @@ def run_experiment(
         grids,
         kept,
         fitted,
+        split,
         yaws,
-        sequences={k: v for k, v in roles.items() if v is not None},
         validation=validation,
         val_frames=vals,
         chosen=chosen,
+        positives=positives,
     )
 
 
 def _validate(
-    val_seq: str, frames: list[FrameData], fitted: dict[str, Any]
+    val_seq: str | None, frames: list[FrameData], fitted: dict[str, Any]
 ) -> tuple[dict[str, MethodResult], dict[str, dict[str, Any]]]:
     """Each method's choices on the validation frames (``select``), then its scores there."""
     chosen: dict[str, dict[str, Any]] = {}
@@ -315,6 +369,16 @@ def _validate(
     return scores, chosen
 
 
+def frames_json(keys: list[FrameKey], names: Sequence[str]) -> list[Any]:
+    """Frame numbers, or ``[sequence, frame]`` pairs when the role has several sequences."""
+    return [k.index for k in keys] if len(names) <= 1 else [list(k) for k in keys]
+
+
+def figure_paths(result: ExperimentResult) -> list[str]:
+    """The side-by-side maps of ``result``, relative to the experiment's folder."""
+    return [f"maps/maps_{result.frame_label(k)}.png" for k in sorted(result.figure_frames)]
+
+
 def write_experiment(
     result: ExperimentResult, config: TerraConfig, out_dir: Path, meta: dict[str, Any]
 ) -> dict[str, dict[str, Any]]:
@@ -328,11 +392,21 @@ def write_experiment(
     metrics = {}
     for name, res in result.methods.items():
         m = res.metrics(result.test_frames, result.fitted.get(name))
-        if result.sequences:
-            m["sequences"] = dict(result.sequences)
+        m["sequences"] = result.sequences
+        m["positives"] = result.positives
         if name in result.validation:
             v = result.validation[name].metrics(result.val_frames, result.fitted.get(name))
-            keys = ("pa", "miou", "iou", "coverage", "frames", "confusion", "oracle", "attribution")
+            keys = (
+                "pa",
+                "miou",
+                "iou",
+                "coverage",
+                "frames",
+                "per_sequence",
+                "confusion",
+                "oracle",
+                "attribution",
+            )
             m["validation"] = {k: v[k] for k in keys if k in v}
             m["chosen_on_validation"] = result.chosen.get(name, {})
         student = getattr(result.fitted.get(name), "student", None)
@@ -344,21 +418,27 @@ def write_experiment(
         res.save_cells(target / "cells_test.npz")
         if name in result.validation:
             result.validation[name].save_cells(target / "cells_validation.npz")
-    for index, maps in result.figure_frames.items():
+    for key, maps in result.figure_frames.items():
+        title = (
+            f"test frame {key.index}"
+            if len(result.split.test) == 1
+            else (f"test sequence {key.sequence}, frame {key.index}")
+        )
         render_side_by_side(
-            out_dir / "maps" / f"maps_{index:06d}.png",
+            out_dir / "maps" / f"maps_{result.frame_label(key)}.png",
             maps,
-            result.figure_grids[index],
-            f"test frame {index}",
-            vehicle_yaw=result.figure_yaws.get(index),
+            result.figure_grids[key],
+            title,
+            vehicle_yaw=result.figure_yaws.get(key),
         )
     summary = {
         **meta,
-        "train_frames": result.train_frames,
-        "val_frames": result.val_frames,
-        "test_frames": result.test_frames,
+        "train_frames": frames_json(result.train_frames, result.split.train),
+        "val_frames": frames_json(result.val_frames, result.split.val),
+        "test_frames": frames_json(result.test_frames, result.split.test),
+        "positives": result.positives,
         "metrics": metrics,
-        "figures": [f"maps/maps_{i:06d}.png" for i in sorted(result.figure_frames)],
+        "figures": figure_paths(result),
     }
     atomic_write_text(out_dir / "results.json", json.dumps(summary, indent=2) + "\n")
     return metrics

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from terracld.data.base import SequenceReader
+from terracld.data.base import SequenceReader, drive_poses
 from terracld.labels.footprint import body_poses, grid_for_pose, positive_mask
 from terracld.labels.positive_pictures import max_height_image
 from terracld.mapping.grid import LocalGrid
@@ -46,6 +46,7 @@ def label_kwargs(config: Any) -> dict[str, Any]:
         "n_cells": config.grid.n_cells,
         "past": config.labels.past_frames,
         "future": config.labels.future_frames,
+        "after_last_scan": config.labels.after_last_scan,
     }
 
 
@@ -60,10 +61,11 @@ def label_frames(
     future: int,
     with_height: bool = True,
     maps_dir: Path | None = None,  # a build-maps folder: label its grids, show its elevation
+    after_last_scan: bool = True,  # the path poses.txt records past the last scan labels too
 ) -> Iterator[LabelledFrame]:
     """G_p of each frame of ``frames``; poses are required (an InputError without)."""
     lidar = seq.require_poses()  # (S, 4, 4)
-    poses_wb = body_poses(lidar, t_body_lidar)  # (S, 4, 4)
+    poses_wb = body_poses(drive_poses(seq, after_last_scan), t_body_lidar)  # (S [+ A], 4, 4)
     for t in frames:
         ground = poses_wb[t, :3, 3]
         stored = _stored_map(maps_dir, t)
