@@ -3,7 +3,7 @@ their merged ground truth holds the levels the labels say.
 
 Skipped, with the reason, where that folder is absent. The raw ids are SemanticKITTI's own
 (``semantic-kitti.yaml``): road 40, parking 44, sidewalk 48, other-ground 49, lane-marking 60,
-terrain 72 are drivable ground; vegetation 70 and fence 51 risky; unlabelled 0 and outlier 1
+terrain 72 are drivable ground; vegetation 70 risky; unlabelled 0 and outlier 1
 ignored; every other id an obstacle.
 """
 
@@ -21,7 +21,7 @@ from terracld.evaluation.gt_runner import ground_truth_frames
 REPO = Path(__file__).resolve().parents[1]
 DATA = REPO.parent / "shared" / "data" / "semantickitti-01-labelled"
 TRAVERSABLE_IDS = (40, 44, 48, 49, 60, 72)
-RISKY_IDS = (70, 51)
+RISKY_IDS = (70,)
 IGNORED_IDS = (0, 1)
 
 
@@ -87,7 +87,7 @@ def test_the_merged_ground_truth_is_the_rule_on_the_labelled_points(sequence):
     total = counts.sum(axis=0)
     want = np.full(n * n, 2, np.uint8)  # a cell with points of two levels or an obstacle's
     want[counts[0] == total] = 0  # every point drivable ground
-    want[counts[1] == total] = 1  # every point vegetation or fence
+    want[counts[1] == total] = 1  # every point vegetation
     want[total == 0] = 255
     np.testing.assert_array_equal(gt.levels, want.reshape(n, n))
     known = gt.levels != 255

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -52,6 +53,32 @@ def benchmark(
         bool,
         typer.Option("--quick", help="Smoke settings: tiny worlds and model, in about a minute."),
     ] = False,
+    real: Annotated[
+        Path | None,
+        typer.Option(
+            "--real",
+            help="Real labelled drives (SemanticKITTI layout) instead of the simulated worlds: "
+            "one experiment over --train-seq, --val-seq, --test-seq; platform "
+            "configs/kitti.yaml unless --config names another.",
+        ),
+    ] = None,
+    train_seq: Annotated[
+        str, typer.Option("--train-seq", help="With --real: training sequences.")
+    ] = "00-05",
+    val_seq: Annotated[
+        str, typer.Option("--val-seq", help="With --real: validation sequences.")
+    ] = "06-07",
+    test_seq: Annotated[
+        str, typer.Option("--test-seq", help="With --real: test sequences.")
+    ] = "08-10",
+    sim_model: Annotated[
+        Path | None,
+        typer.Option(
+            "--sim-model",
+            help="With --real: a model trained elsewhere (terracld demo's "
+            "DIR/experiment/runs/cld/model.pt), applied unchanged to the test scans.",
+        ),
+    ] = None,
     shared: Shared = Shared(),
 ) -> None:
     """Simulate meadow, gobi and hills (training, validation and test routes), run ours, the
@@ -62,6 +89,10 @@ def benchmark(
     a finished run with the same settings is reused, so an interrupted benchmark resumes.
     --worlds checks runs the worlds of sim/worlds/checks.yaml instead: other terrain, sensors
     and vehicles, each with its own seed, routes, frames, vehicle and class table.
+
+    --real DATA runs the same methods on real labelled drives instead (docs/real-data.md):
+    OUT/experiment (its report.html with the maps and the oracle table), OUT/real_benchmark.md
+    and OUT/real_benchmark.json.
     """
     from dataclasses import replace
 
@@ -78,6 +109,12 @@ def benchmark(
 
     setup_logging()
     require_folder(out)
+    if real is not None:
+        real_benchmark(
+            real, out, methods, train_seq, val_seq, test_seq, val_frames, test_frames,
+            sim_model, shared,
+        )  # fmt: skip
+        return
     try:
         chosen_worlds = world_names(worlds)
     except ValueError as exc:
@@ -115,3 +152,56 @@ def benchmark(
         echo=typer.echo,
     )
     typer.echo(f"table: {out / 'benchmark.md'}  ({table['seconds']:.0f} s)")
+
+
+def real_benchmark(
+    data: Path,
+    out: Path,
+    methods: str,
+    train_seq: str,
+    val_seq: str,
+    test_seq: str,
+    val_frames: str | None,
+    test_frames: str | None,
+    sim_model: Path | None,
+    shared: Shared,
+) -> None:
+    """``benchmark --real``: the experiment on real drives and its table (one line a row)."""
+    from terracld.cli.demo import checkout_root
+    from terracld.cli.experiment import rich_progress
+    from terracld.config import load_config
+    from terracld.errors import ConfigError, InputError
+    from terracld.experiment.methods import METHOD_NAMES
+    from terracld.experiment.real_benchmark import NAMES, run_real_benchmark
+    from terracld.experiment.split import Split
+
+    if not data.is_dir():
+        raise InputError(data, "--real: folder not found")
+    if sim_model is not None and not sim_model.is_file():
+        raise InputError(sim_model, "--sim-model: model file not found")
+    chosen = [m.strip() for m in methods.split(",") if m.strip()]
+    bad = [n for n in chosen if n not in METHOD_NAMES]
+    if bad or not chosen:
+        raise ConfigError(
+            f"--methods: unknown method {bad[:1]!r}; known: {', '.join(METHOD_NAMES)}"
+        )
+    config = shared.config
+    if config is None:
+        root = checkout_root()
+        config = None if root is None else root / "configs" / "kitti.yaml"
+        if config is None or not config.is_file():
+            raise ConfigError("--real: name the platform with --config (e.g. configs/kitti.yaml)")
+        typer.echo(f"platform: {config}")
+    cfg = load_config(config, ["distill.with_training=false", *(shared.set_ or [])])
+    split = Split.of(train_seq, test_seq, val_seq, None, val_frames or "all", test_frames or "all")
+    bench = run_real_benchmark(
+        cfg, data, split, chosen, out, sim_model, rich_progress(shared.quiet), typer.echo
+    )
+    for name, r in bench.rows.items():
+        typer.echo(
+            f"{NAMES.get(name, name):>52}: PA {r['pa']:.4f}  mIoU {r['miou']:.4f}  "
+            f"risky IoU {r['iou']['risky']:.4f}  coverage {r['coverage']:.3f}"
+        )
+    for key, value in bench.ratios().items():
+        typer.echo(f"{key}: {value:.4f}")
+    typer.echo(f"table: {out / 'real_benchmark.md'}; report: {out / 'experiment' / 'report.html'}")

@@ -111,10 +111,11 @@ RELLIS3D_LEVELS = LevelTable(
     ignored=("void",),
 )
 
-# A grouping for SemanticKITTI: drivable ground is traversable, vegetation and fences risky.
+# SemanticKITTI for its road car (docs/decisions/semantickitti-levels.md): ground it can roll on
+# is traversable, vegetation (compliant) risky, every rigid object and road user an obstacle.
 SEMANTICKITTI_LEVELS = LevelTable(
     traversable=("road", "parking", "sidewalk", "other-ground", "lane-marking", "terrain"),
-    risky=("vegetation", "fence"),
+    risky=("vegetation",),
     ignored=("unlabeled", "outlier"),
 )
 

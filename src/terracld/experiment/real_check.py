@@ -42,6 +42,7 @@ class RealCheck:
     frames: tuple[FrameScore, ...]
     total: Scores  # all scans' cells in one confusion matrix
     picture: str  # the last scan's maps, relative to the report's folder
+    confusion: ConfusionMatrix | None = None  # the matrix of ``total``
 
 
 def run_real_check(
@@ -110,7 +111,7 @@ def run_real_check(
         f"real scan {frame.index} of sequence {seq_name} (sim-to-real check)",
         vehicle_yaw=yaw,
     )
-    return RealCheck(Path(root), seq_name, tuple(scores), total.scores(), picture)
+    return RealCheck(Path(root), seq_name, tuple(scores), total.scores(), picture, total)
 
 
 def _f(value: float) -> str:
