@@ -149,3 +149,22 @@ def test_a_poses_file_shorter_than_its_scans_is_refused(mini: Path, tmp_path: Pa
     args += ["--train-seq", "03", "--val-seq", "", "--test-seq", "04"]
     assert_one_line_error(terracld(*args), "poses.txt is short")
     assert not (tmp_path / "b" / "real_benchmark.json").exists()
+
+
+def test_train_and_classes_take_several_sequences(mini: Path, tmp_path: Path):
+    run = tmp_path / "run"
+    sets = [f"--set={s}" for s in TINY]
+    common = [str(mini), "--seq", "03-04", "--config", str(KITTI), "-q", *sets]
+    res = CliRunner().invoke(app, ["train", *common, "--out", str(run), "--no-student"])
+    assert res.exit_code == 0, res.output
+    assert sorted(p.name for p in (run / "maps").iterdir()) == ["03", "04"]  # each its own
+    assert len(list((run / "maps" / "04").glob("F_*.npz"))) == 3
+    log = (run / "log.csv").read_text().splitlines()
+    assert len(log) == 2  # one epoch, trained on the key frames of both drives
+    out = tmp_path / "classes"
+    res = CliRunner().invoke(
+        app, ["classes", str(run / "model.pt"), "--data", *common, "--out", str(out)]
+    )
+    assert res.exit_code == 0, res.output
+    assert "03:0" in (out / "classes.md").read_text()
+    assert (out / "maps" / "03").is_dir() and (out / "maps" / "04").is_dir()

@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from terracld.cli.common import OutOption, SeqOption, Shared, shared_options
+from terracld.cli.common import OutOption, Shared, shared_options
 
 DEFAULT_FRAMES = 10  # frames spread along the sequence without --frames
 
@@ -17,14 +17,19 @@ DEFAULT_FRAMES = 10  # frames spread along the sequence without --frames
 def classes(
     model: Annotated[Path, typer.Argument(help="model.pt of a training run.")],
     data: Annotated[Path, typer.Option("--data", "-d", help="Dataset root (or one sequence).")],
-    seq: SeqOption = None,
+    seq: Annotated[
+        str | None,
+        typer.Option(
+            "--seq", "-s", help="Sequences: 00, 00-05 or 00,03 (default: the dataset's first)."
+        ),
+    ] = None,
     frames: Annotated[
         str | None,
         typer.Option(
             "--frames",
             "-f",
-            help=f"Frames: all, 0-49, 0:2000:40, 1,5,9 (default {DEFAULT_FRAMES} spread along "
-            "the sequence).",
+            help=f"Frames of each sequence: all, 0-49, 0:2000:40, 1,5,9 (default "
+            f"{DEFAULT_FRAMES} spread along all of them).",
         ),
     ] = None,
     out: OutOption = Path("classes"),
@@ -37,8 +42,9 @@ def classes(
     from terracld.cli.common import setup_logging
     from terracld.data.selection import parse_selection
     from terracld.errors import InputError
+    from terracld.experiment.split import FrameKey, parse_sequences, role_name, spread_over
     from terracld.io import atomic_write_text
-    from terracld.learning.inputs import frame_inputs, open_sequence, spread_key_frames
+    from terracld.learning.inputs import frame_inputs, open_sequence
     from terracld.learning.model_settings import with_model_settings
     from terracld.learning.predictor import Predictor
     from terracld.levels.file import write_levels_file
@@ -56,27 +62,39 @@ def classes(
     setup_logging()
     cfg = with_model_settings(shared.resolve(), model)
     predictor = Predictor.load(model, cfg)
-    sequence = open_sequence(cfg, data, seq)
+    names = parse_sequences(seq) if seq else (open_sequence(cfg, data, None).name,)
+    sequences = [open_sequence(cfg, data, name) for name in names]
     if frames is None:
-        chosen = spread_key_frames(sequence.indices, DEFAULT_FRAMES)
+        every = [FrameKey(q.name, i) for q in sequences for i in sorted(q.indices)]
+        keys = spread_over(every, DEFAULT_FRAMES)
     else:
-        chosen = parse_selection(frames, sequence.indices)
-    if not chosen:
+        keys = [FrameKey(q.name, i) for q in sequences for i in parse_selection(frames, q.indices)]
+    if not keys:
         raise InputError(data, "the sequence has no frame")
     console = Console(stderr=True, quiet=shared.quiet)
-    with console.status("feature maps"):
-        inputs = frame_inputs(cfg, sequence, chosen, None, out / "maps", with_labels=False)
-    predictor.check_channels(inputs.channels, inputs.source or out / "maps")
+    predicted = []
+    channels: tuple[str, ...] = ()
+    for sequence in sequences:
+        chosen = [k.index for k in keys if k.sequence == sequence.name]
+        if not chosen:
+            continue
+        folder = out / "maps" if len(sequences) == 1 else out / "maps" / sequence.name
+        with console.status(f"feature maps of {sequence.name}"):
+            inputs = frame_inputs(cfg, sequence, chosen, None, folder, with_labels=False)
+        predictor.check_channels(inputs.channels, inputs.source or folder)
+        channels = inputs.channels
+        with console.status(f"predicting {sequence.name}"):
+            for frame, features, grid in zip(
+                inputs.frames, inputs.features, inputs.grids, strict=True
+            ):
+                cls, _ = predictor.classes(features)
+                yaw = _yaw(sequence, frame, cfg)
+                predicted.append(PredictedFrame(frame, features, cls, grid, yaw))
     levels = predictor.levels
     lines = predictor.policy.lines
     statistics = predictor.record.class_statistics
     rows = class_rows(statistics, levels, lines)
 
-    predicted = []
-    with console.status("predicting"):
-        for frame, features, grid in zip(inputs.frames, inputs.features, inputs.grids, strict=True):
-            cls, _ = predictor.classes(features)
-            predicted.append(PredictedFrame(frame, features, cls, grid, _yaw(sequence, frame, cfg)))
     k = len(levels)
     counts = frame_counts(predicted, k)
     observed = observed_cells(predicted)
@@ -87,16 +105,18 @@ def classes(
     with console.status("pictures"):
         for c in range(k):
             median = rows[c]["median_dz"]
-            typical = typical_cells(predicted, c, median, inputs.channels)
+            typical = typical_cells(predicted, c, median, channels)
             path = out / "png" / f"class_{c:02d}.png"
-            draw_class_picture(path, c, levels[c], predicted, inputs.channels, typical)
+            draw_class_picture(path, c, levels[c], predicted, channels, typical)
             pictures.append(path)
     markdown = out / "classes.md"
     text = classes_markdown(
         model=str(model),
         data=str(data),
-        sequence=sequence.name,
-        frames=chosen,
+        sequence=role_name(names),
+        frames=[k.index for k in keys]
+        if len(names) == 1
+        else [f"{k.sequence}:{k.index}" for k in keys],
         levels_path=str(levels_path),
         levels=levels,
         rows=rows,

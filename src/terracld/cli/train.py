@@ -10,7 +10,6 @@ import typer
 from terracld.cli.common import (
     DataArgument,
     EpochsOption,
-    MapsOption,
     Shared,
     StudentOption,
     shared_options,
@@ -21,18 +20,32 @@ from terracld.cli.common import (
 @shared_options()
 def train(
     data: DataArgument,
-    seq: Annotated[str | None, typer.Option("--seq", "-s", help="Training sequence.")] = None,
+    seq: Annotated[
+        str | None,
+        typer.Option(
+            "--seq",
+            "-s",
+            help="Training sequences: 00, 00-05 or 00,03 (default: the dataset's first).",
+        ),
+    ] = None,
     out: Annotated[Path, typer.Option("--out", "-o", help="Run folder.")] = Path("run"),
     frames: Annotated[
         str | None,
         typer.Option(
             "--frames",
             "-f",
-            help="Key frames (0-49, 0:2000:40, 1,5,9); default "
-            "learning.key_frames spread along the sequence.",
+            help="Key frames of each sequence (0-49, 0:2000:40, 1,5,9); default "
+            "learning.key_frames spread along all of them.",
         ),
     ] = None,
-    maps: MapsOption = None,
+    maps: Annotated[
+        Path | None,
+        typer.Option(
+            "--maps",
+            help="A build-maps folder of the training sequence (one sequence); default: built "
+            "into OUT/maps (OUT/maps/SEQ for each of several).",
+        ),
+    ] = None,
     resume: Annotated[
         bool, typer.Option("--resume", help="Continue OUT/checkpoint.pt of a stopped run.")
     ] = False,
@@ -67,8 +80,9 @@ def train(
     from terracld.cli.experiment import epochs_override
     from terracld.data.selection import parse_selection
     from terracld.errors import InputError
+    from terracld.experiment.split import FrameKey, parse_sequences, role_name, spread_over
     from terracld.learning import distributed as dist
-    from terracld.learning.inputs import frame_inputs, open_sequence, spread_key_frames
+    from terracld.learning.inputs import FrameInputs, frame_inputs, open_sequence
     from terracld.learning.training import resolve_device, run_training
 
     setup_logging()
@@ -85,24 +99,45 @@ def train(
     dist.init_from_env(device)
     console = Console(stderr=True, quiet=shared.quiet or dist.rank() != 0)
     try:
-        sequence = open_sequence(cfg, data, seq)
-        sequence.require_poses()
-        if val_seq is not None and val_seq == sequence.name:
+        names = parse_sequences(seq) if seq else (open_sequence(cfg, data, None).name,)
+        sequences = [open_sequence(cfg, data, name) for name in names]
+        for sequence in sequences:
+            sequence.require_poses()
+        if val_seq is not None and val_seq in names:
             raise typer.BadParameter(
-                "must differ from the training sequence", param_hint="--val-seq"
+                "must differ from the training sequences", param_hint="--val-seq"
+            )
+        if maps is not None and len(names) > 1:
+            raise typer.BadParameter(
+                "holds the maps of one sequence; with several --seq they are built into "
+                "OUT/maps/SEQ",
+                param_hint="--maps",
             )
         validation = open_sequence(cfg, data, val_seq) if val_seq is not None else None
         if frames is None:
-            chosen = spread_key_frames(sequence.indices, cfg.learning.key_frames)
+            every = [FrameKey(s.name, i) for s in sequences for i in sorted(s.indices)]
+            keys = spread_over(every, cfg.learning.key_frames)
         else:
-            chosen = parse_selection(frames, sequence.indices)
-        console.print(f"key frames of {sequence.name}: {len(chosen)} ({chosen[0]} … {chosen[-1]})")
+            keys = [
+                FrameKey(s.name, i) for s in sequences for i in parse_selection(frames, s.indices)
+            ]
+        console.print(
+            f"key frames of {role_name(names)}: {len(keys)} "
+            f"({keys[0].sequence}:{keys[0].index} … {keys[-1].sequence}:{keys[-1].index})"
+        )
         build_dir = out / "maps"
-        if maps is None and dist.rank() != 0:
-            dist.barrier()  # rank 0 builds the maps first
-            maps = build_dir
+        built = maps is None and dist.rank() != 0  # rank 0 builds the maps first
+        if built:
+            dist.barrier()
         with console.status("feature maps and labels of the key frames"):
-            inputs = frame_inputs(cfg, sequence, chosen, maps, build_dir)
+            parts = []
+            for sequence in sequences:
+                chosen = [k.index for k in keys if k.sequence == sequence.name]
+                if not chosen:
+                    continue
+                folder = build_dir if len(sequences) == 1 else build_dir / sequence.name
+                parts.append(frame_inputs(cfg, sequence, chosen, folder if built else maps, folder))
+            inputs = FrameInputs.concat(parts)
         if maps is None:
             dist.barrier()
         progress, bar = _progress(console, cfg.learning.epochs)

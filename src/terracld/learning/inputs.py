@@ -26,6 +26,26 @@ class FrameInputs:
     source: Path | None = None  # where they were read from (named in messages)
 
     @classmethod
+    def concat(cls, parts: Sequence[FrameInputs]) -> FrameInputs:
+        """The key frames of several sequences as one training set, in order."""
+        if len(parts) == 1:
+            return parts[0]
+        channels = parts[0].channels
+        for part in parts[1:]:
+            if part.channels != channels:
+                raise InputError(
+                    part.source or Path("."), f"F_t channels {part.channels}, not {channels}"
+                )
+        return cls(
+            frames=[t for p in parts for t in p.frames],
+            features=[x for p in parts for x in p.features],
+            positives=[x for p in parts for x in p.positives],
+            channels=channels,
+            grids=[g for p in parts for g in p.grids],
+            source=parts[0].source.parent if parts[0].source is not None else None,
+        )
+
+    @classmethod
     def of_frames(cls, frames: Sequence[Any]) -> FrameInputs:
         """The key frames of an experiment's ``FrameData`` (``experiment/inputs.py``)."""
         return cls(
