@@ -125,6 +125,7 @@ def test_real_benchmark_end_to_end(mini: Path, tmp_path: Path):
     model = out / "experiment" / "runs" / "cld" / "model.pt"
     row = sim_to_real(cfg, data, split, model, tmp_path / "check", lambda it, n, d: it)
     assert row["frames"] == 6 and set(row["per_sequence"]) == {"04", "14"}
+    assert len(row["pictures"]) == 2
 
 
 @pytest.mark.parametrize(

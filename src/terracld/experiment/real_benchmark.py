@@ -119,13 +119,20 @@ def sim_to_real(
 
     total = ConfusionMatrix()
     per_sequence: dict[str, Any] = {}
+    pictures = []
     frames = 0
     for name in split.test:
         check = run_real_check(model, data, experiment, config, name, progress)
         total = total + check.confusion
         per_sequence[name] = scores_json(check.confusion, len(check.frames))
+        pictures.append(check.picture)
         frames += len(check.frames)
-    return {**scores_json(total, frames), "per_sequence": per_sequence, "oracle_miou": None}
+    return {
+        **scores_json(total, frames),
+        "per_sequence": per_sequence,
+        "oracle_miou": None,
+        "pictures": pictures,
+    }
 
 
 def benchmark_json(bench: RealBenchmark) -> dict[str, Any]:
@@ -183,6 +190,11 @@ def benchmark_section(bench: RealBenchmark) -> list[str]:
             *(_f(r["per_sequence"].get(t, {}).get("miou")) for t in tests),
         ]
         lines.append("| " + " | ".join(cells) + " |")
+    for picture in bench.rows.get(SIM_TO_REAL, {}).get("pictures", []):
+        lines += [
+            "",
+            f"![the sim-to-real model on a test scan, beside its ground truth]({picture})",
+        ]
     ratios = bench.ratios()
     if ratios:
         lines += ["", "| ratio | value |", "|---|---|"]
