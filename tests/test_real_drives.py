@@ -116,7 +116,8 @@ def test_real_benchmark_end_to_end(mini: Path, tmp_path: Path):
     report = (out / "experiment" / "report.md").read_text()
     assert "## Real drives: the benchmark" in report and "| ours (CLD) |" in report
     assert (out / "experiment" / "report.html").is_file()
-    assert any(p.name.startswith("maps_04_") for p in (out / "experiment" / "maps").iterdir())
+    maps = sorted(p.name for p in (out / "experiment" / "maps").iterdir())
+    assert maps == ["maps_04_000001.png", "maps_14_000001.png"]  # one a test sequence
     # a model trained elsewhere, applied unchanged: its row has the same shape
     from terracld.experiment.real_benchmark import sim_to_real
 

@@ -231,6 +231,21 @@ def iter_role_inputs(
         yield from iter_frame_inputs(config, dataset, name, chosen, **kwargs)
 
 
+def figure_frames(tests: list[FrameKey], names: Sequence[str], count: int) -> set[FrameKey]:
+    """The test frames drawn beside their ground truth: ``count`` spread along one sequence, or
+    the middle frame of each of several (at least one a sequence)."""
+    if not count:
+        return set()
+    if len(names) == 1:
+        return set(spread_over(tests, count))
+    out = set()
+    for name in names:
+        mine = [k for k in tests if k.sequence == name]
+        if mine:
+            out.add(mine[len(mine) // 2])
+    return out
+
+
 def run_experiment(
     config: TerraConfig,
     data: Path,
@@ -316,7 +331,7 @@ def run_experiment(
             finish(val_inputs, val_name, progress)
     del val_inputs
 
-    figure_at = set(spread_over(tests, n_figures)) if n_figures else set()
+    figure_at = figure_frames(tests, split.test, n_figures)
     figures: dict[FrameKey, dict[str, np.ndarray]] = {}
     grids: dict[FrameKey, Any] = {}
     kept: dict[FrameKey, FrameData] = {}
