@@ -28,7 +28,7 @@ from terracld.config import load_config
 from terracld.data.factory import open_from_config
 from terracld.data.selection import parse_selection
 from terracld.experiment.inputs import iter_frame_inputs
-from terracld.learning.checkpoint import load_model
+from terracld.learning.model_file import load_model
 from terracld.learning.predictor import frame_levels, levels_of, predict_frame
 from terracld.mapping.cost import valid_cells
 

@@ -37,12 +37,8 @@ from terracld.mapping.bgk import bgk_predict, stencil_radius  # noqa: E402
 from terracld.mapping.build import build_maps, terrain_kwargs  # noqa: E402
 from terracld.mapping.features import feature_channels  # noqa: E402
 from terracld.mapping.grid import LocalGrid  # noqa: E402
-from terracld.mapping.terrain import (  # noqa: E402
-    FusedTerrainModel,
-    ground_point,
-    make_terrain_model,
-    to_world,
-)
+from terracld.mapping.models import make_terrain_model  # noqa: E402
+from terracld.mapping.terrain import FusedTerrainModel, ground_point, to_world  # noqa: E402
 
 PERIOD_MS = 100.0
 KITTI = Path(__file__).resolve().parents[2] / "shared" / "data" / "kitti-odometry-00"

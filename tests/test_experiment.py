@@ -61,7 +61,7 @@ def test_experiment_scores_every_method_and_writes_the_outputs(tiny_world: Path,
 def test_ground_truth_reaches_only_the_upper_bound(tiny_world: Path, tmp_path: Path, monkeypatch):
     seen = {}
 
-    class Spy:
+    class Spy(methods_module.Method):
         name = "spy"
 
         def fit(self, frames):

@@ -114,7 +114,7 @@ def test_real_benchmark_end_to_end(mini: Path, tmp_path: Path):
     assert results["positives"]["after_last_scan"] > 0
     assert results["test_frames"][:1] == [["04", 0]]
     report = (out / "experiment" / "report.md").read_text()
-    assert "## Real drives: the benchmark" in report and "| ours (CLD) |" in report
+    assert "## Real drives: the benchmark" in report and "| Ours (CLD) |" in report
     assert (out / "experiment" / "report.html").is_file()
     maps = sorted(p.name for p in (out / "experiment" / "maps").iterdir())
     assert maps == ["maps_04_000001.png", "maps_14_000001.png"]  # one a test sequence

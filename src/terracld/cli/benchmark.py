@@ -172,7 +172,7 @@ def real_benchmark(
     from terracld.config import load_config
     from terracld.errors import ConfigError, InputError
     from terracld.experiment.methods import METHOD_NAMES
-    from terracld.experiment.real_benchmark import NAMES, run_real_benchmark
+    from terracld.experiment.real_benchmark import row_name, run_real_benchmark
     from terracld.experiment.split import Split
 
     if not data.is_dir():
@@ -199,7 +199,7 @@ def real_benchmark(
     )
     for name, r in bench.rows.items():
         typer.echo(
-            f"{NAMES.get(name, name):>52}: PA {r['pa']:.4f}  mIoU {r['miou']:.4f}  "
+            f"{row_name(name):>52}: PA {r['pa']:.4f}  mIoU {r['miou']:.4f}  "
             f"risky IoU {r['iou']['risky']:.4f}  coverage {r['coverage']:.3f}"
         )
     for key, value in bench.ratios().items():

@@ -9,12 +9,13 @@ import numpy as np
 
 from terracld.config import TerraConfig
 from terracld.experiment.inputs import FrameData
+from terracld.experiment.methods import Method
 
 if TYPE_CHECKING:
     from terracld.learning.model_file import ModelRecord
 
 
-class CldMethod:
+class CldMethod(Method):
     """Contrastive label disambiguation (paper III): ``terracld train`` + ``predict`` in memory.
 
     The training run (checkpoints, ``log.csv``, ``model.pt``) is written to ``work_dir``. The K →

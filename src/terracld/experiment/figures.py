@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from terracld.evaluation.level_pictures import LEVEL_COLOURS, level_rgb
-from terracld.experiment.paper import METHOD_NAMES
+from terracld.experiment.methods import display_name
 from terracld.io import atomic_write_with
 from terracld.labels.positive_pictures import extent
 from terracld.mapping.grid import LocalGrid
@@ -40,7 +40,7 @@ def render_side_by_side(
     for ax, name in zip(axes, names, strict=True):
         rgb = level_rgb(maps[name]).transpose(1, 0, 2)  # (n_y, n_x, 3): y up, x right
         ax.imshow(rgb, origin="lower", extent=extent(grid), interpolation="nearest")
-        ax.set_title("ground truth" if name == "gt" else METHOD_NAMES.get(name, name), fontsize=9)
+        ax.set_title("ground truth" if name == "gt" else display_name(name), fontsize=9)
         ax.set_xticks([])
         ax.set_yticks([])
         direction = None if vehicle_yaw is None else data_direction(vehicle_yaw)

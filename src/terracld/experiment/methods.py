@@ -1,21 +1,24 @@
-"""The methods an experiment compares, behind one small interface.
+"""The methods an experiment compares: one contract (:class:`Method`) and one registry.
 
 A method is fitted on the training key frames (features and positive cells; ground truth only
-for the supervised upper bounds) and predicts a level map for each test frame. It may have
-``select(frames) -> choices``, fixing its choices on the validation frames
-(``experiment/select.py``). The test route reaches ``predict`` only.
+for the supervised upper bounds), fixes its choices on the validation frames (``select``,
+``experiment/select.py``), writes what it keeps once it has chosen (``finish``) and predicts a
+level map for each test frame. The test route reaches ``predict`` only. :data:`REGISTRY` names
+every method once: its id, the name tables and figures show, whether it is given ground truth,
+and how it is made.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import replace
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
 from terracld.config import TerraConfig
+from terracld.evaluation.metrics import N_LEVELS
 from terracld.experiment.inputs import FrameData
 from terracld.experiment.select import best_on_validation, choice_record, distinct
 
@@ -26,17 +29,43 @@ ABSOLUTE_HEIGHTS_CHOICES = (True,)  # supervised trees with the absolute heights
 PRIOR_ALPHA_CHOICES = (0.5, 1.0)  # α of the supervised network's prior correction
 
 
-class Method(Protocol):
-    name: str
+class Method:
+    """What an experiment asks of a method; the defaults are those of a method whose partition
+    is its three levels and that chooses nothing on validation."""
 
-    def fit(self, frames: list[FrameData]) -> None: ...
+    name = ""
+    n_classes = N_LEVELS  # classes of its partition
+    class_statistics: dict[str, list[float]] | None = None  # what its level table came from
+    level_policy: tuple[Any, float] | None = None  # (LevelPolicy, beyond_drive factor)
+    student: dict[str, Any] | None = None  # the record of a student written by ``finish``
+
+    def fit(self, frames: list[FrameData]) -> None:
+        raise NotImplementedError
 
     def predict(self, frame: FrameData) -> np.ndarray:
         """Level map ``(n, n)`` uint8 (``terracld.data.ontology.Level`` codes)."""
-        ...
+        raise NotImplementedError
+
+    def predict_arrays(self, frame: FrameData) -> dict[str, np.ndarray]:
+        """``class`` and ``level`` maps of ``frame`` (as ``terracld predict`` writes them); a
+        method without learned classes is its own partition: its levels."""
+        level = self.predict(frame)
+        return {"class": level, "level": level}
+
+    def select(self, frames: list[FrameData]) -> dict[str, Any]:
+        """Its choices made on the validation ``frames`` (setting -> record); none by default."""
+        return {}
+
+    def finish(self, val_frames: list[FrameData], val_name: str | None, progress: Any) -> None:
+        """What it writes once it has chosen (after ``select``); nothing by default."""
+
+    def cell_table(self, frame: FrameData, arrays: dict[str, np.ndarray]) -> Any:
+        """The scored cells of ``frame`` with their classes (``levels/evidence.py``); None for
+        a method without learned classes."""
+        return None
 
 
-class RuleMethod:
+class RuleMethod(Method):
     name = "rule"
 
     def __init__(
@@ -72,7 +101,7 @@ class RuleMethod:
         return {"baselines.rule_risky_factor": choice_record(factors, scores, best)}
 
 
-class OrdaeMethod:
+class OrdaeMethod(Method):
     name = "ordae"
 
     def __init__(
@@ -119,7 +148,7 @@ class OrdaeMethod:
         return {"baselines.ordae_grey": choice_record(values, scores, best)}
 
 
-class SupervisedMethod:
+class SupervisedMethod(Method):
     """The upper bound: fitted on the ground truth of the training frames (never the test's).
 
     One tree ensemble per candidate of ``absolute`` (whether the trees see the absolute heights
@@ -165,7 +194,7 @@ class SupervisedMethod:
         return {"baselines.supervised_absolute_heights": choice_record(self.options, scores, best)}
 
 
-class SupervisedNetMethod:
+class SupervisedNetMethod(Method):
     """The upper bound with our network (``baselines/supervised_net.py``): our encoder and
     classifier trained on the ground truth of the training frames (never the test's). Its
     prior correction α is the model's own, then ``alpha_choices`` on the validation route."""
@@ -208,35 +237,75 @@ class SupervisedNetMethod:
         return {"baselines.supervised_net_prior_alpha": choice_record(self.alphas, scores, best)}
 
 
-# Every method, and those that are given the training frames' ground truth (upper bounds).
-METHOD_NAMES = ("cld", "rule", "ordae", "supervised", "supervised_net")
-GROUND_TRUTH_METHODS = ("supervised", "supervised_net")
+@dataclass(frozen=True)
+class MethodSpec:
+    """One method of the registry."""
+
+    id: str
+    display: str  # its name in tables and figures
+    uses_ground_truth: bool  # an upper bound, given the training frames' ground truth
+    make: Callable[[TerraConfig, Path | None], Method]
+
+
+def _rule(config: TerraConfig, work_dir: Path | None) -> Method:
+    b = config.baselines
+    return RuleMethod(b.rule_quantile, b.rule_risky_factor, RISKY_FACTOR_CHOICES)
+
+
+def _ordae(config: TerraConfig, work_dir: Path | None) -> Method:
+    from terracld.baselines.ordae import SURFACE_WINDOW, surface_window_cells
+
+    b = config.baselines
+    return OrdaeMethod(
+        b.ordae_obstacle_height,
+        b.ordae_grey,
+        config.learning.seed,
+        surface_window_cells(SURFACE_WINDOW, config.grid.cell_size),
+        GREY_CHOICES,
+    )
+
+
+def _supervised(config: TerraConfig, work_dir: Path | None) -> Method:
+    return SupervisedMethod(config.learning.seed, absolute_choices=ABSOLUTE_HEIGHTS_CHOICES)
+
+
+def _supervised_net(config: TerraConfig, work_dir: Path | None) -> Method:
+    return SupervisedNetMethod(config, PRIOR_ALPHA_CHOICES)
+
+
+def _cld(config: TerraConfig, work_dir: Path | None) -> Method:
+    from terracld.experiment.cld import CldMethod
+
+    if work_dir is None:
+        raise ValueError("the cld method needs a work_dir for its training run")
+    return CldMethod(config, work_dir)
+
+
+# In the order tables list them: the baselines, ours, the upper bounds.
+REGISTRY: dict[str, MethodSpec] = {
+    spec.id: spec
+    for spec in (
+        MethodSpec("rule", "Rule-based", False, _rule),
+        MethodSpec("ordae", "ORDAE-Net-style", False, _ordae),
+        MethodSpec("cld", "Ours (CLD)", False, _cld),
+        MethodSpec("supervised", "Supervised upper bound", True, _supervised),
+        MethodSpec("supervised_net", "Supervised upper bound, our network", True, _supervised_net),
+    )
+}
+METHOD_NAMES = tuple(REGISTRY)
+GROUND_TRUTH_METHODS = tuple(k for k, spec in REGISTRY.items() if spec.uses_ground_truth)
+
+
+def display_name(method: str) -> str:
+    """The name tables and figures show for ``method`` (an id; other keys as they are)."""
+    spec = REGISTRY.get(method)
+    return method if spec is None else spec.display
 
 
 def make_method(name: str, config: TerraConfig, work_dir: Path | None = None) -> Method:
     """The method called ``name`` with its parameters from the configuration; a method that
     trains keeps its run (checkpoints, logs) in ``work_dir``."""
-    b = config.baselines
-    if name == "rule":
-        return RuleMethod(b.rule_quantile, b.rule_risky_factor, RISKY_FACTOR_CHOICES)
-    if name == "ordae":
-        from terracld.baselines.ordae import SURFACE_WINDOW, surface_window_cells
-
-        return OrdaeMethod(
-            b.ordae_obstacle_height,
-            b.ordae_grey,
-            config.learning.seed,
-            surface_window_cells(SURFACE_WINDOW, config.grid.cell_size),
-            GREY_CHOICES,
-        )
-    if name == "supervised":
-        return SupervisedMethod(config.learning.seed, absolute_choices=ABSOLUTE_HEIGHTS_CHOICES)
-    if name == "supervised_net":
-        return SupervisedNetMethod(config, PRIOR_ALPHA_CHOICES)
-    if name == "cld":
-        from terracld.experiment.cld import CldMethod
-
-        if work_dir is None:
-            raise ValueError("the cld method needs a work_dir for its training run")
-        return CldMethod(config, work_dir)
-    raise ValueError(f"unknown method {name!r} ({', '.join(METHOD_NAMES)})")
+    spec = REGISTRY.get(name)
+    if spec is None:
+        raise ValueError(f"unknown method {name!r} ({', '.join(METHOD_NAMES)})")
+    return spec.make(config, work_dir)

@@ -24,13 +24,6 @@ TABLE_II: dict[str, tuple[float, float]] = {
     "cld": (0.8951, 0.6759),
 }
 
-METHOD_NAMES = {
-    "cld": "Ours (CLD)",
-    "rule": "Rule-based",
-    "ordae": "ORDAE-Net-style",
-    "supervised": "Supervised upper bound",
-    "supervised_net": "Supervised upper bound, our network",
-}
 INPUT_NAMES = {"s_bev": "S-BEV", "m_bev": "M-BEV", "full": "F"}
 ENCODER_NAMES = {"lw_transformer": "LW-Transformer", "resnet18": "ResNet-18", "alexnet": "AlexNet"}
 LOSS_NAMES = {"sum": "L_sum", "cont": "L_cont", "cls": "L_cls"}

@@ -30,7 +30,7 @@ from terracld.data.selection import parse_selection
 from terracld.evaluation.metrics import N_LEVELS, ConfusionMatrix
 from terracld.evaluation.oracle import OracleAccumulator
 from terracld.experiment.inputs import FrameData, iter_frame_inputs
-from terracld.experiment.methods import GROUND_TRUTH_METHODS, make_method
+from terracld.experiment.methods import GROUND_TRUTH_METHODS, Method, make_method
 from terracld.experiment.progress import Progress, no_progress
 from terracld.experiment.split import (
     FrameKey,
@@ -57,23 +57,23 @@ class MethodResult:
     cells: list[Any] = field(default_factory=list)  # CellTable per frame, methods with classes
     by_sequence: dict[str, ConfusionMatrix] = field(default_factory=dict)  # sequence -> its own
 
-    def score(self, method: Any, frame: FrameData) -> np.ndarray:
+    def score(self, method: Method, frame: FrameData) -> np.ndarray:
         """Predict ``frame``, add it to the confusion matrix and the oracle diagnostic; the
         level map."""
         tic = time.perf_counter()
-        arrays = predict_arrays(method, frame)
+        arrays = method.predict_arrays(frame)
         self.predict_ms.append((time.perf_counter() - tic) * 1e3)
         self.confusion.update(frame.levels, arrays["level"])
         self.by_sequence.setdefault(frame.sequence, ConfusionMatrix()).update(
             frame.levels, arrays["level"]
         )
         if self.oracle is None:
-            self.oracle = OracleAccumulator(k=int(getattr(method, "n_classes", N_LEVELS)))
-            self.trained = getattr(method, "class_statistics", None)
+            self.oracle = OracleAccumulator(k=int(method.n_classes))
+            self.trained = method.class_statistics
         self.oracle.update(arrays, frame.levels, frame.features, frame.channels)
-        table = getattr(method, "cell_table", None)
+        table = method.cell_table(frame, arrays)
         if table is not None:
-            self.cells.append(table(frame, arrays))
+            self.cells.append(table)
         return arrays["level"]
 
     def save_cells(self, path: Path) -> None:
@@ -83,11 +83,11 @@ class MethodResult:
         if self.cells:
             CellTable.concat(self.cells).save(path)
 
-    def metrics(self, frames: list[FrameKey], method: Any = None) -> dict[str, Any]:
+    def metrics(self, frames: list[FrameKey], method: Method | None = None) -> dict[str, Any]:
         oracle = {}
         if self.oracle is not None:
             oracle = {"oracle": with_key_frame_statistics(self.oracle.result(), self.trained)}
-        policy = getattr(method, "level_policy", None)
+        policy = None if method is None else method.level_policy
         if self.cells and policy is not None:
             from terracld.levels.choose import stage_attribution
             from terracld.levels.evidence import CellTable
@@ -157,16 +157,6 @@ def _finite(value: float) -> float | None:
     return float(value) if np.isfinite(value) else None
 
 
-def predict_arrays(method: Any, frame: FrameData) -> dict[str, np.ndarray]:
-    """``class`` and ``level`` maps of ``frame`` (as ``terracld predict`` writes them); a method
-    without learned classes is its own partition: its levels."""
-    arrays = getattr(method, "predict_arrays", None)
-    if arrays is not None:
-        return arrays(frame)
-    level = method.predict(frame)
-    return {"class": level, "level": level}
-
-
 @dataclass
 class ExperimentResult:
     methods: dict[str, MethodResult]
@@ -175,7 +165,7 @@ class ExperimentResult:
     figure_frames: dict[FrameKey, dict[str, np.ndarray]]  # frame -> {"gt" | method: level map}
     figure_grids: dict[FrameKey, Any]
     figure_inputs: dict[FrameKey, FrameData]  # the inputs of the figure frames (for the t-SNE)
-    fitted: dict[str, Any]  # method name -> the fitted method object
+    fitted: dict[str, Method]  # method name -> the fitted method object
     split: Split
     figure_yaws: dict[FrameKey, float] = field(default_factory=dict)  # rad, vehicle heading
     validation: dict[str, MethodResult] = field(default_factory=dict)  # scored on validation
@@ -326,9 +316,7 @@ def run_experiment(
         )
         validation, chosen = _validate(val_name, val_inputs, fitted)
     for method in fitted.values():
-        finish = getattr(method, "finish", None)  # what a method writes once it has chosen
-        if finish is not None:
-            finish(val_inputs, val_name, progress)
+        method.finish(val_inputs, val_name, progress)
     del val_inputs
 
     figure_at = figure_frames(tests, split.test, n_figures)
@@ -368,15 +356,14 @@ def run_experiment(
 
 
 def _validate(
-    val_seq: str | None, frames: list[FrameData], fitted: dict[str, Any]
+    val_seq: str | None, frames: list[FrameData], fitted: dict[str, Method]
 ) -> tuple[dict[str, MethodResult], dict[str, dict[str, Any]]]:
     """Each method's choices on the validation frames (``select``), then its scores there."""
     chosen: dict[str, dict[str, Any]] = {}
     scores: dict[str, MethodResult] = {}
     for name, method in fitted.items():
-        select = getattr(method, "select", None)
-        if select is not None and frames:
-            chosen[name] = select(frames)
+        if frames:
+            chosen[name] = method.select(frames)
             log.info("%s chose on %s: %s", name, val_seq, chosen[name])
         scores[name] = MethodResult(name)
         for frame in frames:
@@ -424,7 +411,7 @@ def write_experiment(
             )
             m["validation"] = {k: v[k] for k in keys if k in v}
             m["chosen_on_validation"] = result.chosen.get(name, {})
-        student = getattr(result.fitted.get(name), "student", None)
+        student = result.fitted[name].student
         if student is not None:
             m["student"] = {k: v for k, v in student.items() if k != "settings"}
         metrics[name] = m

@@ -145,14 +145,14 @@ def benchmark_json(bench: RealBenchmark) -> dict[str, Any]:
     }
 
 
-NAMES = {
-    "cld": "ours (CLD)",
-    "rule": "rule-based",
-    "ordae": "ORDAE-style",
-    "supervised": "supervised upper bound",
-    "supervised_net": "supervised (our encoder)",
-    SIM_TO_REAL: "ours, trained on the simulated meadow (sim-to-real)",
-}
+SIM_TO_REAL_NAME = "Ours, trained on the simulated meadow (sim-to-real)"
+
+
+def row_name(name: str) -> str:
+    """The name of a row of the table."""
+    from terracld.experiment.methods import display_name
+
+    return SIM_TO_REAL_NAME if name == SIM_TO_REAL else display_name(name)
 
 
 def _f(value: float | None) -> str:
@@ -179,7 +179,7 @@ def benchmark_section(bench: RealBenchmark) -> list[str]:
     for name, r in bench.rows.items():
         iou = r["iou"]
         cells = [
-            NAMES.get(name, name),
+            row_name(name),
             _f(r["pa"]),
             _f(r["miou"]),
             _f(iou["traversable"]),

@@ -11,11 +11,11 @@ from pathlib import Path
 from typing import Any
 
 from terracld.data.ontology import LEVEL_NAMES
+from terracld.experiment.methods import GROUND_TRUTH_METHODS, REGISTRY, display_name
 from terracld.experiment.paper import (
     ENCODER_NAMES,
     INPUT_NAMES,
     LOSS_NAMES,
-    METHOD_NAMES,
     TABLE_I,
     TABLE_II,
 )
@@ -32,7 +32,7 @@ def _share(value: float | None) -> str:
 
 
 def method_order(metrics: dict[str, Any]) -> list[str]:
-    order = [m for m in ("rule", "ordae", "cld", "supervised", "supervised_net") if m in metrics]
+    order = [m for m in REGISTRY if m in metrics]
     return order + [m for m in metrics if m not in order]
 
 
@@ -62,7 +62,7 @@ def methods_table(metrics: dict[str, dict[str, Any]]) -> str:
         oracle = (m.get("oracle") or {}).get("oracle_miou")
         oracle_cell = f" {_f(oracle)} |" if with_oracle else ""
         lines.append(
-            f"| {METHOD_NAMES.get(name, name)} | {_f(m['pa'])} | {_f(m['miou'])} "
+            f"| {display_name(name)} | {_f(m['pa'])} | {_f(m['miou'])} "
             f"| {_f(iou['traversable'])} | {_f(iou['risky'])} | {_f(iou['non_traversable'])} "
             f"| {_f(m['coverage'])} |{val_cells}{oracle_cell} {_f(paper[0])} | {_f(paper[1])} |"
         )
@@ -70,7 +70,7 @@ def methods_table(metrics: dict[str, dict[str, Any]]) -> str:
 
 
 # methods whose partition is their three levels
-BASELINES = ("rule", "ordae", "supervised", "supervised_net")
+BASELINES = tuple(m for m in REGISTRY if m != "cld")
 SHORT_LEVEL = {"traversable": "trav.", "risky": "risky", "non_traversable": "non-trav.", None: "–"}
 
 
@@ -116,7 +116,7 @@ def oracle_section(metrics: dict[str, dict[str, Any]]) -> list[str]:
             continue
         given = ", ".join(SHORT_LEVEL[g] for g in oracle["levels_given"])
         best = ", ".join(SHORT_LEVEL[g] for g in oracle["oracle_levels"])
-        label = METHOD_NAMES.get(name, name)
+        label = display_name(name)
         rows.append(
             f"| {label} | {_f(metrics[name]['miou'])} | {_f(oracle['oracle_miou'])} "
             f"| {_f(oracle['oracle_pa'])} | [{given}] | [{best}] |"
@@ -159,7 +159,7 @@ ATTRIBUTION_COLUMNS = (
     "table+risky_fallback",
     "table+beyond_drive+risky_fallback",
 )
-UPPER_BOUNDS = ("supervised", "supervised_net")
+UPPER_BOUNDS = GROUND_TRUTH_METHODS
 
 
 def attribution_rows(label: str, methods: dict[str, dict[str, Any]]) -> list[str]:
@@ -222,9 +222,7 @@ def choices_section(metrics: dict[str, dict[str, Any]]) -> list[str]:
             tried = ", ".join(
                 f"{c['value']}: {_f(c['validation_miou'])}" for c in record["candidates"]
             )
-            rows.append(
-                f"| {METHOD_NAMES.get(name, name)} | `{key}` | {record['value']} | {tried} |"
-            )
+            rows.append(f"| {display_name(name)} | `{key}` | {record['value']} | {tried} |")
     if not rows:
         return []
     return [
@@ -450,7 +448,7 @@ def benchmark_markdown(table: dict[str, Any]) -> str:
             m = row["methods"][name]
             iou = m["iou"]
             parts.append(
-                f"| {world} | {METHOD_NAMES.get(name, name)} | {_f(m['pa'])} | {_f(m['miou'])} "
+                f"| {world} | {display_name(name)} | {_f(m['pa'])} | {_f(m['miou'])} "
                 f"| {_f(iou['traversable'])} | {_f(iou['risky'])} "
                 f"| {_f(iou['non_traversable'])} | {_f(m['validation']['miou'])} "
                 f"| {_f(m['oracle']['oracle_miou'])} "
@@ -459,7 +457,7 @@ def benchmark_markdown(table: dict[str, Any]) -> str:
             )
             if name not in BASELINES:
                 details += [
-                    f"### {world}: {METHOD_NAMES.get(name, name)}, per learned class "
+                    f"### {world}: {display_name(name)}, per learned class "
                     "(test route; oracle level uses ground truth)",
                     "",
                     class_table(m["oracle"]),
