@@ -44,6 +44,7 @@ terrain:
 labels:
   past_frames: 300
   future_frames: 300
+  after_last_scan: true
 patch:
   m: 11
   w: 10

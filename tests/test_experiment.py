@@ -14,6 +14,7 @@ from terracld.config import load_config
 from terracld.experiment import methods as methods_module
 from terracld.experiment.ablation import GROUPS, run_ablations
 from terracld.experiment.benchmark import QUICK
+from terracld.experiment.method import Method
 from terracld.experiment.protocol import run_experiment, write_experiment
 from terracld.experiment.report import ablation_table, methods_table
 from terracld.experiment.split import Split
@@ -61,7 +62,7 @@ def test_experiment_scores_every_method_and_writes_the_outputs(tiny_world: Path,
 def test_ground_truth_reaches_only_the_upper_bound(tiny_world: Path, tmp_path: Path, monkeypatch):
     seen = {}
 
-    class Spy(methods_module.Method):
+    class Spy(Method):
         name = "spy"
 
         def fit(self, frames):

@@ -345,15 +345,15 @@ def test_an_empty_scan_in_a_sequence_without_labels(tmp_path: Path, capsys):
     one_line_error(cli(capsys, "info", tmp_path, "-q"), scan, "empty scan (0 bytes)")
 
 
-def test_more_poses_than_scans_warns_and_keeps_the_route(tmp_path: Path, capsys):
+def test_more_poses_than_scans_are_the_later_path(tmp_path: Path, capsys):
     from conftest import straight_poses
 
-    seq = write_rellis_sequence(tmp_path, n_frames=5, poses=straight_poses(15))
+    write_rellis_sequence(tmp_path, n_frames=5, poses=straight_poses(15))
     code, out, err = cli(capsys, "info", tmp_path, "-q")
     assert code == 0, err
-    assert "route 2.0 m" in out  # 4 steps of 0.5 m, not the 14 of poses.txt
-    warning = f"terracld: warning: {seq / 'poses.txt'}: has 15 poses but the last scan is frame 4"
-    assert warning in err and "Traceback" not in err
+    assert "route 2.0 m" in out  # the scans' 4 steps of 0.5 m, not the 14 of poses.txt
+    assert "10, 5.0 m on (the vehicle's later" in " ".join(out.split())
+    assert "Traceback" not in err
 
 
 @pytest.mark.parametrize(

@@ -108,7 +108,7 @@ def experiment(
     OUT/report.md, OUT/results.json and OUT/config.yaml.
     """
     from terracld.cli.common import setup_logging
-    from terracld.errors import TerraError
+    from terracld.errors import InputError, TerraError
     from terracld.experiment.methods import METHOD_NAMES
     from terracld.experiment.pipeline import run_experiment_command
     from terracld.experiment.split import Split
@@ -125,6 +125,8 @@ def experiment(
     bad = [m for m in methods if m not in METHOD_NAMES]
     if bad:
         raise TerraError(f"unknown method {bad[0]!r} ({', '.join(METHOD_NAMES)})")
+    if not data.exists():  # the data first, then what is asked of them
+        raise InputError(data, "dataset folder not found")
     split = Split.of(train_seq, test_seq, val_seq, train_frames, val_frames, test_frames)
     metrics = run_experiment_command(
         cfg,
@@ -180,6 +182,7 @@ def ablation(
     """
     from terracld.cli.common import setup_logging
     from terracld.config import config_to_yaml
+    from terracld.errors import InputError
     from terracld.experiment.ablation import default_variants, run_ablations
     from terracld.experiment.protocol import run_experiment, write_experiment
     from terracld.experiment.report import render_k_plot, write_report
@@ -190,6 +193,8 @@ def ablation(
     base = shared.resolve("distill.with_training=false", *epochs_override(epochs))
     chosen = [g.strip() for g in groups.split(",") if g.strip()]
     progress = rich_progress(shared.quiet)
+    if not data.exists():  # the data first, then what is asked of them
+        raise InputError(data, "dataset folder not found")
     split = Split.of(train_seq, test_seq, val_seq, train_frames, val_frames, test_frames)
 
     def run_variant(cfg, folder: Path) -> dict:

@@ -65,6 +65,12 @@ def render_summary(console, summary, per_frame: bool) -> None:
     head.add_row("labels", "yes" if summary.has_labels else "no")
     if summary.has_poses:
         head.add_row("poses", f"yes, route {summary.route_length:.1f} m")
+        if summary.path_after:
+            head.add_row(
+                "poses past the last scan",
+                f"{summary.path_after}, {summary.route_after:.1f} m on (the vehicle's later "
+                "path; they label the cells they cross: labels.after_last_scan)",
+            )
     else:
         head.add_row("poses", "no poses.txt")
     console.print(head)

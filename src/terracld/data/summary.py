@@ -29,7 +29,9 @@ class SequenceSummary:
     n_frames: int  # frames in the sequence
     has_labels: bool
     has_poses: bool
-    route_length: float | None  # m, along all poses of the sequence
+    route_length: float | None  # m, along the poses of the scans
+    path_after: int = 0  # poses past the last scan (the vehicle's later path)
+    route_after: float = 0.0  # m, along them from the last scan's pose
     frames: list[FrameStats] = field(default_factory=list)  # the frames read
 
     def total_histogram(self) -> dict[str, int]:
@@ -64,6 +66,10 @@ def summarise_sequence(
         has_poses=poses is not None,
         route_length=route_length(poses) if poses is not None else None,
     )
+    after = getattr(seq, "path_after", None)  # readers without a later path have none
+    if poses is not None and after is not None and len(after):
+        summary.path_after = len(after)
+        summary.route_after = route_length(np.concatenate([poses[-1:], after]))
     frames = seq.frames(chosen, keep_padding=True)
     if progress:
         from rich.progress import track

@@ -9,7 +9,7 @@ import numpy as np
 
 from terracld.config import TerraConfig
 from terracld.experiment.inputs import FrameData
-from terracld.experiment.methods import Method
+from terracld.experiment.method import Method
 
 if TYPE_CHECKING:
     from terracld.learning.model_file import ModelRecord

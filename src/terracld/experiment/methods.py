@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 
 from terracld.config import TerraConfig
-from terracld.evaluation.metrics import N_LEVELS
 from terracld.experiment.inputs import FrameData
+from terracld.experiment.method import Method
 from terracld.experiment.select import best_on_validation, choice_record, distinct
 
 # Candidates each method tries on the validation route after its configured value.
@@ -27,42 +27,6 @@ RISKY_FACTOR_CHOICES = (1.5, 2.0, 3.0, 4.0, 6.0)  # t₂ = factor · t₁ of the
 GREY_CHOICES = ((0.3, 0.7), (0.2, 0.8), (0.1, 0.9), (0.4, 0.6), (0.5, 0.5))  # ORDAE (lo, hi)
 ABSOLUTE_HEIGHTS_CHOICES = (True,)  # supervised trees with the absolute heights mu, mu_obs
 PRIOR_ALPHA_CHOICES = (0.5, 1.0)  # α of the supervised network's prior correction
-
-
-class Method:
-    """What an experiment asks of a method; the defaults are those of a method whose partition
-    is its three levels and that chooses nothing on validation."""
-
-    name = ""
-    n_classes = N_LEVELS  # classes of its partition
-    class_statistics: dict[str, list[float]] | None = None  # what its level table came from
-    level_policy: tuple[Any, float] | None = None  # (LevelPolicy, beyond_drive factor)
-    student: dict[str, Any] | None = None  # the record of a student written by ``finish``
-
-    def fit(self, frames: list[FrameData]) -> None:
-        raise NotImplementedError
-
-    def predict(self, frame: FrameData) -> np.ndarray:
-        """Level map ``(n, n)`` uint8 (``terracld.data.ontology.Level`` codes)."""
-        raise NotImplementedError
-
-    def predict_arrays(self, frame: FrameData) -> dict[str, np.ndarray]:
-        """``class`` and ``level`` maps of ``frame`` (as ``terracld predict`` writes them); a
-        method without learned classes is its own partition: its levels."""
-        level = self.predict(frame)
-        return {"class": level, "level": level}
-
-    def select(self, frames: list[FrameData]) -> dict[str, Any]:
-        """Its choices made on the validation ``frames`` (setting -> record); none by default."""
-        return {}
-
-    def finish(self, val_frames: list[FrameData], val_name: str | None, progress: Any) -> None:
-        """What it writes once it has chosen (after ``select``); nothing by default."""
-
-    def cell_table(self, frame: FrameData, arrays: dict[str, np.ndarray]) -> Any:
-        """The scored cells of ``frame`` with their classes (``levels/evidence.py``); None for
-        a method without learned classes."""
-        return None
 
 
 class RuleMethod(Method):

@@ -30,7 +30,8 @@ from terracld.data.selection import parse_selection
 from terracld.evaluation.metrics import N_LEVELS, ConfusionMatrix
 from terracld.evaluation.oracle import OracleAccumulator
 from terracld.experiment.inputs import FrameData, iter_frame_inputs
-from terracld.experiment.methods import GROUND_TRUTH_METHODS, Method, make_method
+from terracld.experiment.method import Method
+from terracld.experiment.methods import GROUND_TRUTH_METHODS, make_method
 from terracld.experiment.progress import Progress, no_progress
 from terracld.experiment.split import (
     FrameKey,
