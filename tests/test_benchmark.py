@@ -117,7 +117,7 @@ def test_quick_benchmark_on_a_check_world(tmp_path: Path):
 
 
 def test_benchmark_table_sets_ours_against_the_rule():
-    from terracld.experiment.report import against_rule
+    from terracld.experiment.benchmark_report import against_rule
 
     def method(test: float, val: float) -> dict:
         return {"miou": test, "validation": {"miou": val}}
@@ -140,7 +140,7 @@ def test_benchmark_table_says_which_levels_the_classes_give():
     """The table's class column: levels the K → level table gave the learned classes, and
     the share of cells a per-cell rule set (where every class is traversable, those rules
     alone give the map's other levels)."""
-    from terracld.experiment.report import class_levels_summary
+    from terracld.experiment.benchmark_report import class_levels_summary
 
     oracle = {
         "levels_given": ["traversable"] * 10 + ["non_traversable", "risky"],

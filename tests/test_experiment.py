@@ -13,10 +13,11 @@ import pytest
 from terracld.config import load_config
 from terracld.experiment import methods as methods_module
 from terracld.experiment.ablation import GROUPS, run_ablations
+from terracld.experiment.ablation_report import ablation_table
 from terracld.experiment.benchmark import QUICK
 from terracld.experiment.method import Method
 from terracld.experiment.protocol import run_experiment, write_experiment
-from terracld.experiment.report import ablation_table, methods_table
+from terracld.experiment.report import methods_table
 from terracld.experiment.split import Split
 
 # the tiny model of `terracld benchmark --quick` (one epoch, D = 8, one block)

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
-from pydantic import ValidationError
 
 from terracld.config import TerraConfig, load_config
 from terracld.data.ontology import Level
+from terracld.errors import ConfigError
 from terracld.levels.drive import drive_limit
 from terracld.levels.evidence import CellTable, frame_cells
 from terracld.levels.fit import LevelPolicy, fit_policy
@@ -165,9 +167,15 @@ def test_a_drive_far_smoother_than_its_terrain_leaves_beyond_drive_off() -> None
     assert again == fit.policy
 
 
-@pytest.mark.parametrize("value", ["levels.stages=[sideways]", "levels.beyond_drive_factor=0"])
-def test_bad_settings_are_refused(value: str) -> None:
-    with pytest.raises((ValidationError, Exception)):
+@pytest.mark.parametrize(
+    ("value", "needle"),
+    [
+        ("levels.stages=[sideways]", "levels.stages.0: Input should be 'beyond_drive'"),
+        ("levels.beyond_drive_factor=0", "levels.beyond_drive_factor: must be positive"),
+    ],
+)
+def test_bad_settings_are_refused(value: str, needle: str) -> None:
+    with pytest.raises(ConfigError, match=re.escape(needle)):
         load_config(overrides=[value])
 
 

@@ -12,7 +12,8 @@ from PIL import Image
 
 from terracld.config import config_to_yaml, load_config
 from terracld.experiment.ablation import default_variants, run_ablations
-from terracld.experiment.report import render_k_plot, write_report
+from terracld.experiment.ablation_report import render_k_plot
+from terracld.experiment.report import write_report
 
 
 class _Page(HTMLParser):

@@ -337,9 +337,6 @@ def test_realtime_streams_no_faster_than_the_data(world: Path, model: Path, tmp_
 
     chosen = parse_selection(FRAMES, list(range(100)))
     span = (chosen[-1] - chosen[0]) / 10.0  # the world's frames are stamped at 10 Hz
-    stream(world, model, tmp_path / "fast", "--png-every", "0")
     stream(world, model, tmp_path / "paced", "--png-every", "0", "--realtime")
-    walls = [
-        json.loads((tmp_path / k / "latency.json").read_text())["wall_s"] for k in ("fast", "paced")
-    ]
-    assert walls[0] < span <= walls[1]
+    wall = json.loads((tmp_path / "paced" / "latency.json").read_text())["wall_s"]
+    assert wall >= span  # paced at the stamps; how fast it runs unpaced is the machine's

@@ -184,8 +184,9 @@ def ablation(
     from terracld.config import config_to_yaml
     from terracld.errors import InputError
     from terracld.experiment.ablation import default_variants, run_ablations
+    from terracld.experiment.ablation_report import render_k_plot
     from terracld.experiment.protocol import run_experiment, write_experiment
-    from terracld.experiment.report import render_k_plot, write_report
+    from terracld.experiment.report import write_report
     from terracld.experiment.split import Split, role_name
 
     setup_logging()

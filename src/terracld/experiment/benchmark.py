@@ -294,7 +294,7 @@ def _settings_dict(settings: BenchmarkSettings) -> dict[str, Any]:
 
 
 def _write(out: Path, table: dict[str, Any]) -> None:
-    from terracld.experiment.report import benchmark_markdown
+    from terracld.experiment.benchmark_report import benchmark_markdown
 
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "benchmark.json", json.dumps(table, indent=2) + "\n")

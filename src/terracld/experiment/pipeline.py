@@ -104,7 +104,8 @@ def run_experiment_command(
     """Run, write ``metrics.json`` / maps / ``results.json``, the t-SNE and ``report.md``;
     ``ablation``: a ``terracld ablation`` folder whose tables the report shows (read first)."""
     from terracld.experiment.ablation import default_variants, read_ablation
-    from terracld.experiment.report import render_k_plot, write_report
+    from terracld.experiment.ablation_report import render_k_plot
+    from terracld.experiment.report import write_report
 
     table = read_ablation(ablation) if ablation is not None else None
 

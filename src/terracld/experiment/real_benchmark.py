@@ -18,10 +18,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from terracld.config import TerraConfig
 from terracld.evaluation.metrics import ConfusionMatrix
+from terracld.experiment.markdown import number
 from terracld.experiment.progress import Progress, no_progress
 from terracld.experiment.split import Split, role_name
 from terracld.io import atomic_write_text
@@ -155,10 +154,6 @@ def row_name(name: str) -> str:
     return SIM_TO_REAL_NAME if name == SIM_TO_REAL else display_name(name)
 
 
-def _f(value: float | None) -> str:
-    return "–" if value is None or np.isnan(value) else f"{value:.4f}"
-
-
 def benchmark_section(bench: RealBenchmark) -> list[str]:
     """The Markdown of the table, its heading first."""
     roles = {role: role_name(names) for role, names in bench.split.roles().items()}
@@ -180,14 +175,14 @@ def benchmark_section(bench: RealBenchmark) -> list[str]:
         iou = r["iou"]
         cells = [
             row_name(name),
-            _f(r["pa"]),
-            _f(r["miou"]),
-            _f(iou["traversable"]),
-            _f(iou["risky"]),
-            _f(iou["non_traversable"]),
-            _f(r["coverage"]),
-            _f(r.get("oracle_miou")),
-            *(_f(r["per_sequence"].get(t, {}).get("miou")) for t in tests),
+            number(r["pa"]),
+            number(r["miou"]),
+            number(iou["traversable"]),
+            number(iou["risky"]),
+            number(iou["non_traversable"]),
+            number(r["coverage"]),
+            number(r.get("oracle_miou")),
+            *(number(r["per_sequence"].get(t, {}).get("miou")) for t in tests),
         ]
         lines.append("| " + " | ".join(cells) + " |")
     for picture in bench.rows.get(SIM_TO_REAL, {}).get("pictures", []):

@@ -19,6 +19,7 @@ import numpy as np
 from terracld.config import TerraConfig
 from terracld.errors import InputError, TerraError
 from terracld.evaluation.metrics import ConfusionMatrix, Scores
+from terracld.experiment.markdown import number
 from terracld.experiment.progress import Progress, no_progress
 
 PICTURES = "real"  # folder of the check's picture, inside the report's folder
@@ -114,14 +115,11 @@ def run_real_check(
     return RealCheck(Path(root), seq_name, tuple(scores), total.scores(), picture, total)
 
 
-def _f(value: float) -> str:
-    return "–" if np.isnan(value) else f"{value:.4f}"
-
-
 def _row(label: str, s: Scores) -> str:
     return (
-        f"| {label} | {_f(s.pa)} | {_f(s.miou)} | {_f(s.traversable)} | {_f(s.risky)} "
-        f"| {_f(s.non_traversable)} | {_f(s.coverage)} | {s.n_scored} |"
+        f"| {label} | {number(s.pa)} | {number(s.miou)} | {number(s.traversable)} "
+        f"| {number(s.risky)} | {number(s.non_traversable)} | {number(s.coverage)} "
+        f"| {s.n_scored} |"
     )
 
 

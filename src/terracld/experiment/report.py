@@ -6,25 +6,15 @@ paper's RELLIS-3D figures in columns beside ours.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
-from terracld.data.ontology import LEVEL_NAMES
+from terracld.experiment.ablation_report import ablation_table, k_table
+from terracld.experiment.markdown import number
 from terracld.experiment.methods import GROUND_TRUTH_METHODS, REGISTRY, display_name
 from terracld.experiment.paper import (
-    ENCODER_NAMES,
-    INPUT_NAMES,
-    LOSS_NAMES,
-    TABLE_I,
     TABLE_II,
 )
-
-
-def _f(value: float | None) -> str:
-    return (
-        "–" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.4f}"
-    )
 
 
 def _share(value: float | None) -> str:
@@ -58,13 +48,14 @@ def methods_table(metrics: dict[str, dict[str, Any]]) -> str:
         paper = TABLE_II.get(name, (None, None))
         iou = m["iou"]
         val = m.get("validation") or {}
-        val_cells = f" {_f(val.get('pa'))} | {_f(val.get('miou'))} |" if with_val else ""
+        val_cells = f" {number(val.get('pa'))} | {number(val.get('miou'))} |" if with_val else ""
         oracle = (m.get("oracle") or {}).get("oracle_miou")
-        oracle_cell = f" {_f(oracle)} |" if with_oracle else ""
+        oracle_cell = f" {number(oracle)} |" if with_oracle else ""
         lines.append(
-            f"| {display_name(name)} | {_f(m['pa'])} | {_f(m['miou'])} "
-            f"| {_f(iou['traversable'])} | {_f(iou['risky'])} | {_f(iou['non_traversable'])} "
-            f"| {_f(m['coverage'])} |{val_cells}{oracle_cell} {_f(paper[0])} | {_f(paper[1])} |"
+            f"| {display_name(name)} | {number(m['pa'])} | {number(m['miou'])} "
+            f"| {number(iou['traversable'])} | {number(iou['risky'])} "
+            f"| {number(iou['non_traversable'])} | {number(m['coverage'])} "
+            f"|{val_cells}{oracle_cell} {number(paper[0])} | {number(paper[1])} |"
         )
     return "\n".join(lines)
 
@@ -92,8 +83,9 @@ def class_table(oracle: dict[str, Any]) -> str:
             for k in ("traversable", "risky", "non_traversable")
         )
         lines.append(
-            f"| {c['class']} | {c['share']:.3f} | {_f(c['median_dz'])} | {_f(c['penetration'])} "
-            f"| {_f(c['slope'])} | {SHORT_LEVEL[c['level_given']]} "
+            f"| {c['class']} | {c['share']:.3f} | {number(c['median_dz'])} "
+            f"| {number(c['penetration'])} "
+            f"| {number(c['slope'])} | {SHORT_LEVEL[c['level_given']]} "
             f"| {_key_frames(c.get('key_frames'))} "
             f"| {_share(c.get('share_set_per_cell'))} "
             f"| {SHORT_LEVEL[c['oracle_level']]} | {mix} |"
@@ -104,7 +96,7 @@ def class_table(oracle: dict[str, Any]) -> str:
 def _key_frames(stats: dict[str, Any] | None) -> str:
     if not stats:
         return "–"
-    return f"{stats['share']:.3f} / {_f(stats['median_dz'])}"
+    return f"{stats['share']:.3f} / {number(stats['median_dz'])}"
 
 
 def oracle_section(metrics: dict[str, dict[str, Any]]) -> list[str]:
@@ -118,8 +110,8 @@ def oracle_section(metrics: dict[str, dict[str, Any]]) -> list[str]:
         best = ", ".join(SHORT_LEVEL[g] for g in oracle["oracle_levels"])
         label = display_name(name)
         rows.append(
-            f"| {label} | {_f(metrics[name]['miou'])} | {_f(oracle['oracle_miou'])} "
-            f"| {_f(oracle['oracle_pa'])} | [{given}] | [{best}] |"
+            f"| {label} | {number(metrics[name]['miou'])} | {number(oracle['oracle_miou'])} "
+            f"| {number(oracle['oracle_pa'])} | [{given}] | [{best}] |"
         )
         if name not in BASELINES:
             details += [
@@ -177,13 +169,13 @@ def attribution_rows(label: str, methods: dict[str, dict[str, Any]]) -> list[str
             o = methods.get(name)
             if o is None:
                 return "–"
-            return _f(o["miou"] if route == "test" else (o.get("validation") or {}).get("miou"))
+            return number(o["miou"] if route == "test" else (o.get("validation") or {}).get("miou"))
 
-        cells = [_f(att[c]["miou"]) for c in ATTRIBUTION_COLUMNS]
+        cells = [number(att[c]["miou"]) for c in ATTRIBUTION_COLUMNS]
         bounds = " / ".join(other(b) for b in UPPER_BOUNDS)
         rows.append(
-            f"| {label} | {route} | {' | '.join(cells)} | {_f(m['miou'])} | {other('rule')} "
-            f"| {_f((m.get('oracle') or {}).get('oracle_miou'))} | {bounds} |"
+            f"| {label} | {route} | {' | '.join(cells)} | {number(m['miou'])} | {other('rule')} "
+            f"| {number((m.get('oracle') or {}).get('oracle_miou'))} | {bounds} |"
         )
     return rows
 
@@ -220,7 +212,7 @@ def choices_section(metrics: dict[str, dict[str, Any]]) -> list[str]:
     for name in method_order(metrics):
         for key, record in (metrics[name].get("chosen_on_validation") or {}).items():
             tried = ", ".join(
-                f"{c['value']}: {_f(c['validation_miou'])}" for c in record["candidates"]
+                f"{c['value']}: {number(c['validation_miou'])}" for c in record["candidates"]
             )
             rows.append(f"| {display_name(name)} | `{key}` | {record['value']} | {tried} |")
     if not rows:
@@ -236,76 +228,6 @@ def choices_section(metrics: dict[str, dict[str, Any]]) -> list[str]:
         *rows,
         "",
     ]
-
-
-def ablation_table(table: dict[str, dict[str, dict[str, Any]]], default: dict[str, str]) -> str:
-    """Table I: input, encoder and loss variants with PA and mIoU, the paper's beside."""
-    with_val = any("validation" in m for g in table.values() for m in g.values())
-    lines = [
-        "| input | encoder | loss | PA | mIoU |"
-        + (" val. mIoU |" if with_val else "")
-        + " paper PA | paper mIoU |",
-        "|---|---|---|---|---|" + ("---|" if with_val else "") + "---|---|",
-    ]
-    rows: list[tuple[str, str, str, dict[str, Any]]] = []
-    for name, m in table.get("input", {}).items():
-        if name != default["input"]:
-            rows.append((name, default["encoder"], default["loss"], m))
-    for name, m in table.get("encoder", {}).items():
-        if name != default["encoder"]:
-            rows.append((default["input"], name, default["loss"], m))
-    for name, m in table.get("loss", {}).items():
-        if name != default["loss"]:
-            rows.append((default["input"], default["encoder"], name, m))
-    for group in ("input", "encoder", "loss"):
-        if default.get(group) in table.get(group, {}):
-            m = table[group][default[group]]
-            rows.append((default["input"], default["encoder"], default["loss"], m))
-            break
-    for inp, enc, loss, m in rows:
-        paper = TABLE_I.get((inp, enc, loss), (None, None))
-        val = f" {_f((m.get('validation') or {}).get('miou'))} |" if with_val else ""
-        lines.append(
-            f"| {INPUT_NAMES.get(inp, inp)} | {ENCODER_NAMES.get(enc, enc)} "
-            f"| {LOSS_NAMES.get(loss, loss)} | {_f(m['pa'])} | {_f(m['miou'])} |{val}"
-            f" {_f(paper[0])} | {_f(paper[1])} |"
-        )
-    return "\n".join(lines)
-
-
-def k_table(table: dict[str, dict[str, Any]]) -> str:
-    with_val = any("validation" in m for m in table.values())
-    lines = [
-        "| K | PA | mIoU |" + (" val. mIoU |" if with_val else ""),
-        "|---|---|---|" + ("---|" if with_val else ""),
-    ]
-    for name, m in sorted(table.items(), key=lambda kv: int(kv[0][1:])):
-        val = f" {_f((m.get('validation') or {}).get('miou'))} |" if with_val else ""
-        lines.append(f"| {name[1:]} | {_f(m['pa'])} | {_f(m['miou'])} |{val}")
-    return "\n".join(lines)
-
-
-def render_k_plot(path: Path, table: dict[str, dict[str, Any]]) -> None:
-    """PA and mIoU against K, like the paper's Fig. 5."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from terracld.io import atomic_write_with
-
-    items = sorted(table.items(), key=lambda kv: int(kv[0][1:]))
-    ks = [int(name[1:]) for name, _ in items]
-    fig, ax = plt.subplots(figsize=(4.5, 3.2), dpi=110)
-    ax.plot(ks, [m["pa"] for _, m in items], "o-", label="PA")
-    ax.plot(ks, [m["miou"] for _, m in items], "s-", label="mIoU")
-    ax.set_xlabel("number of prototypes K")
-    ax.set_ylim(0, 1)
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    atomic_write_with(path, lambda tmp: fig.savefig(tmp, format="png"))
-    plt.close(fig)
 
 
 CONFIGURATION_HEADING = "## Configuration"
@@ -395,121 +317,3 @@ def add_section(path: Path, section: list[str]) -> None:
     lines[at:at] = body
     atomic_write_text(path, "\n".join(lines))
     write_html_report(path)
-
-
-def benchmark_markdown(table: dict[str, Any]) -> str:
-    """The benchmark's combined table (``terracld benchmark``): every world and method on its
-    test route, validation mIoU and the oracle diagnostic beside, our per-class tables."""
-    settings = table["settings"]
-    parts = [
-        "# terracld benchmark: the simulated worlds",
-        "",
-        "- **routes**: training 00000, validation 00001 (choices and val. mIoU), test 00002 "
-        "(scored only); each world's simulation below",
-        f"- **overrides**: {', '.join(settings['overrides']) or 'none'} "
-        "(each world's ground-truth table from `src/terracld/sim/worlds/WORLD.yaml`; a check "
-        "world's simulation, vehicle and table from `src/terracld/sim/worlds/checks.yaml`)",
-    ]
-    for world, row in table["worlds"].items():
-        sim = row.get("simulation")
-        if sim:
-            parts.append(
-                f"- **{world}**: {sim['style']} style, seed {sim['seed']}, 3 routes × "
-                f"{sim['frames']} scans, {sim['beams']} × {sim['columns']} LiDAR; validation "
-                f"frames `{sim['val_frames']}`, test frames `{sim['test_frames']}`"
-            )
-    if "machine" in table:
-        m = table["machine"]
-        parts.append(
-            f"- **machine**: {m['cpu']}, {m['cores']} cores; torch {m['torch']} "
-            f"({m['torch_cpu_capability']}, {m['torch_threads']} threads): trained methods give "
-            "other digits on another CPU"
-        )
-    if "seconds" in table:
-        parts.append(f"- **wall time**: {table['seconds']:.0f} s (reused runs count as 0)")
-    parts += [
-        "",
-        "Scores of the test route. *Oracle mIoU uses ground truth*: each class of the "
-        "method's partition mapped to the level most of its cells have in the test route's "
-        "ground truth; a diagnostic, never a result.",
-        "",
-        "*Classes T / R / N*: how many learned classes the K → level table calls traversable, "
-        "risky and non-traversable, and the share of the test cells whose level a per-cell "
-        "stage (`levels.stages`) set instead; where every class is traversable the map's "
-        "other levels come from those stages alone.",
-        "",
-        "| world | method | PA | mIoU | IoU trav. | IoU risky | IoU non-trav. | val. mIoU "
-        "| oracle mIoU (uses GT) | classes T / R / N (set per cell) | run (s) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    details = []
-    for world, row in table["worlds"].items():
-        for name in method_order(row["methods"]):
-            m = row["methods"][name]
-            iou = m["iou"]
-            parts.append(
-                f"| {world} | {display_name(name)} | {_f(m['pa'])} | {_f(m['miou'])} "
-                f"| {_f(iou['traversable'])} | {_f(iou['risky'])} "
-                f"| {_f(iou['non_traversable'])} | {_f(m['validation']['miou'])} "
-                f"| {_f(m['oracle']['oracle_miou'])} "
-                f"| {'–' if name in BASELINES else class_levels_summary(m['oracle'])} "
-                f"| {m.get('run_seconds', 0):.0f} |"
-            )
-            if name not in BASELINES:
-                details += [
-                    f"### {world}: {display_name(name)}, per learned class "
-                    "(test route; oracle level uses ground truth)",
-                    "",
-                    class_table(m["oracle"]),
-                    "",
-                ]
-    attribution = [
-        row for world, r in table["worlds"].items() for row in attribution_rows(world, r["methods"])
-    ]
-    if attribution:
-        parts += ["", "## Attribution", "", *ATTRIBUTION_HEAD, *attribution]
-    parts += ["", *against_rule(table), *details]
-    return "\n".join(parts)
-
-
-def class_levels_summary(oracle: dict[str, Any]) -> str:
-    """``"12 / 0 / 0 (4.3 %)"``: the learned classes the K → level table gives each level, and
-    the share of the scored cells a per-cell rule set (no ground truth in either)."""
-    given = oracle.get("levels_given") or []
-    counts = [sum(g == level for g in given) for level in LEVEL_NAMES.values()]
-    share = oracle.get("share_set_per_cell")
-    tail = "" if share is None else f" ({100 * share:.1f} %)"
-    return " / ".join(str(c) for c in counts) + tail
-
-
-def against_rule(table: dict[str, Any]) -> list[str]:
-    """Lines of the benchmark's comparison of ours with the rule-based baseline, world by
-    world: mIoU differences on the validation route (where choices are made) and the test one."""
-    rows = []
-    for world, row in table["worlds"].items():
-        methods = row["methods"]
-        if "cld" in methods and "rule" in methods:
-            ours, rule = methods["cld"], methods["rule"]
-            rows.append(
-                (
-                    world,
-                    ours["validation"]["miou"] - rule["validation"]["miou"],
-                    ours["miou"] - rule["miou"],
-                )
-            )
-    if not rows:
-        return []
-    lines = [
-        "Ours against the rule-based baseline (mIoU, ours − rule):",
-        "",
-        "| world | validation route | test route |",
-        "|---|---|---|",
-        *(f"| {w} | {v:+.4f} | {t:+.4f} |" for w, v, t in rows),
-    ]
-    if len(rows) > 1:
-        above = sum(v > 0 for _, v, _ in rows)
-        lines.append(
-            f"| **sum** ({above} of {len(rows)} above on validation) "
-            f"| {sum(v for _, v, _ in rows):+.4f} | {sum(t for _, _, t in rows):+.4f} |"
-        )
-    return [*lines, ""]
