@@ -123,7 +123,7 @@ def main() -> None:
 
 def learning_stream(cfg, out: Path, sequence):
     """The loop of ``stream --learn`` with its learner started."""
-    from terracld.mapping.build import terrain_kwargs
+    from terracld.mapping.feed import terrain_kwargs
     from terracld.mapping.models import make_terrain_model
     from terracld.stream.live import LearnerLink, LearningStream
 

@@ -34,8 +34,9 @@ from terracld.data import open_dataset  # noqa: E402
 from terracld.data.poses import write_poses  # noqa: E402
 from terracld.learning.inputs import open_sequence  # noqa: E402
 from terracld.mapping.bgk import bgk_predict, stencil_radius  # noqa: E402
-from terracld.mapping.build import build_maps, terrain_kwargs  # noqa: E402
+from terracld.mapping.build import build_maps  # noqa: E402
 from terracld.mapping.features import feature_channels  # noqa: E402
+from terracld.mapping.feed import terrain_kwargs  # noqa: E402
 from terracld.mapping.grid import LocalGrid  # noqa: E402
 from terracld.mapping.models import make_terrain_model  # noqa: E402
 from terracld.mapping.terrain import FusedTerrainModel, ground_point, to_world  # noqa: E402

@@ -155,7 +155,7 @@ def stream_frames(cfg, world: Path):
 
 
 def learning_stream(cfg, out: Path, link):
-    from terracld.mapping.build import terrain_kwargs
+    from terracld.mapping.feed import terrain_kwargs
     from terracld.mapping.models import make_terrain_model
     from terracld.stream.live import LearningStream
 

@@ -15,8 +15,9 @@ from mapping_synth import ring_scan
 from terracld.config import load_config
 from terracld.data import open_dataset
 from terracld.data.poses import write_poses
-from terracld.mapping.build import build_maps, frames_to_feed
+from terracld.mapping.build import build_maps
 from terracld.mapping.features import Channel
+from terracld.mapping.feed import frames_to_feed
 from terracld.mapping.store import list_feature_maps, load_feature_map
 
 SMALL_MAP = [  # an 8 m map (40 cells) and windows that fit in it

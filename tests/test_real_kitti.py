@@ -22,7 +22,7 @@ from terracld.data.level import tilt_poses
 from terracld.data.poses import read_poses, route_length
 from terracld.data.semantickitti import read_velo_to_cam
 from terracld.labels.frames import label_frames, label_kwargs
-from terracld.mapping.build import terrain_kwargs
+from terracld.mapping.feed import terrain_kwargs
 from terracld.mapping.models import make_terrain_model
 from terracld.mapping.terrain import FeatureMap, ground_point
 

@@ -202,7 +202,7 @@ def outputs_learning(cfg, model: Path | None, sequence, out: Path):
     """The learning stream of ``--learn`` and its learner's process (started)."""
     from terracld.errors import ConfigError
     from terracld.learning.predictor import Predictor
-    from terracld.mapping.build import terrain_kwargs
+    from terracld.mapping.feed import terrain_kwargs
     from terracld.mapping.models import make_terrain_model
     from terracld.stream.live import LearnerLink, LearningStream
     from terracld.stream.sinks import frame_stamps_ns

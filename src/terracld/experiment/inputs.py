@@ -16,10 +16,9 @@ from terracld.config import TerraConfig
 from terracld.data.base import DatasetReader, SequenceReader, drive_poses
 from terracld.evaluation.gt_runner import ground_truth_frames
 from terracld.labels.footprint import body_poses, positive_mask
-from terracld.mapping.build import frames_to_feed, terrain_kwargs
+from terracld.mapping.feed import TerrainFeed
 from terracld.mapping.grid import LocalGrid
-from terracld.mapping.models import make_terrain_model
-from terracld.mapping.terrain import FeatureMap, ground_point, to_world
+from terracld.mapping.terrain import FeatureMap
 
 
 @dataclass
@@ -40,19 +39,8 @@ def iter_feature_maps(
     config: TerraConfig, seq: SequenceReader, chosen: Sequence[int], kind: str | None = None
 ) -> Iterator[tuple[int, FeatureMap]]:
     """``(t, F_t)`` for each chosen frame, in order, from a fresh terrain model of ``kind``."""
-    kind = kind or config.terrain.kind
-    model = make_terrain_model(kind, **terrain_kwargs(config))
-    has_poses = seq.poses is not None
-    feed = frames_to_feed(list(seq.indices), sorted(chosen), model.history, has_poses)
-    wanted = set(chosen)
-    t_body_lidar = config.vehicle.body_to_lidar()
-    for frame in seq.frames(feed):
-        pose = frame.pose if frame.pose is not None else np.eye(4)
-        if not has_poses:
-            model.reset()  # no common world frame: each scan alone
-        model.update(to_world(frame.points, pose), pose)
-        if frame.index in wanted:
-            yield frame.index, model.feature_map(ground_point(pose, t_body_lidar))
+    feed = TerrainFeed.of(config, has_poses=seq.poses is not None, kind=kind)
+    yield from feed.frames(seq, chosen)
 
 
 def iter_frame_inputs(

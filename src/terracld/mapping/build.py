@@ -27,46 +27,11 @@ import numpy as np
 
 from terracld.config import TerraConfig, write_resolved_config
 from terracld.io import atomic_write_text
-from terracld.mapping.models import make_terrain_model
+from terracld.mapping.feed import TerrainFeed, frame_pose, frames_to_feed
 from terracld.mapping.store import list_feature_maps, map_filename, save_feature_map
-from terracld.mapping.terrain import ground_point
 from terracld.picture import yaw_of
 
 log = logging.getLogger("terracld.mapping")
-
-
-def terrain_kwargs(config: TerraConfig) -> dict[str, Any]:
-    """The plain keyword arguments of :func:`make_terrain_model` from the configuration."""
-    t, g = config.terrain, config.grid
-    return {
-        "cell_size": g.cell_size,
-        "n_cells": g.n_cells,
-        "keep_radius": t.keep_radius,
-        "min_range": t.min_range,
-        "max_range": t.max_range,
-        "length_scale": t.bgk_length_scale,
-        "sigma0": t.bgk_sigma0,
-        "bilateral_sigma": t.bilateral_sigma,
-        "scans": t.m_bev_scans,
-    }
-
-
-def frames_to_feed(
-    indices: list[int], chosen: list[int], history: int | None, has_poses: bool
-) -> list[int]:
-    """Frames the model must see, in order, to produce F_t for every chosen t."""
-    if not chosen:
-        return []
-    if not has_poses or history == 0:
-        return list(chosen)
-    position = {f: k for k, f in enumerate(indices)}
-    if history is None:
-        return indices[: position[max(chosen)] + 1]
-    need: set[int] = set()
-    for t in chosen:
-        k = position[t]
-        need.update(indices[max(0, k - history) : k + 1])
-    return sorted(need)
 
 
 @dataclass
@@ -100,9 +65,9 @@ def build_maps(
 ) -> BuildSummary:
     """Feed the frames F_t of ``chosen`` needs to a fresh model; write F_t for each chosen t."""
     kind = config.terrain.kind
-    model = make_terrain_model(kind, **terrain_kwargs(config))
     has_poses = sequence.poses is not None
-    feed = frames_to_feed(list(sequence.indices), chosen, model.history, has_poses)
+    terrain = TerrainFeed.of(config, has_poses)
+    feed = frames_to_feed(list(sequence.indices), chosen, terrain.history, has_poses)
     if has_poses:
         sequence.require_poses(feed)  # before anything is written
     t_body_lidar = config.vehicle.body_to_lidar()
@@ -111,7 +76,7 @@ def build_maps(
     out_dir.mkdir(parents=True, exist_ok=True)
     remove_earlier_maps(out_dir)
     write_resolved_config(config, out_dir)
-    summary = BuildSummary(kind, sequence.name, list(model.channels))
+    summary = BuildSummary(kind, sequence.name, list(terrain.channels))
     if on_start is not None:
         on_start(len(feed))
     start = time.perf_counter()
@@ -119,11 +84,16 @@ def build_maps(
     pending: deque[Future] = deque()
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="build-maps-writer") as writer:
         for frame in sequence.frames(feed):
-            _model_frame(frame, model, has_poses, summary)
+            tic = time.perf_counter()
+            pose = terrain.fuse(frame)
+            summary.update_ms.append((time.perf_counter() - tic) * 1e3)
+            summary.frames_fed += 1
             written = frame.index in wanted
             if written:
-                fmap = _timed_map(model, frame, t_body_lidar, summary)
-                heading = yaw_of(_pose(frame) @ np.linalg.inv(t_body_lidar))
+                tic = time.perf_counter()
+                fmap = terrain.feature_map(pose)
+                summary.map_ms.append((time.perf_counter() - tic) * 1e3)
+                heading = yaw_of(pose @ np.linalg.inv(t_body_lidar))
                 job = (out_dir, fmap, kind, frame, compress, png, sequence.name, heading)
                 pending.append(writer.submit(_write, *job))
                 summary.frames_written.append(frame.index)
@@ -148,26 +118,6 @@ def remove_earlier_maps(out_dir: Path) -> None:
         log.warning("%s: removed %d files of an earlier build-maps run", out_dir, len(earlier))
 
 
-def _pose(frame: Any) -> np.ndarray:
-    return frame.pose if frame.pose is not None else np.eye(4)
-
-
-def _model_frame(frame: Any, model: Any, has_poses: bool, summary: BuildSummary) -> None:
-    if not has_poses:
-        model.reset()  # no common world frame: each scan alone
-    tic = time.perf_counter()
-    model.update_sensor(frame.points, _pose(frame))
-    summary.update_ms.append((time.perf_counter() - tic) * 1e3)
-    summary.frames_fed += 1
-
-
-def _timed_map(model: Any, frame: Any, t_body_lidar: np.ndarray, summary: BuildSummary):
-    tic = time.perf_counter()
-    fmap = model.feature_map(ground_point(_pose(frame), t_body_lidar))
-    summary.map_ms.append((time.perf_counter() - tic) * 1e3)
-    return fmap
-
-
 def _write(
     out_dir: Path,
     fmap,
@@ -179,7 +129,7 @@ def _write(
     heading: float,  # rad, the vehicle's world yaw
 ) -> None:
     save_feature_map(
-        out_dir / map_filename(frame.index), fmap, kind, frame.index, _pose(frame), compress
+        out_dir / map_filename(frame.index), fmap, kind, frame.index, frame_pose(frame), compress
     )
     if png:
         from terracld.mapping.feature_pictures import render_feature_map

@@ -25,7 +25,8 @@ import numpy as np
 from terracld.data.ontology import Level
 from terracld.learning.predictor import Predictor
 from terracld.mapping.cost import cost_terms, valid_cells
-from terracld.mapping.terrain import TerrainModel, ground_point
+from terracld.mapping.feed import TerrainFeed
+from terracld.mapping.terrain import TerrainModel
 from terracld.stream.learner import (
     ERROR_FILE,
     LEARN_DIR,
@@ -133,13 +134,12 @@ class LearningStream(StreamPredictor):
         self.swaps: list[dict[str, Any]] = []
         self.start = time.perf_counter()
         self.source = "prior model" if prior is not None else "rule (platform limits)"
-        self.terrain = terrain
         self.predictor = prior
         self.levels = [] if prior is None else prior.levels
         self.predict_config = cfg
         self.t_body_lidar = cfg.vehicle.body_to_lidar()
+        self.feed = TerrainFeed(terrain, self.t_body_lidar)
         self.cells = cfg.stream.cells
-        self.has_poses = True
         self.student = None
         self._key_due = False
         self.told_death = False  # the learner's death has been reported
@@ -222,7 +222,7 @@ class LearningStream(StreamPredictor):
         poll_ms = (time.perf_counter() - tic) * 1e3
         pose, fuse_ms = self.fuse(frame)
         tic = time.perf_counter()
-        fmap = self.terrain.feature_map(ground_point(pose, self.t_body_lidar))
+        fmap = self.feed.feature_map(pose)
         features = fmap.features.astype(np.float32, copy=False)
         features_ms = (time.perf_counter() - tic) * 1e3
         if self._key_due:

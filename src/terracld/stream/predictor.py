@@ -21,8 +21,9 @@ import numpy as np
 from terracld.errors import ConfigError, InputError
 from terracld.learning.model_file import ModelRecord
 from terracld.learning.predictor import Predictor
+from terracld.mapping.feed import TerrainFeed
 from terracld.mapping.grid import LocalGrid
-from terracld.mapping.terrain import FeatureMap, TerrainModel, ground_point
+from terracld.mapping.terrain import FeatureMap, TerrainModel
 
 STAGES = ("read", "fuse", "features", "predict", "write")  # in the order a frame passes them
 
@@ -58,14 +59,18 @@ class StreamPredictor:
         has_poses: bool = True,
         student: Classifier | None = None,  # replaces the teacher's tiling when given
     ) -> None:
-        self.terrain = terrain
+        self.feed = TerrainFeed(terrain, t_body_lidar, has_poses)
         self.predictor = predictor
         self.levels = predictor.levels
         self.predict_config = predictor.cfg
         self.t_body_lidar = t_body_lidar
         self.cells = cells
-        self.has_poses = has_poses
         self.student = student
+
+    @property
+    def terrain(self) -> TerrainModel:
+        """The terrain model the scans are fused into."""
+        return self.feed.model
 
     @property
     def description(self) -> str:
@@ -77,11 +82,8 @@ class StreamPredictor:
 
     def fuse(self, frame: Any) -> tuple[np.ndarray, float]:
         """Add the scan of ``frame`` to the terrain model; its pose and the time taken (ms)."""
-        pose = frame.pose if frame.pose is not None else np.eye(4)
         tic = time.perf_counter()
-        if not self.has_poses:
-            self.terrain.reset()  # no common world frame: each scan alone (as build-maps)
-        self.terrain.update_sensor(frame.points, pose)
+        pose = self.feed.fuse(frame)
         return pose, _ms(tic)
 
     def step(self, frame: Any) -> StreamResult:
@@ -90,7 +92,7 @@ class StreamPredictor:
 
         pose, fuse_ms = self.fuse(frame)
         tic = time.perf_counter()
-        fmap = self.terrain.feature_map(ground_point(pose, self.t_body_lidar))
+        fmap = self.feed.feature_map(pose)
         features = fmap.features.astype(np.float32, copy=False)  # (C, n, n)
         features_ms = _ms(tic)
         tic = time.perf_counter()
@@ -131,7 +133,7 @@ def make_stream(cfg: Any, model_path: Path, has_poses: bool = True) -> StreamPre
     """The predictor of ``cfg`` with the learner of ``model_path``; :class:`InputError` when
     the terrain model or its channels differ from the learner's training."""
     from terracld.learning.model_file import load_model
-    from terracld.mapping.build import terrain_kwargs
+    from terracld.mapping.feed import terrain_kwargs
     from terracld.mapping.models import make_terrain_model
 
     core, record = load_model(model_path)

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from terracld.io import atomic_write_text
-from terracld.mapping.build import frames_to_feed
+from terracld.mapping.feed import frames_to_feed
 from terracld.stream.export import export_arrays, export_filename, write_export, write_map_images
 from terracld.stream.latency import LatencyLog
 from terracld.stream.mosaic import LevelMosaic
