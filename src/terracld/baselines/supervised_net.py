@@ -14,7 +14,7 @@ import logging
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -33,6 +33,9 @@ from terracld.learning.step import align
 from terracld.learning.trainer import sgd
 from terracld.mapping.cost import valid_cells
 from terracld.model.windows import patchify
+
+if TYPE_CHECKING:
+    from terracld.config import TerraConfig
 
 log = logging.getLogger("terracld.baselines")
 
@@ -92,7 +95,7 @@ def fit_supervised_net(
     maps: list[np.ndarray],
     ground_truth: list[np.ndarray],
     channels: Sequence[str],
-    cfg: Any,
+    cfg: TerraConfig,
 ) -> SupervisedNet:
     """Train on the key frames ``maps`` (each ``(C, n, n)``) and their level maps; ``cfg`` is a
     ``TerraConfig`` (its ``patch``, ``model`` and ``learning`` sections). Logs every tenth epoch."""

@@ -9,7 +9,7 @@ frame is drawn once from ``(seed, frame)``.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -26,6 +26,9 @@ from terracld.labels.windows import (
     sample_lattice_origins,
     window_centres,
 )
+
+if TYPE_CHECKING:
+    from terracld.config import TerraConfig
 
 
 class WindowDataset(Dataset):
@@ -108,7 +111,7 @@ def make_window_dataset(
     features: Sequence[np.ndarray],
     positives: Sequence[np.ndarray],
     channels: Sequence[str],
-    cfg: Any,
+    cfg: TerraConfig,
 ) -> WindowDataset:
     """A :class:`WindowDataset` with the ``patch`` and ``learning`` sections of a
     :class:`~terracld.config.TerraConfig`, :data:`BORDER_PAD` and the default augmentation."""

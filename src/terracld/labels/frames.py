@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -21,6 +21,9 @@ from terracld.labels.positive_pictures import max_height_image
 from terracld.mapping.grid import LocalGrid
 from terracld.mapping.store import load_feature_map, map_filename
 from terracld.picture import yaw_of
+
+if TYPE_CHECKING:
+    from terracld.config import TerraConfig
 
 
 @dataclass(frozen=True)
@@ -36,7 +39,7 @@ class LabelledFrame:
     yaw: float = 0.0  # rad, the body's world heading at t
 
 
-def label_kwargs(config: Any) -> dict[str, Any]:
+def label_kwargs(config: TerraConfig) -> dict[str, Any]:
     """The plain keyword arguments of :func:`label_frames` from a TerraConfig."""
     v = config.vehicle
     return {

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -12,6 +12,9 @@ from terracld.learning.pico import LabelDisambiguation
 from terracld.learning.pseudo_labels import PseudoLabelStore
 from terracld.model.factory import encoder_kwargs, make_encoder
 from terracld.model.token_input import TokenInput
+
+if TYPE_CHECKING:
+    from terracld.config import TerraConfig
 
 
 def make_learner(
@@ -29,7 +32,7 @@ def make_learner(
 
 
 def learner_args(
-    cfg: Any, in_channels: int, channels: Sequence[str] | None = None
+    cfg: TerraConfig, in_channels: int, channels: Sequence[str] | None = None
 ) -> dict[str, Any]:
     """``make_learner`` keyword arguments from a ``TerraConfig`` (saved with the model); with the
     feature map's ``channels`` named, the encoders see tokens through a ``TokenInput`` (relative

@@ -9,11 +9,14 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from terracld.errors import InputError
+
+if TYPE_CHECKING:
+    from terracld.config import TerraConfig
 
 
 @dataclass
@@ -66,7 +69,7 @@ def spread_key_frames(indices: Sequence[int], count: int) -> list[int]:
     return sorted({indices[i] for i in picks})
 
 
-def open_sequence(cfg: Any, data: Path, seq: str | None):
+def open_sequence(cfg: TerraConfig, data: Path, seq: str | None):
     from terracld.data.factory import open_from_config
 
     dataset = open_from_config(data, cfg.data, cfg.ground_truth, cfg.vehicle.body_to_lidar())
@@ -74,7 +77,7 @@ def open_sequence(cfg: Any, data: Path, seq: str | None):
 
 
 def load_maps(
-    cfg: Any,
+    cfg: TerraConfig,
     sequence: Any,
     frames: list[int],
     maps_dir: Path | None,
@@ -112,7 +115,7 @@ def check_grid(path: Path, grid: Any, wanted: Any) -> None:
 
 
 def frame_inputs(
-    cfg: Any,
+    cfg: TerraConfig,
     sequence: Any,
     frames: list[int],
     maps_dir: Path | None,

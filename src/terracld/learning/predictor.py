@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -20,19 +20,22 @@ from terracld.levels.file import explicit_levels
 from terracld.levels.fit import LevelPolicy
 from terracld.levels.policy import Lines, table_lut
 
+if TYPE_CHECKING:
+    from terracld.config import TerraConfig
+
 
 class Predictor:
     """A trained model (``model.pt``) applied with a configuration: the class table it gives
     (the model's, or ``levels.mapping``), its level policy and the per-cell stages."""
 
-    def __init__(self, core: torch.nn.Module, record: ModelRecord, cfg: Any) -> None:
+    def __init__(self, core: torch.nn.Module, record: ModelRecord, cfg: TerraConfig) -> None:
         self.core, self.record, self.cfg = core, record, cfg
         self.channels = list(record.channels)
         self.levels = levels_of(record, cfg)
         self.policy = policy_of(record, cfg).with_levels(self.levels)
 
     @classmethod
-    def load(cls, path: str | Path, cfg: Any) -> Predictor:
+    def load(cls, path: str | Path, cfg: TerraConfig) -> Predictor:
         from terracld.learning.model_file import load_model
 
         core, record = load_model(path)
@@ -75,7 +78,7 @@ def predict_frame(
     core: torch.nn.Module,
     record: ModelRecord,
     features: np.ndarray,
-    cfg: Any,
+    cfg: TerraConfig,
     known: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(n, n)`` uint8 classes (255 outside ``known``) and float32 confidence of one F_t;
@@ -89,7 +92,7 @@ def frame_probabilities(
     core: torch.nn.Module,
     record: ModelRecord,
     x: torch.Tensor,
-    cfg: Any,
+    cfg: TerraConfig,
     stride: int | None = None,
 ) -> torch.Tensor:
     """``(n, n, K)`` class probabilities of one F_t ``x: (C, n, n)`` at ``stride`` (default
@@ -105,14 +108,14 @@ def frame_probabilities(
     )
 
 
-def levels_of(record: ModelRecord, cfg: Any) -> list[int]:
+def levels_of(record: ModelRecord, cfg: TerraConfig) -> list[int]:
     """The model's class -> level table, unless the configuration gives one."""
     if cfg.levels.mapping is not None:
         return [int(v) for v in explicit_levels(cfg.levels.mapping, record.k)]
     return list(record.levels)
 
 
-def policy_of(record: ModelRecord, cfg: Any) -> LevelPolicy:
+def policy_of(record: ModelRecord, cfg: TerraConfig) -> LevelPolicy:
     """The model's level policy (``levels/fit.py``); a model saved without one gets the
     configuration's platform lines, the drive's quantiles it saved and its drive limit."""
     if record.level_policy is not None:
@@ -131,7 +134,7 @@ def policy_of(record: ModelRecord, cfg: Any) -> LevelPolicy:
 
 
 def frame_levels(
-    cls: np.ndarray, levels: list[int], features: np.ndarray, record: ModelRecord, cfg: Any
+    cls: np.ndarray, levels: list[int], features: np.ndarray, record: ModelRecord, cfg: TerraConfig
 ) -> np.ndarray:
     """``(n, n)`` uint8 levels of one F_t's classes: the class table ``levels``, then the
     configuration's per-cell stages (``levels.stages``, ``levels/policy.py``)."""

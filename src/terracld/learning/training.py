@@ -10,7 +10,7 @@ from __future__ import annotations
 import logging
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -28,6 +28,9 @@ from terracld.levels.evidence import STATS_FRAMES, CellTable, frame_cells
 from terracld.levels.file import explicit_levels
 from terracld.levels.fit import fit_policy
 
+if TYPE_CHECKING:
+    from terracld.config import TerraConfig
+
 logger = logging.getLogger("terracld.learning")
 
 
@@ -38,7 +41,7 @@ def resolve_device(name: str) -> torch.device:
 
 
 def run_training(
-    cfg: Any,
+    cfg: TerraConfig,
     inputs: FrameInputs,
     out_dir: Path,
     device: torch.device,
@@ -83,7 +86,7 @@ def run_training(
 def finish_model(
     core: torch.nn.Module,
     inputs: FrameInputs,
-    cfg: Any,
+    cfg: TerraConfig,
     args: dict[str, Any],
     log: list[dict[str, float]],
 ) -> tuple[ModelRecord, CellTable, CellTable]:
@@ -117,7 +120,7 @@ def finish_model(
 
 
 def key_cells(
-    core: torch.nn.Module, record: ModelRecord, inputs: FrameInputs, cfg: Any
+    core: torch.nn.Module, record: ModelRecord, inputs: FrameInputs, cfg: TerraConfig
 ) -> tuple[CellTable, CellTable, DriveLimit | None]:
     """The observed cells of ``STATS_FRAMES`` key frames (spread) with their predicted
     classes, the observed driven cells of every key frame, and the drive limit; the cells carry
@@ -137,7 +140,7 @@ def key_cells(
     return CellTable.concat(key), CellTable.concat(driven), limit
 
 
-def refit(core: torch.nn.Module, inputs: FrameInputs, cfg: Any) -> None:
+def refit(core: torch.nn.Module, inputs: FrameInputs, cfg: TerraConfig) -> None:
     """The prototypes refitted to the trained encoder over ``REFIT_FRAMES`` key frames
     (learning/refit.py); every rank the same."""
     from terracld.learning.refit import REFIT_FRAMES, consensus_refit, key_frame_tokens
@@ -161,7 +164,9 @@ def refit(core: torch.nn.Module, inputs: FrameInputs, cfg: Any) -> None:
     logger.info("prototypes refitted to the trained encoder over %d tokens", len(z))
 
 
-def check_positives(cfg: Any, inputs: FrameInputs, out_dir: Path, allow_few: bool = False) -> None:
+def check_positives(
+    cfg: TerraConfig, inputs: FrameInputs, out_dir: Path, allow_few: bool = False
+) -> None:
     """Refuse (or with ``allow_few``, warn) when the key frames hold too few valid positive
     tokens to learn class 0 from (learning/preflight.py)."""
     from terracld.learning.preflight import count_positives, positives_problem

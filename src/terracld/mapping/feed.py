@@ -72,7 +72,9 @@ class TerrainFeed:
         self.has_poses = has_poses
 
     @classmethod
-    def of(cls, config: Any, has_poses: bool = True, kind: str | None = None) -> TerrainFeed:
+    def of(
+        cls, config: TerraConfig, has_poses: bool = True, kind: str | None = None
+    ) -> TerrainFeed:
         """A fresh model of ``kind`` (default ``terrain.kind``) with the configuration's
         terrain settings and the vehicle's LiDAR mounting."""
         from terracld.mapping.models import make_terrain_model

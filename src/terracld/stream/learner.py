@@ -35,7 +35,7 @@ import queue
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -43,6 +43,9 @@ import torch
 from terracld.io import atomic_write_text
 from terracld.labels.footprint import positive_mask
 from terracld.mapping.grid import LocalGrid
+
+if TYPE_CHECKING:
+    from terracld.config import TerraConfig
 
 log = logging.getLogger("terracld.learn")
 
@@ -110,7 +113,7 @@ class Reservoir:
 class Labeller:
     """Poses of the drive as they arrive, and key frames waiting for the poses of their label."""
 
-    def __init__(self, cfg: Any) -> None:
+    def __init__(self, cfg: TerraConfig) -> None:
         self.past, self.future = cfg.labels.past_frames, cfg.labels.future_frames
         self.contacts = np.asarray(cfg.vehicle.contact_points())
         self.t_lidar_body = np.linalg.inv(cfg.vehicle.body_to_lidar())
@@ -175,7 +178,7 @@ class OnlineLearner:
     """Labelling, reservoir, training rounds and snapshots, driven by :meth:`handle` and
     :meth:`work`; the process of :func:`learner_main` runs one."""
 
-    def __init__(self, cfg: Any, out_dir: Path, prior: Path | None = None) -> None:
+    def __init__(self, cfg: TerraConfig, out_dir: Path, prior: Path | None = None) -> None:
         self.cfg = cfg.model_copy(deep=True)
         self.cfg.learning.workers = 0  # one thread: no loader processes
         self.dir = out_dir / LEARN_DIR

@@ -18,7 +18,7 @@ import queue
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -36,6 +36,9 @@ from terracld.stream.learner import (
 )
 from terracld.stream.predictor import StreamPredictor, StreamResult
 
+if TYPE_CHECKING:
+    from terracld.config import TerraConfig
+
 log = logging.getLogger("terracld.learn")
 
 INBOX_SIZE = 120  # key frames waiting for the learner (2 min at 1 Hz); more are dropped
@@ -45,7 +48,7 @@ STOP_WAIT_S = 120.0  # the learner's time to publish its last snapshot after the
 class LearnerLink:
     """The learner's process and the queue to it; a dead learner is noticed, not fatal."""
 
-    def __init__(self, cfg: Any, out_dir: Path, prior: Path | None) -> None:
+    def __init__(self, cfg: TerraConfig, out_dir: Path, prior: Path | None) -> None:
         ctx = mp.get_context("spawn")  # a fresh interpreter: no copied torch threads or locks
         self.inbox = ctx.Queue(maxsize=INBOX_SIZE)
         self.process = ctx.Process(
@@ -112,7 +115,7 @@ class LearningStream(StreamPredictor):
     def __init__(
         self,
         terrain: TerrainModel,
-        cfg: Any,
+        cfg: TerraConfig,
         link: LearnerLink,
         out_dir: Path,
         stamps_s: dict[int, float],  # frame number -> scan time (s)

@@ -14,7 +14,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -24,6 +24,9 @@ from terracld.learning.predictor import Predictor
 from terracld.mapping.feed import TerrainFeed
 from terracld.mapping.grid import LocalGrid
 from terracld.mapping.terrain import FeatureMap, TerrainModel
+
+if TYPE_CHECKING:
+    from terracld.config import TerraConfig
 
 STAGES = ("read", "fuse", "features", "predict", "write")  # in the order a frame passes them
 
@@ -129,7 +132,7 @@ def trained_terrain_kind(model_path: Path) -> str | None:
     return (tree.get("terrain") or {}).get("kind")
 
 
-def make_stream(cfg: Any, model_path: Path, has_poses: bool = True) -> StreamPredictor:
+def make_stream(cfg: TerraConfig, model_path: Path, has_poses: bool = True) -> StreamPredictor:
     """The predictor of ``cfg`` with the learner of ``model_path``; :class:`InputError` when
     the terrain model or its channels differ from the learner's training."""
     from terracld.learning.model_file import load_model
@@ -168,14 +171,14 @@ def make_stream(cfg: Any, model_path: Path, has_poses: bool = True) -> StreamPre
     )
 
 
-def student_path(cfg: Any, model_path: Path) -> Path:
+def student_path(cfg: TerraConfig, model_path: Path) -> Path:
     """``stream.student``, else ``student.pt`` beside ``model.pt``."""
     from terracld.learning.student_model import STUDENT_FILE
 
     return Path(cfg.stream.student) if cfg.stream.student else model_path.parent / STUDENT_FILE
 
 
-def student_for(cfg: Any, model_path: Path, model: ModelRecord) -> Classifier | None:
+def student_for(cfg: TerraConfig, model_path: Path, model: ModelRecord) -> Classifier | None:
     """The student ``stream.predictor`` asks for (``auto``: when its file exists), or None.
 
     Raises :class:`InputError` when the student was distilled from other channels or classes.
