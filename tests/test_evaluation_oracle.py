@@ -106,8 +106,8 @@ def test_cells_set_per_cell_keep_their_class_level_and_are_counted():
 
 
 def test_the_report_labels_the_oracle_as_using_ground_truth():
-    from terracld.experiment.protocol import with_key_frame_statistics
     from terracld.experiment.report import methods_table, oracle_section
+    from terracld.experiment.scores import with_key_frame_statistics
 
     acc = OracleAccumulator(k=3)
     acc.update(prediction(), GT, features(), CHANNELS)

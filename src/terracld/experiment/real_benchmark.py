@@ -113,8 +113,8 @@ def sim_to_real(
     progress: Progress,
 ) -> dict[str, Any]:
     """The model at ``model`` applied unchanged to every scan of the test sequences."""
-    from terracld.experiment.protocol import scores_json
     from terracld.experiment.real_check import run_real_check
+    from terracld.experiment.scores import scores_json
 
     total = ConfusionMatrix()
     per_sequence: dict[str, Any] = {}
