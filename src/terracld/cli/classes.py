@@ -47,15 +47,14 @@ def classes(
     from terracld.learning.inputs import frame_inputs, open_sequence
     from terracld.learning.model_settings import with_model_settings
     from terracld.learning.predictor import Predictor
+    from terracld.levels.class_markdown import classes_markdown, summary_table
+    from terracld.levels.class_picture import draw_class_picture
     from terracld.levels.file import write_levels_file
     from terracld.levels.report import (
         PredictedFrame,
         class_rows,
-        classes_markdown,
-        draw_class_picture,
         frame_counts,
         observed_cells,
-        summary_table,
         typical_cells,
     )
 
