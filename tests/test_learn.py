@@ -19,15 +19,8 @@ from terracld.config import load_config
 from terracld.data.factory import open_from_config
 from terracld.experiment.inputs import iter_feature_maps
 from terracld.labels.footprint import body_poses, positive_mask
-from terracld.stream.learner import (
-    LEARN_DIR,
-    RULE_FILE,
-    SNAPSHOTS_FILE,
-    KeyFrame,
-    Labeller,
-    OnlineLearner,
-    Reservoir,
-)
+from terracld.stream.learner import LEARN_DIR, RULE_FILE, SNAPSHOTS_FILE, OnlineLearner
+from terracld.stream.reservoir import KeyFrame, Labeller, Reservoir
 from test_experiment import TINY
 
 LEARN = [
