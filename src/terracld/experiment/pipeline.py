@@ -35,14 +35,15 @@ def tsne_figure(
     )
 
     cld = result.fitted.get("cld")
-    if cld is None or not result.figure_inputs:
+    if cld is None or not result.figures:
         return None
     dataset = open_from_config(
         data, config.data, config.ground_truth, config.vehicle.body_to_lidar()
     )
     void = tuple(dataset.ontology.id_of(n) for n in dataset.levels.ignored)
     zs, classes = [], []
-    for key, frame in result.figure_inputs.items():
+    for key, figure in result.figures.items():
+        frame = figure.frame
         scan = dataset.sequence(key.sequence).frame(key.index)
         cls = cell_majority_class(scan.points_world()[:, :2], scan.labels, frame.grid, void)
         z = embedding_map(cld.core, cld.record, frame.features, config.patch.m)  # (n, n, D)

@@ -48,17 +48,23 @@ from terracld.picture import yaw_of
 log = logging.getLogger("terracld.experiment")
 
 
+@dataclass(frozen=True)
+class Figure:
+    """A test frame drawn beside its ground truth."""
+
+    maps: dict[str, np.ndarray]  # "gt" | method -> level map (n, n)
+    frame: FrameData  # its inputs (the grid; the t-SNE reads the features)
+    yaw: float | None  # rad, the vehicle's heading (None without poses)
+
+
 @dataclass
 class ExperimentResult:
     methods: dict[str, MethodResult]
     train_frames: list[FrameKey]
     test_frames: list[FrameKey]
-    figure_frames: dict[FrameKey, dict[str, np.ndarray]]  # frame -> {"gt" | method: level map}
-    figure_grids: dict[FrameKey, Any]
-    figure_inputs: dict[FrameKey, FrameData]  # the inputs of the figure frames (for the t-SNE)
+    figures: dict[FrameKey, Figure]
     fitted: dict[str, Method]  # method name -> the fitted method object
     split: Split
-    figure_yaws: dict[FrameKey, float] = field(default_factory=dict)  # rad, vehicle heading
     validation: dict[str, MethodResult] = field(default_factory=dict)  # scored on validation
     val_frames: list[FrameKey] = field(default_factory=list)
     chosen: dict[str, dict[str, Any]] = field(default_factory=dict)  # method -> its choices
@@ -211,10 +217,7 @@ def run_experiment(
     del val_inputs
 
     figure_at = figure_frames(tests, split.test, n_figures)
-    figures: dict[FrameKey, dict[str, np.ndarray]] = {}
-    grids: dict[FrameKey, Any] = {}
-    kept: dict[FrameKey, FrameData] = {}
-    yaws: dict[FrameKey, float] = {}
+    figures: dict[FrameKey, Figure] = {}
     t_bl_inv = np.linalg.inv(config.vehicle.body_to_lidar())
     frames_iter = iter_role_inputs(config, dataset, tests, with_positive=False)
     for frame in progress(frames_iter, len(tests), f"test frames of {role_name(split.test)}"):
@@ -223,22 +226,16 @@ def run_experiment(
             maps[name] = results[name].score(method, frame)
         key = FrameKey(frame.sequence, frame.index)
         if key in figure_at:
-            figures[key] = maps
-            grids[key] = frame.grid
-            kept[key] = frame
             poses = dataset.sequence(frame.sequence).poses
-            if poses is not None:
-                yaws[key] = yaw_of(poses[frame.index] @ t_bl_inv)
+            yaw = None if poses is None else yaw_of(poses[frame.index] @ t_bl_inv)
+            figures[key] = Figure(maps, frame, yaw)
     return ExperimentResult(
         results,
         keys,
         tests,
         figures,
-        grids,
-        kept,
         fitted,
         split,
-        yaws,
         validation=validation,
         val_frames=vals,
         chosen=chosen,
@@ -269,7 +266,7 @@ def frames_json(keys: list[FrameKey], names: Sequence[str]) -> list[Any]:
 
 def figure_paths(result: ExperimentResult) -> list[str]:
     """The side-by-side maps of ``result``, relative to the experiment's folder."""
-    return [f"maps/maps_{result.frame_label(k)}.png" for k in sorted(result.figure_frames)]
+    return [f"maps/maps_{result.frame_label(k)}.png" for k in sorted(result.figures)]
 
 
 def write_experiment(
@@ -311,18 +308,18 @@ def write_experiment(
         res.save_cells(target / "cells_test.npz")
         if name in result.validation:
             result.validation[name].save_cells(target / "cells_validation.npz")
-    for key, maps in result.figure_frames.items():
+    for key, figure in result.figures.items():
         title = (
             f"test frame {key.index}"
             if len(result.split.test) == 1
-            else (f"test sequence {key.sequence}, frame {key.index}")
+            else f"test sequence {key.sequence}, frame {key.index}"
         )
         render_side_by_side(
             out_dir / "maps" / f"maps_{result.frame_label(key)}.png",
-            maps,
-            result.figure_grids[key],
+            figure.maps,
+            figure.frame.grid,
             title,
-            vehicle_yaw=result.figure_yaws.get(key),
+            vehicle_yaw=figure.yaw,
         )
     summary = {
         **meta,
