@@ -1,6 +1,6 @@
 """The documentation's links and the code's pointers into it lead to files that exist, inside
 the repository; citations of ``docs/design.md §N`` name sections that exist; the architecture
-page names modules that exist and every package there is."""
+page names modules that exist, every package there is, and each symbol in the module it names."""
 
 from __future__ import annotations
 
@@ -151,3 +151,46 @@ def test_architecture_lists_every_package() -> None:
         f"missing from the table: {sorted(packages - listed)}; "
         f"not packages: {sorted(listed - packages)}"
     )
+
+
+# A name in backticks that reads as a symbol: CamelCase, ALL_CAPS, snake_case with an underscore.
+SYMBOL = re.compile(r"[A-Z][A-Za-z0-9_]*|[a-z_][a-z0-9_]*_[a-z0-9_]+")
+BACKTICKED = re.compile(r"`([^`]+)`")
+
+
+def module_names(path: Path) -> set[str]:
+    """What ``path`` defines at its top level (functions, classes, assignments, imports) and
+    the strings it spells out."""
+    import ast
+
+    tree = ast.parse(path.read_text())
+    names: set[str] = set()
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef | ast.ClassDef):
+            names.add(node.name)
+        elif isinstance(node, ast.Assign):
+            names.update(t.id for t in node.targets if isinstance(t, ast.Name))
+        elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            names.add(node.target.id)
+        elif isinstance(node, ast.Import | ast.ImportFrom):
+            names.update(a.asname or a.name.split(".")[0] for a in node.names)
+    names.update(
+        n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)
+    )
+    return names
+
+
+def test_architecture_places_each_symbol_in_its_module() -> None:
+    """A symbol the page names after a module (up to the next module, within one item) is
+    that module's."""
+    misplaced = []
+    for item in re.split(r"\n(?=- |\||#|\n)", ARCHITECTURE.read_text()):
+        module = None
+        for token in BACKTICKED.findall(item):
+            if token.endswith(".py") and " " not in token:
+                path = PACKAGE / token if (PACKAGE / token).exists() else ROOT / token
+                module = path if path.exists() else None
+            elif module is not None and SYMBOL.fullmatch(token):
+                if token not in module_names(module):
+                    misplaced.append(f"{token} (not in {module.relative_to(ROOT).as_posix()})")
+    assert not misplaced, misplaced
