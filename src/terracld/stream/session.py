@@ -11,8 +11,9 @@ from __future__ import annotations
 import json
 import time
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -55,14 +56,11 @@ def run_stream(
     stamps = scan_stamps(sequence)
     stamps_ns = frame_stamps_ns(sequence, rate) if sinks or realtime else {}
     log = LatencyLog(rate, paced=realtime)
-    last: StreamResult | None = None
-    frames = iter(sequence.frames(feed))
+    outputs = StreamOutputs(out_dir, frame_id, png_every, mosaic, stamps)
     start = time.perf_counter()
     with FileWriter() as writer:
-        last = _loop(
-            frames, wanted, predictor, out_dir, stamps, stamps_ns, frame_id, png_every,
-            mosaic, on_frame, sinks, realtime, log, start, writer,
-        )  # fmt: skip
+        run = StreamRun(predictor, outputs, sinks, writer, log, stamps_ns, realtime, on_frame)
+        last = run.loop(iter(sequence.frames(feed)), wanted, start)
     log.wall_s = time.perf_counter() - start
     if mosaic is not None:
         body = None if last is None else last.pose @ np.linalg.inv(predictor.t_body_lidar)
@@ -100,78 +98,92 @@ class FileWriter:
             self.pool.shutdown(wait=True)
 
 
-def _loop(
-    frames, wanted, predictor, out_dir, stamps, stamps_ns, frame_id, png_every, mosaic,
-    on_frame, sinks, realtime, log, start, writer,
-) -> StreamResult | None:  # fmt: skip
-    """The stream's loop over ``frames``; the last map."""
-    last = None
-    paced: tuple[float, int] | None = None  # (wall s, stamp ns) of the first chosen frame
-    while True:
-        tic = time.perf_counter()
-        frame = next(frames, None)
-        read_ms = (time.perf_counter() - tic) * 1e3
-        if frame is None:
-            break
-        if frame.index not in wanted:
-            predictor.fuse(frame)
-            continue
-        if realtime:
-            if paced is None:
-                paced = (time.perf_counter(), stamps_ns[frame.index])
-            wait = paced[0] + (stamps_ns[frame.index] - paced[1]) * 1e-9 - time.perf_counter()
-            if wait > 0:
-                time.sleep(wait)
-        result = last = predictor.step(frame)
-        tic = time.perf_counter()
-        _write(result, predictor, out_dir, stamps, frame_id, png_every, log.frames, mosaic, writer)
-        for sink in sinks:
-            sink.add(result, frame.points, stamps_ns[frame.index])
-        result.timings.update(read=read_ms, write=(time.perf_counter() - tic) * 1e3)
-        log.add(result.timings)
-        log.wall_s = time.perf_counter() - start
-        if on_frame is not None:
-            on_frame(result, log)
-    return last
+@dataclass
+class StreamOutputs:
+    """Where and how a stream writes its maps."""
+
+    out_dir: Path
+    frame_id: str  # the world frame of the poses (``stream.map_frame``)
+    png_every: int = 0  # PNGs of every png_every-th chosen frame; 0: none
+    mosaic: LevelMosaic | None = None  # the global map, when kept
+    stamps: dict[int, float] = field(default_factory=dict)  # frame -> scan time (s)
 
 
-def _write(
-    result: StreamResult,
-    predictor: StreamPredictor,
-    out_dir: Path,
-    stamps: dict[int, float],
-    frame_id: str,
-    png_every: int,
-    count: int,  # chosen frames written before this one
-    mosaic: LevelMosaic | None,
-    writer: FileWriter,
-) -> None:
-    grid = result.grid
-    arrays = export_arrays(
-        result.cls,
-        result.level,
-        result.confidence,
-        grid,
-        result.frame,
-        predictor.levels,
-        result.pose,
-        stamps.get(result.frame, float("nan")),
-        frame_id,
-    )
-    if result.source:
-        arrays["source"] = np.asarray(result.source)
-    writer.submit(write_export, out_dir / export_filename(result.frame), arrays)
-    if png_every and count % png_every == 0:
-        stem = f"map_{result.frame:06d}"
-        body = result.pose @ np.linalg.inv(predictor.t_body_lidar)  # T^WB
-        writer.submit(
-            write_map_images,
-            out_dir / "png", stem, result.level, grid.cell_size, grid.x0, grid.y0, body,
-        )  # fmt: skip
-    if mosaic is not None:
-        mosaic.add(result.level, grid)
-        centre = grid.x0 + grid.n * grid.cell_size / 2, grid.y0 + grid.n * grid.cell_size / 2
-        mosaic.evict(*centre)
+@dataclass
+class StreamRun:
+    """One stream: the predictor steps each chosen frame, the outputs and sinks take its map,
+    the writer writes the files beside the loop, the log times every stage."""
+
+    predictor: StreamPredictor
+    outputs: StreamOutputs
+    sinks: Sequence[StreamSink]
+    writer: FileWriter
+    log: LatencyLog
+    stamps_ns: dict[int, int]  # frame -> stamp (ns), for the sinks and the pacing
+    realtime: bool = False  # pace the chosen frames at their stamps (else at once)
+    on_frame: Callable[[StreamResult, LatencyLog], None] | None = None
+
+    def loop(self, frames: Iterator[Any], wanted: set[int], start: float) -> StreamResult | None:
+        """Read, fuse and (for each chosen frame) predict and write, in order; the last map."""
+        last = None
+        paced: tuple[float, int] | None = None  # (wall s, stamp ns) of the first chosen frame
+        while True:
+            tic = time.perf_counter()
+            frame = next(frames, None)
+            read_ms = (time.perf_counter() - tic) * 1e3
+            if frame is None:
+                break
+            if frame.index not in wanted:
+                self.predictor.fuse(frame)
+                continue
+            if self.realtime:
+                stamp = self.stamps_ns[frame.index]
+                if paced is None:
+                    paced = (time.perf_counter(), stamp)
+                wait = paced[0] + (stamp - paced[1]) * 1e-9 - time.perf_counter()
+                if wait > 0:
+                    time.sleep(wait)
+            result = last = self.predictor.step(frame)
+            tic = time.perf_counter()
+            self.write(result)
+            for sink in self.sinks:
+                sink.add(result, frame.points, self.stamps_ns[frame.index])
+            result.timings.update(read=read_ms, write=(time.perf_counter() - tic) * 1e3)
+            self.log.add(result.timings)
+            self.log.wall_s = time.perf_counter() - start
+            if self.on_frame is not None:
+                self.on_frame(result, self.log)
+        return last
+
+    def write(self, result: StreamResult) -> None:
+        """The map's export, its PNGs (every ``png_every``-th map) and the mosaic."""
+        out = self.outputs
+        grid = result.grid
+        arrays = export_arrays(
+            result.cls,
+            result.level,
+            result.confidence,
+            grid,
+            result.frame,
+            self.predictor.levels,
+            result.pose,
+            out.stamps.get(result.frame, float("nan")),
+            out.frame_id,
+        )
+        if result.source:
+            arrays["source"] = np.asarray(result.source)
+        self.writer.submit(write_export, out.out_dir / export_filename(result.frame), arrays)
+        if out.png_every and self.log.frames % out.png_every == 0:
+            stem = f"map_{result.frame:06d}"
+            body = result.pose @ np.linalg.inv(self.predictor.t_body_lidar)  # T^WB
+            self.writer.submit(
+                write_map_images,
+                out.out_dir / "png", stem, result.level, grid.cell_size, grid.x0, grid.y0, body,
+            )  # fmt: skip
+        if out.mosaic is not None:
+            out.mosaic.add(result.level, grid)
+            centre = grid.x0 + grid.n * grid.cell_size / 2, grid.y0 + grid.n * grid.cell_size / 2
+            out.mosaic.evict(*centre)
 
 
 def write_global_map(
