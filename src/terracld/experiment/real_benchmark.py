@@ -81,7 +81,7 @@ def run_real_benchmark(
         tsne=False,
         title=f"terracld real benchmark: {data.name}",
     )
-    rows = {name: _row_of(m) for name, m in metrics.items()}
+    rows = {name: _row_of(name, m) for name, m in metrics.items()}
     if sim_model is not None:
         rows[SIM_TO_REAL] = sim_to_real(config, data, split, sim_model, experiment, progress)
     else:
@@ -96,11 +96,14 @@ def run_real_benchmark(
     return bench
 
 
-def _row_of(metrics: dict[str, Any]) -> dict[str, Any]:
+def _row_of(name: str, metrics: dict[str, Any]) -> dict[str, Any]:
+    """A method's row; the oracle of its partition for a method with learned classes."""
+    from terracld.experiment.report import BASELINES
+
     keys = ("pa", "miou", "iou", "coverage", "frames", "per_sequence")
     row = {k: metrics[k] for k in keys}
     oracle = metrics.get("oracle", {})
-    row["oracle_miou"] = oracle.get("oracle_miou") if len(oracle.get("classes", ())) > 3 else None
+    row["oracle_miou"] = None if name in BASELINES else oracle.get("oracle_miou")
     return row
 
 
