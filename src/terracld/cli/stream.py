@@ -212,9 +212,7 @@ def outputs_learning(cfg, model: Path | None, sequence, out: Path):
         raise ConfigError(f"learn.dense_stride must lie in [1, M={cfg.patch.m}], got {stride}")
     prior = None
     if model is not None:
-        prior_cfg = cfg.model_copy(deep=True)
-        prior_cfg.patch.dense_stride = cfg.learn.dense_stride or cfg.patch.m
-        prior = Predictor.load(model, prior_cfg)
+        prior = Predictor.load(model, cfg, cfg.learn.dense_stride or cfg.patch.m)
     terrain = make_terrain_model(cfg.terrain.kind, **terrain_kwargs(cfg))
     if prior is not None:
         prior.check_channels(terrain.channels, model)

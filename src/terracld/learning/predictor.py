@@ -26,20 +26,28 @@ if TYPE_CHECKING:
 
 class Predictor:
     """A trained model (``model.pt``) applied with a configuration: the class table it gives
-    (the model's, or ``levels.mapping``), its level policy and the per-cell stages."""
+    (the model's, or ``levels.mapping``), its level policy and the per-cell stages, tiling F_t
+    at ``stride`` cells (default ``patch.dense_stride``)."""
 
-    def __init__(self, core: torch.nn.Module, record: ModelRecord, cfg: TerraConfig) -> None:
+    def __init__(
+        self,
+        core: torch.nn.Module,
+        record: ModelRecord,
+        cfg: TerraConfig,
+        stride: int | None = None,
+    ) -> None:
         self.core, self.record, self.cfg = core, record, cfg
+        self.stride = cfg.patch.dense_stride if stride is None else stride
         self.channels = list(record.channels)
         self.levels = levels_of(record, cfg)
         self.policy = policy_of(record, cfg).with_levels(self.levels)
 
     @classmethod
-    def load(cls, path: str | Path, cfg: TerraConfig) -> Predictor:
+    def load(cls, path: str | Path, cfg: TerraConfig, stride: int | None = None) -> Predictor:
         from terracld.learning.model_file import load_model
 
         core, record = load_model(path)
-        return cls(core, record, cfg)
+        return cls(core, record, cfg, stride)
 
     @property
     def k(self) -> int:
@@ -57,7 +65,7 @@ class Predictor:
     ) -> tuple[np.ndarray, np.ndarray]:
         """``(n, n)`` uint8 classes (255 outside ``known``, default the observed cells) and
         float32 confidence."""
-        return predict_frame(self.core, self.record, features, self.cfg, known)
+        return predict_frame(self.core, self.record, features, self.cfg, known, self.stride)
 
     def level_map(self, cls: np.ndarray, features: np.ndarray | None) -> np.ndarray:
         """``(n, n)`` uint8 levels: the class table, then ``levels.stages``."""
@@ -80,11 +88,13 @@ def predict_frame(
     features: np.ndarray,
     cfg: TerraConfig,
     known: np.ndarray | None = None,
+    stride: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``(n, n)`` uint8 classes (255 outside ``known``) and float32 confidence of one F_t;
-    ``known: (n, n)`` bool, the cells to classify, defaults to the observed cells (last channel)."""
+    """``(n, n)`` uint8 classes (255 outside ``known``) and float32 confidence of one F_t at
+    ``stride`` (default ``patch.dense_stride``); ``known: (n, n)`` bool, the cells to classify,
+    defaults to the observed cells (last channel)."""
     x = torch.from_numpy(np.ascontiguousarray(features))
-    probs = frame_probabilities(core, record, x, cfg)
+    probs = frame_probabilities(core, record, x, cfg, stride)
     return classes_and_confidence(probs, x[-1] if known is None else torch.from_numpy(known))
 
 

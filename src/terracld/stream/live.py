@@ -139,7 +139,6 @@ class LearningStream(StreamPredictor):
         self.source = "prior model" if prior is not None else "rule (platform limits)"
         self.predictor = prior
         self.levels = [] if prior is None else prior.levels
-        self.predict_config = cfg
         self.t_body_lidar = cfg.vehicle.body_to_lidar()
         self.feed = TerrainFeed(terrain, self.t_body_lidar)
         self.cells = cfg.stream.cells
@@ -192,9 +191,7 @@ class LearningStream(StreamPredictor):
             newest = entries[-1]
             if newest["snapshot"] > self.snapshot:
                 core, record = load_model(self.dir / newest["file"])
-                predict_config = self.cfg.model_copy(deep=True)
-                predict_config.patch.dense_stride = self.stride
-                self.predictor = Predictor(core, record, predict_config)
+                self.predictor = Predictor(core, record, self.cfg, self.stride)
                 self.levels = self.predictor.levels
                 self.snapshot = newest["snapshot"]
                 self._swapped(f"snapshot {self.snapshot}", newest)

@@ -2,7 +2,7 @@
 
 :class:`StreamPredictor` holds the terrain model and the trained learner. Each
 :meth:`~StreamPredictor.step` fuses a scan with its pose, builds F_t around the vehicle's
-ground point and classifies it with :func:`~terracld.learning.training.predict_frame`, as
+ground point and classifies it with :func:`~terracld.learning.predictor.predict_frame`, as
 ``terracld build-maps`` + ``terracld predict`` do. With a student (``stream.predictor``) one
 pass of the student over F_t replaces the LW-Transformer's tiling. No file I/O here: the
 command (``terracld.cli.stream``) reads, writes and adds the ``read`` and ``write`` timings.
@@ -65,7 +65,6 @@ class StreamPredictor:
         self.feed = TerrainFeed(terrain, t_body_lidar, has_poses)
         self.predictor = predictor
         self.levels = predictor.levels
-        self.predict_config = predictor.cfg
         self.t_body_lidar = t_body_lidar
         self.cells = cells
         self.student = student
@@ -81,7 +80,7 @@ class StreamPredictor:
         if self.student is not None:
             dtype = str(getattr(self.student, "dtype", "")).replace("torch.", "")
             return f"student ({dtype}), every cell"
-        return f"teacher, dense stride {self.predict_config.patch.dense_stride}"
+        return f"teacher, dense stride {self.predictor.stride}"
 
     def fuse(self, frame: Any) -> tuple[np.ndarray, float]:
         """Add the scan of ``frame`` to the terrain model; its pose and the time taken (ms)."""
@@ -153,17 +152,12 @@ def make_stream(cfg: TerraConfig, model_path: Path, has_poses: bool = True) -> S
             f"channels {list(record.channels)} differ from terrain.kind={kind}'s "
             f"{list(terrain.channels)}",
         )
-    predict_config = cfg.model_copy(deep=True)
     stride = cfg.stream.dense_stride
-    if stride is not None:
-        if not 1 <= stride <= record.patch:
-            raise ConfigError(
-                f"stream.dense_stride must lie in [1, M={record.patch}], got {stride}"
-            )
-        predict_config.patch.dense_stride = stride
+    if stride is not None and not 1 <= stride <= record.patch:
+        raise ConfigError(f"stream.dense_stride must lie in [1, M={record.patch}], got {stride}")
     return StreamPredictor(
         terrain,
-        Predictor(core, record, predict_config),
+        Predictor(core, record, cfg, stride),
         cfg.vehicle.body_to_lidar(),
         cfg.stream.cells,
         has_poses,
