@@ -18,6 +18,7 @@ from terracld.experiment.protocol import (
     write_experiment,
 )
 from terracld.experiment.split import Split
+from terracld.mapping.features import observed_mask
 
 log = logging.getLogger("terracld.experiment")
 
@@ -47,7 +48,7 @@ def tsne_figure(
         scan = dataset.sequence(key.sequence).frame(key.index)
         cls = cell_majority_class(scan.points_world()[:, :2], scan.labels, frame.grid, void)
         z = embedding_map(cld.core, cld.record, frame.features, config.patch.m)  # (n, n, D)
-        known = (cls >= 0) & (frame.features[-1] > 0.5)
+        known = (cls >= 0) & observed_mask(frame.features)
         zs.append(z[known])
         classes.append(cls[known])
     z_all, c_all = np.concatenate(zs), np.concatenate(classes)

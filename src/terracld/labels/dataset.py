@@ -26,6 +26,7 @@ from terracld.labels.windows import (
     sample_lattice_origins,
     window_centres,
 )
+from terracld.mapping.features import observed_mask
 
 if TYPE_CHECKING:
     from terracld.config import TerraConfig
@@ -91,7 +92,7 @@ class WindowDataset(Dataset):
         features, positive = self.features[frame], self.positives[frame]
         window = crop_window(features, i0, j0, self.w * self.m)  # (C, WM, WM)
         centres = window_centres(i0, j0, self.m, self.w)  # (W·W, 2)
-        valid = centre_values(features[-1] > 0, centres, fill=False)  # inside and observed
+        valid = centre_values(observed_mask(features), centres, fill=False)  # inside and observed
         is_positive = centre_values(positive, centres, fill=False)
         views, index = zip(
             *(augment_window(window, self.m, self.w, self.augmentation, rng) for _ in range(2)),

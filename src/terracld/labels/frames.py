@@ -18,6 +18,7 @@ import numpy as np
 from terracld.data.base import SequenceReader, drive_poses
 from terracld.labels.footprint import body_poses, grid_for_pose, positive_mask
 from terracld.labels.positive_pictures import max_height_image
+from terracld.mapping.features import observed_mask
 from terracld.mapping.grid import LocalGrid
 from terracld.mapping.store import load_feature_map, map_filename
 from terracld.picture import yaw_of
@@ -91,7 +92,7 @@ def _stored_map(maps_dir: Path | None, t: int) -> tuple[LocalGrid, np.ndarray, s
     channels = stored.channels
     name = "mu" if "mu" in channels else "mu_obs"
     height = stored.features[channels.index(name)].astype(np.float64)  # (n, n)
-    observed = stored.features[-1] > 0
+    observed = observed_mask(stored.features)
     if name == "mu":  # predicted cells have a positive predicted variance (fill elsewhere)
         defined = observed | (stored.features[channels.index("var")] > 0)
     else:

@@ -49,6 +49,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from terracld.mapping.features import observed_mask
+
 HEIGHT_CHANNELS = ("mu_obs", "mu", "z_min", "z_max")  # channels in metres of elevation
 BORDER_PAD = 5  # cells a training window may reach past the map edge (zero-padded)
 
@@ -156,7 +158,7 @@ def augment_window(
     """One augmented view ``(C, WM, WM)`` of ``window`` and its token index ``(W·W,)`` int64:
     ``token_index[p]`` is the original patch that token ``p`` of the view holds."""
     view = window.copy()
-    observed = view[-1] > 0  # (WM, WM)
+    observed = observed_mask(view)  # (WM, WM)
     if aug.elevation_noise > 0 and aug.height_channels:
         noise = rng.normal(0.0, aug.elevation_noise, (len(aug.height_channels), *observed.shape))
         view[list(aug.height_channels)] += (noise * observed).astype(view.dtype)

@@ -8,6 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from terracld.mapping.features import observed_mask
+
 
 @dataclass(frozen=True)
 class PositiveCount:
@@ -25,7 +27,7 @@ def count_positives(
     for f, p in zip(features, positives, strict=True):
         p = np.asarray(p, bool)  # (n, n)
         positive += int(p.sum())
-        valid += int((p & (f[-1] > 0)).sum())
+        valid += int((p & observed_mask(f)).sum())
     return PositiveCount(len(positives), positive, valid)
 
 

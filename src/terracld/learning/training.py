@@ -27,6 +27,7 @@ from terracld.levels.drive import DriveLimit, drive_limit
 from terracld.levels.evidence import STATS_FRAMES, CellTable, frame_cells
 from terracld.levels.file import explicit_levels
 from terracld.levels.fit import fit_policy
+from terracld.mapping.features import observed_mask
 
 if TYPE_CHECKING:
     from terracld.config import TerraConfig
@@ -131,10 +132,12 @@ def key_cells(
     for i in picks:
         f = inputs.features[i]
         cls = predict_frame(core, record, f, cfg)[0]
-        key.append(frame_cells(f, inputs.channels, cls, f[-1] > 0, limit, inputs.positives[i]))
+        key.append(
+            frame_cells(f, inputs.channels, cls, observed_mask(f), limit, inputs.positives[i])
+        )
     none = np.full(inputs.features[0].shape[1:], 255, np.uint8)
     driven = [
-        frame_cells(f, inputs.channels, none, np.asarray(p, bool) & (f[-1] > 0), limit, p)
+        frame_cells(f, inputs.channels, none, np.asarray(p, bool) & (observed_mask(f)), limit, p)
         for f, p in zip(inputs.features, inputs.positives, strict=True)
     ]
     return CellTable.concat(key), CellTable.concat(driven), limit

@@ -18,6 +18,7 @@ from terracld.levels.report import (
     height_patch,
     richest_frame,
 )
+from terracld.mapping.features import observed_mask
 
 CELL_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf")
 OTHER_GREY = (0.62, 0.62, 0.62)
@@ -109,7 +110,7 @@ def draw_class_picture(
                   va="center", fontsize=11)  # fmt: skip
     else:
         f = frames[richest]
-        observed = f.features[-1] > 0
+        observed = observed_mask(f.features)
         rgb = np.empty((*f.classes.shape, 3))
         rgb[:] = UNOBSERVED
         rgb[observed & (f.classes != NONE)] = OTHER_GREY

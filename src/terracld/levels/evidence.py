@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from terracld.io import atomic_write_with
+from terracld.mapping.features import observed_mask
 
 STATS_FRAMES = 10  # key frames (spread) whose cells judge each class (levels/fit.py)
 
@@ -109,7 +110,7 @@ def frame_cells(
     truth = np.full(shape, 255, np.uint8) if truth is None else np.asarray(truth, np.uint8)
     return CellTable(
         cls=np.asarray(classes, np.uint8)[mask],
-        observed=(features[-1] > 0)[mask],
+        observed=observed_mask(features)[mask],
         driven=driven[mask],
         truth=truth[mask],
         **{k: v[mask] for k, v in numbers.items()},

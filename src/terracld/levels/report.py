@@ -20,6 +20,7 @@ import numpy as np
 
 from terracld.levels.fit import why
 from terracld.levels.policy import Lines
+from terracld.mapping.features import observed_mask
 
 TYPICAL = 6  # typical cells a class's picture shows
 HALF = 5  # cells either side of a typical cell: 11 × 11 patches
@@ -95,14 +96,14 @@ def frame_counts(frames: Sequence[PredictedFrame], k: int) -> np.ndarray:
     """``(K,)`` the observed cells of each class over ``frames``."""
     counts = np.zeros(k, np.int64)
     for f in frames:
-        observed = (f.features[-1] > 0) & (f.classes < k)
+        observed = observed_mask(f.features) & (f.classes < k)
         counts += np.bincount(f.classes[observed].astype(np.intp), minlength=k)[:k]
     return counts
 
 
 def observed_cells(frames: Sequence[PredictedFrame]) -> int:
     """The observed cells of ``frames`` altogether."""
-    return int(sum((f.features[-1] > 0).sum() for f in frames))
+    return int(sum(observed_mask(f.features).sum() for f in frames))
 
 
 def _channel(features: np.ndarray, channels: Sequence[str], *names: str) -> np.ndarray | None:
@@ -126,7 +127,7 @@ def typical_cells(
     per_frame: list[list[TypicalCell]] = []
     all_dz = []
     for index, f in enumerate(frames):
-        ii, jj = np.nonzero((f.classes == c) & (f.features[-1] > 0))
+        ii, jj = np.nonzero((f.classes == c) & observed_mask(f.features))
         dz = _channel(f.features, channels, "dz")
         values = dz[ii, jj] if dz is not None else np.full(len(ii), np.nan, np.float32)
         all_dz.append(values)
@@ -174,7 +175,7 @@ def height_patch(
     height = _channel(features, channels, "mu", "mu_obs")
     if height is None:
         return None
-    observed = features[-1] > 0
+    observed = observed_mask(features)
     mean = _channel(features, channels, "mu_obs")
     dz = _channel(features, channels, "dz")
     if mean is None:

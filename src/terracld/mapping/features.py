@@ -42,6 +42,12 @@ _FLAT = 1e-12  # m, |(n_b − n_a)·(p_b − p_a)| below this is rounding: neith
 CHANNELS = ("mu_obs", "var_obs", "mu", "var", "dz", "normal_angle", "concavity", "observed")
 
 
+def observed_mask(features: np.ndarray) -> np.ndarray:
+    """``(..., n, n)`` bool: the cells with a return in ``features: (C, n, n)`` (or a window of
+    it), whose last channel is ``observed`` (0 or 1) in every terrain model's F_t."""
+    return features[-1] > 0
+
+
 class Channel(IntEnum):
     MU_OBS = 0
     VAR_OBS = 1

@@ -21,6 +21,7 @@ import numpy as np
 from terracld.errors import ConfigError, InputError
 from terracld.learning.model_file import ModelRecord
 from terracld.learning.predictor import Predictor
+from terracld.mapping.features import observed_mask
 from terracld.mapping.feed import TerrainFeed
 from terracld.mapping.grid import LocalGrid
 from terracld.mapping.terrain import FeatureMap, TerrainModel
@@ -101,7 +102,7 @@ class StreamPredictor:
         if self.cells == "elevation":  # every cell with a measured or BGK elevation, as cld
             known = valid_cells(features, fmap.channels)
         else:  # the observed cells, as `terracld predict`
-            known = features[fmap.channels.index("observed")] > 0.5
+            known = observed_mask(features)
         if self.student is not None:
             cls, conf = self.student(features, known)
         else:
