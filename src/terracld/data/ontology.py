@@ -23,6 +23,8 @@ class Level(IntEnum):
     UNKNOWN = 255
 
 
+NO_CLASS = 255  # the class of a cell a method left without one (no elevation, not observed)
+
 LEVEL_NAMES = {
     Level.TRAVERSABLE: "traversable",
     Level.RISKY: "risky",

@@ -25,10 +25,9 @@ from typing import Any
 
 import numpy as np
 
-from terracld.data.ontology import LEVEL_NAMES, Level
+from terracld.data.ontology import LEVEL_NAMES, NO_CLASS, Level
 from terracld.evaluation.metrics import N_LEVELS, NO_PREDICTION, ConfusionMatrix
 
-UNCLASSIFIED = 255  # class of a cell the method left without a class
 NOTE = (
     "diagnostic that uses ground truth: each learned class mapped to the level most of its "
     "cells have in the ground truth of these very frames; never a result"
@@ -40,9 +39,9 @@ def class_level_counts(classes: np.ndarray, gt: np.ndarray, k: int) -> np.ndarra
     scored = gt != Level.UNKNOWN
     c = classes[scored].astype(np.int64)
     g = gt[scored].astype(np.int64)
-    c = np.where(c == UNCLASSIFIED, k, c)
+    c = np.where(c == NO_CLASS, k, c)
     if c.size and (c.max() > k or c.min() < 0 or g.max() >= N_LEVELS):
-        raise ValueError(f"classes outside 0..{k - 1} (and {UNCLASSIFIED}) or levels outside 0..2")
+        raise ValueError(f"classes outside 0..{k - 1} (and {NO_CLASS}) or levels outside 0..2")
     return np.bincount(c * N_LEVELS + g, minlength=(k + 1) * N_LEVELS).reshape(k + 1, N_LEVELS)
 
 
@@ -114,7 +113,7 @@ class OracleAccumulator:
         }
         observed = features[names.index("observed")] > 0.5 if "observed" in names else None
         flat_cls = classes.ravel()
-        classified = flat_cls != UNCLASSIFIED
+        classified = flat_cls != NO_CLASS
         self.cells += np.bincount(flat_cls[classified].astype(np.int64), minlength=self.k)[: self.k]
         table = prediction.get("levels")
         for c in np.unique(flat_cls[classified]):

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from terracld.config import TerraConfig
+from terracld.data.ontology import NO_CLASS, Level
 from terracld.experiment.inputs import FrameData
 from terracld.experiment.method import Method
 
@@ -98,9 +99,9 @@ class CldMethod(Method):
         from terracld.levels.evidence import frame_cells
 
         limit = None if self.record is None else self.record.drive_limit
-        known = arrays["class"] != 255
+        known = arrays["class"] != NO_CLASS
         if frame.levels is not None:
-            known &= frame.levels != 255
+            known &= frame.levels != Level.UNKNOWN
         return frame_cells(
             frame.features, frame.channels, arrays["class"], known, limit, None, frame.levels
         )

@@ -20,14 +20,13 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from terracld.data.ontology import NO_CLASS
 from terracld.labels.windows import axis_windows
 from terracld.learning.pico import LabelDisambiguation
 from terracld.limits import PREDICT_CHUNK
 from terracld.model.token_input import TokenInput
 from terracld.model.transformer import LWTransformer
 from terracld.model.windows import patchify
-
-UNKNOWN_CLASS = 255
 
 
 @dataclass(frozen=True)
@@ -183,6 +182,6 @@ def classes_and_confidence(
     """``(n, n)`` uint8 class (255 unobserved) and float32 confidence (0 unobserved)."""
     conf, cls = probs.max(dim=-1)  # (n, n) each
     known = observed.to(probs.device) > 0
-    cls = torch.where(known, cls, torch.full_like(cls, UNKNOWN_CLASS))
+    cls = torch.where(known, cls, torch.full_like(cls, NO_CLASS))
     conf = torch.where(known, conf, torch.zeros_like(conf))
     return cls.to(torch.uint8).cpu().numpy(), conf.float().cpu().numpy()

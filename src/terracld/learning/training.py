@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from terracld.config import config_to_yaml, write_resolved_config
+from terracld.data.ontology import NO_CLASS
 from terracld.errors import InputError, TerraError
 from terracld.learning import distributed as dist
 from terracld.learning.build import learner_args, make_learner, make_store
@@ -135,7 +136,7 @@ def key_cells(
         key.append(
             frame_cells(f, inputs.channels, cls, observed_mask(f), limit, inputs.positives[i])
         )
-    none = np.full(inputs.features[0].shape[1:], 255, np.uint8)
+    none = np.full(inputs.features[0].shape[1:], NO_CLASS, np.uint8)
     driven = [
         frame_cells(f, inputs.channels, none, np.asarray(p, bool) & (observed_mask(f)), limit, p)
         for f, p in zip(inputs.features, inputs.positives, strict=True)

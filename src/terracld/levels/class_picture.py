@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
+from terracld.data.ontology import NO_CLASS
 from terracld.levels.file import NAME_OF
 from terracld.levels.report import (
     HALF,
-    NONE,
     TYPICAL,
     PredictedFrame,
     TypicalCell,
@@ -113,7 +113,7 @@ def draw_class_picture(
         observed = observed_mask(f.features)
         rgb = np.empty((*f.classes.shape, 3))
         rgb[:] = UNOBSERVED
-        rgb[observed & (f.classes != NONE)] = OTHER_GREY
+        rgb[observed & (f.classes != NO_CLASS)] = OTHER_GREY
         colour = tuple(v / 255 for v in class_colour(c))
         rgb[f.classes == c] = colour
         view.imshow(rgb.transpose(1, 0, 2), origin="lower", extent=extent(f.grid),

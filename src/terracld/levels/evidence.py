@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from terracld.data.ontology import Level
 from terracld.io import atomic_write_with
 from terracld.mapping.features import observed_mask
 
@@ -107,7 +108,9 @@ def frame_cells(
     numbers = cell_numbers(features, channels, limit)
     shape = classes.shape
     driven = np.zeros(shape, bool) if driven is None else np.asarray(driven, bool)
-    truth = np.full(shape, 255, np.uint8) if truth is None else np.asarray(truth, np.uint8)
+    truth = (
+        np.full(shape, Level.UNKNOWN, np.uint8) if truth is None else np.asarray(truth, np.uint8)
+    )
     return CellTable(
         cls=np.asarray(classes, np.uint8)[mask],
         observed=observed_mask(features)[mask],

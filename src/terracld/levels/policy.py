@@ -45,7 +45,6 @@ from terracld.data.ontology import Level
 from terracld.levels.drive import DriveLimit
 
 STAGES = ("beyond_drive", "risky_cells", "risky_fallback")
-UNKNOWN = 255
 
 
 @dataclass(frozen=True)
@@ -79,7 +78,7 @@ class Lines:
 def cell_kinds(
     dz: np.ndarray, penetration: np.ndarray, slope: np.ndarray, lines: Lines
 ) -> np.ndarray:
-    """uint8 Level of each cell judged alone (same shape as ``dz``); UNKNOWN where δz is NaN.
+    """uint8 Level of each cell judged alone (same shape as ``dz``); unknown where δz is NaN.
     A NaN penetration or slope (the channel missing) never makes a cell rigid or steep."""
     with np.errstate(invalid="ignore"):
         rigid = penetration < lines.rigid
@@ -88,14 +87,14 @@ def cell_kinds(
     out = np.full(dz.shape, Level.RISKY, np.uint8)
     out[ground] = Level.TRAVERSABLE
     out[blocked] = Level.NON_TRAVERSABLE
-    out[np.isnan(dz)] = UNKNOWN
+    out[np.isnan(dz)] = Level.UNKNOWN
     return out
 
 
 def class_shares(classes: np.ndarray, kinds: np.ndarray, k: int) -> np.ndarray:
     """``(K, 3)`` the share of each class's judged cells of each kind (traversable, risky,
     non-traversable); a row of zeros for a class without such cells."""
-    known = (classes < k) & (kinds != UNKNOWN)
+    known = (classes < k) & (kinds != Level.UNKNOWN)
     counts = np.zeros((k, 3))
     np.add.at(counts, (classes[known].astype(np.intp), kinds[known].astype(np.intp)), 1.0)
     total = counts.sum(axis=1, keepdims=True)
@@ -115,7 +114,7 @@ def class_table(shares: np.ndarray) -> list[int]:
 
 
 def table_lut(levels: Sequence[int]) -> np.ndarray:
-    lut = np.full(256, UNKNOWN, np.uint8)
+    lut = np.full(256, Level.UNKNOWN, np.uint8)
     lut[: len(levels)] = np.asarray(levels, np.uint8)
     return lut
 
@@ -136,7 +135,7 @@ def apply_stages(
     table = out.copy()
     if "beyond_drive" in stages and cost is not None and factor is not None:
         with np.errstate(invalid="ignore"):
-            beyond = (out != UNKNOWN) & (cost > factor)
+            beyond = (out != Level.UNKNOWN) & (cost > factor)
         beyond &= ~((table == Level.RISKY) & (kinds == Level.RISKY))
         out[beyond] = Level.NON_TRAVERSABLE
     fallback = "risky_fallback" in stages and Level.RISKY not in levels
@@ -165,7 +164,7 @@ def beyond_drive_problem(
     than ``max_share`` of the cells of traversable classes other than class 0 (the driven
     terrain) non-traversable, i.e. the drive was far smoother than the ground around it."""
     lut = table_lut(levels)
-    lut[0] = UNKNOWN
+    lut[0] = Level.UNKNOWN
     ground = lut[np.asarray(classes, np.intp)] == Level.TRAVERSABLE
     with np.errstate(invalid="ignore"):
         share = float((ground & (cost > factor)).sum()) / max(int(ground.sum()), 1)

@@ -24,7 +24,6 @@ from terracld.mapping.features import observed_mask
 
 TYPICAL = 6  # typical cells a class's picture shows
 HALF = 5  # cells either side of a typical cell: 11 × 11 patches
-NONE = 255
 KINDS = ("traversable", "risky", "non_traversable")
 
 

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from terracld.data.ontology import Level
+from terracld.data.ontology import NO_CLASS, Level
 from terracld.learning.predictor import Predictor
 from terracld.mapping.cost import cost_terms, valid_cells
 from terracld.mapping.feed import TerrainFeed
@@ -237,7 +237,7 @@ class LearningStream(StreamPredictor):
             cls, conf = self.predictor.classes(features, known)
             level = self.predictor.level_map(cls, features)
         else:
-            cls = np.full((n, n), 255, np.uint8)
+            cls = np.full((n, n), NO_CLASS, np.uint8)
             conf = np.zeros((n, n), np.float32)
             if self.rule is not None:
                 level = self.rule.predict(features, channels)

@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from terracld.data.ontology import Level
+from terracld.data.ontology import NO_CLASS, Level
 from terracld.errors import InputError
 from terracld.mapping.grid import LocalGrid
 from terracld.stream.predictor import StreamResult
@@ -162,7 +162,7 @@ def map_layers(result: StreamResult) -> dict[str, np.ndarray]:
     unknown = result.level == Level.UNKNOWN
     layers = {
         "level": np.where(unknown, np.nan, result.level).astype(np.float32),
-        "class": np.where(result.cls == 255, np.nan, result.cls).astype(np.float32),
+        "class": np.where(result.cls == NO_CLASS, np.nan, result.cls).astype(np.float32),
         "confidence": np.where(unknown, np.nan, result.confidence).astype(np.float32),
     }
     if result.fmap is not None:
