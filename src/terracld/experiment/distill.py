@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from terracld.config import TerraConfig
+from terracld.data.ontology import NO_CLASS
 from terracld.errors import TerraError
 from terracld.evaluation.metrics import ConfusionMatrix
 from terracld.experiment.inputs import iter_feature_maps, iter_frame_inputs
@@ -219,7 +220,7 @@ def score_on_test(
             if name.startswith("teacher"):
                 stride = int(name.removeprefix("teacher_stride"))
                 probs = teacher_probabilities(core, model, frame.features, cfg, stride)
-                cls = np.where(known, probs.argmax(-1).numpy(), 255).astype(np.uint8)
+                cls = np.where(known, probs.argmax(-1).numpy(), NO_CLASS).astype(np.uint8)
             else:
                 cls, _ = fast(frame.features, known)
             ms[name].append((time.perf_counter() - tic) * 1e3)

@@ -10,11 +10,12 @@ from pathlib import Path
 
 import numpy as np
 
+from terracld.data.ontology import NO_CLASS, Level
 from terracld.io import atomic_path
 from terracld.picture import annotate_image, class_colour, pixel_direction
 
-LEVEL_COLOURS = {0: (40, 170, 60), 1: (240, 200, 40), 2: (210, 40, 40), 255: (60, 60, 60)}
-LEVEL_NAMES = {0: "traversable", 1: "risky", 2: "non-traversable", 255: "unknown"}
+LEVEL_COLOURS = {0: (40, 170, 60), 1: (240, 200, 40), 2: (210, 40, 40), Level.UNKNOWN: (60, 60, 60)}
+LEVEL_NAMES = {0: "traversable", 1: "risky", 2: "non-traversable", Level.UNKNOWN: "unknown"}
 
 
 def level_legend() -> list[tuple[tuple[int, int, int], str]]:
@@ -24,7 +25,10 @@ def level_legend() -> list[tuple[tuple[int, int, int], str]]:
 def class_legend(k: int) -> list[tuple[tuple[int, int, int], str]]:
     """The legend of ``k`` classes (class 0: the driven terrain) and of unknown cells."""
     names = [f"class {c}" + (" (driven)" if c == 0 else "") for c in range(k)]
-    return [*((class_colour(c), n) for c, n in enumerate(names)), (LEVEL_COLOURS[255], "unknown")]
+    return [
+        *((class_colour(c), n) for c, n in enumerate(names)),
+        (LEVEL_COLOURS[Level.UNKNOWN], "unknown"),
+    ]
 
 
 def colour_levels(level: np.ndarray) -> np.ndarray:
@@ -35,8 +39,8 @@ def colour_levels(level: np.ndarray) -> np.ndarray:
 
 
 def colour_classes(cls: np.ndarray) -> np.ndarray:
-    out = np.full((*cls.shape, 3), LEVEL_COLOURS[255], np.uint8)
-    for c in np.unique(cls[cls != 255]):
+    out = np.full((*cls.shape, 3), LEVEL_COLOURS[Level.UNKNOWN], np.uint8)
+    for c in np.unique(cls[cls != NO_CLASS]):
         out[cls == c] = class_colour(int(c))
     return out
 
