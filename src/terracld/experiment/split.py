@@ -126,9 +126,8 @@ def frame_label(key: FrameKey, single: bool) -> str:
 
 def spread_over(keys: Sequence[FrameKey], count: int | None) -> list[FrameKey]:
     """``count`` of ``keys`` spread evenly along them in order (all of them when fewer)."""
-    if count is None or count >= len(keys):
+    if count is None:
         return list(keys)
-    import numpy as np
+    from terracld.learning.inputs import spread_key_frames
 
-    picks = np.unique(np.round(np.linspace(0, len(keys) - 1, count)).astype(int))
-    return [keys[i] for i in picks]
+    return [keys[i] for i in spread_key_frames(range(len(keys)), count)]
