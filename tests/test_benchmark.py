@@ -148,3 +148,44 @@ def test_benchmark_table_says_which_levels_the_classes_give():
     }
     assert class_levels_summary(oracle) == "10 / 1 / 1 (4.3 %)"
     assert class_levels_summary({"levels_given": ["traversable"] * 3}) == "3 / 0 / 0"
+
+
+def test_benchmark_table_sets_ours_against_the_tighter_supervised_bound():
+    """Ours and the oracle as shares of the higher bound, and the gap split three ways."""
+    from terracld.experiment.benchmark_report import against_bound
+
+    def ours(val: float, table: float, oracle: float) -> dict:
+        return {
+            "validation": {
+                "miou": val,
+                "oracle": {"oracle_miou": oracle},
+                "attribution": {"table": {"miou": table}},
+            }
+        }
+
+    def bound(val: float) -> dict:
+        return {"validation": {"miou": val}}
+
+    table = {
+        "worlds": {
+            "a": {"methods": {"cld": ours(0.4, 0.5, 0.6), "supervised": bound(0.8)}},
+            "b": {
+                "methods": {
+                    "cld": ours(0.45, 0.4, 0.3),
+                    "supervised": bound(0.3),
+                    "supervised_net": bound(0.5),
+                }
+            },
+            "c": {"methods": {"cld": ours(0.4, 0.4, 0.4)}},
+        }
+    }
+    text = "\n".join(against_bound(table))
+    assert "| a | 0.4000 | 0.5000 | 0.6000 | 0.8000 / – | 0.500 | 0.750 " in text
+    assert "| +0.2000 | +0.1000 | +0.1000 |" in text  # partition, table, stages of a
+    assert "| b | 0.4500 | 0.4000 | 0.3000 | 0.3000 / 0.5000 | 0.900 | 0.600 " in text
+    assert "| c |" not in text  # no bound ran there
+    assert (
+        "| **sum** | 0.8500 | 0.9000 | 0.9000 | 1.3000 | 0.654 | 0.692 "
+        "| +0.4000 | +0.0000 | +0.0500 |" in text
+    )
+    assert against_bound({"worlds": {"c": table["worlds"]["c"]}}) == []

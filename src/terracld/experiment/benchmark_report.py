@@ -10,6 +10,7 @@ from terracld.experiment.methods import display_name
 from terracld.experiment.report import (
     ATTRIBUTION_HEAD,
     BASELINES,
+    UPPER_BOUNDS,
     attribution_rows,
     class_table,
     method_order,
@@ -87,7 +88,7 @@ def benchmark_markdown(table: dict[str, Any]) -> str:
     ]
     if attribution:
         parts += ["", "## Attribution", "", *ATTRIBUTION_HEAD, *attribution]
-    parts += ["", *against_rule(table), *details]
+    parts += ["", *against_rule(table), *against_bound(table), *details]
     return "\n".join(parts)
 
 
@@ -132,3 +133,78 @@ def against_rule(table: dict[str, Any]) -> list[str]:
             f"| {sum(v for _, v, _ in rows):+.4f} | {sum(t for _, _, t in rows):+.4f} |"
         )
     return [*lines, ""]
+
+
+def bound_gap(methods: dict[str, Any]) -> dict[str, Any] | None:
+    """Ours against the tightest supervised upper bound that ran, on the validation route:
+    the mIoU of ours, of the class table alone, of the oracle of our partition and of the
+    bound, and the gap ``bound - ours`` split into the partition's share ``bound - oracle``,
+    the class table's ``oracle - table`` and the per-cell stages' ``table - ours``."""
+    ours = (methods.get("cld") or {}).get("validation") or {}
+    bounds = {
+        b: methods[b]["validation"]["miou"]
+        for b in UPPER_BOUNDS
+        if (methods.get(b) or {}).get("validation")
+    }
+    if not ours or not bounds:
+        return None
+    bound_name = max(bounds, key=bounds.__getitem__)
+    bound = bounds[bound_name]
+    mine, oracle = ours["miou"], ours["oracle"]["oracle_miou"]
+    table = (ours.get("attribution") or {}).get("table", {}).get("miou", mine)
+    return {
+        "ours": mine,
+        "table": table,
+        "oracle": oracle,
+        "bounds": bounds,
+        "bound": bound_name,
+        "partition": bound - oracle,
+        "class_table": oracle - table,
+        "stages": table - mine,
+    }
+
+
+def against_bound(table: dict[str, Any]) -> list[str]:
+    """Lines of ours and the oracle of our partition as shares of the supervised upper bound,
+    world by world and in total, on the validation route, and where the gap lies."""
+    gaps = {w: bound_gap(r["methods"]) for w, r in table["worlds"].items()}
+    gaps = {w: g for w, g in gaps.items() if g is not None}
+    if not gaps:
+        return []
+    lines = [
+        "Ours against the supervised upper bound (validation route, mIoU; the bound is the "
+        f"higher of {' and '.join(f'`{b}`' for b in UPPER_BOUNDS)}; the oracle and the "
+        "bounds use ground truth). The gap "
+        "bound − ours splits into the partition (bound − oracle), the class → level table "
+        "(oracle − table alone) and the per-cell stages (table alone − ours):",
+        "",
+        "| world | ours | table alone | oracle | bounds (GT: trees / net) | ours / bound "
+        "| oracle / bound | partition | table | stages |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for world, g in gaps.items():
+        bound = g["bounds"][g["bound"]]
+        lines.append(
+            f"| {world} | {number(g['ours'])} | {number(g['table'])} | {number(g['oracle'])} "
+            f"| {' / '.join(number(g['bounds'].get(b)) for b in UPPER_BOUNDS)} "
+            f"| {g['ours'] / bound:.3f} | {g['oracle'] / bound:.3f} "
+            f"| {_signed(g['partition'])} | {_signed(g['class_table'])} | {_signed(g['stages'])} |"
+        )
+    if len(gaps) > 1:
+        total = {k: sum(g[k] for g in gaps.values()) for k in ("ours", "table", "oracle")}
+        bound = sum(g["bounds"][g["bound"]] for g in gaps.values())
+        parts = {
+            k: sum(g[k] for g in gaps.values()) for k in ("partition", "class_table", "stages")
+        }
+        lines.append(
+            f"| **sum** | {total['ours']:.4f} | {total['table']:.4f} | {total['oracle']:.4f} "
+            f"| {bound:.4f} | {total['ours'] / bound:.3f} | {total['oracle'] / bound:.3f} "
+            f"| {_signed(parts['partition'])} | {_signed(parts['class_table'])} "
+            f"| {_signed(parts['stages'])} |"
+        )
+    return [*lines, ""]
+
+
+def _signed(x: float) -> str:
+    """``x`` with its sign to four digits, ``+0.0000`` for what rounds to zero."""
+    return f"{round(x, 4) + 0.0:+.4f}"

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from torch import nn
 
 from terracld.model.cnn import AlexNetEncoder, ResNet18Encoder
 from terracld.model.transformer import LWTransformer, LWTransformerConfig
+
+if TYPE_CHECKING:
+    from terracld.config import ModelConfig, PatchConfig
 
 ENCODERS = ("lw_transformer", "resnet18", "alexnet")
 
@@ -51,7 +54,9 @@ def make_encoder(spec: EncoderSpec) -> nn.Module:
     raise ValueError(f"unknown encoder {kind!r}; known: {', '.join(ENCODERS)}")
 
 
-def encoder_kwargs(model_cfg: Any, patch_cfg: Any, in_channels: int) -> dict[str, Any]:
+def encoder_kwargs(
+    model_cfg: ModelConfig, patch_cfg: PatchConfig, in_channels: int
+) -> dict[str, Any]:
     """The fields of :class:`EncoderSpec` by name (the form saved with a model) from the
     ``model`` and ``patch`` config sections."""
     return {
