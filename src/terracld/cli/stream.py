@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import json
 from contextlib import ExitStack
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -90,20 +91,39 @@ def stream(
     `terracld distill` when student.pt lies beside model.pt (stream.predictor), else by the
     LW-Transformer at stream.dense_stride (patch.dense_stride when null).
     """
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
-    from terracld.cli.common import require_folder, setup_logging
+    from terracld.cli.common import setup_logging
     from terracld.config import write_resolved_config
-    from terracld.data.selection import parse_selection
-    from terracld.errors import ConfigError, InputError
-    from terracld.learning.inputs import open_sequence
-    from terracld.learning.model_settings import with_model_settings
     from terracld.stream.mosaic import LevelMosaic
     from terracld.stream.predictor import make_stream
-    from terracld.stream.session import StreamOutputs, run_stream
+    from terracld.stream.session import StreamOutputs
 
     setup_logging()
+    check_options(png_every, port, foxglove_wait, model, learn)
+    cfg = stream_config(shared, model)
+    extra = ExtraOutputs(bag, foxglove, port, foxglove_wait, foxglove_mcap)
+    check_targets(out, extra, replace)
+    drive = open_drive(cfg, data, seq, frames, learn, model, shared.levels_file)
+    sequence = drive.sequence
+    if not learn:
+        predictor = make_stream(cfg, model, has_poses=sequence.poses is not None)
+    if sequence.poses is not None:
+        sequence.require_poses(drive.chosen)  # a scan beyond the poses' span: refused up front
+    out.mkdir(parents=True, exist_ok=True)
+    write_resolved_config(cfg, out)
+    if learn:
+        predictor = outputs_learning(cfg, model, sequence, out)
+    mosaic = LevelMosaic(cfg.grid.cell_size, cfg.stream.global_radius) if global_map else None
+    where = StreamOutputs(out, cfg.stream.map_frame, png_every, mosaic)
+    log = stream_drive(cfg, drive, predictor, where, extra, realtime, shared.quiet)
+    report(log, predictor.description, out, extra, learn)
+
+
+def check_options(
+    png_every: int, port: int, foxglove_wait: float, model: Path | None, learn: bool
+) -> None:
+    """One line for an option out of its range, or for neither --model nor --learn."""
+    from terracld.errors import ConfigError
+
     if png_every < 0:
         raise typer.BadParameter("must be >= 0", param_hint="--png-every")
     if not 0 <= port <= 65535:
@@ -112,42 +132,90 @@ def stream(
         raise typer.BadParameter("must be >= 0", param_hint="--foxglove-wait")
     if model is None and not learn:
         raise ConfigError("--model: required (or --learn, which learns while driving)")
+
+
+def stream_config(shared: Shared, model: Path | None):
+    """The resolved configuration, with the settings ``model`` fixes (its run's config.yaml)."""
+    from terracld.errors import InputError
+    from terracld.learning.model_settings import with_model_settings
+
     cfg = shared.resolve()
     if model is not None and not model.is_file():
         raise InputError(model, "model file not found")
     if model is not None:
         cfg = with_model_settings(cfg, model)
+    return cfg
+
+
+@dataclass(frozen=True)
+class ExtraOutputs:
+    """The outputs beside the export: a ROS 2 bag, Foxglove live and its MCAP file."""
+
+    bag: Path | None
+    foxglove: bool
+    port: int  # --foxglove's, 0: any free one
+    wait_s: float  # for a Foxglove client before the first frame
+    mcap: Path | None
+
+
+def check_targets(out: Path, extra: ExtraOutputs, replace: bool) -> None:
+    """One line for an output path that cannot be written, before anything is."""
+    from terracld.cli.common import require_folder
+    from terracld.errors import InputError
+
     require_folder(out)
-    if bag is not None:
+    if extra.bag is not None:
         from terracld.stream.rosbag_out import check_bag_target
 
-        check_bag_target(bag, replace)  # before anything is written
-    if foxglove_mcap is not None and foxglove_mcap.is_dir():
-        raise InputError(foxglove_mcap, "is a folder; --foxglove-mcap takes a file name")
-    if foxglove_mcap is not None and foxglove_mcap.exists() and not replace:
-        raise InputError(foxglove_mcap, "exists; --replace overwrites it")
+        check_bag_target(extra.bag, replace)
+    mcap = extra.mcap
+    if mcap is not None and mcap.is_dir():
+        raise InputError(mcap, "is a folder; --foxglove-mcap takes a file name")
+    if mcap is not None and mcap.exists() and not replace:
+        raise InputError(mcap, "exists; --replace overwrites it")
+
+
+@dataclass(frozen=True)
+class Drive:
+    """The sequence streamed and its chosen frames, in the drive's order."""
+
+    sequence: Any  # a terracld.data SequenceReader
+    chosen: list[int]
+
+
+def open_drive(
+    cfg, data: Path, seq: str | None, frames: str, learn: bool, model: Path | None, levels_file
+) -> Drive:
+    """The sequence and its chosen frames (with --learn, each with its pose); the levels file
+    checked against the model's K; torch's threads set."""
+    from terracld.data.selection import parse_selection
+    from terracld.learning.inputs import open_sequence
+
     if cfg.stream.threads:
         import torch
 
         torch.set_num_threads(cfg.stream.threads)
     sequence = open_sequence(cfg, data, seq)
-    if shared.levels_file is not None:
+    if levels_file is not None:
         from terracld.levels.file import read_levels_file
 
-        read_levels_file(shared.levels_file, model_classes(model) if model else cfg.learning.k)
+        read_levels_file(levels_file, model_classes(model) if model else cfg.learning.k)
     chosen = parse_selection(frames, sequence.indices)
     if learn:
         sequence.require_poses(chosen)  # the labels come from the drive's own poses
-    else:
-        predictor = make_stream(cfg, model, has_poses=sequence.poses is not None)
-    if sequence.poses is not None:
-        sequence.require_poses(chosen)  # a scan beyond the poses' span: refused up front
-    out.mkdir(parents=True, exist_ok=True)
-    write_resolved_config(cfg, out)
-    if learn:
-        predictor = outputs_learning(cfg, model, sequence, out)
-    mosaic = LevelMosaic(cfg.grid.cell_size, cfg.stream.global_radius) if global_map else None
-    err = Console(stderr=True)
+    return Drive(sequence, chosen)
+
+
+def stream_drive(
+    cfg, drive: Drive, predictor, where, extra: ExtraOutputs, realtime: bool, quiet: bool
+):
+    """``run_stream`` with the extra outputs open and a live progress line; the map stream is
+    finished however the drive ends."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    from terracld.stream.session import run_stream
+
     with (
         ExitStack() as outputs,
         Progress(
@@ -155,12 +223,13 @@ def stream(
             BarColumn(),
             MofNCompleteColumn(),
             TextColumn("{task.fields[status]}"),
-            console=err,
-            disable=shared.quiet,
+            console=Console(stderr=True),
+            disable=quiet,
         ) as progress,
     ):
-        sinks = open_sinks(outputs, cfg, bag, foxglove, port, foxglove_wait, foxglove_mcap)
-        task = progress.add_task(f"streaming {sequence.name}", total=len(chosen), status="")
+        sinks = open_sinks(outputs, cfg, extra)
+        chosen = drive.chosen
+        task = progress.add_task(f"streaming {drive.sequence.name}", total=len(chosen), status="")
 
         def advance(result, log) -> None:
             total = sum(result.timings.values())
@@ -168,17 +237,21 @@ def stream(
             progress.update(task, advance=1, status=status)
 
         try:
-            where = StreamOutputs(out, cfg.stream.map_frame, png_every, mosaic)
-            log = run_stream(
-                sequence, predictor, chosen, where, cfg.stream.rate, sinks, realtime, advance
+            return run_stream(
+                drive.sequence, predictor, chosen, where, cfg.stream.rate, sinks, realtime, advance
             )
         finally:
-            if learn:
-                progress.stop()
-                predictor.finish()
-    Console().print(latency_table(log.summary(), predictor.description))
+            progress.stop()
+            predictor.finish()
+
+
+def report(log, description: str, out: Path, extra: ExtraOutputs, learn: bool) -> None:
+    """The latency table and what was written."""
+    from rich.console import Console
+
+    Console().print(latency_table(log.summary(), description))
     Console().print(f"wrote {log.frames} maps to {out} (latency.json, docs/stream.md)")
-    for path in (bag, foxglove_mcap):
+    for path in (extra.bag, extra.mcap):
         if path is not None:
             Console().print(f"wrote {path}")
     if learn:
@@ -214,15 +287,7 @@ def outputs_learning(cfg, model: Path | None, sequence, out: Path):
     return LearningStream(terrain, cfg, link, out, stamps, prior, on_event=echo)
 
 
-def open_sinks(
-    outputs: ExitStack,
-    cfg,
-    bag: Path | None,
-    foxglove: bool,
-    port: int,
-    wait_s: float,
-    mcap: Path | None,
-) -> list:
+def open_sinks(outputs: ExitStack, cfg, extra: ExtraOutputs) -> list:
     """The stream's extra outputs, entered on ``outputs``; prints the Foxglove server's URL."""
     sinks = []
     frames = {
@@ -231,21 +296,23 @@ def open_sinks(
         "sensor_frame": cfg.stream.sensor_frame,
     }
     t_body_lidar = cfg.vehicle.body_to_lidar()
-    if bag is not None:
+    if extra.bag is not None:
         from terracld.stream.rosbag_out import BagSink
 
         bag_frames = {**frames, "odom_frame": cfg.stream.odom_frame}
-        sinks.append(outputs.enter_context(BagSink(bag, t_body_lidar, bag_frames)))
-    if foxglove or mcap is not None:
+        sinks.append(outputs.enter_context(BagSink(extra.bag, t_body_lidar, bag_frames)))
+    if extra.foxglove or extra.mcap is not None:
         from terracld.stream.foxglove_out import FoxgloveMessages, FoxgloveSink
 
         v = cfg.vehicle
         box = (v.length, v.width, float(v.lidar_xyz[2]))  # up to the LiDAR
         messages = FoxgloveMessages(t_body_lidar, box, **frames)
-        sink = outputs.enter_context(FoxgloveSink(messages, port if foxglove else None, mcap))
+        port = extra.port if extra.foxglove else None
+        sink = outputs.enter_context(FoxgloveSink(messages, port, extra.mcap))
         sinks.append(sink)
-        if foxglove:
+        if extra.foxglove:
             typer.echo(f"foxglove: ws://127.0.0.1:{sink.port} (open it in Foxglove)", err=True)
+            wait_s = extra.wait_s
             if wait_s > 0 and not sink.wait_for_client(wait_s):
                 typer.echo(f"foxglove: no client after {wait_s:g} s, streaming anyway", err=True)
     return sinks

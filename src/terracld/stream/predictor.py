@@ -74,6 +74,9 @@ class MapStream(Protocol):
 
     def summary(self) -> dict[str, Any] | None: ...
 
+    def finish(self) -> None:
+        """The drive has ended (however it ended)."""
+
 
 class StreamPredictor:
     """Terrain model + learner; ``step(frame)`` per scan, in the order of the drive."""
@@ -114,6 +117,9 @@ class StreamPredictor:
     def summary(self) -> dict[str, Any] | None:
         """Nothing beyond the latencies: the model stays the same through the drive."""
         return None
+
+    def finish(self) -> None:
+        """Nothing to end: the model stays the same through the drive."""
 
     def step(self, frame: Any) -> StreamResult:
         """Fuse ``frame``'s scan, build F_t, predict: the map of this frame."""
