@@ -24,6 +24,7 @@ import torch.nn.functional as F
 
 from terracld.config import load_config
 from terracld.learning.build import learner_args, make_learner
+from terracld.learning.contrastive import TAU
 from terracld.learning.predict import (
     embed_tokens_by_conv,
     predict_probabilities,
@@ -70,14 +71,14 @@ def main() -> None:
             geo = tiling_geometry(n, m, w, stride)
             e = embed_tokens_by_conv(enc, x, geo)
             z = torch.cat([enc.forward_embedded(c) for c in e.split(chunk)])
-            probs = token_probabilities(core, z, "classifier", cfg.learning.tau)
+            probs = token_probabilities(core, z, "classifier", TAU)
             t_embed = best_ms(lambda g=geo: embed_tokens_by_conv(enc, x, g), a.repeat)
             t_blocks = best_ms(
                 lambda e=e: [enc.forward_embedded(c) for c in e.split(chunk)], a.repeat
             )
             t_head = best_ms(
                 lambda z=z, g=geo: scatter_to_map(
-                    token_probabilities(core, z, "classifier", cfg.learning.tau), g
+                    token_probabilities(core, z, "classifier", TAU), g
                 ).max(-1),
                 a.repeat,
             )

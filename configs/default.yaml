@@ -10,7 +10,6 @@ data:
     tf_parent: odom
     tf_child: base_link
     pose_frame: body
-    ros_distro: ros2_humble
 grid:
   cell_size: 0.2
   size: 40.0
@@ -37,9 +36,6 @@ terrain:
   min_range: 1.0
   max_range: 40.0
   m_bev_scans: 10
-  bgk_length_scale: 0.6
-  bgk_sigma0: 1.0
-  bilateral_sigma: 0.15
   compress_maps: false
 labels:
   past_frames: 300
@@ -57,12 +53,7 @@ model:
 learning:
   k: 12
   queue: 81920
-  m_theta: 0.999
-  m_p: 0.99
-  m_l: 0.99
   warmup_epochs: 14
-  tau: 0.07
-  lam: 0.5
   loss: sum
   lr: 0.02
   epochs: 50
@@ -82,7 +73,6 @@ ground_truth:
 baselines:
   rule_quantile: 0.95
   rule_risky_factor: 3.0
-  ordae_obstacle_height: 0.5
   ordae_grey:
   - 0.3
   - 0.7
@@ -110,9 +100,7 @@ stream:
   student: null
   student_dtype: auto
 distill:
-  train_frames: 0:100000:10
   val_frames: 0:100000:30
-  epochs: 30
   with_training: true
 learn:
   snapshot_every_s: 30.0
@@ -121,6 +109,7 @@ learn:
   horizon_s: 300.0
   keep: 20
   dense_stride: null
+  final_round_s: 60.0
 ros2:
   points_topic: /points
   odom_topic: /odom

@@ -4,9 +4,17 @@ from pathlib import Path
 import pytest
 import yaml
 
-from terracld.config import TerraConfig, load_config, parse_override, write_resolved_config
+from terracld.config import (
+    RETIRED,
+    TerraConfig,
+    load_config,
+    parse_override,
+    write_resolved_config,
+)
 from terracld.errors import ConfigError
-from terracld.learning.schedule import M_L_DECAY_START
+from terracld.learning.contrastive import TAU
+from terracld.learning.schedule import M_L_DECAY_START, M_L_START, M_THETA
+from terracld.learning.step import LAMBDA, M_P
 from terracld.learning.trainer import MOMENTUM, WEIGHT_DECAY
 
 REPO = Path(__file__).resolve().parents[1]
@@ -75,10 +83,10 @@ def test_defaults_are_the_papers_values():
         (r"The dimensionality $D$ of the embedding is set to #.", cfg.model.dim),
         (r"$\bm{E}$ is then fed into # transformer blocks", cfg.model.depth),
         (r"queue $\bm{Q}_l$ are kept as #.", lc.queue),
-        (r"$m_{\theta}$ and $m_{p}$ are set to # and #, respectively", (lc.m_theta, lc.m_p)),
-        (r"The initial momentum coefficient $m_{l}$ is set to #,", lc.m_l),
+        (r"$m_{\theta}$ and $m_{p}$ are set to # and #, respectively", (M_THETA, M_P)),
+        (r"The initial momentum coefficient $m_{l}$ is set to #,", M_L_START),
         (r"decays polynomially after the initial # epochs", M_L_DECAY_START),
-        (r"we set $\tau$ to #, and $\lambda$ to #.", (lc.tau, lc.lam)),
+        (r"we set $\tau$ to #, and $\lambda$ to #.", (TAU, LAMBDA)),
         (r"with a weight decay of $#$, a momentum of #,", (WEIGHT_DECAY, MOMENTUM)),
         (r"an initial learning rate of #.", lc.lr),
         (r"The network is trained for # epochs", lc.epochs),
@@ -151,6 +159,35 @@ def test_invalid_values_are_one_clear_error(override: str, needle: str):
         load_config(overrides=[override])
     assert needle in str(err.value)
     assert "\n" not in str(err.value)
+
+
+def test_a_retired_key_at_its_value_is_a_warning_and_set_otherwise_an_error(tmp_path, caplog):
+    path = tmp_path / "old.yaml"
+    path.write_text("learning:\n  tau: 0.07\n  k: 6\ndata:\n  ros:\n    ros_distro: ros2_humble\n")
+    with caplog.at_level("WARNING", logger="terracld.config"):
+        assert load_config(path) == load_config(overrides=["learning.k=6"])
+    lines = [record.getMessage() for record in caplog.records]
+    assert len(lines) == 2 and all("not a setting" in line for line in lines)
+    with pytest.raises(
+        ConfigError, match=r"^--set: learning.m_p: not a setting, fixed at 0.99 "
+    ) as err:
+        load_config(overrides=["learning.m_p=0.9"])
+    assert "\n" not in str(err.value)
+
+
+def test_a_retired_key_is_no_field_and_its_constant_holds_the_value_it_had():
+    import importlib
+
+    defaults = TerraConfig().model_dump()
+    for key, (value, where) in RETIRED.items():
+        *sections, name = key.split(".")
+        node = defaults
+        for section in sections:
+            node = node[section]
+        assert name not in node, key
+        if where.startswith("terracld."):
+            module, constant = where.rsplit(".", 1)
+            assert getattr(importlib.import_module(module), constant) == value, key
 
 
 def test_window_larger_than_map_is_rejected():

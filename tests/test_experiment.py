@@ -208,5 +208,5 @@ def test_an_interrupted_ablation_continues_where_it_stopped(tmp_path: Path):
     assert calls == ["cont", "cls", "sum"]
     again = run_ablations(load_config(), ["loss"], fake, tmp_path)
     assert calls == ["cont", "cls", "sum"] and again == first  # nothing rerun
-    changed = run_ablations(load_config(overrides=["learning.tau=0.1"]), ["loss"], fake, tmp_path)
+    changed = run_ablations(load_config(overrides=["learning.lr=0.01"]), ["loss"], fake, tmp_path)
     assert len(calls) == 6 and set(changed) == {"loss"}  # another config: run again

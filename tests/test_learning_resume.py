@@ -89,14 +89,14 @@ def test_resume_equals_uninterrupted(tmp_path: Path) -> None:
 def test_key_encoder_forgets_its_random_init_within_the_run(tmp_path: Path) -> None:
     """Issue 12 (a): the key momentum is sized to the run's steps, so after training the key
     encoder holds at most e^{-1/h} of its initialisation (0.999 over a short run kept ~half)."""
-    from terracld.learning.schedule import M_THETA_HORIZON, key_momentum
+    from terracld.learning.schedule import M_THETA, M_THETA_HORIZON, key_momentum
 
     trainer = make_trainer(tmp_path)
     lc = trainer.learning
     steps = lc.epochs * trainer.steps_per_epoch
     assert trainer.steps_per_epoch == -(-len(trainer.dataset) // lc.batch_size)
     m = trainer.step_params(0).m_theta
-    assert m == key_momentum(lc.m_theta, M_THETA_HORIZON, steps)
+    assert m == key_momentum(M_THETA, M_THETA_HORIZON, steps)
     assert m**steps <= np.exp(-1.0 / M_THETA_HORIZON) + 1e-12
     assert key_momentum(0.999, 0.05, 650) ** 650 < 1e-6  # the default run's ~650 steps
     assert key_momentum(0.999, 0.0, 650) == 0.999  # 0: the paper's value as given

@@ -28,10 +28,9 @@ def learner(q: int = 5, k: int = 3, d: int = 4) -> LabelDisambiguation:
 
 def step_params(m: float = 0.99, warmup: bool = False, **learning: object) -> StepParams:
     """The parameters of a test step on 1×1-cell tokens: every momentum ``m``, τ = 0.1, λ = 0.5,
-    L_sum, unless ``learning`` sets them otherwise."""
-    settings: dict[str, object] = {"m_p": m, "tau": 0.1, "lam": 0.5, "loss": "sum", **learning}
-    lc = LearningConfig.model_validate(settings)
-    return StepParams(lc, patch=1, m_theta=m, m_l=m, warmup=warmup)
+    L_sum, unless ``learning`` sets the loss otherwise."""
+    lc = LearningConfig.model_validate({"loss": "sum", **learning})
+    return StepParams(lc, patch=1, m_theta=m, m_l=m, m_p=m, tau=0.1, lam=0.5, warmup=warmup)
 
 
 def test_queue_is_fifo_with_wraparound() -> None:

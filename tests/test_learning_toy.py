@@ -44,7 +44,7 @@ def test_toy_problem_is_disambiguated() -> None:
     store = PseudoLabelStore(cand.view(1, n, n, k))
     core = LabelDisambiguation(MLP(d_in, 8), dim=8, k=k, queue_size=256, classifier_hidden=16)
     opt = torch.optim.SGD([p for p in core.parameters() if p.requires_grad], lr=0.1, momentum=0.9)
-    learning = LearningConfig(m_p=0.99, tau=0.07, lam=0.5, loss="sum")
+    learning = LearningConfig(loss="sum")  # m_p 0.99, τ 0.07, λ 0.5: the paper's
     for epoch in range(30):
         params = StepParams(
             learning, patch=1, m_theta=0.99, m_l=0.5, warmup=epoch < 5, seeded=epoch >= 2

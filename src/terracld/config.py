@@ -11,6 +11,7 @@ Units are in the field comments: metres (m), radians (rad), frames, seconds (s).
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, Literal
@@ -28,6 +29,8 @@ from terracld.validators import (
     PositiveFloat,
 )
 
+log = logging.getLogger("terracld.config")
+
 
 class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
@@ -42,7 +45,6 @@ class RosConfig(_Section):
     tf_parent: str = "odom"  # with pose_source tf: the transform tf_parent -> tf_child
     tf_child: str = "base_link"
     pose_frame: Literal["body", "lidar"] = "body"  # whose pose the messages give
-    ros_distro: str = "ros2_humble"  # message definitions for bags that carry none
 
 
 class DataConfig(_Section):
@@ -127,17 +129,7 @@ class TerrainConfig(_Section):
     min_range: NonNegativeFloat = 1.0  # m, nearer points (the vehicle itself) are not fused
     max_range: PositiveFloat = 40.0  # m, points farther from the sensor are not fused
     m_bev_scans: CountInt = 10  # scans put together for M-BEV, the current one included
-    bgk_length_scale: PositiveFloat = 0.6  # m, support l of the sparse kernel of Melkumyan & Ramos
-    bgk_sigma0: PositiveFloat = 1.0  # amplitude σ0 of the sparse kernel (k(0) = σ0)
-    bilateral_sigma: float | None = 0.15  # m, σ_r of the range term; null: plain BGK
     compress_maps: bool = False  # deflate F_t files (deflate level 1)
-
-    @field_validator("bilateral_sigma")
-    @classmethod
-    def _positive_or_none(cls, value: float | None) -> float | None:
-        if value is not None and not value > 0:
-            raise ValueError(f"must be positive (or null for plain BGK), got {value}")
-        return value
 
     @model_validator(mode="after")
     def _ranges(self) -> TerrainConfig:
@@ -205,13 +197,8 @@ class LearningConfig(_Section):
 
     k: int = 12  # K, traversability classes / prototypes (the paper's is 4)
     queue: CountInt = 81920  # Q, length of the embedding and predicted-label queues
-    m_theta: float = 0.999  # momentum of the key encoder (the paper's)
-    m_p: float = 0.99  # momentum of the prototypes
-    m_l: float = 0.99  # initial momentum of the pseudo labels
     # warm-up epochs (PiCO's prot_start): own key as only L_cont positive, argmax labels
     warmup_epochs: int = 14
-    tau: PositiveFloat = 0.07  # temperature of L_cont
-    lam: float = 0.5  # λ, weight of L_cont in L_sum
     loss: Literal["sum", "cont", "cls"] = "sum"  # L_sum, L_cont alone, L_cls alone
     lr: PositiveFloat = 0.02
     epochs: CountInt = 50
@@ -230,13 +217,6 @@ class LearningConfig(_Section):
             raise ValueError(
                 f"K must be >= 2 (one class of driven terrain and others), got {value}"
             )
-        return value
-
-    @field_validator("m_theta", "m_p", "m_l")
-    @classmethod
-    def _momentum(cls, value: float) -> float:
-        if not 0.0 <= value <= 1.0:
-            raise ValueError(f"a momentum lies in [0, 1], got {value}")
         return value
 
 
@@ -278,7 +258,6 @@ class BaselineConfig(_Section):
 
     rule_quantile: float = 0.95  # quantile of the cost on driven cells: traversable threshold
     rule_risky_factor: float = 3.0  # risky up to this multiple of the traversable threshold
-    ordae_obstacle_height: float = 0.5  # m, δz or height above ground of an obstacle negative
     ordae_grey: tuple[float, float] = (0.3, 0.7)  # p(drivable) below: obstacle; above: drivable
 
     @field_validator("rule_quantile")
@@ -329,14 +308,13 @@ class LearnConfig(_Section):
     keep: int = Field(20, ge=1)  # snapshot files kept on disk, the newest (each is listed)
     # the loop's tiling stride while learning (one core shared with nothing): null, patch.m
     dense_stride: int | None = Field(None, ge=1)
+    final_round_s: float = Field(60.0, gt=0)  # s, the learner's last round and model at the end
 
 
 class DistillConfig(_Section):
     """``terracld distill``: the per-cell student of the LW-Transformer (learning/distill.py)."""
 
-    train_frames: str = "0:100000:10"  # frames of the training drive the teacher answers on
     val_frames: str = "0:100000:30"  # frames of the validation drive that choose the epoch
-    epochs: int = Field(30, ge=1)  # training runs in stream.student_dtype, stream.threads
     with_training: bool = True  # train and experiment write a student beside model.pt
 
 
@@ -415,6 +393,46 @@ class TerraConfig(_Section):
         if problems:
             raise ValueError(problems[0])
         return self
+
+
+# Keys that the code fixes (docs/decisions/settings.md): key -> (its value, where it lives).
+RETIRED: dict[str, tuple[Any, str]] = {
+    "data.ros.ros_distro": ("ros2_humble", "terracld.data.rosbag.TYPESTORE"),
+    "terrain.bgk_length_scale": (0.6, "terracld.mapping.bgk.LENGTH_SCALE"),
+    "terrain.bgk_sigma0": (1.0, "terracld.mapping.bgk.SIGMA0"),
+    "terrain.bilateral_sigma": (0.15, "terracld.mapping.bgk.BILATERAL_SIGMA"),
+    "learning.m_theta": (0.999, "terracld.learning.schedule.M_THETA"),
+    "learning.m_l": (0.99, "terracld.learning.schedule.M_L_START"),
+    "learning.m_p": (0.99, "terracld.learning.step.M_P"),
+    "learning.lam": (0.5, "terracld.learning.step.LAMBDA"),
+    "learning.tau": (0.07, "terracld.learning.contrastive.TAU"),
+    "baselines.ordae_obstacle_height": (0.5, "terracld.baselines.ordae.OBSTACLE_HEIGHT"),
+    "distill.train_frames": ("0:100000:10", "terracld distill --frames"),
+    "distill.epochs": (30, "terracld distill --epochs"),
+}
+
+
+def _without_retired(tree: dict[str, Any], source: str) -> dict[str, Any]:
+    """``tree`` less the :data:`RETIRED` keys: a warning for one at its fixed value, a
+    ConfigError for one set to another."""
+    for key, (fixed, where) in RETIRED.items():
+        *sections, name = key.split(".")
+        path = [tree]
+        for section in sections:
+            node = path[-1].get(section)
+            path.append(node if isinstance(node, dict) else {})
+        if name not in path[-1]:
+            continue
+        value = path[-1][name]
+        said = f"{key}: not a setting, fixed at {fixed!r} ({where}; docs/decisions/settings.md)"
+        if value != fixed:
+            raise ConfigError(f"{source}: {said}")
+        log.warning("%s: %s: ignored", source, said)
+        node = {k: v for k, v in path[-1].items() if k != name}
+        for parent, section in zip(reversed(path[:-1]), reversed(sections), strict=True):
+            node = {**parent, section: node}
+        tree = node
+    return tree
 
 
 def _merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
@@ -502,6 +520,7 @@ def load_config(
         source = "--set"
     elif overrides:
         source = f"{source} with --set"
+    tree = _without_retired(tree, source)
     try:
         return TerraConfig.model_validate(tree)
     except ValidationError as exc:

@@ -27,6 +27,7 @@ from terracld.data.ontology import Level
 from terracld.labels.windows import HEIGHT_CHANNELS
 from terracld.mapping.cost import valid_cells
 
+OBSTACLE_HEIGHT = 0.5  # m, the baseline's obstacle line: above a step a ground vehicle climbs
 SURFACE_WINDOW = 4.0  # m, side of the square whose mean elevation the heights are taken from
 
 
@@ -142,7 +143,7 @@ class OrdaeSettings:
     """The baseline's settings: its self-made labels, its net and training, its grey band."""
 
     window: int  # cells, side of the local surface (surface_window_cells of SURFACE_WINDOW)
-    obstacle_height: float = 0.5  # m, δz or height above which a cell is an obstacle negative
+    obstacle_height: float = OBSTACLE_HEIGHT  # m, δz or height of an obstacle negative
     epochs: int = 10  # passes over the key frames
     lr: float = 1e-3  # Adam's learning rate
     width: int = 32  # channels of the net's hidden layers

@@ -26,7 +26,9 @@ import numpy as np
 from terracld.data.ontology import Level
 from terracld.mapping.cost import cost_terms, fit_scales, scaled_cost, step_height, valid_cells
 
-__all__ = ["RuleModel", "cost_terms", "fit_rule", "step_height", "valid_cells"]
+__all__ = ["QUANTILE", "RuleModel", "cost_terms", "fit_rule", "step_height", "valid_cells"]
+
+QUANTILE = 0.95  # of the driven cells: q of each term and t₁ take all the drive but outliers
 
 
 @dataclass(frozen=True)
@@ -54,7 +56,7 @@ def fit_rule(
     maps: list[np.ndarray],
     positives: list[np.ndarray],
     channels: tuple[str, ...],
-    quantile: float = 0.95,
+    quantile: float = QUANTILE,
     risky_factor: float = 3.0,
     eps: float = 1e-3,
 ) -> RuleModel:

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from terracld.cli.common import ModelOption, Shared, shared_options
+
+TRAIN_FRAMES = "0:100000:10"  # every 10th frame of the training drive: 1 s apart at 10 Hz
 
 
 @shared_options()
@@ -25,8 +28,8 @@ def distill(
         typer.Option("--out", "-o", help="Output folder; default the folder of model.pt."),
     ] = None,
     frames: Annotated[
-        str | None, typer.Option("--frames", "-f", help="Training frames (distill.train_frames).")
-    ] = None,
+        str, typer.Option("--frames", "-f", help="Training frames the teacher answers on.")
+    ] = TRAIN_FRAMES,
     val_frames: Annotated[
         str | None, typer.Option("--val-frames", help="Validation frames (distill.val_frames).")
     ] = None,
@@ -37,7 +40,9 @@ def distill(
         str,
         typer.Option("--teacher-strides", help="Dense strides the teacher is scored at, e.g. 1,3."),
     ] = "3",
-    epochs: Annotated[int | None, typer.Option("--epochs", help="distill.epochs.")] = None,
+    epochs: Annotated[
+        int | None, typer.Option("--epochs", min=1, help="Training epochs (default 30).")
+    ] = None,
     shared: Shared = Shared(),
 ) -> None:
     """Write OUT/student.pt, distill_log.csv, distill.json (the test table with --test-seq).
@@ -62,8 +67,7 @@ def distill(
     from terracld.learning.model_settings import with_model_settings
 
     setup_logging()
-    overrides = [] if epochs is None else [f"distill.epochs={epochs}"]
-    cfg = shared.resolve(*overrides)
+    cfg = shared.resolve()
     if not model.is_file():
         raise InputError(model, "model file not found")
     cfg = with_model_settings(cfg, model)
@@ -73,7 +77,7 @@ def distill(
         raise typer.BadParameter("training, validation and test drives must differ")
     d = cfg.distill
     dataset = open_data(data, cfg)
-    train_idx = parse_selection(frames or d.train_frames, dataset.sequence(seq).indices)
+    train_idx = parse_selection(frames, dataset.sequence(seq).indices)
     val_idx = parse_selection(val_frames or d.val_frames, dataset.sequence(val_seq).indices)
     if cfg.stream.threads:
         import torch
@@ -82,7 +86,9 @@ def distill(
     from terracld.learning.student_model import resolve_dtype
 
     dtype = resolve_dtype(cfg.stream.student_dtype)  # trained and chosen as it will stream
-    settings = DistillSettings(epochs=d.epochs, seed=cfg.learning.seed, dtype=dtype)
+    settings = DistillSettings(seed=cfg.learning.seed, dtype=dtype)
+    if epochs is not None:
+        settings = replace(settings, epochs=epochs)
     console = Console(stderr=True)
 
     def epoch_line(row: dict) -> None:

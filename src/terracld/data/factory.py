@@ -42,7 +42,6 @@ def _bag_options(data: DataConfig, body_to_lidar: np.ndarray | None) -> BagOptio
         tf_child=ros.tf_child,
         pose_frame=ros.pose_frame,
         body_to_lidar=np.eye(4) if body_to_lidar is None else body_to_lidar,
-        ros_distro=ros.ros_distro,
     )
 
 

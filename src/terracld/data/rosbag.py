@@ -39,6 +39,8 @@ log = logging.getLogger("terracld.data")
 POINTCLOUD2 = ("sensor_msgs/msg/PointCloud2", "sensor_msgs/PointCloud2")
 ODOMETRY = ("nav_msgs/msg/Odometry", "nav_msgs/Odometry")
 TF = ("tf2_msgs/msg/TFMessage", "tf2_msgs/TFMessage")
+# message definitions for a bag that carries none: these three read the same in every distribution
+TYPESTORE = "ros2_humble"
 
 
 def _bag_errors() -> tuple[type[BaseException], ...]:
@@ -266,7 +268,6 @@ class BagOptions:
     tf_child: str = "base_link"
     pose_frame: str = "body"  # body | lidar: which frame the pose messages give
     body_to_lidar: np.ndarray = field(default_factory=lambda: np.eye(4))  # T_BL (4, 4)
-    ros_distro: str = "ros2_humble"  # message definitions for bags that carry none
 
 
 def _pick(
@@ -290,10 +291,7 @@ def open_bag_sequence(path: Path, options: BagOptions, keep_padding: bool = Fals
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    try:
-        typestore = get_typestore(Stores(options.ros_distro))
-    except ValueError:
-        raise TerraError(f"unknown ROS distribution {options.ros_distro!r}") from None
+    typestore = get_typestore(Stores(TYPESTORE))
     try:
         reader_cm = AnyReader([path], default_typestore=typestore)
         reader = reader_cm.__enter__()

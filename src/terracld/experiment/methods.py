@@ -70,7 +70,6 @@ class OrdaeMethod(Method):
 
     def __init__(
         self,
-        obstacle_height: float,
         grey: tuple[float, float],
         seed: int,
         window: int,  # cells of the local surface (baselines/ordae.py)
@@ -78,7 +77,6 @@ class OrdaeMethod(Method):
     ) -> None:
         self.grey_choices = [tuple(g) for g in grey_choices]
         self.kwargs = {
-            "obstacle_height": obstacle_height,
             "lo": grey[0],
             "hi": grey[1],
             "seed": seed,
@@ -221,7 +219,6 @@ def _ordae(config: TerraConfig, work_dir: Path | None) -> Method:
 
     b = config.baselines
     return OrdaeMethod(
-        b.ordae_obstacle_height,
         b.ordae_grey,
         config.learning.seed,
         surface_window_cells(SURFACE_WINDOW, config.grid.cell_size),

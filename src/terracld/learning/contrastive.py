@@ -18,6 +18,7 @@ from __future__ import annotations
 import torch
 
 _LOG2_E = 1.4426950408889634  # log₂(e): exp(x) = 2^(x log₂ e)
+TAU = 0.07  # τ, the temperature of L_cont and of the prototypes' softmax (the paper's)
 CHUNK, BLOCK = 2048, 512  # the default tile: anchors × bank entries (4 MB of float32)
 
 

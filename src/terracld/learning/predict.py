@@ -22,6 +22,7 @@ import torch.nn.functional as F
 
 from terracld.data.ontology import NO_CLASS
 from terracld.labels.windows import axis_windows
+from terracld.learning.contrastive import TAU
 from terracld.learning.pico import LabelDisambiguation
 from terracld.limits import PREDICT_CHUNK
 from terracld.model.token_input import TokenInput
@@ -120,7 +121,7 @@ class ClassSource:
     ``prototypes``, softmax(z·ψ/τ) over the prototypes."""
 
     kind: str = "classifier"  # "classifier" or "prototypes"
-    tau: float = 0.07  # τ, temperature of the prototypes' softmax
+    tau: float = TAU  # τ, temperature of the prototypes' softmax
 
 
 def token_probabilities(

@@ -18,9 +18,11 @@ from __future__ import annotations
 import math
 
 LR_GAMMA = 0.95  # γ, the learning rate's decay per epoch
+M_L_START = 0.99  # m_l₀, the pseudo labels' initial momentum (the paper's)
 M_L_DECAY_START = 10  # e₀, the epochs m_l stays at m_l₀ (the paper's)
 M_L_END = 0.8  # m_end, m_l at the last epoch (PiCO's end value)
 M_L_POWER = 2.0  # p, the exponent of the m_l decay
+M_THETA = 0.999  # m_θ, the key encoder's momentum (the paper's)
 M_THETA_HORIZON = 0.05  # h of the key-encoder momentum
 
 

@@ -33,7 +33,7 @@ import torch.nn.functional as F
 from terracld.config import LearningConfig
 from terracld.learning import schedule
 from terracld.learning.classification import classification_loss
-from terracld.learning.contrastive import contrastive_loss, instance_contrastive_loss
+from terracld.learning.contrastive import TAU, contrastive_loss, instance_contrastive_loss
 from terracld.learning.pico import LabelDisambiguation, masked_argmax
 from terracld.learning.pseudo_labels import PseudoLabelStore
 from terracld.model.windows import patchify
@@ -41,17 +41,22 @@ from terracld.model.windows import patchify
 Gather = Callable[[torch.Tensor], torch.Tensor]
 
 PROTOTYPE_SEED_EPOCH = 2  # the epoch at whose first step ψ is seeded from the data, then updated
+M_P = 0.99  # m_p, the prototypes' momentum (the paper's)
+LAMBDA = 0.5  # λ, the weight of L_cont in L_sum (the paper's)
 
 
 @dataclass(frozen=True)
 class StepParams:
-    """What a step reads: the ``learning`` settings (``m_p``, ``tau``, ``lam``, ``loss``, ``seed``),
-    the patch side M and the values of the schedules at the step's epoch (:meth:`at_epoch`)."""
+    """What a step reads: the ``learning`` settings (``loss``, ``seed``), the patch side M, the
+    values of the schedules at the step's epoch (:meth:`at_epoch`) and the paper's constants."""
 
     learning: LearningConfig
     patch: int  # M
     m_theta: float  # key-encoder momentum of eq. (4) at this epoch
     m_l: float  # pseudo-label momentum of eq. (7) at this epoch
+    m_p: float = M_P
+    tau: float = TAU
+    lam: float = LAMBDA
     warmup: bool = False  # PiCO's epochs before prot_start: instance positives
     seeded: bool = True  # prototypes may be seeded / updated (False: early warm-up)
 
@@ -64,10 +69,10 @@ class StepParams:
         return cls(
             learning=lc,
             patch=patch,
-            m_theta=schedule.key_momentum(lc.m_theta, schedule.M_THETA_HORIZON, total_steps),
+            m_theta=schedule.key_momentum(schedule.M_THETA, schedule.M_THETA_HORIZON, total_steps),
             m_l=schedule.m_l_at(
                 epoch,
-                lc.m_l,
+                schedule.M_L_START,
                 schedule.M_L_DECAY_START,
                 lc.epochs,
                 schedule.M_L_END,
@@ -170,7 +175,7 @@ def train_step(
     by_prototypes = prototype_labels()
     pred = by_prototypes if lc.loss == "cont" or p.warmup else by_classifier
     if p.seeded:
-        core.update_prototypes(gather(q.detach()), gather(pred), lc.m_p)
+        core.update_prototypes(gather(q.detach()), gather(pred), p.m_p)
     xi = F.one_hot(prototype_labels(), core.k).float()  # (N, K), eq. (8)
     amb = cand.sum(dim=1) > 1  # (N,) positives' y_n is fixed: one-hot class 0
     if p.seeded and not p.warmup:
@@ -195,10 +200,10 @@ def train_step(
         bank = torch.cat([k, queue])  # (N + L, D)
         bank_labels = torch.cat([pred, queue_labels])  # (N + L,)
         if p.warmup:
-            l_cont = instance_contrastive_loss(q, k, bank, lc.tau)
+            l_cont = instance_contrastive_loss(q, k, bank, p.tau)
         else:
-            l_cont = contrastive_loss(q, pred, bank, bank_labels, lc.tau, core.k)
-        loss = loss + (lc.lam if lc.loss == "sum" else 1.0) * l_cont
+            l_cont = contrastive_loss(q, pred, bank, bank_labels, p.tau, core.k)
+        loss = loss + (p.lam if lc.loss == "sum" else 1.0) * l_cont
         stats["l_cont"] = float(l_cont.detach())
     core.dequeue_and_enqueue(gather(k), gather(pred))
     stats["loss"] = float(loss.detach())

@@ -20,6 +20,7 @@ from terracld.data.ontology import NO_CLASS
 from terracld.errors import InputError, TerraError
 from terracld.learning import distributed as dist
 from terracld.learning.build import learner_args, make_learner, make_store
+from terracld.learning.contrastive import TAU
 from terracld.learning.inputs import FrameInputs, spread_key_frames
 from terracld.learning.model_file import ModelRecord, save_model
 from terracld.learning.predictor import predict_frame
@@ -102,7 +103,7 @@ def finish_model(
         channels=tuple(inputs.channels),
         patch=cfg.patch.m,
         window=cfg.patch.w,
-        tau=cfg.learning.tau,
+        tau=TAU,
         class_from="prototypes",  # the refitted prototypes classify
         key_frames=tuple(inputs.frames),
         log=tuple(log),

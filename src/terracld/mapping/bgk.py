@@ -68,15 +68,21 @@ def stencil_radius(cell_size: float, length_scale: float) -> int:
     return math.ceil(length_scale / cell_size)
 
 
+# The bilateral BGK of paper III-A (docs/terrain.md); no experiment varies these.
+LENGTH_SCALE = 0.6  # m, l: support of the sparse kernel, three 0.2 m cells
+SIGMA0 = 1.0  # σ0, kernel amplitude: k(0) = 1, the scale of ``min_weight``
+BILATERAL_SIGMA = 0.15  # m, σ_r of the range term: a step of a few σ_r stays sharp
+
+
 @dataclass(frozen=True)
 class BgkKernel:
     """The settings of bilateral BGK on a lattice of square cells: the sparse kernel, its range
     term and the support a prediction needs."""
 
     cell_size: float = 0.2  # m, side of a lattice cell
-    length_scale: float = 0.6  # m, l: support of the sparse kernel
-    sigma0: float = 1.0  # σ0, kernel amplitude
-    bilateral_sigma: float | None = 0.15  # m, σ_r of the range term; None: plain BGK
+    length_scale: float = LENGTH_SCALE  # m, l: support of the sparse kernel
+    sigma0: float = SIGMA0  # σ0, kernel amplitude
+    bilateral_sigma: float | None = BILATERAL_SIGMA  # m, σ_r of the range term; None: plain BGK
     min_weight: float = 1e-3  # plain kernel weight W⁰ below which a cell has no prediction
 
 

@@ -28,9 +28,6 @@ def terrain_kwargs(config: TerraConfig) -> dict[str, Any]:
         "keep_radius": t.keep_radius,
         "min_range": t.min_range,
         "max_range": t.max_range,
-        "length_scale": t.bgk_length_scale,
-        "sigma0": t.bgk_sigma0,
-        "bilateral_sigma": t.bilateral_sigma,
         "scans": t.m_bev_scans,
     }
 
