@@ -19,15 +19,8 @@ from terracld.config import load_config
 from terracld.data.factory import open_from_config
 from terracld.experiment.inputs import iter_feature_maps
 from terracld.labels.footprint import body_poses, positive_mask
-from terracld.stream.learner import (
-    LEARN_DIR,
-    RULE_FILE,
-    SNAPSHOTS_FILE,
-    DrivenPose,
-    KeyMap,
-    LoopMessage,
-    OnlineLearner,
-)
+from terracld.stream.learner import LEARN_DIR, RULE_FILE, SNAPSHOTS_FILE, OnlineLearner
+from terracld.stream.messages import DrivenPose, KeyMap, LoopMessage
 from terracld.stream.reservoir import KeyFrame, Labeller, Reservoir
 from test_experiment import TINY
 
@@ -179,7 +172,9 @@ def publish(source: Path, out: Path, numbers: list[int], mtime_ns: int) -> list[
     entries = json.loads((source / LEARN_DIR / SNAPSHOTS_FILE).read_text())
     chosen = [entries[n] for n in numbers]
     for entry in chosen:
-        shutil.copy(source / LEARN_DIR / entry["file"], out / LEARN_DIR / entry["file"])
+        for name in (entry["file"], entry.get("student")):
+            if name is not None:
+                shutil.copy(source / LEARN_DIR / name, out / LEARN_DIR / name)
     listing = out / LEARN_DIR / SNAPSHOTS_FILE
     listing.write_text(json.dumps(chosen))
     os.utime(listing, ns=(mtime_ns, mtime_ns))

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import json
-from contextlib import ExitStack
+import signal
+import threading
+from collections.abc import Iterator
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
@@ -114,7 +117,8 @@ def stream(
         predictor = outputs_learning(cfg, model, sequence, out)
     mosaic = LevelMosaic(cfg.grid.cell_size, cfg.stream.global_radius) if global_map else None
     where = StreamOutputs(out, cfg.stream.map_frame, png_every, mosaic)
-    log = stream_drive(cfg, drive, predictor, where, extra, realtime, shared.quiet)
+    with sigterm_interrupts(learn):
+        log = stream_drive(cfg, drive, predictor, where, extra, realtime, shared.quiet)
     report(log, predictor.description, out, extra, learn)
 
 
@@ -245,6 +249,24 @@ def stream_drive(
             predictor.finish()
 
 
+@contextmanager
+def sigterm_interrupts(active: bool) -> Iterator[None]:
+    """While ``active``, SIGTERM ends the drive as Ctrl-C does (KeyboardInterrupt in the main
+    thread), so that the map stream is finished: with --learn, the learner's final round."""
+    if not active or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def report(log, description: str, out: Path, extra: ExtraOutputs, learn: bool) -> None:
     """The latency table and what was written."""
     from rich.console import Console
@@ -268,23 +290,26 @@ def outputs_learning(cfg, model: Path | None, sequence, out: Path):
     from terracld.learning.predictor import Predictor
     from terracld.mapping.feed import terrain_kwargs
     from terracld.mapping.models import make_terrain_model
+    from terracld.stream.learner import loop_stride
     from terracld.stream.link import LearnerLink
     from terracld.stream.live import LearningStream
+    from terracld.stream.predictor import student_for
     from terracld.stream.sinks import frame_stamps_ns
 
     stride = cfg.learn.dense_stride
     if stride is not None and not 1 <= stride <= cfg.patch.m:
         raise ConfigError(f"learn.dense_stride must lie in [1, M={cfg.patch.m}], got {stride}")
-    prior = None
+    prior, prior_student = None, None
     if model is not None:
-        prior = Predictor.load(model, cfg, cfg.learn.dense_stride or cfg.patch.m)
+        prior = Predictor.load(model, cfg, loop_stride(cfg))
+        prior_student = student_for(cfg, model, prior.record)
     terrain = make_terrain_model(cfg.terrain.kind, **terrain_kwargs(cfg))
     if prior is not None:
         prior.check_channels(terrain.channels, model)
     stamps = {i: t * 1e-9 for i, t in frame_stamps_ns(sequence, cfg.stream.rate).items()}
     link = LearnerLink(cfg, out, model)
     echo = lambda line: typer.echo(line, err=True)  # noqa: E731
-    return LearningStream(terrain, cfg, link, out, stamps, prior, on_event=echo)
+    return LearningStream(terrain, cfg, link, out, stamps, prior, prior_student, on_event=echo)
 
 
 def open_sinks(outputs: ExitStack, cfg, extra: ExtraOutputs) -> list:

@@ -15,6 +15,7 @@ level, and class, agree), and the epoch that agrees best is kept.
 from __future__ import annotations
 
 import copy
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -114,9 +115,11 @@ def train_student(
     settings: DistillSettings,
     levels: list[int],
     on_epoch: Callable[[dict], None] | None = None,
+    deadline: float | None = None,  # time.perf_counter() s: no epoch starts that would end later
 ) -> tuple[dict[str, torch.Tensor], list[dict]]:
     """Fit ``student`` to the teacher on ``train``; returns the state that agrees best on ``val``
-    and one row per epoch (loss, validation class and level agreement)."""
+    and one row per epoch (loss, validation class and level agreement). With ``deadline``, the
+    epochs stop where the next, at the last one's pace, would end after it (one at least)."""
     gen = torch.Generator().manual_seed(settings.seed)
     opt = torch.optim.Adam(student.parameters(), settings.lr, weight_decay=settings.weight_decay)
     steps = settings.epochs * -(-len(train) // settings.batch)
@@ -125,7 +128,11 @@ def train_student(
     best: tuple[float, float] = (-1.0, -1.0)
     best_state = copy.deepcopy(student.state_dict())
     rows = []
+    epoch_s = 0.0
     for epoch in range(settings.epochs):
+        tic = time.perf_counter()
+        if epoch and deadline is not None and tic + epoch_s > deadline:
+            break
         student.train()
         order = torch.randperm(len(train), generator=gen)
         total, n_batches = 0.0, 0
@@ -158,4 +165,5 @@ def train_student(
             best_state = copy.deepcopy(student.state_dict())
         if on_epoch is not None:
             on_epoch(row)
+        epoch_s = time.perf_counter() - tic
     return best_state, rows

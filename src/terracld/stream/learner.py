@@ -22,7 +22,10 @@ learner
    ``OUT/learn/snapshots.json`` (every snapshot's drive time, frames seen, key frames, class
    table, the learner's memory); before its first, ``OUT/learn/rule.json``:
    the rule-based baseline fitted on the first labelled key frames. Every file is written
-   atomically, so a killed learner leaves whole files.
+   atomically, so a killed learner leaves whole files;
+5. distils each snapshot's student (``stream/snapshot_student.py``) and, when the drive ends,
+   trains a final round in ``learn.final_round_s`` and leaves a training run's folder
+   (:meth:`OnlineLearner.finish`, ``stream/learned_model.py``).
 
 The learner runs at a lower priority on one thread, and dies with the loop.
 """
@@ -33,9 +36,8 @@ import copy
 import json
 import logging
 import os
-import queue
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -43,7 +45,7 @@ import numpy as np
 import torch
 
 from terracld.io import atomic_write_text
-from terracld.mapping.grid import LocalGrid
+from terracld.stream.messages import LoopMessage
 from terracld.stream.reservoir import Labeller, Reservoir
 
 if TYPE_CHECKING:
@@ -67,41 +69,28 @@ def rss_mb() -> float:
     return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
-@dataclass(frozen=True)
-class DrivenPose:
-    """One fused frame's pose, as the loop reached it."""
-
-    position: int  # the frame's place in the drive (frames fused before it)
-    stamp: float  # s, its scan time
-    pose: np.ndarray  # (4, 4) T^WL
+def loop_stride(cfg: TerraConfig) -> int:
+    """The tiling stride of the loop's teacher without a student: ``learn.dense_stride``, else
+    ``patch.m`` (one tiling a map: the loop's deadline leaves no room for more)."""
+    return cfg.learn.dense_stride or cfg.patch.m
 
 
-@dataclass(frozen=True)
-class KeyMap:
-    """A key frame's F_t, sent for the learner to label and learn from."""
-
-    position: int  # its place in the drive
-    frame: int  # its frame number
-    features: np.ndarray  # (C, n, n) float16 F_t
-    channels: tuple[str, ...]
-    grid: LocalGrid
-
-
-@dataclass(frozen=True)
-class LoopMessage:
-    """What the loop sends the learner: the poses fused since its last message, a key frame's
-    F_t when one is due, and whether the drive has ended."""
-
-    poses: list[DrivenPose]
-    key: KeyMap | None = None
-    stop: bool = False
+class RoundCut(Exception):
+    """Raised between two steps of a round that stops early."""
 
 
 class OnlineLearner:
     """Labelling, reservoir, training rounds and snapshots, driven by :meth:`handle` and
     :meth:`work`; the process of :func:`learner_main` runs one."""
 
-    def __init__(self, cfg: TerraConfig, out_dir: Path, prior: Path | None = None) -> None:
+    def __init__(
+        self,
+        cfg: TerraConfig,
+        out_dir: Path,
+        prior: Path | None = None,
+        stopping: Callable[[], bool] = lambda: False,  # the drive has ended: a round stops
+    ) -> None:
+        self.run_cfg = cfg
         self.cfg = cfg.model_copy(deep=True)
         self.cfg.learning.workers = 0  # one thread: no loader processes
         self.dir = out_dir / LEARN_DIR
@@ -123,7 +112,14 @@ class OnlineLearner:
         self.snapshots: list[dict[str, Any]] = []
         self.rule_written = False
         self.stopped = False
+        self.stopping = stopping
         self.start = time.perf_counter()
+        self.start_epoch = 0  # the prior's
+        self.prior_log: tuple[dict[str, Any], ...] = ()
+        self.student: Any = None  # the last snapshot's student, the next one's start
+        self.publish_s: float | None = None  # the last snapshot's publication took
+        self.cut: Callable[[], bool] = stopping
+        self.steps = (0, 0)  # of the last round: done, in all
 
     # -- what the loop sends ---------------------------------------------------------------------
 
@@ -151,9 +147,10 @@ class OnlineLearner:
 
     @property
     def epoch(self) -> int:
-        """The schedule's epoch at the drive's time."""
+        """The schedule's epoch at the drive's time, counted on from the prior's."""
         epochs = self.cfg.learning.epochs
-        return min(int(epochs * self.drive_s / self.cfg.learn.horizon_s), epochs - 1)
+        reached = self.start_epoch + int(epochs * self.drive_s / self.cfg.learn.horizon_s)
+        return min(reached, max(epochs - 1, self.start_epoch))
 
     def inputs(self) -> Any:
         from terracld.learning.inputs import FrameInputs
@@ -170,24 +167,33 @@ class OnlineLearner:
     def _build(self) -> None:
         """The learner (from the prior's weights when given) and its trainer."""
         from terracld.learning.build import learner_args, make_learner, make_store
-        from terracld.learning.trainer import Trainer
+        from terracld.learning.trainer import Trainer, TrainingHooks
         from terracld.learning.training import fit_token_scale
 
         inputs = self.inputs()
         torch.manual_seed(self.cfg.learning.seed)
         if self.prior is not None:
-            from terracld.learning.model_file import load_model
+            from terracld.stream.learned_model import load_prior
+            from terracld.stream.predictor import student_path
 
-            self.core, record = load_model(self.prior)
-            self.args = dict(record.learner_args)
+            prior = load_prior(self.prior, student_path(self.cfg, self.prior))
+            self.core, self.args = prior.core, dict(prior.record.learner_args)
+            self.start_epoch, self.prior_log = prior.epoch, prior.record.log
+            self.student = prior.student
         else:
             self.args = learner_args(self.cfg, inputs.features[0].shape[0], inputs.channels)
             self.core = make_learner(**self.args)
             fit_token_scale(self.core, inputs.features, self.cfg.patch.m)
         store = make_store(np.stack(inputs.positives), self.cfg.learning.k)
         self.trainer = Trainer(
-            self.core, store, [], self.cfg.learning, self.cfg.patch.m, torch.device("cpu")
-        )
+            self.core, store, [], self.cfg.learning, self.cfg.patch.m, torch.device("cpu"),
+            hooks=TrainingHooks(progress=self._after_step),
+        )  # fmt: skip
+
+    def _after_step(self, epoch: int, step: int, steps: int, stats: dict[str, float]) -> None:
+        self.steps = (step, steps)
+        if self.cut():
+            raise RoundCut
 
     def _refresh(self) -> None:
         """The trainer's windows and pseudo-label rows for the reservoir as it is; the rows of
@@ -209,15 +215,24 @@ class OnlineLearner:
         self.slots = [item.uid for item in self.reservoir.items]
         self.changed = False
 
-    def train_round(self) -> None:
-        """One pass over the reservoir at the schedule's epoch."""
+    def train_round(self, until: float | None = None) -> bool:
+        """One pass over the reservoir at the schedule's epoch; False when cut between two
+        steps: at ``until`` (``time.perf_counter()`` s), else once the drive has ended."""
         if self.core is None:
             self._build()
         if self.changed:
             self._refresh()
-        row = self.trainer.run_epoch(self.epoch)
+        self.steps = (0, self.trainer.steps_per_epoch)
+        if until is not None and time.perf_counter() >= until:
+            return False
+        self.cut = self.stopping if until is None else lambda: time.perf_counter() >= until
+        try:
+            row = self.trainer.run_epoch(self.epoch)
+        except RoundCut:
+            return False
         self.rounds += 1
         self.log_rows.append(row | {"drive_s": self.drive_s, "round": self.rounds})
+        return True
 
     # -- publication -----------------------------------------------------------------------------
 
@@ -243,23 +258,35 @@ class OnlineLearner:
         atomic_write_text(self.dir / RULE_FILE, json.dumps(body, indent=2))
         self.rule_written = True
 
-    def publish_snapshot(self) -> dict[str, Any]:
-        """``snapshot_NNN.pt`` of the learner as it is, listed in ``snapshots.json``: a model
-        file of what prediction reads (``save_model(prediction_only=True)``: no key encoder, no
-        embedding queue)."""
+    def publish_snapshot(
+        self, deadline: float | None = None, final: dict[str, Any] | None = None
+    ) -> dict[str, Any]:
+        """``snapshot_NNN.pt`` of the learner as it is and its student, listed in
+        ``snapshots.json``: a model file of what prediction reads
+        (``save_model(prediction_only=True)``: no key encoder, no embedding queue). The student
+        has until ``deadline`` (``time.perf_counter()`` s), else ``SHARE`` of a snapshot period.
+        With ``final`` (the last round's record, listed with it) the model folder follows."""
         from terracld.learning.model_file import save_model
         from terracld.learning.training import finish_model
+        from terracld.stream import learned_model
+        from terracld.stream.snapshot_student import SHARE
 
+        tic = time.perf_counter()
         core = copy.deepcopy(self.core)
         core.eval()
         inputs = self.inputs()
-        record, _, _ = finish_model(core, inputs, self.cfg, self.args, self.log_rows[-50:])
+        log_rows = [*self.prior_log, *self.log_rows] if final else self.log_rows[-50:]
+        record, key, driven = finish_model(core, inputs, self.cfg, self.args, log_rows)
         number = len(self.snapshots)
         path = self.dir / f"snapshot_{number:03d}.pt"
         save_model(path, core, record, prediction_only=True)  # no key encoder, no queue
+        now = time.perf_counter()
+        budget = SHARE * self.cfg.learn.snapshot_every_s if deadline is None else deadline - now
+        student = self.distil(core, record, max(budget, 0.0))
         entry = {
             "snapshot": number,
             "file": path.name,
+            "student": learned_model.save_snapshot_student(self.dir, number, student),
             "drive_s": round(self.drive_s, 3),
             "wall_s": round(time.perf_counter() - self.start, 3),
             "frames_seen": self.frames_seen,
@@ -269,14 +296,58 @@ class OnlineLearner:
             "epoch": self.epoch,
             "levels": [int(v) for v in record.levels],
             "rss_mb": round(rss_mb(), 1),
+            "student_record": {k: v for k, v in student.record.items() if k != "log"},
         }
+        if final is not None:
+            folder = learned_model.write_model_folder(
+                self.dir, core, record, (key, driven), student, self.run_cfg
+            )
+            entry["final_round"] = final | {"files": [p.name for p in folder]}
         self.snapshots.append(entry)
         atomic_write_text(self.dir / SNAPSHOTS_FILE, json.dumps(self.snapshots, indent=2))
-        for old in self.snapshots[: -self.cfg.learn.keep]:  # listed, its file removed
-            if old["file"] is not None:
-                (self.dir / old["file"]).unlink(missing_ok=True)
-                old["file"] = None
+        for old in self.snapshots[: -self.cfg.learn.keep]:  # listed, its files removed
+            for name in ("file", "student"):
+                if old.get(name) is not None:
+                    (self.dir / old[name]).unlink(missing_ok=True)
+                    old[name] = None
+        self.publish_s = time.perf_counter() - tic
         return entry
+
+    def distil(self, core: torch.nn.Module, record: Any, budget_s: float) -> Any:
+        """The snapshot's :class:`~terracld.stream.snapshot_student.SnapshotStudent`, from
+        the last one's student (none with ``stream.predictor: teacher``)."""
+        from terracld.stream.snapshot_student import SnapshotStudent, distil_snapshot
+
+        if self.cfg.stream.predictor == "teacher":
+            return SnapshotStudent(None, {"reason": "stream.predictor is teacher"})
+        inputs = self.inputs()
+        result = distil_snapshot(
+            core, record, inputs.features, inputs.channels, self.cfg, budget_s,
+            loop_stride(self.cfg), self.student,
+        )  # fmt: skip
+        self.student = result.student or self.student
+        return result
+
+    def finish(self, limit_s: float) -> dict[str, Any] | None:
+        """The drive's end, in about ``limit_s`` s: one more round on every key frame held,
+        cut where the time the last snapshot took to publish is left; then the last snapshot
+        (its student in the time left, one epoch at least) and the model folder. Its entry;
+        None when the reservoir never held enough driven cells to learn from."""
+        if not self.ready():
+            return None
+        if not self.rule_written:
+            self.publish_rule()
+        tic = time.perf_counter()
+        deadline = tic + limit_s
+        reserve = limit_s / 2 if self.publish_s is None else min(self.publish_s, limit_s)
+        whole = self.train_round(until=deadline - reserve)
+        final = {
+            "limit_s": limit_s,
+            "trained_s": round(time.perf_counter() - tic, 3),
+            "cut": not whole,
+            "steps": list(self.steps),
+        }
+        return self.publish_snapshot(deadline, final)
 
     def due(self) -> bool:
         """Whether the drive has passed the next snapshot's time with a round trained since."""
@@ -309,44 +380,3 @@ class OnlineLearner:
             return True
         self.train_round()
         return True
-
-
-def learner_main(cfg_json: str, out_dir: str, inbox: Any, prior: str | None) -> None:
-    """The learner process: lower priority, one thread, dies with its parent."""
-    from terracld.config import TerraConfig
-    from terracld.io import release_in_child
-
-    release_in_child()
-    try:
-        os.nice(NICE)
-    except OSError:
-        pass
-    torch.set_num_threads(1)
-    cfg = TerraConfig.model_validate_json(cfg_json)
-    learner = OnlineLearner(cfg, Path(out_dir), None if prior is None else Path(prior))
-    try:
-        serve(learner, inbox)
-    except BaseException as exc:  # the loop reports it; the reason stays beside the snapshots
-        atomic_write_text(learner.dir / ERROR_FILE, f"{type(exc).__name__}: {exc}\n")
-        raise
-
-
-def serve(learner: OnlineLearner, inbox: Any) -> None:
-    """Messages in, rounds and snapshots out, until the drive has ended."""
-    while True:
-        busy = learner.reservoir.items and not learner.stopped
-        try:
-            message = inbox.get(timeout=0.0 if busy else 0.2)
-            learner.handle(message)
-            while True:  # everything waiting, before the next round
-                learner.handle(inbox.get_nowait())
-        except queue.Empty:
-            pass
-        if learner.stopped:  # the last snapshot: trained on every key frame of the drive
-            if learner.ready():
-                if not learner.rule_written:
-                    learner.publish_rule()
-                learner.train_round()
-                learner.publish_snapshot()
-            return
-        learner.work()

@@ -8,13 +8,15 @@ import queue
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from terracld.stream.learner import ERROR_FILE, LEARN_DIR, DrivenPose, LoopMessage, learner_main
+from terracld.stream.learner import ERROR_FILE, LEARN_DIR
+from terracld.stream.learner_process import learner_main
+from terracld.stream.messages import DrivenPose, LoopMessage
 
 if TYPE_CHECKING:
     from terracld.config import TerraConfig
 
 INBOX_SIZE = 120  # key frames waiting for the learner (2 min at 1 Hz); more are dropped
-STOP_WAIT_S = 120.0  # the learner's time to publish its last snapshot after the drive
+STOP_MARGIN_S = 60.0  # beyond learn.final_round_s: a snapshot in flight at the end, the writes
 
 
 class LearnerLink:
@@ -23,6 +25,7 @@ class LearnerLink:
     def __init__(self, cfg: TerraConfig, out_dir: Path, prior: Path | None) -> None:
         ctx = mp.get_context("spawn")  # a fresh interpreter: no copied torch threads or locks
         self.inbox = ctx.Queue(maxsize=INBOX_SIZE)
+        self.stopping = ctx.Event()  # the drive has ended: the learner's round stops
         self.process = ctx.Process(
             target=learner_main,
             args=(
@@ -30,6 +33,7 @@ class LearnerLink:
                 str(out_dir),
                 self.inbox,
                 None if prior is None else str(prior),
+                self.stopping,
             ),
             name="terracld-learner",
             daemon=True,
@@ -39,6 +43,7 @@ class LearnerLink:
         self.death: str | None = None  # why the learner stopped early, once noticed
         self.stopped = False  # told the drive has ended: its end is no death
         self.error_file = out_dir / LEARN_DIR / ERROR_FILE
+        self.stop_wait_s = cfg.learn.final_round_s + STOP_MARGIN_S
 
     def alive(self) -> bool:
         """Whether the learner's process runs; a death before :meth:`stop` is noticed here,
@@ -60,12 +65,14 @@ class LearnerLink:
         except queue.Full:
             self.dropped += 1
 
-    def stop(self, poses: list[DrivenPose], timeout: float = STOP_WAIT_S) -> None:
+    def stop(self, poses: list[DrivenPose], timeout: float | None = None) -> None:
         """Tell the learner the drive has ended (``poses``: those not sent yet); wait for its
-        last snapshot."""
+        final round (default ``learn.final_round_s`` and a margin)."""
         running = self.alive()
         self.stopped = True
+        timeout = self.stop_wait_s if timeout is None else timeout
         if running:
+            self.stopping.set()
             try:
                 self.inbox.put(LoopMessage(poses, stop=True), timeout=5.0)
             except queue.Full:

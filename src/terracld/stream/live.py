@@ -4,9 +4,10 @@ whose model is swapped for the learner's newest snapshot between two frames.
 Until the first snapshot the maps are the rule-based baseline's: fitted on the first labelled
 key frames once the learner has written ``learn/rule.json``, before that the platform's own
 limits (a cell is traversable where its slope and step lie within ``vehicle.max_slope`` and
-``vehicle.max_step``, else non-traversable). With ``--model PRIOR`` the prior classifies until
-the first snapshot, and the learner starts from its weights. Every map says which of these
-made it (``source`` in ``P_NNNNNN.npz``; ``latency.json``'s ``swaps``).
+``vehicle.max_step``, else non-traversable). With ``--model PRIOR`` the prior (and its student)
+classifies until the first snapshot, and the learner starts from its weights. A snapshot with a
+student classifies every cell with it; without one, the teacher tiles. Every map says which of
+these made it (``source`` in ``P_NNNNNN.npz``; ``latency.json``'s ``swaps``).
 
 A snapshot is read and its predictor built on a worker thread of its own at a lower priority
 (:class:`SnapshotLoader`), beside the loop, which classifies with the model it has until the
@@ -31,16 +32,10 @@ from terracld.learning.predictor import Predictor
 from terracld.mapping.cost import cost_terms, valid_cells
 from terracld.mapping.feed import TerrainFeed
 from terracld.mapping.terrain import TerrainModel
-from terracld.stream.learner import (
-    LEARN_DIR,
-    RULE_FILE,
-    SNAPSHOTS_FILE,
-    DrivenPose,
-    KeyMap,
-    LoopMessage,
-)
+from terracld.stream.learner import LEARN_DIR, RULE_FILE, SNAPSHOTS_FILE, loop_stride
 from terracld.stream.link import LearnerLink
-from terracld.stream.predictor import StreamResult, timed_fuse
+from terracld.stream.messages import DrivenPose, KeyMap, LoopMessage
+from terracld.stream.predictor import Classifier, StreamResult, timed_fuse
 from terracld.stream.snapshots import LoadedSnapshot, SnapshotLoader
 
 if TYPE_CHECKING:
@@ -81,6 +76,7 @@ class LearningStream:
         out_dir: Path,
         stamps_s: dict[int, float],  # frame number -> scan time (s)
         prior: Predictor | None = None,
+        prior_student: Classifier | None = None,  # the prior's, in its teacher's place
         on_event: Callable[[str], None] = print,
         clock: Callable[[], float] = time.perf_counter,  # s, the loop's wall clock
     ) -> None:
@@ -110,6 +106,7 @@ class LearningStream:
         self.stalled = False  # a stall is reported and no snapshot has come since
         self.source = "prior model" if prior is not None else "rule (platform limits)"
         self.predictor = prior
+        self.student = prior_student if prior is not None else None
         self.levels = [] if prior is None else prior.levels
         self.t_body_lidar = cfg.vehicle.body_to_lidar()
         self.feed = TerrainFeed(terrain, self.t_body_lidar)
@@ -121,13 +118,12 @@ class LearningStream:
 
     @property
     def description(self) -> str:
-        return f"learning while driving, teacher at dense stride {self.stride}"
+        return f"learning while driving, students (else the teacher at dense stride {self.stride})"
 
     @property
     def stride(self) -> int:
-        """The tiling stride of the loop's teacher: ``learn.dense_stride``, else ``patch.m``
-        (one tiling a map: the loop's deadline leaves no room for more beside the learner)."""
-        return self.cfg.learn.dense_stride or self.cfg.patch.m
+        """The tiling stride of the loop's teacher without a student (:func:`loop_stride`)."""
+        return loop_stride(self.cfg)
 
     # -- the learner's side ----------------------------------------------------------------------
 
@@ -268,6 +264,7 @@ class LearningStream:
             )
             return
         self.predictor = loaded.predictor
+        self.student = loaded.student
         self.levels = self.predictor.levels
         self.snapshot = entry["snapshot"]
         self._swapped(f"snapshot {self.snapshot}", entry, loaded.load_ms)
@@ -307,7 +304,8 @@ class LearningStream:
         n = features.shape[-1]
         if self.predictor is not None:
             known = valid_cells(features, channels)
-            cls, conf = self.predictor.classes(features, known)
+            classify = self.predictor.classes if self.student is None else self.student
+            cls, conf = classify(features, known)
             level = self.predictor.level_map(cls, features)
         else:
             cls = np.full((n, n), NO_CLASS, np.uint8)
@@ -323,11 +321,30 @@ class LearningStream:
         )
 
     def finish(self) -> None:
-        """The drive has ended: the learner gets the last poses and publishes its last
-        snapshot; the snapshot loader stops."""
+        """The drive has ended: the learner gets the last poses and runs its final round (one
+        line when it was cut short); the snapshot loader stops."""
         self.loader.close()
         self.link.stop(self.poses)
         self.poses = []
+        final = self.final_round()
+        if final is None:
+            self.on_event(f"learner: wrote no model into {self.dir}")
+            return
+        if final.get("cut"):
+            done, steps = final["steps"]
+            self.on_event(
+                f"learner: the final round was cut at learn.final_round_s = {final['limit_s']:g} "
+                f"s ({done} of {steps} steps in {final['trained_s']:.1f} s)"
+            )
+        self.on_event(f"learner: wrote {', '.join(final['files'])} into {self.dir}")
+
+    def final_round(self) -> dict[str, Any] | None:
+        """The learner's record of its final round (``snapshots.json``), None without one."""
+        try:
+            entries = json.loads((self.dir / SNAPSHOTS_FILE).read_text())
+            return entries[-1].get("final_round")
+        except (OSError, ValueError, IndexError, AttributeError):
+            return None
 
     def summary(self) -> dict[str, Any]:
         """What ``latency.json`` records of the learner: the swaps, the messages dropped, the

@@ -212,16 +212,24 @@ def student_for(cfg: TerraConfig, model_path: Path, model: ModelRecord) -> Class
 
     Raises :class:`InputError` when the student was distilled from other channels or classes.
     """
-    from terracld.learning.student_model import StudentPredictor, load_student, resolve_dtype
-
     path = student_path(cfg, model_path)
     choice = cfg.stream.predictor
     if choice == "teacher" or (choice == "auto" and not path.is_file()):
         return None
+    return checked_student(path, model, cfg.stream.student_dtype)
+
+
+def checked_student(path: Path, model: ModelRecord, dtype: str) -> Classifier:
+    """The student of ``path`` for ``model``, predicting in ``dtype`` (``stream.student_dtype``).
+
+    Raises :class:`InputError` when the student was distilled from other channels or classes.
+    """
+    from terracld.learning.student_model import StudentPredictor, load_student, resolve_dtype
+
     student, record = load_student(path)
     if list(record.get("channels", [])) != list(model.channels):
         raise InputError(path, f"was distilled on channels {record.get('channels')}, "
                          f"the model has {list(model.channels)}")  # fmt: skip
     if student.cfg.classes != model.k:
         raise InputError(path, f"has {student.cfg.classes} classes, the model {model.k}")
-    return StudentPredictor(student, resolve_dtype(cfg.stream.student_dtype))
+    return StudentPredictor(student, resolve_dtype(dtype))

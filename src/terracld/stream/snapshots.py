@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 from terracld.errors import InputError
 from terracld.learning.predictor import Predictor
 from terracld.stream.learner import NICE
+from terracld.stream.predictor import Classifier, checked_student
 
 if TYPE_CHECKING:
     from terracld.config import TerraConfig
@@ -35,15 +36,27 @@ def load_snapshot(path: Path, cfg: TerraConfig, stride: int) -> Predictor:
     return Predictor(core, record, cfg, stride)
 
 
+def snapshot_student(
+    entry: dict[str, Any], folder: Path, predictor: Predictor, cfg: TerraConfig
+) -> Classifier | None:
+    """The student listed in ``entry``, None without one or with ``stream.predictor: teacher``."""
+    name = entry.get("student")
+    if name is None or cfg.stream.predictor == "teacher":
+        return None
+    return checked_student(folder / str(name), predictor.record, cfg.stream.student_dtype)
+
+
 @dataclass(frozen=True)
 class LoadedSnapshot:
-    """A snapshot's load, finished: its listing entry, and its predictor or why there is none."""
+    """A snapshot's load, finished: its listing entry, and its predictor (and student) or why
+    there is none."""
 
     entry: dict[str, Any]  # its entry in snapshots.json
     path: Path
     predictor: Predictor | None
     error: str | None  # one line: why it cannot be read
     load_ms: float  # the load's wall time, beside the loop
+    student: Classifier | None = None  # classifies every cell in the teacher's place
 
 
 def lower_this_thread() -> None:
@@ -83,12 +96,15 @@ class SnapshotLoader:
 
     def _load(self, entry: dict[str, Any], path: Path) -> LoadedSnapshot:
         tic = time.perf_counter()
+        student = None
         try:
             predictor, error = load_snapshot(path, self.cfg, self.stride), None
+            student = snapshot_student(entry, path.parent, predictor, self.cfg)
         except UNREADABLE_SNAPSHOT as exc:
             reason = exc.problem if isinstance(exc, InputError) else f"{type(exc).__name__}: {exc}"
             predictor, error = None, " ".join(str(reason).split())
-        return LoadedSnapshot(entry, path, predictor, error, (time.perf_counter() - tic) * 1e3)
+        ms = (time.perf_counter() - tic) * 1e3
+        return LoadedSnapshot(entry, path, predictor, error, ms, student)
 
     def take(self) -> LoadedSnapshot | None:
         """The finished load, once; None while it runs or when none was started."""
