@@ -59,7 +59,7 @@ def score(data: Path, work: Path, test_step: int) -> dict[str, dict]:
     b = cfg.baselines
     rule = fit_rule(
         [f.features for f in frames], [f.positive for f in frames], frames[0].channels,
-        b.rule_quantile, b.rule_risky_factor,
+        risky_factor=b.rule_risky_factor,
     )  # fmt: skip
     del frames
     entries = json.loads((work / "learn" / "learn" / "snapshots.json").read_text())

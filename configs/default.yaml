@@ -71,7 +71,6 @@ ground_truth:
   risky: null
   ignored: null
 baselines:
-  rule_quantile: 0.95
   rule_risky_factor: 3.0
   ordae_grey:
   - 0.3
@@ -93,21 +92,16 @@ stream:
   threads: 1
   global_radius: 500.0
   map_frame: map
-  base_frame: base_link
-  sensor_frame: lidar
   odom_frame: null
   predictor: auto
   student: null
-  student_dtype: auto
 distill:
   val_frames: 0:100000:30
   with_training: true
 learn:
   snapshot_every_s: 30.0
   reservoir: 50
-  key_every_s: 1.0
   horizon_s: 300.0
-  keep: 20
   dense_stride: null
   final_round_s: 60.0
 ros2:

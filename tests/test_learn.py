@@ -27,7 +27,6 @@ from test_experiment import TINY
 LEARN = [
     *TINY,
     "learn.snapshot_every_s=1.0",
-    "learn.key_every_s=1.0",
     "learn.reservoir=6",
     "labels.past_frames=3",
     "labels.future_frames=3",

@@ -256,16 +256,8 @@ class LevelsConfig(_Section):
 class BaselineConfig(_Section):
     """The comparison methods (terracld.baselines); thresholds from the drive, not hand-set."""
 
-    rule_quantile: float = 0.95  # quantile of the cost on driven cells: traversable threshold
     rule_risky_factor: float = 3.0  # risky up to this multiple of the traversable threshold
     ordae_grey: tuple[float, float] = (0.3, 0.7)  # p(drivable) below: obstacle; above: drivable
-
-    @field_validator("rule_quantile")
-    @classmethod
-    def _quantile(cls, value: float) -> float:
-        if not 0.0 < value < 1.0:
-            raise ValueError(f"a quantile lies in (0, 1), got {value}")
-        return value
 
     @field_validator("ordae_grey")
     @classmethod
@@ -285,17 +277,11 @@ class StreamConfig(_Section):
     # torch intra-op threads while streaming; 0: torch's default
     threads: int = Field(1, ge=0)
     global_radius: float = Field(500.0, gt=0)  # m, the global map keeps cells this near the path
-    # frame names of the exported maps, --bag and --foxglove (REP 105): world of the poses,
-    # body, LiDAR
-    map_frame: str = "map"
-    base_frame: str = "base_link"
-    sensor_frame: str = "lidar"
+    map_frame: str = "map"  # world frame of the poses: the exported maps', --bag, --foxglove
     odom_frame: str | None = None  # a name: map -> odom (identity) and odom -> base_link on /tf
     # the distilled student, the LW-Transformer at dense_stride, or auto: student if present
     predictor: Literal["auto", "student", "teacher"] = "auto"
     student: str | None = None  # path of a student.pt; None: student.pt beside model.pt
-    # student arithmetic; auto: bfloat16 where the CPU has native bf16 units, else float32
-    student_dtype: Literal["auto", "bfloat16", "float32"] = "auto"
 
 
 class LearnConfig(_Section):
@@ -303,9 +289,7 @@ class LearnConfig(_Section):
 
     snapshot_every_s: float = Field(30.0, gt=0)  # s of drive between published snapshots
     reservoir: int = Field(50, ge=2)  # key frames held (learning.key_frames of an offline run)
-    key_every_s: float = Field(1.0, gt=0)  # s of drive between key frames offered
     horizon_s: float = Field(300.0, gt=0)  # s of drive the schedule spans learning.epochs over
-    keep: int = Field(20, ge=1)  # snapshot files kept on disk, the newest (each is listed)
     # the loop's tiling stride while learning (one core shared with nothing): null, patch.m
     dense_stride: int | None = Field(None, ge=1)
     final_round_s: float = Field(60.0, gt=0)  # s, the learner's last round and model at the end
@@ -406,9 +390,15 @@ RETIRED: dict[str, tuple[Any, str]] = {
     "learning.m_p": (0.99, "terracld.learning.step.M_P"),
     "learning.lam": (0.5, "terracld.learning.step.LAMBDA"),
     "learning.tau": (0.07, "terracld.learning.contrastive.TAU"),
+    "baselines.rule_quantile": (0.95, "terracld.baselines.rule.QUANTILE"),
     "baselines.ordae_obstacle_height": (0.5, "terracld.baselines.ordae.OBSTACLE_HEIGHT"),
+    "stream.base_frame": ("base_link", "terracld.stream.sinks.BASE_FRAME"),
+    "stream.sensor_frame": ("lidar", "terracld.stream.sinks.SENSOR_FRAME"),
+    "stream.student_dtype": ("auto", "terracld.learning.student_model.STUDENT_DTYPE"),
     "distill.train_frames": ("0:100000:10", "terracld distill --frames"),
     "distill.epochs": (30, "terracld distill --epochs"),
+    "learn.keep": (20, "terracld.stream.learner.SNAPSHOTS_KEPT"),
+    "learn.key_every_s": (1.0, "terracld.stream.live.KEY_EVERY_S"),
 }
 
 

@@ -83,9 +83,9 @@ def distill(
         import torch
 
         torch.set_num_threads(cfg.stream.threads)
-    from terracld.learning.student_model import resolve_dtype
+    from terracld.learning.student_model import STUDENT_DTYPE, resolve_dtype
 
-    dtype = resolve_dtype(cfg.stream.student_dtype)  # trained and chosen as it will stream
+    dtype = resolve_dtype(STUDENT_DTYPE)  # trained and chosen as it will stream
     settings = DistillSettings(seed=cfg.learning.seed, dtype=dtype)
     if epochs is not None:
         settings = replace(settings, epochs=epochs)
@@ -107,7 +107,7 @@ def distill(
         strides = [int(v) for v in teacher_strides.split(",") if v.strip()]
         record["test"] = score_on_test(
             cfg, dataset, Route(test_seq, test_idx), model, student, strides,
-            cfg.stream.student_dtype, progress,
+            STUDENT_DTYPE, progress,
         )  # fmt: skip
     record["config"] = cfg.model_dump(mode="json")  # not config.yaml: that is the run's
     write_record(out, record)

@@ -315,11 +315,7 @@ def outputs_learning(cfg, model: Path | None, sequence, out: Path):
 def open_sinks(outputs: ExitStack, cfg, extra: ExtraOutputs) -> list:
     """The stream's extra outputs, entered on ``outputs``; prints the Foxglove server's URL."""
     sinks = []
-    frames = {
-        "map_frame": cfg.stream.map_frame,
-        "base_frame": cfg.stream.base_frame,
-        "sensor_frame": cfg.stream.sensor_frame,
-    }
+    frames = {"map_frame": cfg.stream.map_frame}
     t_body_lidar = cfg.vehicle.body_to_lidar()
     if extra.bag is not None:
         from terracld.stream.rosbag_out import BagSink

@@ -288,7 +288,7 @@ def student_with_training(
     Returns the record with ``written``; a student no better than the teacher's most common
     class is not written (``written: False`` and the ``reason``), the model stays usable."""
     from terracld.learning.inputs import spread_key_frames
-    from terracld.learning.student_model import resolve_dtype
+    from terracld.learning.student_model import STUDENT_DTYPE, resolve_dtype
 
     if not val_maps:
         val_name = "held-out key frames of the training drive"
@@ -313,7 +313,7 @@ def student_with_training(
         epochs=STUDENT_EPOCHS,
         batch=STUDENT_BATCH,
         seed=cfg.learning.seed,
-        dtype=resolve_dtype(cfg.stream.student_dtype),
+        dtype=resolve_dtype(STUDENT_DTYPE),
     )
     core.eval()
     try:

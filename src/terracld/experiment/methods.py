@@ -32,10 +32,8 @@ PRIOR_ALPHA_CHOICES = (0.5, 1.0)  # α of the supervised network's prior correct
 class RuleMethod(Method):
     name = "rule"
 
-    def __init__(
-        self, quantile: float, risky_factor: float, risky_factor_choices: Sequence[float] = ()
-    ) -> None:
-        self.quantile, self.risky_factor = quantile, risky_factor
+    def __init__(self, risky_factor: float, risky_factor_choices: Sequence[float] = ()) -> None:
+        self.risky_factor = risky_factor
         self.choices = list(risky_factor_choices)
         self.model = None
 
@@ -46,8 +44,7 @@ class RuleMethod(Method):
             [f.features for f in frames],
             [f.positive for f in frames],
             frames[0].channels,
-            self.quantile,
-            self.risky_factor,
+            risky_factor=self.risky_factor,
         )
 
     def predict(self, frame: FrameData) -> np.ndarray:
@@ -210,8 +207,7 @@ class MethodSpec:
 
 
 def _rule(config: TerraConfig, work_dir: Path | None) -> Method:
-    b = config.baselines
-    return RuleMethod(b.rule_quantile, b.rule_risky_factor, RISKY_FACTOR_CHOICES)
+    return RuleMethod(config.baselines.rule_risky_factor, RISKY_FACTOR_CHOICES)
 
 
 def _ordae(config: TerraConfig, work_dir: Path | None) -> Method:

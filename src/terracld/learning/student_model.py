@@ -59,6 +59,9 @@ def native_bfloat16() -> bool:
         return False
 
 
+STUDENT_DTYPE = "auto"  # the CPU decides: bfloat16 where native (4× float32 there), else float32
+
+
 def resolve_dtype(name: str) -> torch.dtype:
     """``auto`` (bfloat16 where native, else float32), ``bfloat16`` or ``float32``."""
     if name == "auto":

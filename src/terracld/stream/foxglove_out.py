@@ -31,7 +31,7 @@ import numpy as np
 from terracld.errors import InputError, TerraError
 from terracld.stream.predictor import StreamResult
 from terracld.stream.rosbag_out import map_layers
-from terracld.stream.sinks import body_pose, translation_quaternion
+from terracld.stream.sinks import BASE_FRAME, SENSOR_FRAME, body_pose, translation_quaternion
 
 TOPICS = {
     "levels": "/terracld/levels",
@@ -56,8 +56,8 @@ class FoxgloveMessages:
         t_body_lidar: np.ndarray,  # (4, 4) T_BL
         footprint: tuple[float, float, float],  # m, length, width, height of the vehicle box
         map_frame: str = "map",
-        base_frame: str = "base_link",
-        sensor_frame: str = "lidar",
+        base_frame: str = BASE_FRAME,
+        sensor_frame: str = SENSOR_FRAME,
     ) -> None:
         self.t_body_lidar = t_body_lidar
         self.footprint = footprint

@@ -2,7 +2,7 @@
 drives, in a process of its own beside the stream's loop.
 
 The loop sends, in drive order, every fused frame's pose and stamp and every key frame's F_t
-(one each ``learn.key_every_s`` s of drive; the poses travel with the next key frame). The
+(one each ``live.KEY_EVERY_S`` s of drive; the poses travel with the next key frame). The
 learner
 
 1. labels a key frame at drive position i (G_p: the footprints of the poses i − past … i +
@@ -18,7 +18,7 @@ learner
 4. publishes, each ``learn.snapshot_every_s`` s of drive: ``OUT/learn/snapshot_NNN.pt`` (the
    model, its prototypes refitted and its level policy fitted on the reservoir, as
    ``terracld train`` writes ``model.pt`` less the state prediction never reads: the key
-   encoder and the embedding queue; the newest ``learn.keep`` stay on disk) and
+   encoder and the embedding queue; the newest ``SNAPSHOTS_KEPT`` stay on disk) and
    ``OUT/learn/snapshots.json`` (every snapshot's drive time, frames seen, key frames, class
    table, the learner's memory); before its first, ``OUT/learn/rule.json``:
    the rule-based baseline fitted on the first labelled key frames. Every file is written
@@ -58,6 +58,7 @@ SNAPSHOTS_FILE = "snapshots.json"
 RULE_FILE = "rule.json"
 ERROR_FILE = "error.txt"  # why the learner stopped, when it failed
 NICE = 10  # the learner yields the CPU to the loop
+SNAPSHOTS_KEPT = 20  # files on disk, the newest (12 MB); snapshots.json lists every one
 
 
 def rss_mb() -> float:
@@ -243,8 +244,8 @@ class OnlineLearner:
         b = self.cfg.baselines
         try:
             rule = fit_rule(
-                inputs.features, inputs.positives, inputs.channels, b.rule_quantile,
-                b.rule_risky_factor,
+                inputs.features, inputs.positives, inputs.channels,
+                risky_factor=b.rule_risky_factor,
             )  # fmt: skip
         except ValueError:  # no driven cell with an elevation yet: tried again next round
             return
@@ -305,7 +306,7 @@ class OnlineLearner:
             entry["final_round"] = final | {"files": [p.name for p in folder]}
         self.snapshots.append(entry)
         atomic_write_text(self.dir / SNAPSHOTS_FILE, json.dumps(self.snapshots, indent=2))
-        for old in self.snapshots[: -self.cfg.learn.keep]:  # listed, its files removed
+        for old in self.snapshots[:-SNAPSHOTS_KEPT]:  # listed, its files removed
             for name in ("file", "student"):
                 if old.get(name) is not None:
                     (self.dir / old[name]).unlink(missing_ok=True)

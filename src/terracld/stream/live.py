@@ -45,6 +45,7 @@ log = logging.getLogger("terracld.learn")
 
 STALL_PERIODS = 3.0  # snapshot periods without a snapshot before the learner is reported stalled
 STALL_MIN_S = 10.0  # s, at least: the learner's start (a fresh interpreter importing torch)
+KEY_EVERY_S = 1.0  # s of drive between key frames offered: a few metres at driving speed
 
 
 def stall_after_s(snapshot_every_s: float) -> float:
@@ -88,7 +89,7 @@ class LearningStream:
         self.on_event = on_event
         self.position = 0  # frames fused so far
         self.next_key_s: float | None = None
-        self.key_every_s = cfg.learn.key_every_s
+        self.key_every_s = KEY_EVERY_S
         self.snapshot = -1  # the snapshot in use; -1: none yet
         self.tried = -1  # the newest snapshot whose load was started
         self.rule = None
@@ -134,7 +135,7 @@ class LearningStream:
 
     def fuse(self, frame: Any) -> tuple[np.ndarray, float]:
         """Fuse ``frame``'s scan; its pose is queued for the learner, a key frame marked due
-        each ``learn.key_every_s`` s of drive."""
+        each ``KEY_EVERY_S`` s of drive."""
         pose, ms = timed_fuse(self.feed, frame)
         stamp = self.stamps_s.get(frame.index, frame.index / self.cfg.stream.rate)
         self.poses.append(DrivenPose(self.position, stamp, pose))

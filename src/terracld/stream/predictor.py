@@ -212,15 +212,17 @@ def student_for(cfg: TerraConfig, model_path: Path, model: ModelRecord) -> Class
 
     Raises :class:`InputError` when the student was distilled from other channels or classes.
     """
+    from terracld.learning.student_model import STUDENT_DTYPE
+
     path = student_path(cfg, model_path)
     choice = cfg.stream.predictor
     if choice == "teacher" or (choice == "auto" and not path.is_file()):
         return None
-    return checked_student(path, model, cfg.stream.student_dtype)
+    return checked_student(path, model, STUDENT_DTYPE)
 
 
 def checked_student(path: Path, model: ModelRecord, dtype: str) -> Classifier:
-    """The student of ``path`` for ``model``, predicting in ``dtype`` (``stream.student_dtype``).
+    """The student of ``path`` for ``model``, predicting in ``dtype`` (``STUDENT_DTYPE``).
 
     Raises :class:`InputError` when the student was distilled from other channels or classes.
     """

@@ -44,7 +44,7 @@ from terracld.data.ontology import NO_CLASS, Level
 from terracld.errors import InputError
 from terracld.mapping.grid import LocalGrid
 from terracld.stream.predictor import StreamResult
-from terracld.stream.sinks import body_pose, translation_quaternion
+from terracld.stream.sinks import BASE_FRAME, SENSOR_FRAME, body_pose, translation_quaternion
 
 TOPICS = {
     "levels": ("/terracld/levels", "nav_msgs/msg/OccupancyGrid"),
@@ -179,8 +179,8 @@ class RosMessages:
         store: Any,
         t_body_lidar: np.ndarray,  # (4, 4) T_BL
         map_frame: str = "map",
-        base_frame: str = "base_link",
-        sensor_frame: str = "lidar",
+        base_frame: str = BASE_FRAME,
+        sensor_frame: str = SENSOR_FRAME,
         odom_frame: str | None = None,
     ) -> None:
         self.t = store.types

@@ -12,6 +12,10 @@ import numpy as np
 
 from terracld.stream.predictor import StreamResult
 
+# REP 105 names under stream.map_frame on the outputs' /tf, which carries its own transforms
+BASE_FRAME = "base_link"  # the vehicle's body {B}
+SENSOR_FRAME = "lidar"  # the LiDAR, child of BASE_FRAME by the mounting T_BL
+
 
 class StreamSink(Protocol):
     """One more output of ``terracld stream``."""

@@ -31,7 +31,7 @@ from terracld.learning.distill import (
 from terracld.learning.inputs import spread_key_frames
 from terracld.learning.model_file import ModelRecord
 from terracld.learning.predictor import frame_probabilities, levels_of
-from terracld.learning.student_model import resolve_dtype
+from terracld.learning.student_model import STUDENT_DTYPE, resolve_dtype
 from terracld.model.student import CellStudent, StudentConfig
 
 if TYPE_CHECKING:
@@ -109,7 +109,7 @@ def distil_snapshot(
         epochs=EPOCHS,
         batch=BATCH,
         seed=cfg.learning.seed,
-        dtype=resolve_dtype(cfg.stream.student_dtype),
+        dtype=resolve_dtype(STUDENT_DTYPE),
     )
     levels = levels_of(model, cfg)
     state, rows = train_student(student, train, val, settings, levels, deadline=deadline)

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 from terracld.errors import InputError
 from terracld.learning.predictor import Predictor
+from terracld.learning.student_model import STUDENT_DTYPE
 from terracld.stream.learner import NICE
 from terracld.stream.predictor import Classifier, checked_student
 
@@ -43,7 +44,7 @@ def snapshot_student(
     name = entry.get("student")
     if name is None or cfg.stream.predictor == "teacher":
         return None
-    return checked_student(folder / str(name), predictor.record, cfg.stream.student_dtype)
+    return checked_student(folder / str(name), predictor.record, STUDENT_DTYPE)
 
 
 @dataclass(frozen=True)
