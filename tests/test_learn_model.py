@@ -188,7 +188,9 @@ def test_sigterm_ends_the_drive_and_leaves_the_model(streamed, tiny_world_3, tmp
     try:
         tic = time.perf_counter()
         while not (out / "P_000008.npz").is_file():
-            assert proc.poll() is None and time.perf_counter() - tic < 60
+            if proc.poll() is not None or time.perf_counter() - tic > 60:
+                proc.kill()
+                pytest.fail(f"no ninth frame: {proc.communicate()[1]}")
             time.sleep(0.1)
         os.kill(proc.pid, signal.SIGTERM)
         _, stderr = proc.communicate(timeout=120)
@@ -196,6 +198,9 @@ def test_sigterm_ends_the_drive_and_leaves_the_model(streamed, tiny_world_3, tmp
         proc.kill()
     assert proc.returncode == 130 and "Traceback" not in stderr, stderr  # as Ctrl-C
     assert not (out / "P_000015.npz").exists()  # the drive was cut short
+    with np.load(out / "P_000001.npz") as z:  # the prior's student, before the first snapshot
+        assert str(z["source"]) == "prior model"
+        assert same_as_neighbour(z["confidence"], z["class"] != 255) < 0.2
     assert all((out / LEARN_DIR / name).is_file() for name in FOLDER), stderr
     _, record = load_model(out / LEARN_DIR / "model.pt")
     _, prior_record = load_model(prior)
