@@ -91,10 +91,9 @@ def distil_snapshot(
     core.eval()
     answered = answered_maps(maps, channels, start + budget_s / 2, clock)
     data = teacher_set(cfg, answered, MAPS, core, model)  # the clock read between two maps
+    few = len(data) < HELD_OUT_EVERY  # every map learns and validates
     held = np.arange(len(data)) % HELD_OUT_EVERY == HELD_OUT_EVERY - 1
-    if len(data) < HELD_OUT_EVERY:
-        held[:] = True
-    fit = held if len(data) < HELD_OUT_EVERY else ~held
+    held, fit = (held | few, ~held | few)
     train, val = (DistillSet(data.features[m], data.target[m], data.known[m]) for m in (fit, held))
     teacher_s = clock() - start
     scfg = StudentConfig(in_channels=len(channels), classes=model.k)
