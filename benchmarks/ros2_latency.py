@@ -19,9 +19,15 @@ arrival at the subscriber, the node's stage times, and the three targets (median
 p95 ≤ 1.5, no scan lost or dropped), judged on the timed scans at the subscriber: the node's own
 figures include the warm-up, and a map's arrival comes after its publication.
 
+With ``--odometry kiss-icp`` the node registers each scan with KISS-ICP (``terracld ros2
+--odometry kiss-icp``) and the player sends no odometry; the scans then go forth and back
+(0 … 9, 9 … 0, 0 …), a drive that KISS-ICP can follow where a loop from 9 to 0 is a jump, with
+``odometry.max_accel=100`` (m/s²): the drive stops dead at each end, 76 m/s² at 7.2 m/s.
+
     .venv/bin/python benchmarks/ros2_latency.py --model DEMO/experiment/runs/cld/model.pt
         [--data ../shared/data/kitti-odometry-00] [--seq 00] [--scans 50] [--warmup 3]
-        [--transport large-shm default] [--out DIR] [--set KEY=VALUE ...]
+        [--transport large-shm default] [--odometry recorded kiss-icp] [--out DIR]
+        [--set KEY=VALUE ...]
 
 The model's ``student.pt`` beside ``model.pt`` is used when present (``stream.predictor:
 auto``); a model without one streams with the teacher (said in the output). On a CPU shared
@@ -53,6 +59,8 @@ NS = 1_000_000_000
 UP_LINE = "ros2: node terracld"
 START_S = 180.0  # s, the node's start (imports, model)
 TRANSPORTS = ("large-shm", "default")
+ODOMETRY = ("recorded", "kiss-icp")
+KISS_SETS = ["odometry.max_accel=100"]  # m/s²: the forth-and-back drive stops dead at its ends
 
 
 # -- the player (a process of its own: its Fast DDS profile is read once per process) ---------
@@ -106,6 +114,7 @@ def play(job: dict) -> dict:
     from terracld.config import load_config
     from terracld.learning.inputs import open_sequence
 
+    kiss = job["odometry"] == "kiss-icp"
     cfg = load_config(Path(job["config"]), job["sets"])
     sequence = open_sequence(cfg, Path(job["data"]), job["seq"])
     t_bl_inv = np.linalg.inv(cfg.vehicle.body_to_lidar())
@@ -114,6 +123,8 @@ def play(job: dict) -> dict:
     odoms = [odometry_message(f.pose @ t_bl_inv) for f in frames]
     stamps = np.asarray(sequence.stamps, float) * 1e-9 if sequence.stamps is not None else None
     period = float(np.median(np.diff(stamps))) if stamps is not None else 1 / cfg.stream.rate
+    n = len(frames)
+    cycle = [*range(n), *range(n - 1, -1, -1)] if kiss else list(range(n))  # frame of each send
 
     rclpy.init()
     node = rclpy.create_node("terracld_bench_player")
@@ -140,7 +151,7 @@ def play(job: dict) -> dict:
     matched = spin_until(
         lambda: (
             points.get_subscription_count() > 0
-            and odom.get_subscription_count() > 0
+            and (kiss or odom.get_subscription_count() > 0)
             and levels.get_publisher_count() > 0
         ),
         60.0,
@@ -150,10 +161,11 @@ def play(job: dict) -> dict:
 
     def send(k: int) -> int:
         t_ns = now_ns()
-        i = k % len(frames)
+        i = cycle[k % len(cycle)]
         set_stamp(odoms[i].header, t_ns)
         set_stamp(clouds[i].header, t_ns)
-        odom.publish(odoms[i])
+        if not kiss:
+            odom.publish(odoms[i])
         points.publish(clouds[i])
         return t_ns
 
@@ -239,22 +251,23 @@ def percentile_periods(ms: list[float], period_ms: float) -> tuple[float, float]
     return float(np.median(ms)) / period_ms, float(np.percentile(ms, 95)) / period_ms
 
 
-def run_transport(args: argparse.Namespace, transport: str, out: Path) -> dict:
+def run_transport(args: argparse.Namespace, transport: str, odometry: str, out: Path) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     profile = None
     if transport == "large-shm":
         profile = out / "large_shm.xml"
         profile.write_text(LARGE_SHM_PROFILE)
-    domain = domain_id() + TRANSPORTS.index(transport)
-    sets = [a for s in args.set for a in ("--set", s)]
-    node_args = ["--model", str(args.model), "--out", str(out / "node")]
+    domain = domain_id() + 2 * TRANSPORTS.index(transport) + ODOMETRY.index(odometry)
+    node_sets = [*args.set, *(KISS_SETS if odometry == "kiss-icp" else [])]
+    sets = [a for s in node_sets for a in ("--set", s)]
+    node_args = ["--model", str(args.model), "--out", str(out / "node"), "--odometry", odometry]
     node = Node([*node_args, "--config", str(args.config), *sets], ros_env(domain, None))
     try:
         if not node.wait_up(START_S):
             raise SystemExit("the node did not come up:\n" + "\n".join(node.lines))
         job = {
             "config": str(args.config), "sets": args.set, "data": str(args.data),
-            "seq": args.seq, "warmup": args.warmup, "scans": args.scans,
+            "seq": args.seq, "warmup": args.warmup, "scans": args.scans, "odometry": odometry,
         }  # fmt: skip
         (out / "job.json").write_text(json.dumps(job))
         play_args = ["--play", str(out / "job.json"), "--played", str(out / "played.json")]
@@ -277,6 +290,7 @@ def run_transport(args: argparse.Namespace, transport: str, out: Path) -> dict:
     who = " ".join(line.strip() for line in node.lines[title:table]) if title is not None else ""
     return {
         "transport": transport,
+        "odometry": odometry,
         "played": played,
         "latency": latency,
         "node_returncode": returncode,
@@ -314,9 +328,11 @@ def report(args: argparse.Namespace, result: dict) -> list[str]:
     load = os.getloadavg()[0]
     yes = lambda ok: "yes" if ok else "NO"  # noqa: E731
     return [
-        f"transport {result['transport']}: KITTI {args.seq}, {played['n_frames']} scans of "
+        f"transport {result['transport']}, poses {latency.get('poses', result['odometry'])}: "
+        f"KITTI {args.seq}, {played['n_frames']} scans of "
         f"{min(pts) / 1e3:.0f}–{max(pts) / 1e3:.0f} k points ({16 * max(pts) / 1e6:.1f} MB) "
-        f"looped to {len(timed)} at their own period {played['period_s'] * 1e3:.1f} ms "
+        f"{'forth and back' if result['odometry'] == 'kiss-icp' else 'looped'} to "
+        f"{len(timed)} at their own period {played['period_s'] * 1e3:.1f} ms "
         f"(after {len(warm)} warm-up scans, {warm_mapped} mapped); node: "
         f"{result['predictor'] or 'see its output'}; "
         f"load average {load:.1f} on {os.cpu_count()} CPUs",
@@ -349,6 +365,7 @@ def main() -> None:
     parser.add_argument("--scans", type=int, default=50, help="timed scans (the data looped)")
     parser.add_argument("--warmup", type=int, default=3, help="scans sent one at a time first")
     parser.add_argument("--transport", nargs="+", choices=TRANSPORTS, default=["large-shm"])
+    parser.add_argument("--odometry", nargs="+", choices=ODOMETRY, default=["recorded"])
     parser.add_argument("--out", type=Path, help="the nodes' folders (default: a temporary one)")
     parser.add_argument("--play", type=Path, help=argparse.SUPPRESS)
     parser.add_argument("--played", type=Path, help=argparse.SUPPRESS)
@@ -365,8 +382,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="ros2_latency_") as tmp:
         out = args.out or Path(tmp)
         for transport in args.transport:
-            result = run_transport(args, transport, out / transport)
-            print("\n".join(report(args, result)), flush=True)
+            for odometry in args.odometry:
+                result = run_transport(args, transport, odometry, out / transport / odometry)
+                print("\n".join(report(args, result)), flush=True)
 
 
 if __name__ == "__main__":

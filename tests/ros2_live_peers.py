@@ -1,7 +1,8 @@
 """The peers of the live node in ``tests/test_ros2_live.py``, each a process of its own:
 
-- ``drive``: plays a drive's scans (PointCloud2, sensor-data QoS) and odometry (Odometry at each
-  scan's stamp, the body's pose T_WB = T_WL · T_BL⁻¹) on the ROS 2 graph, at the data's rate,
+- ``drive``: plays a drive's scans (PointCloud2, sensor-data QoS) and, unless ``--no-odom``,
+  odometry (Odometry at each scan's stamp, the body's pose T_WB = T_WL · T_BL⁻¹) on the ROS 2
+  graph, at the data's rate,
   never more than one scan ahead of the node's maps; unreadable and unplaced scans where asked;
   writes the stamps it sent as JSON.
 - ``listen``: keeps every OccupancyGrid of the levels topic and writes them to an ``.npz``.
@@ -23,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 NS = 1_000_000_000
-BAD_KINDS = ("no_pose", "no_z", "malformed")
+BAD_KINDS = ("no_pose", "no_z", "malformed", "few_points")
 # s at least around a skipped scan: the node's worker has taken it before the next scan comes
 SKIPPED_GAP_S = 1.0
 
@@ -75,8 +76,9 @@ def cloud_message(points: np.ndarray, t_ns: int, frame_id: str = "lidar"):
 
 def bad_cloud(kind: str, points: np.ndarray, t_ns: int):
     """A scan the node must skip: ``no_pose`` (a good cloud, no odometry near its stamp),
-    ``no_z`` (fields x, y, intensity), ``malformed`` (one byte short of width × point_step)."""
-    msg = cloud_message(points, t_ns)
+    ``no_z`` (fields x, y, intensity), ``malformed`` (one byte short of width × point_step),
+    ``few_points`` (ten points: too few for KISS-ICP)."""
+    msg = cloud_message(points[:10] if kind == "few_points" else points, t_ns)
     if kind == "no_z":
         msg.fields = float_fields(("x", "y", "intensity"))
         msg.point_step = 12
@@ -143,7 +145,7 @@ def drive(args: argparse.Namespace) -> int:
         node,
         lambda: (
             points.get_subscription_count() > 0
-            and odom.get_subscription_count() > 0
+            and (args.no_odom or odom.get_subscription_count() > 0)
             and levels.get_publisher_count() > 0
         ),
         args.match_timeout,
@@ -159,7 +161,8 @@ def drive(args: argparse.Namespace) -> int:
     for k, frame in enumerate(sequence.frames(indices)):
         wait_until(node, lambda due=next_s: time.monotonic() >= due, period + 1)
         t_ns = now_ns()
-        odom.publish(odometry_message(frame.pose @ t_bl_inv, t_ns))
+        if not args.no_odom:
+            odom.publish(odometry_message(frame.pose @ t_bl_inv, t_ns))
         points.publish(cloud_message(frame.points, t_ns))
         tic = time.monotonic()
         got = wait_until(node, lambda t=t_ns: t in mapped, args.map_timeout)
@@ -248,6 +251,7 @@ def main(argv: list[str] | None = None) -> int:
     d.add_argument("--rate", type=float, required=True, help="Hz, the data's scan rate")
     d.add_argument("--points", default="/points")
     d.add_argument("--odom", default="/odom")
+    d.add_argument("--no-odom", action="store_true", help="send no odometry (KISS-ICP's poses)")
     d.add_argument("--levels", default="/terracld/levels")
     d.add_argument("--bad", action="append", default=[], help=f"K:KIND, KIND in {BAD_KINDS}")
     d.add_argument("--pose-tolerance", type=float, default=0.2, help="s, ros2.pose_tolerance_s")

@@ -22,6 +22,7 @@ from terracld.data.poses import read_poses
 from terracld.data.semantickitti import read_velo_to_cam
 from terracld.errors import InputError
 from terracld.odometry.checks import (
+    ScanRejected,
     accel_problem,
     overlap_problem,
     overlap_share,
@@ -139,6 +140,21 @@ def test_a_scan_kiss_icp_cannot_register_is_one_line_naming_it(
     line = one_line_error(cli(capsys, *args, "--out", out), bad, "cannot register frame 5")
     assert re.search(setting or r"odometry\.(max_speed|max_accel|min_overlap)", line), line
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("case", ["ten points", "shifted 5 m back, registered there"])
+def test_a_refused_scan_leaves_the_odometry_as_it_was(sequence, preset, case: str) -> None:
+    """After a refused scan the next one gets the pose it gets without the refused one."""
+    change, _ = BAD_SCANS[case]
+    scans = [sequence.frame(i).points for i in range(7)]
+    kwargs = odometry_kwargs(preset)
+    clean, refused = KissOdometry(**kwargs), KissOdometry(**kwargs)
+    for points in scans[:6]:
+        clean.register(points, 0.1)
+        refused.register(points, 0.1)
+    with pytest.raises(ScanRejected):
+        refused.register(change(scans[6]), 0.1)
+    np.testing.assert_array_equal(refused.register(scans[6], 0.1), clean.register(scans[6], 0.1))
 
 
 def test_a_scan_of_a_few_points_stops_at_frame_0(tmp_path: Path, capsys) -> None:

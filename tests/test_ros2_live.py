@@ -38,6 +38,7 @@ POINTS_TOPIC = "/sim/lidar/points"  # not the default: the node takes ros2.point
 # unreadable clouds lie farther apart than ros2.status_every_s, the period of a warning kind.
 BAD = ("2:no_pose", "5:no_z", "10:malformed")
 STATUS_EVERY_S = 1.0
+KISS_BAD = 4  # the frame after whose scan the drive without odometry sends ten points
 # The bag's levels (rosbag_out.OCCUPANCY), as docs/ros.md gives them
 OCCUPANCY = {Level.TRAVERSABLE: 0, Level.RISKY: 50, Level.NON_TRAVERSABLE: 100}
 UNKNOWN = -1
@@ -242,31 +243,32 @@ def dds_between_processes() -> None:
         pytest.skip(f"no DDS message between two processes here within {wait_s:g} s")
 
 
-@pytest.fixture(scope="module")
-def live(tiny_world_3: Path, model: Path, tmp_path_factory, dds_between_processes) -> LiveRun:
+def drive_through_node(
+    world: Path, model: Path, tmp: Path, bad: tuple[str, ...], node_extra=(), drive_extra=()
+) -> LiveRun:
     """The node, the listener and the drive of the route on a domain of their own, the drive
-    with the scans of ``BAD`` among its own; the node ended with SIGINT."""
-    tmp = tmp_path_factory.mktemp("ros2_live")
+    with the scans of ``bad`` among its own; the node ended with SIGINT."""
     profile = tmp / "large_shm.xml"
     profile.write_text(LARGE_SHM_PROFILE)
     env = ros_env(domain_id())
-    rate = world_rate(tiny_world_3)
-    config = tiny_world_3 / "world_config.yaml"
+    rate = world_rate(world)
+    config = world / "world_config.yaml"
     node_args = [
         "--model", model, "--out", tmp / "node", "--config", config,
         "--set", f"ros2.points_topic={POINTS_TOPIC}",
         "--set", f"ros2.status_every_s={STATUS_EVERY_S}", "--set", f"stream.rate={rate}",
+        *node_extra,
     ]  # fmt: skip
     drive_args = [
-        sys.executable, PEERS, "drive", "--data", tiny_world_3, "--seq", DRIVE,
+        sys.executable, PEERS, "drive", "--data", world, "--seq", DRIVE,
         "--config", config, "--rate", rate, "--points", POINTS_TOPIC,
-        "--sent", tmp / "sent.json", *[a for b in BAD for a in ("--bad", b)],
+        "--sent", tmp / "sent.json", *[a for b in bad for a in ("--bad", b)], *drive_extra,
     ]  # fmt: skip
     node = NodeProcess.start(node_args, env)
     peers: list[subprocess.Popen] = []
     try:
         assert node.wait_for(UP_LINE, START_S), "the node did not come up:\n" + node.output
-        n_scans = len(drive_frames(tiny_world_3))
+        n_scans = len(drive_frames(world))
         listen = start_peer(
             "listen", ["--out", tmp / "grids.npz", "--count", n_scans, "--timeout", RUN_S], env
         )
@@ -296,6 +298,23 @@ def live(tiny_world_3: Path, model: Path, tmp_path_factory, dds_between_processe
         latency=json.loads((tmp / "node" / "latency.json").read_text()),
         sent=json.loads((tmp / "sent.json").read_text())["sent"],
         grids=arrays,
+    )
+
+
+@pytest.fixture(scope="module")
+def live(tiny_world_3: Path, model: Path, tmp_path_factory, dds_between_processes) -> LiveRun:
+    """The drive with its odometry and the scans of ``BAD``."""
+    return drive_through_node(tiny_world_3, model, tmp_path_factory.mktemp("ros2_live"), BAD)
+
+
+@pytest.fixture(scope="module")
+def live_kiss(tiny_world_3: Path, model: Path, tmp_path_factory, dds_between_processes) -> LiveRun:
+    """The drive without odometry, the node with ``--odometry kiss-icp``, a scan of ten points
+    after frame ``KISS_BAD``'s."""
+    tmp = tmp_path_factory.mktemp("ros2_live_kiss")
+    bad = (f"{KISS_BAD}:few_points",)
+    return drive_through_node(
+        tiny_world_3, model, tmp, bad, ["--odometry", "kiss-icp"], ["--no-odom"]
     )
 
 
@@ -408,3 +427,39 @@ def test_a_missing_model_is_one_line_and_a_non_zero_exit(tmp_path: Path):
     assert done.returncode != 0
     assert len(lines) == 1 and str(missing) in lines[0], lines
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.timeout(300)
+def test_without_odometry_kiss_icp_places_every_scan(live_kiss: LiveRun, tiny_world_3: Path):
+    """With ``--odometry kiss-icp`` and no odometry topic the node subscribes to none, says
+    where its poses come from, maps every scan of the drive, each map centred where the body
+    is on the drive (within 0.6 m: cell snapping, KISS-ICP's drift) in the frame of the body
+    at the first scan; the scan of ten points is one warning line and no map."""
+    from terracld.config import load_config
+    from terracld.learning.inputs import open_sequence
+
+    run = live_kiss
+    up = next(line for line in run.lines if line.startswith(UP_LINE))
+    assert f"{POINTS_TOPIC} in, /terracld/levels and /terracld/terrain out" in up, up
+    assert "/odom" not in up and "poses from KISS-ICP" in up
+    assert any("poses from KISS-ICP" in line and " Hz · " in line for line in run.lines)
+    warnings = [line for line in run.lines if line.startswith("terracld: warning:")]
+    assert len(warnings) == 1, warnings
+    skipped = r"scan at [0-9.]+ s skipped: KISS-ICP cannot register it: \d+ points after"
+    assert re.search(skipped, warnings[0]) and "odometry.min_points" in warnings[0], warnings
+    scans = [s for s in run.sent if "frame" in s]
+    (bad,) = [s for s in run.sent if "bad" in s]
+    assert not run.grid_at(bad["stamp_ns"])
+    assert all(len(run.grid_at(s["stamp_ns"])) == 1 for s in scans)
+    counts = run.latency["counts"]
+    assert (counts["maps"], counts["no_pose"], counts["odometry"]) == (len(scans), 1, 0)
+    assert run.latency["poses"] == "KISS-ICP" and run.returncode == 0
+    cfg = load_config(tiny_world_3 / "world_config.yaml")
+    sequence = open_sequence(cfg, tiny_world_3, DRIVE)
+    body = np.stack([f.pose for f in sequence.frames(list(sequence.indices))])
+    body = body @ np.linalg.inv(cfg.vehicle.body_to_lidar())  # (S, 4, 4) T_WB
+    truth = (np.linalg.inv(body[0]) @ body)[:, :2, 3]  # (S, 2) m, first body frame
+    origins = np.stack([run.grids["origin"][run.grid_at(s["stamp_ns"])[0]][:2] for s in scans])
+    moved = origins - origins[0]  # (S, 2) m
+    assert np.linalg.norm(truth[-1]) > 5.0
+    assert np.abs(moved - truth).max() < 0.6, np.abs(moved - truth).max()

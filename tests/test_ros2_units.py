@@ -1,12 +1,15 @@
-"""The live node's logic without ROS: PointCloud2 decoding, the pose at a scan's stamp, the
+"""The live node's logic without ROS: PointCloud2 decoding, the pose at a scan's stamp (from
+odometry, or KISS-ICP's on the real KITTI scans, skipped where they are absent), the
 latest-scan-wins slot, the counters, the map payloads and the worker's handling of one scan.
 Nothing here imports rclpy."""
 
 from __future__ import annotations
 
+import re
 import sys
 import threading
 import time
+from contextlib import contextmanager
 from types import SimpleNamespace
 
 import numpy as np
@@ -21,6 +24,7 @@ from terracld.ros2.maps import grid_payload, terrain_columns
 from terracld.ros2.poses import (
     NoPose,
     OdometryBuffer,
+    OdometryPoses,
     PoseSample,
     interpolate_pose,
     pose_matrix,
@@ -365,10 +369,14 @@ def make_worker(now_s: float = 10.2):
     odometry = OdometryBuffer()
     odometry.add(PoseSample(10 * 10**9, rigid(0.0, [0, 0, 0])))
     odometry.add(PoseSample(10 * 10**9 + 10**8, rigid(0.0, [1, 0, 0])))
-    stream, publisher, stats = FakeStream(), FakePublisher(), NodeStats(rate=10.0)
-    settings = WorkerSettings(t_body_lidar, pose_tolerance_s=0.05)
+    poses = OdometryPoses(odometry, t_body_lidar, tolerance_s=0.05)
+    return worker_of(poses, now_s)
+
+
+def worker_of(poses, now_s: float = 10.2):
+    stream, publisher, stats = FakeStream(), FakePublisher(), NodeStats(10.0, poses.name)
     worker = ScanWorker(
-        stream, LatestSlot(), odometry, publisher, stats, settings, lambda: round(now_s * 1e9)
+        stream, LatestSlot(), poses, publisher, stats, WorkerSettings(), lambda: round(now_s * 1e9)
     )
     return worker, stream, publisher, stats
 
@@ -422,10 +430,192 @@ def test_the_worker_thread_runs_until_the_slot_closes_and_keeps_an_error():
     assert isinstance(broken.error, ZeroDivisionError) and not broken.thread.is_alive()
 
 
+# -- KISS-ICP's poses, on the real KITTI scans --------------------------------------------------
+
+KITTI_START_S = 1000.0  # s, the stamp of KITTI's scan 0 (times.txt counts from 0)
+END_SHARE = 0.02  # end error / path length, as tests/test_odometry.py bounds KISS-ICP's own
+
+
+@contextmanager
+def kiss_worker(*sets: str):
+    """A worker whose scans take KISS-ICP's poses, as ``terracld ros2 --odometry kiss-icp``,
+    its registering process ended at the end of the block."""
+    from conftest import KITTI_PRESET
+    from terracld.config import load_config
+    from terracld.ros2.run import scan_poses
+
+    cfg = load_config(KITTI_PRESET, ["odometry.poses=kiss-icp", *sets])
+    poses, odometry = scan_poses(cfg)
+    try:
+        assert odometry is None and poses.name == "KISS-ICP"
+        yield worker_of(poses, now_s=KITTI_START_S + 10)
+    finally:
+        poses.close()
+
+
+def kitti_clouds(sequence, change=lambda k, points: points):
+    """PointCloud2 look-alikes of the KITTI scans, stamped as times.txt says."""
+    stamps_s = KITTI_START_S + np.asarray(sequence.stamps) * 1e-9
+    frames = sequence.frames(list(sequence.indices))
+    return [
+        xyz_cloud(t, change(k, f.points[:, :3]))
+        for k, (t, f) in enumerate(zip(stamps_s, frames, strict=True))
+    ]
+
+
+def body_path(lidar_poses: np.ndarray, t_body_lidar: np.ndarray) -> np.ndarray:
+    """``(S, 3)`` m, the body's positions in the world of ``lidar_poses: (S, 4, 4)`` T_WL."""
+    return (lidar_poses @ np.linalg.inv(t_body_lidar))[:, :3, 3]  # T_WB = T_WL · T_BL⁻¹
+
+
+class Sleeper:
+    """A thread that sleeps 1 ms at a time, as an executor waits: the longest it was held up."""
+
+    def __init__(self) -> None:
+        self.gaps: list[float] = []  # s, each sleep's wall time
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self.run)
+
+    def run(self) -> None:
+        while not self.stop.is_set():
+            tic = time.perf_counter()
+            time.sleep(0.001)
+            self.gaps.append(time.perf_counter() - tic)
+
+    def __enter__(self) -> Sleeper:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *_) -> None:
+        self.stop.set()
+        self.thread.join()
+
+
+@pytest.fixture(scope="module")
+def kiss_run(kitti_sequence):
+    """The KITTI scans through the worker with KISS-ICP: the LiDAR poses ``(S, 4, 4)`` T_WL,
+    the stats, each scan's time in the worker (s) and the longest sleep of a thread beside it."""
+    seconds = []
+    with kiss_worker() as (worker, stream, _, stats), Sleeper() as sleeper:
+        for msg in kitti_clouds(kitti_sequence):
+            tic = time.perf_counter()
+            assert worker.process(msg) is not None
+            seconds.append(time.perf_counter() - tic)
+    poses = np.stack([scan.pose for scan in stream.scans])
+    return SimpleNamespace(poses=poses, stats=stats, seconds=seconds, held=max(sleeper.gaps))
+
+
+def test_kiss_icp_poses_of_the_kitti_scans_follow_the_ground_truth(
+    kiss_run, kitti_sequence, kitti_preset
+):
+    """Each scan's LiDAR pose is KISS-ICP's, in the world of the body frame at the first scan
+    (the body's pose there the identity), within 2 % of the path from KITTI's own."""
+    from terracld.odometry.path_error import path_errors
+
+    poses, stats = kiss_run.poses, kiss_run.stats
+    t_body_lidar = kitti_preset.vehicle.body_to_lidar()
+    np.testing.assert_allclose(poses[0], t_body_lidar, atol=1e-9)
+    truth = t_body_lidar @ np.linalg.inv(kitti_sequence.poses[0]) @ kitti_sequence.poses
+    errors = path_errors(poses, truth)
+    assert 6.5 < errors.length < 6.9 and errors.end <= END_SHARE * errors.length, errors
+    off = np.linalg.norm(poses[:, :3, 3] - truth[:, :3, 3], axis=1)  # m, not re-anchored
+    assert off.max() <= END_SHARE * errors.length, off
+    summary = stats.summary()
+    assert summary["counts"]["maps"] == len(poses) == 10 and summary["poses"] == "KISS-ICP"
+    assert "poses from KISS-ICP" in stats.status_line()
+
+
+def test_a_tilted_mounting_gives_the_level_mountings_body_path(kitti_sequence):
+    """The same scans seen by a LiDAR pitched 0.2 rad and turned 0.5 rad on the body, with that
+    mounting in ``vehicle.lidar_rpy``: the body's path is the level mounting's."""
+    rpy = (0.0, 0.2, 0.5)
+    tilt = Rotation.from_euler("xyz", rpy).as_matrix()  # R^{S S'}
+    paths = []
+    for sets, change in (
+        ((), lambda k, p: p),
+        ((f"vehicle.lidar_rpy={list(rpy)}",), lambda k, p: (p @ tilt).astype(np.float32)),
+    ):
+        with kiss_worker("odometry.correct_kitti=false", *sets) as (worker, stream, _, _):
+            for msg in kitti_clouds(kitti_sequence, change):
+                assert worker.process(msg) is not None
+        lidar_poses = np.stack([s.pose for s in stream.scans])  # (S, 4, 4) T_WL
+        paths.append(body_path(lidar_poses, worker.poses.t_body_lidar))
+    level, tilted = paths
+    assert np.linalg.norm(level[-1]) > 6.5 and np.abs(level[:, 2]).max() < 0.15
+    assert np.abs(tilted - level).max() < 0.05, np.abs(tilted - level).max()  # m
+
+
+def _few(k: int, points: np.ndarray) -> np.ndarray:
+    return points[:10]
+
+
+def _moved(k: int, points: np.ndarray) -> np.ndarray:
+    return points + np.float32([5.0, 0.0, 0.0])
+
+
+@pytest.mark.parametrize(
+    ("change", "setting"),
+    [(_few, "odometry.min_points"), (_moved, r"odometry\.(max_speed|max_accel|min_overlap)")],
+)
+def test_a_scan_kiss_icp_refuses_is_one_warning_line_and_skipped(
+    kiss_run, kitti_sequence, caplog, change, setting
+):
+    """Scan 5 replaced by one KISS-ICP cannot register: one warning line naming its stamp and
+    the check, no map; the next scan gets the pose it gets without it."""
+    clouds = kitti_clouds(kitti_sequence)
+    bad = kitti_clouds(kitti_sequence, change)[5]
+    bad.header.stamp = SimpleNamespace(sec=int(KITTI_START_S), nanosec=466_000_000)  # 4 < it < 5
+    with (
+        kiss_worker() as (worker, stream, publisher, stats),
+        caplog.at_level("WARNING", logger="terracld.ros2"),
+    ):
+        for msg in clouds[:5]:
+            worker.process(msg)
+        assert worker.process(bad) is None
+        lines = [r.getMessage() for r in caplog.records]
+        for msg in clouds[5:]:
+            assert worker.process(msg) is not None
+    assert len(lines) == 1 and "\n" not in lines[0], lines
+    assert "scan at 1000.466 s skipped: KISS-ICP cannot register it" in lines[0]
+    assert re.search(setting, lines[0]), lines[0]
+    assert 1_000_466_000_000 not in [stamp for _, stamp in publisher.published]
+    assert stats.summary()["counts"]["no_pose"] == 1 and len(stream.scans) == 10
+    np.testing.assert_array_equal(np.stack([s.pose for s in stream.scans]), kiss_run.poses)
+
+
+def test_registering_leaves_the_executor_thread_free(kiss_run):
+    """KISS-ICP registers in a process of its own: a thread of the node's process is never
+    held up for half a scan's registration (in the node's process its C++ holds the lock)."""
+    median = float(np.median(kiss_run.seconds))  # s
+    assert kiss_run.held < 0.5 * median, f"held {kiss_run.held:.3f} s, a scan {median:.3f} s"
+
+
+def test_a_failure_in_kiss_icps_process_is_one_line_not_a_traceback(capfd):
+    from terracld.config import TerraConfig
+    from terracld.errors import TerraError
+    from terracld.odometry.run import odometry_kwargs
+    from terracld.ros2.kiss_poses import KissProcess
+
+    poses = KissProcess(odometry_kwargs(TerraConfig()), np.eye(4), rate=10.0)
+    try:
+        with pytest.raises(TerraError, match="KISS-ICP failed: ") as caught:
+            poses.lidar_pose(0, np.zeros((500, 2), np.float32))  # no z: not a scan
+    finally:
+        poses.close()
+    assert "\n" not in str(caught.value) and "Traceback" not in capfd.readouterr().err
+
+
+def test_an_unknown_odometry_source_is_one_line(capsys, tmp_path):
+    from test_faults import cli, one_line_error
+
+    args = ["ros2", "--model", tmp_path / "model.pt", "--odometry", "wheels"]
+    one_line_error(cli(capsys, *args), "--odometry", "'wheels' is not one of recorded, kiss-icp")
+
+
 def test_the_pure_modules_import_no_ros():
     import subprocess
 
-    modules = ["cloud", "poses", "slot", "stats", "maps", "worker", "run"]
+    modules = ["cloud", "poses", "slot", "stats", "maps", "worker", "run", "kiss_poses"]
     code = (
         "import sys\n"
         + "".join(f"import terracld.ros2.{m}\n" for m in modules)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, get_args
 
 import typer
 
@@ -35,6 +35,16 @@ def ros2(
             "node swaps in its snapshots (learn.*; docs/stream.md).",
         ),
     ] = False,
+    odometry: Annotated[
+        str | None,
+        typer.Option(
+            "--odometry",
+            metavar="recorded|kiss-icp",
+            help="Where the scans' poses come from: recorded (the odometry topic, "
+            "ros2.odom_topic) or kiss-icp (each scan registered by KISS-ICP, odometry.*; no "
+            "odometry topic). Sets odometry.poses.",
+        ),
+    ] = None,
     remap: Annotated[
         list[str] | None,
         typer.Option(
@@ -45,7 +55,7 @@ def ros2(
     ] = None,
     shared: Shared = Shared(),
 ) -> None:
-    """Subscribe to the scans and the odometry, publish the levels and the terrain per scan.
+    """Subscribe to the scans and the odometry (or KISS-ICP), publish levels and terrain per scan.
 
     Topics (ros2.points_topic, odom_topic, levels_topic, terrain_topic; --set to change),
     QoS and frames: docs/ros.md. Writes OUT/config.yaml and OUT/latency.json (per-stage and
@@ -54,14 +64,17 @@ def ros2(
     from rich.console import Console
 
     from terracld.cli.common import require_folder, setup_logging
-    from terracld.config import write_resolved_config
+    from terracld.config import OdometryConfig, write_resolved_config
     from terracld.errors import ConfigError, InputError
     from terracld.ros2.run import check_topics, require_ros, run_node
 
     setup_logging()
     if model is None and not learn:
         raise ConfigError("--model: required (or --learn, which learns while driving)")
-    cfg = shared.resolve()
+    sources = get_args(OdometryConfig.model_fields["poses"].annotation)
+    if odometry is not None and odometry not in sources:
+        raise ConfigError(f"--odometry: {odometry!r} is not one of {', '.join(sources)}")
+    cfg = shared.resolve(*([f"odometry.poses={odometry}"] if odometry else []))
     if model is not None and not model.is_file():
         raise InputError(model, "model file not found")
     require_folder(out)
@@ -98,8 +111,13 @@ def ros2(
     if summary["frames"]:
         Console().print(latency_table(summary, stream.description))
     else:
+        poses = (
+            f"{counts['no_pose']} refused by KISS-ICP"
+            if cfg.odometry.poses == "kiss-icp"
+            else f"{counts['odometry']} odometry messages on {cfg.ros2.odom_topic}"
+        )
         Console().print(
             f"no map published: {counts['received']} scans received on {cfg.ros2.points_topic}, "
-            f"{counts['odometry']} odometry messages on {cfg.ros2.odom_topic}"
+            + poses
         )
     Console().print(f"wrote {out / 'latency.json'}")

@@ -3,6 +3,8 @@ checks of ``checks.py``: every pose it returns is one KISS-ICP found and the che
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from kiss_icp.config import KISSConfig
 from kiss_icp.config.config import DataConfig, MappingConfig, RegistrationConfig
@@ -19,17 +21,25 @@ from terracld.odometry.checks import (
 )
 
 
+@dataclass(frozen=True)
+class _Aligned:
+    pose: np.ndarray  # (4, 4) sensor -> world
+    guess: np.ndarray  # (4, 4) the motion model's prediction of it
+    source: np.ndarray  # (K, 3) registration points, sensor frame
+    downsampled: np.ndarray  # (M, 3) map points, sensor frame
+
+
 class _CheckedKissICP(KissICP):
-    """KissICP that refuses a scan with fewer than ``min_points`` registration points, before
-    ICP runs, and keeps the map points of the latest scan (``downsampled``, sensor frame)."""
+    """``KissICP.register_frame`` as ``align`` (refusing fewer than ``min_points`` points) and
+    ``keep``, so that a scan is judged before the map and the motion model take it in."""
 
     def __init__(self, config: KISSConfig, min_points: int) -> None:
         super().__init__(config)
         self.min_points = min_points
-        self.downsampled = np.empty((0, 3))
 
-    def voxelize(self, iframe: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        source, downsampled = super().voxelize(iframe)
+    def align(self, frame: np.ndarray, timestamps: np.ndarray) -> _Aligned:
+        frame = self.preprocessor.preprocess(frame, timestamps, self.last_delta)
+        source, downsampled = self.voxelize(frame)
         if len(source) < self.min_points:
             data, size = self.config.data, 1.5 * self.config.mapping.voxel_size
             raise ScanRejected(
@@ -37,8 +47,22 @@ class _CheckedKissICP(KissICP):
                 f"{data.min_range:g}–{data.max_range:g} m away), fewer than the "
                 f"{self.min_points} it needs (odometry.min_points)"
             )
-        self.downsampled = downsampled
-        return source, downsampled
+        sigma = self.adaptive_threshold.get_threshold()
+        guess = self.last_pose @ self.last_delta
+        pose = self.registration.align_points_to_map(
+            points=source,
+            voxel_map=self.local_map,
+            initial_guess=guess,
+            max_correspondance_distance=3 * sigma,
+            kernel=sigma,
+        )
+        return _Aligned(pose, guess, source, downsampled)
+
+    def keep(self, aligned: _Aligned) -> None:
+        self.adaptive_threshold.update_model_deviation(np.linalg.inv(aligned.guess) @ aligned.pose)
+        self.local_map.update(aligned.downsampled, aligned.pose)
+        self.last_delta = np.linalg.inv(self.last_pose) @ aligned.pose
+        self.last_pose = aligned.pose
 
 
 class KissOdometry:
@@ -77,7 +101,7 @@ class KissOdometry:
     ) -> np.ndarray:
         """The pose ``(4, 4)`` (sensor -> world) of the scan ``points: (N, >=3)`` (x, y, z in
         m), taken ``period`` s after the one before; ``times: (N,)`` per-point times (any
-        unit and origin) deskew it. Raises ScanRejected for a scan the checks refuse."""
+        unit and origin) deskew it. ScanRejected (the odometry as it was) for a refused scan."""
         xyz = np.ascontiguousarray(points[:, :3], dtype=np.float64)
         if self.correct_kitti:
             xyz = np.asarray(
@@ -85,20 +109,22 @@ class KissOdometry:
             )
         before = self._icp.last_pose
         stamps = np.empty(0) if times is None else np.asarray(times, dtype=np.float64)
-        _, source = self._icp.register_frame(xyz, stamps)
-        pose = self._icp.last_pose.copy()
+        aligned = self._icp.align(xyz, stamps)
+        pose = aligned.pose
+        step = pose[:3, 3] - before[:3, 3]  # (3,) m
         if self._last_keys is not None:
-            problem = self._problem(pose, before, source, period)
+            problem = self._problem(pose, step, aligned.source, period)
             if problem is not None:
                 raise ScanRejected(problem)
-        self._last_keys = voxel_keys(_moved(self._icp.downsampled, pose), self.voxel_size)
-        return pose
+            self._velocity = (step / period, period)
+        self._icp.keep(aligned)
+        self._last_keys = voxel_keys(_moved(aligned.downsampled, pose), self.voxel_size)
+        return pose.copy()
 
     def _problem(
-        self, pose: np.ndarray, before: np.ndarray, source: np.ndarray, period: float
+        self, pose: np.ndarray, step: np.ndarray, source: np.ndarray, period: float
     ) -> str | None:
-        """What makes ``pose`` implausible ``period`` s after ``before``; None if nothing."""
-        step = pose[:3, 3] - before[:3, 3]  # (3,) m
+        """What makes ``pose``, ``step: (3,)`` m in ``period`` s, implausible; None if nothing."""
         velocity = step / period  # (3,) m/s
         problem = step_problem(float(np.linalg.norm(step)), period, self.max_speed)
         if problem is None and self._velocity is not None:
@@ -108,7 +134,6 @@ class KissOdometry:
         if problem is None:
             share = overlap_share(_moved(source, pose), self._last_keys, self.voxel_size)
             problem = overlap_problem(share, self.min_overlap)
-        self._velocity = (velocity, period)
         return problem
 
 

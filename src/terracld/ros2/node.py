@@ -1,6 +1,6 @@
 """The rclpy node ``terracld``: subscriptions to the scans (sensor-data QoS) and the odometry
-(best effort: it matches reliable publishers too), latched publishers of the maps (reliable,
-transient local, depth 1); topics and QoS in ``docs/ros.md``."""
+(unless KISS-ICP; best effort matches reliable publishers too), latched publishers of the maps
+(reliable, transient local, depth 1); topics and QoS in ``docs/ros.md``."""
 
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ class TerraNode:
         self,
         cfg: Any,  # TerraConfig: the ros2 and stream sections
         slot: LatestSlot[Any],
-        odometry: OdometryBuffer,
+        odometry: OdometryBuffer | None,  # None: no odometry subscription
         stats: NodeStats,
         warnings: Throttle,
         context: Any = None,  # rclpy Context
@@ -70,14 +70,18 @@ class TerraNode:
         self.scans = made(
             "points_topic", lambda t: sub(PointCloud2, t, self.on_scan, qos_profile_sensor_data)
         )
-        self.poses = made("odom_topic", lambda t: sub(Odometry, t, self.on_odometry, odometry_qos))
+        self.poses = None
+        if odometry is not None:
+            self.poses = made(
+                "odom_topic", lambda t: sub(Odometry, t, self.on_odometry, odometry_qos)
+            )
 
     @property
     def topics(self) -> str:
-        return (
-            f"{self.scans.topic_name} and {self.poses.topic_name} in, "
-            f"{self.levels.topic_name} and {self.terrain.topic_name} out"
-        )
+        inputs = self.scans.topic_name
+        if self.poses is not None:
+            inputs += f" and {self.poses.topic_name}"
+        return f"{inputs} in, {self.levels.topic_name} and {self.terrain.topic_name} out"
 
     def on_scan(self, msg: Any) -> None:
         """Leave the scan for the worker, replacing a waiting one."""

@@ -127,3 +127,21 @@ class OdometryBuffer:
                 raise NoPose(f"no odometry within {tolerance_s:g} s after the scan ({gap})")
             t0, p0, t1, p1 = stamps[before], self._poses[before], stamps[after], self._poses[after]
         return interpolate_pose(t0, p0, t1, p1, t_ns)
+
+
+@dataclass(frozen=True)
+class OdometryPoses:
+    """A scan's LiDAR pose T_WL from the odometry topic: the body's pose at its stamp, waited
+    for up to ``tolerance_s``, times the mounting T_BL."""
+
+    buffer: OdometryBuffer
+    t_body_lidar: np.ndarray  # (4, 4) T_BL
+    tolerance_s: float  # s, odometry this near the stamp on both sides
+    name: str = "/odom"  # the odometry topic, said in the status line
+
+    def lidar_pose(self, stamp_ns: int, points: np.ndarray) -> np.ndarray:
+        self.buffer.wait_past(stamp_ns, self.tolerance_s)  # odometry may trail the scan
+        return self.buffer.pose_at(stamp_ns, self.tolerance_s) @ self.t_body_lidar
+
+    def close(self) -> None:
+        pass

@@ -15,10 +15,10 @@ from typing import Any
 
 from terracld.errors import ConfigError, TerraError
 from terracld.io import atomic_write_text
-from terracld.ros2.poses import OdometryBuffer
+from terracld.ros2.poses import OdometryBuffer, OdometryPoses
 from terracld.ros2.slot import LatestSlot
 from terracld.ros2.stats import NodeStats, Throttle
-from terracld.ros2.worker import ScanWorker, WorkerSettings
+from terracld.ros2.worker import ScanPoses, ScanWorker, WorkerSettings
 from terracld.stream.predictor import MapStream
 
 ROS_MISSING = "terracld ros2 needs the ROS 2 wheels: pip install 'terracld[ros2]' (or ./setup.sh)"
@@ -82,6 +82,19 @@ def write_latency(out_dir: Path, stats: NodeStats, stream: MapStream) -> dict:
     return summary
 
 
+def scan_poses(cfg: Any) -> tuple[ScanPoses, OdometryBuffer | None]:
+    """The scans' pose source of ``odometry.poses`` and the odometry buffer the node fills
+    (None with KISS-ICP)."""
+    t_body_lidar = cfg.vehicle.body_to_lidar()
+    if cfg.odometry.poses == "kiss-icp":
+        from terracld.odometry.run import odometry_kwargs
+        from terracld.ros2.kiss_poses import KissProcess
+
+        return KissProcess(odometry_kwargs(cfg), t_body_lidar, cfg.stream.rate), None
+    buffer, r = OdometryBuffer(), cfg.ros2
+    return OdometryPoses(buffer, t_body_lidar, r.pose_tolerance_s, r.odom_topic), buffer
+
+
 def ros_arguments(remaps: Sequence[str]) -> list[str]:
     """The ROS arguments of the node: each remapping rule ``FROM:=TO`` after ``-r``; a rule
     without ``:=`` or with an empty side is a ConfigError naming it."""
@@ -117,10 +130,11 @@ def run_node(
     r = cfg.ros2
     stop = stop or threading.Event()
     slot: LatestSlot[Any] = LatestSlot()
-    odometry, stats = OdometryBuffer(), NodeStats(cfg.stream.rate)
+    args = ros_arguments(remaps)
+    poses, odometry = scan_poses(cfg)
+    stats = NodeStats(cfg.stream.rate, poses.name)
     warnings = Throttle(r.status_every_s or 5.0)
     context = rclpy.Context()
-    args = ros_arguments(remaps)
     rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
     replaced = stop_on_signals(stop)
     node = worker = None
@@ -128,15 +142,14 @@ def run_node(
         node = TerraNode(cfg, slot, odometry, stats, warnings, context)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node.node)
-        settings = WorkerSettings(
-            cfg.vehicle.body_to_lidar(), r.pose_tolerance_s, cfg.data.keep_padding, r.points_topic
-        )
+        settings = WorkerSettings(r.points_topic)
         worker = ScanWorker(
-            stream, slot, odometry, node, stats, settings, node.now_ns, warnings, stamps_s
+            stream, slot, poses, node, stats, settings, node.now_ns, warnings, stamps_s
         )
         worker.start()
         rmw = get_rmw_implementation_identifier()
-        echo(f"ros2: node {node.node.get_name()} ({rmw}): {node.topics}; Ctrl-C ends it")
+        source = f"; poses from {poses.name}" if odometry is None else ""
+        echo(f"ros2: node {node.node.get_name()} ({rmw}): {node.topics}{source}; Ctrl-C ends it")
         due = time.monotonic() + r.status_every_s
         while not stop.is_set() and worker.error is None:
             executor.spin_once(timeout_sec=SPIN_S)
@@ -154,6 +167,7 @@ def run_node(
             worker.join(WORKER_STOP_S)
         if node is not None:
             node.destroy()
+        poses.close()
         context.try_shutdown()
     if worker.error is not None:
         raise worker.error

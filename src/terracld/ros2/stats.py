@@ -19,7 +19,8 @@ COUNTS = {
     "received": "scans received",
     "dropped": "scans replaced by a later one before the worker took them",
     "bad_cloud": "scans skipped: a PointCloud2 the node cannot read",
-    "no_pose": "scans skipped: no odometry within ros2.pose_tolerance_s on both sides",
+    "no_pose": "scans skipped without a pose: no odometry within ros2.pose_tolerance_s on both "
+    "sides, or a scan KISS-ICP refuses",
     "maps": "scans turned into published maps",
     "odometry": "odometry messages received",
     "bad_odometry": "odometry messages skipped: a pose that is not finite",
@@ -41,6 +42,7 @@ def _ms(value: float) -> str:
 @dataclass
 class NodeStats:
     rate: float  # Hz, stream.rate: the LiDAR rate the maps should keep up with
+    poses: str = "/odom"  # where the scans' poses come from: the odometry topic, or KISS-ICP
     latency: LatencyLog = field(init=False)
     end_to_end_ms: list[float] = field(default_factory=list)  # scan stamp -> maps published
     counts: Counter[str] = field(default_factory=Counter)
@@ -88,7 +90,8 @@ class NodeStats:
         hz = whole_hz if whole else new / (now - since) if new and now > since else 0.0
         total, late = percentiles(totals), percentiles(e2e)
         return (
-            f"ros2: {hz:4.1f} Hz · {counts.get('received', 0)} scans, {maps} maps, "
+            f"ros2: {hz:4.1f} Hz · poses from {self.poses} · {counts.get('received', 0)} scans, "
+            f"{maps} maps, "
             f"{counts.get('dropped', 0)} dropped, {counts.get('no_pose', 0)} without pose, "
             f"{counts.get('bad_cloud', 0)} unreadable · "
             f"stages {_ms(total['median_ms'])} ms (p95 {_ms(total['p95_ms'])}) · "
@@ -97,11 +100,12 @@ class NodeStats:
 
     def summary(self) -> dict:
         """What ``latency.json`` holds: LatencyLog's summary (stages, achieved rate, verdict),
-        ``end_to_end`` (median, p95 in ms) and ``counts`` (every key of :data:`COUNTS`)."""
+        ``end_to_end`` (median, p95 ms), ``counts`` (every key of :data:`COUNTS`), ``poses``."""
         with self._lock:
             body = self.latency.summary()
             body["end_to_end"] = percentiles(self.end_to_end_ms)
             body["counts"] = {key: int(self.counts[key]) for key in COUNTS}
+            body["poses"] = self.poses
         return body
 
 

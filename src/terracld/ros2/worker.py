@@ -1,5 +1,5 @@
 """The worker thread: the latest scan, its pose, the stream's step, the publication. Stages as
-``terracld stream``'s: ``read`` (decode, pose lookup with its wait for odometry), ``fuse``,
+``terracld stream``'s: ``read`` (decode, the pose: a wait for odometry or a registration), ``fuse``,
 ``features``, ``predict``, ``write`` (build and publish); end to end: stamp to publication."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from terracld.ros2.cloud import CloudError, decode_cloud
-from terracld.ros2.poses import NoPose, OdometryBuffer, stamp_ns
+from terracld.ros2.poses import NoPose, stamp_ns
 from terracld.ros2.slot import LatestSlot
 from terracld.ros2.stats import NodeStats, Throttle
 from terracld.stream.predictor import MapStream, StreamResult
@@ -29,6 +29,17 @@ class MapPublisher(Protocol):
     def publish(self, result: StreamResult, stamp_ns: int) -> None: ...
 
 
+class ScanPoses(Protocol):
+    """``lidar_pose``: (4, 4) T_WL of a scan, NoPose (saying why) without; ``name`` its source;
+    ``close`` at the node's end."""
+
+    name: str
+
+    def lidar_pose(self, stamp_ns: int, points: np.ndarray) -> np.ndarray: ...
+
+    def close(self) -> None: ...
+
+
 @dataclass(frozen=True)
 class LiveScan:
     """A scan as ``TerrainFeed.fuse`` and the stream read it."""
@@ -41,9 +52,6 @@ class LiveScan:
 
 @dataclass(frozen=True)
 class WorkerSettings:
-    t_body_lidar: np.ndarray  # (4, 4) T_BL, the LiDAR's pose in the body frame
-    pose_tolerance_s: float  # s, odometry this near the stamp on both sides
-    keep_padding: bool = False  # keep the (0, 0, 0) no-return rows (data.keep_padding)
     topic: str = "/points"
 
 
@@ -54,7 +62,7 @@ class ScanWorker:
         self,
         stream: MapStream,
         slot: LatestSlot[Any],
-        odometry: OdometryBuffer,
+        poses: ScanPoses,
         publisher: MapPublisher,
         stats: NodeStats,
         settings: WorkerSettings,
@@ -64,7 +72,7 @@ class ScanWorker:
     ) -> None:
         self.stream = stream
         self.slot = slot
-        self.odometry = odometry
+        self.poses = poses
         self.publisher = publisher
         self.stats = stats
         self.settings = settings
@@ -99,23 +107,22 @@ class ScanWorker:
         s = self.settings
         t_ns = stamp_ns(msg.header.stamp)
         try:
-            cloud = decode_cloud(msg, s.keep_padding)
+            cloud = decode_cloud(msg)
             if not len(cloud.points):
                 raise CloudError(f"holds no finite point among its {cloud.n_raw}")
         except CloudError as error:
             self.stats.count("bad_cloud")
             self.warnings.warn("bad_cloud", f"{s.topic}: PointCloud2 skipped: {error}")
             return None
-        self.odometry.wait_past(t_ns, s.pose_tolerance_s)  # odometry may trail the scan
         try:
-            body = self.odometry.pose_at(t_ns, s.pose_tolerance_s)
+            pose = self.poses.lidar_pose(t_ns, cloud.points)
         except NoPose as error:
             self.stats.count("no_pose")
             self.warnings.warn(
                 "no_pose", f"{s.topic}: scan at {t_ns * 1e-9:.3f} s skipped: {error}"
             )
             return None
-        return LiveScan(self.index, cloud.points, body @ s.t_body_lidar, t_ns)
+        return LiveScan(self.index, cloud.points, pose, t_ns)
 
     def process(self, msg: Any) -> StreamResult | None:
         """One PointCloud2 to its published maps; None when skipped."""
