@@ -6,12 +6,15 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from terracld.errors import InputError
 from terracld.odometry.checks import ScanRejected
+
+if TYPE_CHECKING:
+    from terracld.config import TerraConfig
 
 
 @dataclass(frozen=True)
@@ -27,7 +30,7 @@ class OdometryRun:
         return len(self.poses) / self.register_s if self.register_s > 0 else 0.0
 
 
-def odometry_kwargs(cfg: Any) -> dict[str, Any]:
+def odometry_kwargs(cfg: TerraConfig) -> dict[str, Any]:
     """KissOdometry's keyword arguments from a TerraConfig's ``odometry`` section (all but
     ``poses``, which says where commands take poses from)."""
     return cfg.odometry.model_dump(exclude={"poses"})
