@@ -113,6 +113,7 @@ def play(job: dict) -> dict:
 
     from terracld.config import load_config
     from terracld.learning.inputs import open_sequence
+    from terracld.ros2.node import LEVELS_TOPIC, ODOM_TOPIC, POINTS_TOPIC
 
     kiss = job["odometry"] == "kiss-icp"
     cfg = load_config(Path(job["config"]), job["sets"])
@@ -128,8 +129,8 @@ def play(job: dict) -> dict:
 
     rclpy.init()
     node = rclpy.create_node("terracld_bench_player")
-    points = node.create_publisher(PointCloud2, cfg.ros2.points_topic, qos_profile_sensor_data)
-    odom = node.create_publisher(Odometry, cfg.ros2.odom_topic, QoSProfile(depth=50))
+    points = node.create_publisher(PointCloud2, POINTS_TOPIC, qos_profile_sensor_data)
+    odom = node.create_publisher(Odometry, ODOM_TOPIC, QoSProfile(depth=50))
     arrived: dict[int, int] = {}
     now_ns = lambda: int(node.get_clock().now().nanoseconds)  # noqa: E731
 
@@ -137,7 +138,7 @@ def play(job: dict) -> dict:
         arrived.setdefault(msg.header.stamp.sec * NS + msg.header.stamp.nanosec, now_ns())
 
     reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-    levels = node.create_subscription(OccupancyGrid, cfg.ros2.levels_topic, on_map, reliable)
+    levels = node.create_subscription(OccupancyGrid, LEVELS_TOPIC, on_map, reliable)
 
     def spin_until(ready, timeout_s: float) -> bool:
         end = time.monotonic() + timeout_s

@@ -1,7 +1,6 @@
 data:
   reader: auto
   ontology: null
-  keep_padding: false
   level_world: auto
   ros:
     scan_topic: null
@@ -90,7 +89,6 @@ stream:
   dense_stride: 6
   cells: elevation
   threads: 1
-  global_radius: 500.0
   map_frame: map
   odom_frame: null
   predictor: auto
@@ -105,10 +103,6 @@ learn:
   dense_stride: null
   final_round_s: 60.0
 ros2:
-  points_topic: /points
-  odom_topic: /odom
-  levels_topic: /terracld/levels
-  terrain_topic: /terracld/terrain
   pose_tolerance_s: 0.2
   status_every_s: 5.0
 odometry:
@@ -119,7 +113,5 @@ odometry:
   correct_kitti: false
   max_speed: 5.0
   max_accel: 50.0
-  min_points: 300
-  min_overlap: 0.3
   threads: 1
   poses: recorded

@@ -185,8 +185,9 @@ def test_a_retired_key_is_no_field_and_its_constant_holds_the_value_it_had():
         for section in sections:
             node = node[section]
         assert name not in node, key
-        if where.startswith("terracld."):
-            module, constant = where.rsplit(".", 1)
+        ref = where.split(";")[0]
+        if ref.startswith("terracld.") and " " not in ref:
+            module, constant = ref.rsplit(".", 1)
             assert getattr(importlib.import_module(module), constant) == value, key
 
 

@@ -111,8 +111,8 @@ def _shifted(offset: tuple[float, float, float]):
     return change
 
 
-BAD_SCANS = {  # a change to frame 5 -> the setting whose check refuses it
-    "ten points": (lambda points: points[:10], "odometry.min_points"),
+BAD_SCANS = {  # a change to frame 5 -> what the check that refuses it says
+    "ten points": (lambda points: points[:10], "fewer than the 300 it needs"),
     "shifted 50 m along the street": (_shifted((50.0, 0.0, 0.0)), None),
     "shifted 50 m across the street": (_shifted((0.0, 50.0, 0.0)), None),
     "shifted 50 m up": (_shifted((0.0, 0.0, 50.0)), None),
@@ -124,7 +124,7 @@ BAD_SCANS = {  # a change to frame 5 -> the setting whose check refuses it
 def test_a_scan_kiss_icp_cannot_register_is_one_line_naming_it(
     tmp_path: Path, capsys, kitti: Path, case: str
 ) -> None:
-    change, setting = BAD_SCANS[case]
+    change, said = BAD_SCANS[case]
     source = kitti / "sequences" / "00"
     seq = tmp_path / "data" / "sequences" / "00"
     (seq / "velodyne").mkdir(parents=True)
@@ -138,7 +138,7 @@ def test_a_scan_kiss_icp_cannot_register_is_one_line_naming_it(
     out = tmp_path / "out" / "poses.txt"
     args = ["odometry", tmp_path / "data", "--seq", "00", "--config", KITTI_PRESET]
     line = one_line_error(cli(capsys, *args, "--out", out), bad, "cannot register frame 5")
-    assert re.search(setting or r"odometry\.(max_speed|max_accel|min_overlap)", line), line
+    assert re.search(said or r"odometry\.(max_speed|max_accel)|voxels the scan", line), line
     assert not (tmp_path / "out").exists()
 
 
@@ -163,7 +163,7 @@ def test_a_scan_of_a_few_points_stops_at_frame_0(tmp_path: Path, capsys) -> None
     result = cli(capsys, "odometry", tmp_path / "data", "--seq", "00000", "--out", out)
     bad = tmp_path / "data" / "00000" / "os1_cloud_node_kitti_bin" / "000000.bin"
     line = one_line_error(result, bad, "cannot register frame 0")
-    assert "fewer than the 300 it needs (odometry.min_points)" in line
+    assert "fewer than the 300 it needs to fix six degrees of freedom" in line
     assert not (tmp_path / "out").exists()
 
 
@@ -212,7 +212,7 @@ def test_overlap_is_the_share_of_points_on_the_voxels_seen_before() -> None:
     assert overlap_share(query, seen, 1.0) == pytest.approx(0.75)
     assert overlap_share(query + 50.0, seen, 1.0) == 0.0
     assert overlap_problem(0.75, 0.3) is None
-    assert "odometry.min_overlap" in (overlap_problem(0.1, 0.3) or "")
+    assert "(at least 30 %)" in (overlap_problem(0.1, 0.3) or "")
 
 
 def test_scan_periods_come_from_the_stamps_where_they_rise() -> None:

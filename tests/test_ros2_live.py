@@ -33,7 +33,7 @@ from terracld.stream.export import load_export  # noqa: E402
 
 PEERS = Path(__file__).with_name("ros2_live_peers.py")
 TRAIN, DRIVE = "00000", "00002"
-POINTS_TOPIC = "/sim/lidar/points"  # not the default: the node takes ros2.points_topic
+POINTS_TOPIC = "/sim/lidar/points"  # not the node's /points: --remap renames it
 # Skipped scans, each after a good one: ``frame:kind`` (ros2_live_peers.BAD_KINDS). The two
 # unreadable clouds lie farther apart than ros2.status_every_s, the period of a warning kind.
 BAD = ("2:no_pose", "5:no_z", "10:malformed")
@@ -255,7 +255,7 @@ def drive_through_node(
     config = world / "world_config.yaml"
     node_args = [
         "--model", model, "--out", tmp / "node", "--config", config,
-        "--set", f"ros2.points_topic={POINTS_TOPIC}",
+        "--remap", f"/points:={POINTS_TOPIC}",
         "--set", f"ros2.status_every_s={STATUS_EVERY_S}", "--set", f"stream.rate={rate}",
         *node_extra,
     ]  # fmt: skip
@@ -403,7 +403,7 @@ def test_each_skipped_scan_is_one_line_and_the_node_goes_on(live: LiveRun):
 @pytest.mark.timeout(300)
 def test_the_node_says_it_is_up_with_its_resolved_topics(live: LiveRun):
     """The node's first line names the middleware and the topics it resolved, the scans'
-    from ``--set ros2.points_topic``."""
+    from ``--remap /points:=…``."""
     up = next(line for line in live.lines if line.startswith(UP_LINE))
     assert "rmw_fastrtps_cpp" in up
     assert f"{POINTS_TOPIC} and /odom in, /terracld/levels and /terracld/terrain out" in up
@@ -446,7 +446,7 @@ def test_without_odometry_kiss_icp_places_every_scan(live_kiss: LiveRun, tiny_wo
     warnings = [line for line in run.lines if line.startswith("terracld: warning:")]
     assert len(warnings) == 1, warnings
     skipped = r"scan at [0-9.]+ s skipped: KISS-ICP cannot register it: \d+ points after"
-    assert re.search(skipped, warnings[0]) and "odometry.min_points" in warnings[0], warnings
+    assert re.search(skipped, warnings[0]) and "fewer than the 300" in warnings[0], warnings
     scans = [s for s in run.sent if "frame" in s]
     (bad,) = [s for s in run.sent if "bad" in s]
     assert not run.grid_at(bad["stamp_ns"])

@@ -554,11 +554,11 @@ def _moved(k: int, points: np.ndarray) -> np.ndarray:
 
 
 @pytest.mark.parametrize(
-    ("change", "setting"),
-    [(_few, "odometry.min_points"), (_moved, r"odometry\.(max_speed|max_accel|min_overlap)")],
+    ("change", "said"),
+    [(_few, "fewer than the 300"), (_moved, r"odometry\.(max_speed|max_accel)|voxels the scan")],
 )
 def test_a_scan_kiss_icp_refuses_is_one_warning_line_and_skipped(
-    kiss_run, kitti_sequence, caplog, change, setting
+    kiss_run, kitti_sequence, caplog, change, said
 ):
     """Scan 5 replaced by one KISS-ICP cannot register: one warning line naming its stamp and
     the check, no map; the next scan gets the pose it gets without it."""
@@ -577,7 +577,7 @@ def test_a_scan_kiss_icp_refuses_is_one_warning_line_and_skipped(
             assert worker.process(msg) is not None
     assert len(lines) == 1 and "\n" not in lines[0], lines
     assert "scan at 1000.466 s skipped: KISS-ICP cannot register it" in lines[0]
-    assert re.search(setting, lines[0]), lines[0]
+    assert re.search(said, lines[0]), lines[0]
     assert 1_000_466_000_000 not in [stamp for _, stamp in publisher.published]
     assert stats.summary()["counts"]["no_pose"] == 1 and len(stream.scans) == 10
     np.testing.assert_array_equal(np.stack([s.pose for s in stream.scans]), kiss_run.poses)
@@ -637,19 +637,29 @@ def test_remapping_rules_become_ros_arguments_and_a_bad_rule_is_refused() -> Non
             ros_arguments([bad])
 
 
-def test_a_remapping_rule_renames_the_topic_a_node_subscribes_to() -> None:
+def test_remapping_rules_rename_each_topic_of_the_node() -> None:
+    """The node's four topics are constants; ``--remap FROM:=TO`` renames each, as in ROS, and a
+    rule rcl cannot parse is one ConfigError naming it."""
     rclpy = pytest.importorskip("rclpy", reason="the ROS 2 wheels (the ros2 extra) are absent")
-    from rclpy.node import Node
-    from sensor_msgs.msg import PointCloud2
+    from terracld.config import TerraConfig
+    from terracld.errors import ConfigError
+    from terracld.ros2.node import LEVELS_TOPIC, ODOM_TOPIC, POINTS_TOPIC, TERRAIN_TOPIC, TerraNode
+    from terracld.ros2.poses import OdometryBuffer
+    from terracld.ros2.run import check_remaps, ros_arguments
+    from terracld.ros2.slot import LatestSlot
+    from terracld.ros2.stats import NodeStats, Throttle
 
-    from terracld.ros2.run import ros_arguments
-
+    rules = [f"{t}:=/robot{t}" for t in (POINTS_TOPIC, ODOM_TOPIC, LEVELS_TOPIC, TERRAIN_TOPIC)]
+    check_remaps(rules)
     context = rclpy.Context()
-    rclpy.init(args=ros_arguments(["/points:=/ouster/points"]), context=context)
+    rclpy.init(args=ros_arguments(rules), context=context)
     try:
-        node = Node("terracld_remap_check", context=context)
-        sub = node.create_subscription(PointCloud2, "/points", lambda _: None, 1)
-        assert sub.topic_name == "/ouster/points"
-        node.destroy_node()
+        stats, warnings = NodeStats(10.0), Throttle(5.0)
+        node = TerraNode(TerraConfig(), LatestSlot(), OdometryBuffer(), stats, warnings, context)
+        want = "/robot/points and /robot/odom in, /robot/terracld/levels and "
+        assert node.topics == want + "/robot/terracld/terrain out"
+        node.destroy()
     finally:
         rclpy.shutdown(context=context)
+    with pytest.raises(ConfigError, match=r"^--remap '/points:=bad name': ROS cannot parse it"):
+        check_remaps(["/points:=bad name"])

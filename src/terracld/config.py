@@ -51,7 +51,6 @@ class DataConfig(_Section):
     # dataset layout (data/): auto detects rellis3d, semantickitti or rosbag from the path
     reader: Literal["auto", "rellis3d", "semantickitti", "rosbag"] = "auto"
     ontology: str | None = None  # id -> name table; None: the reader's own
-    keep_padding: bool = False  # keep the (0, 0, 0) no-return rows of a scan
     # level the poses to the mean up vector (data/level.py); auto: if tilted past the tolerance
     level_world: Literal["auto", "always", "never"] = "auto"
     ros: RosConfig = Field(default_factory=RosConfig)
@@ -276,7 +275,6 @@ class StreamConfig(_Section):
     cells: Literal["elevation", "observed"] = "elevation"  # cells classified (as cld / predict)
     # torch intra-op threads while streaming; 0: torch's default
     threads: int = Field(1, ge=0)
-    global_radius: float = Field(500.0, gt=0)  # m, the global map keeps cells this near the path
     map_frame: str = "map"  # world frame of the poses: the exported maps', --bag, --foxglove
     odom_frame: str | None = None  # a name: map -> odom (identity) and odom -> base_link on /tf
     # the distilled student, the LW-Transformer at dense_stride, or auto: student if present
@@ -303,12 +301,8 @@ class DistillConfig(_Section):
 
 
 class Ros2Config(_Section):
-    """``terracld ros2``: the live node's topics and timing (ros2/node.py)."""
+    """``terracld ros2``: the live node's timing (its topics: ``--remap``, docs/ros.md)."""
 
-    points_topic: str = "/points"  # sensor_msgs/PointCloud2 scans in (sensor-data QoS)
-    odom_topic: str = "/odom"  # nav_msgs/Odometry: the body's pose in stream.map_frame
-    levels_topic: str = "/terracld/levels"  # nav_msgs/OccupancyGrid out (reliable, latched)
-    terrain_topic: str = "/terracld/terrain"  # sensor_msgs/PointCloud2 of F_t's cells out
     # s, a scan takes its pose from odometry no farther than this before and after its stamp
     pose_tolerance_s: float = Field(0.2, gt=0)
     status_every_s: float = Field(5.0, ge=0)  # s between status lines (and latency.json); 0: none
@@ -324,8 +318,6 @@ class OdometryConfig(_Section):
     correct_kitti: bool = False  # KISS-ICP's KITTI scan correction (HDL-64E elevation, 0.22°)
     max_speed: PositiveFloat = 5.0  # m/s, the platform's top speed
     max_accel: PositiveFloat = 50.0  # m/s², past any ground vehicle (tyres grip to ~10)
-    min_points: CountInt = 300  # registration points a scan keeps after voxelisation
-    min_overlap: float = Field(0.3, ge=0, le=1)  # share of a scan on the last one's voxels
     threads: NonNegativeInt = 1  # KISS-ICP's tbb threads; 0: every core
     # kiss-icp: a sequence without poses of its own takes KISS-ICP's (odometry/estimate.py)
     poses: Literal["recorded", "kiss-icp"] = "recorded"
@@ -381,6 +373,7 @@ class TerraConfig(_Section):
 
 # Keys that the code fixes (docs/decisions/settings.md): key -> (its value, where it lives).
 RETIRED: dict[str, tuple[Any, str]] = {
+    "data.keep_padding": (False, "the readers drop a scan's (0, 0, 0) no-return rows"),
     "data.ros.ros_distro": ("ros2_humble", "terracld.data.rosbag.TYPESTORE"),
     "terrain.bgk_length_scale": (0.6, "terracld.mapping.bgk.LENGTH_SCALE"),
     "terrain.bgk_sigma0": (1.0, "terracld.mapping.bgk.SIGMA0"),
@@ -394,11 +387,18 @@ RETIRED: dict[str, tuple[Any, str]] = {
     "baselines.ordae_obstacle_height": (0.5, "terracld.baselines.ordae.OBSTACLE_HEIGHT"),
     "stream.base_frame": ("base_link", "terracld.stream.sinks.BASE_FRAME"),
     "stream.sensor_frame": ("lidar", "terracld.stream.sinks.SENSOR_FRAME"),
+    "stream.global_radius": (500.0, "terracld.stream.mosaic.RADIUS"),
     "stream.student_dtype": ("auto", "terracld.learning.student_model.STUDENT_DTYPE"),
     "distill.train_frames": ("0:100000:10", "terracld distill --frames"),
     "distill.epochs": (30, "terracld distill --epochs"),
     "learn.keep": (20, "terracld.stream.learner.SNAPSHOTS_KEPT"),
     "learn.key_every_s": (1.0, "terracld.stream.live.KEY_EVERY_S"),
+    "ros2.points_topic": ("/points", "terracld.ros2.node.POINTS_TOPIC; rename it with --remap"),
+    "ros2.odom_topic": ("/odom", "terracld.ros2.node.ODOM_TOPIC; rename it with --remap"),
+    "ros2.levels_topic": ("/terracld/levels", "terracld.ros2.node.LEVELS_TOPIC; --remap"),
+    "ros2.terrain_topic": ("/terracld/terrain", "terracld.ros2.node.TERRAIN_TOPIC; --remap"),
+    "odometry.min_points": (300, "terracld.odometry.checks.MIN_POINTS"),
+    "odometry.min_overlap": (0.3, "terracld.odometry.checks.MIN_OVERLAP"),
 }
 
 

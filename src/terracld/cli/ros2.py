@@ -41,7 +41,7 @@ def ros2(
             "--odometry",
             metavar="recorded|kiss-icp",
             help="Where the scans' poses come from: recorded (the odometry topic, "
-            "ros2.odom_topic) or kiss-icp (each scan registered by KISS-ICP, odometry.*; no "
+            "/odom) or kiss-icp (each scan registered by KISS-ICP, odometry.*; no "
             "odometry topic). Sets odometry.poses.",
         ),
     ] = None,
@@ -57,8 +57,8 @@ def ros2(
 ) -> None:
     """Subscribe to the scans and the odometry (or KISS-ICP), publish levels and terrain per scan.
 
-    Topics (ros2.points_topic, odom_topic, levels_topic, terrain_topic; --set to change),
-    QoS and frames: docs/ros.md. Writes OUT/config.yaml and OUT/latency.json (per-stage and
+    Topics /points and /odom in, /terracld/levels and /terracld/terrain out (--remap renames
+    them), QoS and frames: docs/ros.md. Writes OUT/config.yaml and OUT/latency.json (per-stage and
     end-to-end latency, counters); with --learn OUT/learn/. Ctrl-C or SIGTERM ends it.
     """
     from rich.console import Console
@@ -66,7 +66,8 @@ def ros2(
     from terracld.cli.common import require_folder, setup_logging
     from terracld.config import OdometryConfig, write_resolved_config
     from terracld.errors import ConfigError, InputError
-    from terracld.ros2.run import check_topics, require_ros, run_node
+    from terracld.ros2.node import ODOM_TOPIC, POINTS_TOPIC
+    from terracld.ros2.run import check_remaps, require_ros, run_node
 
     setup_logging()
     if model is None and not learn:
@@ -79,7 +80,7 @@ def ros2(
         raise InputError(model, "model file not found")
     require_folder(out)
     require_ros()
-    check_topics(cfg.ros2)
+    check_remaps(remap or ())
     from terracld.cli.stream import latency_table, model_classes, outputs_learning
     from terracld.learning.model_settings import with_model_settings
     from terracld.stream.predictor import make_stream
@@ -111,13 +112,14 @@ def ros2(
     if summary["frames"]:
         Console().print(latency_table(summary, stream.description))
     else:
+        renamed = dict(rule.split(":=", 1) for rule in remap or ())
         poses = (
             f"{counts['no_pose']} refused by KISS-ICP"
             if cfg.odometry.poses == "kiss-icp"
-            else f"{counts['odometry']} odometry messages on {cfg.ros2.odom_topic}"
+            else f"{counts['odometry']} odometry messages on {renamed.get(ODOM_TOPIC, ODOM_TOPIC)}"
         )
         Console().print(
-            f"no map published: {counts['received']} scans received on {cfg.ros2.points_topic}, "
-            + poses
+            f"no map published: {counts['received']} scans received on "
+            f"{renamed.get(POINTS_TOPIC, POINTS_TOPIC)}, " + poses
         )
     Console().print(f"wrote {out / 'latency.json'}")

@@ -115,7 +115,7 @@ def stream(
     write_resolved_config(cfg, out)
     if learn:
         predictor = outputs_learning(cfg, model, sequence, out)
-    mosaic = LevelMosaic(cfg.grid.cell_size, cfg.stream.global_radius) if global_map else None
+    mosaic = LevelMosaic(cfg.grid.cell_size) if global_map else None
     where = StreamOutputs(out, cfg.stream.map_frame, png_every, mosaic)
     with sigterm_interrupts(learn):
         log = stream_drive(cfg, drive, predictor, where, extra, realtime, shared.quiet)

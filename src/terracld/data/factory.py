@@ -65,7 +65,6 @@ def open_from_config(
         raise InputError(root, "dataset folder not found")
     reader = detect_reader(root) if data.reader == "auto" else data.reader
     options: dict[str, object] = {
-        "keep_padding": data.keep_padding,
         "ontology": get_ontology(data.ontology) if data.ontology else None,
         "levels": _level_table(reader, data, ground_truth),
     }

@@ -11,6 +11,8 @@ import numpy as np
 # A step may exceed top speed × scan period by this factor: the estimate's own noise (a few
 # cm a scan) and scan periods that jitter by a few ms.
 STEP_MARGIN = 1.5
+MIN_POINTS = 300  # after voxelisation: the ground of a 15 m disc in 1.5 m voxels fixes 6 DoF
+MIN_OVERLAP = 0.3  # share of a registered scan on the last one's voxels; a drive's share most
 _OFFSET = 1 << 20  # voxel coordinates are packed in 21 bits an axis: ±1 048 576 voxels
 _BITS = 21
 
@@ -66,7 +68,7 @@ def overlap_problem(share: float, min_share: float) -> str | None:
         return None
     return (
         f"once registered, {100 * share:.0f} % of its points lie in voxels the scan before "
-        f"saw (at least {100 * min_share:.0f} %, odometry.min_overlap): out of place or a jump"
+        f"saw (at least {100 * min_share:.0f} %): out of place or a jump"
     )
 
 

@@ -12,6 +12,8 @@ from kiss_icp.kiss_icp import KissICP
 from kiss_icp.pybind import kiss_icp_pybind
 
 from terracld.odometry.checks import (
+    MIN_OVERLAP,
+    MIN_POINTS,
     ScanRejected,
     accel_problem,
     overlap_problem,
@@ -45,7 +47,7 @@ class _CheckedKissICP(KissICP):
             raise ScanRejected(
                 f"{len(source)} points after voxelisation ({size:g} m voxels, returns "
                 f"{data.min_range:g}–{data.max_range:g} m away), fewer than the "
-                f"{self.min_points} it needs (odometry.min_points)"
+                f"{self.min_points} it needs to fix six degrees of freedom"
             )
         sigma = self.adaptive_threshold.get_threshold()
         guess = self.last_pose @ self.last_delta
@@ -78,8 +80,8 @@ class KissOdometry:
         correct_kitti: bool,
         max_speed: float,  # m/s
         max_accel: float,  # m/s²
-        min_points: int,
-        min_overlap: float,  # share in [0, 1]
+        min_points: int = MIN_POINTS,
+        min_overlap: float = MIN_OVERLAP,  # share in [0, 1]
         threads: int,  # 0: every core
     ) -> None:
         config = KISSConfig(

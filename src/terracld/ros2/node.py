@@ -7,7 +7,6 @@ from __future__ import annotations
 import logging
 from typing import Any
 
-from terracld.errors import ConfigError
 from terracld.ros2.maps import grid_payload, terrain_payload
 from terracld.ros2.messages import MessageFactory
 from terracld.ros2.poses import OdometryBuffer, PoseSample, pose_matrix, stamp_ns
@@ -19,6 +18,11 @@ log = logging.getLogger("terracld.ros2")
 
 NODE_NAME = "terracld"
 ODOMETRY_DEPTH = 50  # odometry messages queued between two executor turns
+# the node's topics; ``terracld ros2 --remap FROM:=TO`` renames any of them, as in ROS
+POINTS_TOPIC = "/points"  # sensor_msgs/PointCloud2 scans in
+ODOM_TOPIC = "/odom"  # nav_msgs/Odometry in: the body's pose in stream.map_frame
+LEVELS_TOPIC = "/terracld/levels"  # nav_msgs/OccupancyGrid out
+TERRAIN_TOPIC = "/terracld/terrain"  # sensor_msgs/PointCloud2 of F_t's cells out
 
 
 class TerraNode:
@@ -34,7 +38,6 @@ class TerraNode:
         context: Any = None,  # rclpy Context
     ) -> None:
         from nav_msgs.msg import OccupancyGrid, Odometry
-        from rclpy.exceptions import InvalidTopicNameException
         from rclpy.node import Node
         from rclpy.qos import (
             DurabilityPolicy,
@@ -56,25 +59,12 @@ class TerraNode:
         )
         odometry_qos = QoSProfile(depth=ODOMETRY_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
         pub, sub = self.node.create_publisher, self.node.create_subscription
-        r = cfg.ros2
-
-        def made(key: str, make: Any) -> Any:
-            try:
-                return make(getattr(r, key))
-            except InvalidTopicNameException as error:
-                self.node.destroy_node()
-                raise ConfigError(topic_problem(key, getattr(r, key), error)) from None
-
-        self.levels = made("levels_topic", lambda t: pub(OccupancyGrid, t, latched))
-        self.terrain = made("terrain_topic", lambda t: pub(PointCloud2, t, latched))
-        self.scans = made(
-            "points_topic", lambda t: sub(PointCloud2, t, self.on_scan, qos_profile_sensor_data)
-        )
+        self.levels = pub(OccupancyGrid, LEVELS_TOPIC, latched)
+        self.terrain = pub(PointCloud2, TERRAIN_TOPIC, latched)
+        self.scans = sub(PointCloud2, POINTS_TOPIC, self.on_scan, qos_profile_sensor_data)
         self.poses = None
         if odometry is not None:
-            self.poses = made(
-                "odom_topic", lambda t: sub(Odometry, t, self.on_odometry, odometry_qos)
-            )
+            self.poses = sub(Odometry, ODOM_TOPIC, self.on_odometry, odometry_qos)
 
     @property
     def topics(self) -> str:
@@ -96,14 +86,14 @@ class TerraNode:
             matrix = pose_matrix(pose.position, pose.orientation)  # (4, 4) T_WB
         except ValueError as error:
             self.stats.count("bad_odometry")
-            self.warnings.warn("bad_odometry", f"{self.cfg.ros2.odom_topic}: skipped: {error}")
+            self.warnings.warn("bad_odometry", f"{self.poses.topic_name}: skipped: {error}")
             return
         if self.odometry_frame is None:
             self.odometry_frame = str(msg.header.frame_id)
             map_frame = self.cfg.stream.map_frame
             if self.odometry_frame and self.odometry_frame != map_frame:
                 log.warning(
-                    f"{self.cfg.ros2.odom_topic} is in frame {self.odometry_frame!r}, the maps "
+                    f"{self.poses.topic_name} is in frame {self.odometry_frame!r}, the maps "
                     f"are published in stream.map_frame={map_frame!r} (set "
                     f"--set stream.map_frame={self.odometry_frame} when they are one)"
                 )
@@ -124,9 +114,3 @@ class TerraNode:
 
     def destroy(self) -> None:
         self.node.destroy_node()
-
-
-def topic_problem(key: str, topic: str, error: Exception) -> str:
-    """One line: the ``ros2`` setting whose topic name rclpy refuses, and why."""
-    reason = str(error).splitlines()[0] if str(error) else type(error).__name__
-    return f"ros2.{key}: {topic!r} is not a valid ROS 2 topic name ({reason.rstrip(':')})"

@@ -22,7 +22,6 @@ from terracld.ros2.worker import ScanPoses, ScanWorker, WorkerSettings
 from terracld.stream.predictor import MapStream
 
 ROS_MISSING = "terracld ros2 needs the ROS 2 wheels: pip install 'terracld[ros2]' (or ./setup.sh)"
-TOPIC_KEYS = ("points_topic", "odom_topic", "levels_topic", "terrain_topic")
 SPIN_S = 0.1  # s, the executor's wait for work; a stop is seen within it
 WORKER_STOP_S = 60.0  # s, the worker's time to finish the scan it holds
 LATENCY_FILE = "latency.json"
@@ -37,24 +36,6 @@ def require_ros() -> None:
     except ImportError as error:  # a package missing, or its native libraries
         detail = "" if isinstance(error, ModuleNotFoundError) else f" ({error})"
         raise TerraError(ROS_MISSING + detail) from None
-
-
-def check_topics(settings: Any) -> None:
-    """Raise :class:`ConfigError` for a ``ros2`` topic name rclpy refuses."""
-    from rclpy.exceptions import NameValidationException
-    from rclpy.expand_topic_name import expand_topic_name
-    from rclpy.validate_full_topic_name import validate_full_topic_name
-    from rclpy.validate_topic_name import validate_topic_name
-
-    from terracld.ros2.node import NODE_NAME, topic_problem
-
-    for key in TOPIC_KEYS:
-        topic = getattr(settings, key)
-        try:
-            validate_topic_name(topic)
-            validate_full_topic_name(expand_topic_name(topic, NODE_NAME, "/"))
-        except (NameValidationException, ValueError) as error:
-            raise ConfigError(topic_problem(key, topic, error)) from None
 
 
 def stderr_line(line: str) -> None:
@@ -91,8 +72,10 @@ def scan_poses(cfg: Any) -> tuple[ScanPoses, OdometryBuffer | None]:
         from terracld.ros2.kiss_poses import KissProcess
 
         return KissProcess(odometry_kwargs(cfg), t_body_lidar, cfg.stream.rate), None
+    from terracld.ros2.node import ODOM_TOPIC
+
     buffer, r = OdometryBuffer(), cfg.ros2
-    return OdometryPoses(buffer, t_body_lidar, r.pose_tolerance_s, r.odom_topic), buffer
+    return OdometryPoses(buffer, t_body_lidar, r.pose_tolerance_s, ODOM_TOPIC), buffer
 
 
 def ros_arguments(remaps: Sequence[str]) -> list[str]:
@@ -107,6 +90,27 @@ def ros_arguments(remaps: Sequence[str]) -> list[str]:
                 f"--remap {rule!r}: a rule reads FROM:=TO, e.g. /points:=/ouster/points"
             )
     return ["--ros-args", *(a for rule in remaps for a in ("-r", rule))] if remaps else []
+
+
+def check_remaps(remaps: Sequence[str]) -> None:
+    """Raise :class:`ConfigError` for a remapping rule that rcl cannot parse."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    args = ros_arguments(remaps)
+    if not args:
+        return
+    context = rclpy.Context()
+    try:
+        rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    except RuntimeError as error:  # rcl's RCLError, naming the rule
+        if "remap rule" not in str(error):
+            raise
+        rule = str(error).partition("'-r ")[2].partition("'")[0]
+        raise ConfigError(
+            f"--remap {rule!r}: ROS cannot parse it (a topic name holds letters, digits, _ and /)"
+        ) from None
+    context.try_shutdown()
 
 
 def run_node(
@@ -142,7 +146,7 @@ def run_node(
         node = TerraNode(cfg, slot, odometry, stats, warnings, context)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node.node)
-        settings = WorkerSettings(r.points_topic)
+        settings = WorkerSettings(node.scans.topic_name)
         worker = ScanWorker(
             stream, slot, poses, node, stats, settings, node.now_ns, warnings, stamps_s
         )

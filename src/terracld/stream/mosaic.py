@@ -14,11 +14,13 @@ import numpy as np
 from terracld.data.ontology import Level
 from terracld.mapping.grid import LocalGrid
 
+RADIUS = 500.0  # m: the drive's neighbourhood, (1 km)² of 0.2 m cells at most: 25 MB
+
 
 class LevelMosaic:
     """``tiles[(ti, tj)]: (tile, tile)`` uint8 Level codes; tile (ti, tj) starts at cell ti·tile."""
 
-    def __init__(self, cell_size: float, radius: float, tile: int = 64) -> None:
+    def __init__(self, cell_size: float, radius: float = RADIUS, tile: int = 64) -> None:
         self.cell_size = cell_size  # m
         self.radius = radius  # m, tiles whose every cell is farther from the vehicle are dropped
         self.tile = tile  # cells a side
