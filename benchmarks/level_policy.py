@@ -85,13 +85,20 @@ def run_config(path: Path) -> TerraConfig:
 
     data = yaml.safe_load(path.read_text())
     data.pop("levels", None)
-    known = TerraConfig.model_fields
-    kept = {}
-    for name, section in data.items():
-        if name in known and isinstance(section, dict):
-            fields = known[name].annotation.model_fields
-            kept[name] = {k: v for k, v in section.items() if k in fields}
-    return TerraConfig.model_validate(kept)
+    return TerraConfig.model_validate(_known(data, TerraConfig))
+
+
+def _known(values: dict, model: type) -> dict:
+    """``values`` without the keys ``model`` (a pydantic model) has no field for, at every depth."""
+    out = {}
+    for key, value in values.items():
+        field = model.model_fields.get(key)
+        if field is None:
+            continue
+        section = field.annotation
+        nested = isinstance(section, type) and hasattr(section, "model_fields")
+        out[key] = _known(value, section) if nested and isinstance(value, dict) else value
+    return out
 
 
 def world_record(folder: Path) -> tuple[RecordedModel, dict, dict, dict]:
