@@ -5,7 +5,7 @@
 from __future__ import annotations
 
 import logging
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from terracld.ros2.maps import grid_payload, terrain_payload
 from terracld.ros2.messages import MessageFactory
@@ -13,6 +13,9 @@ from terracld.ros2.poses import OdometryBuffer, PoseSample, pose_matrix, stamp_n
 from terracld.ros2.slot import LatestSlot
 from terracld.ros2.stats import NodeStats, Throttle
 from terracld.stream.predictor import StreamResult
+
+if TYPE_CHECKING:
+    from terracld.config import TerraConfig
 
 log = logging.getLogger("terracld.ros2")
 
@@ -30,7 +33,7 @@ class TerraNode:
 
     def __init__(
         self,
-        cfg: Any,  # TerraConfig: the ros2 and stream sections
+        cfg: TerraConfig,  # the ros2 and stream sections
         slot: LatestSlot[Any],
         odometry: OdometryBuffer | None,  # None: no odometry subscription
         stats: NodeStats,

@@ -11,7 +11,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from terracld.errors import ConfigError, TerraError
 from terracld.io import atomic_write_text
@@ -20,6 +20,9 @@ from terracld.ros2.slot import LatestSlot
 from terracld.ros2.stats import NodeStats, Throttle
 from terracld.ros2.worker import ScanPoses, ScanWorker, WorkerSettings
 from terracld.stream.predictor import MapStream
+
+if TYPE_CHECKING:
+    from terracld.config import TerraConfig
 
 ROS_MISSING = "terracld ros2 needs the ROS 2 wheels: pip install 'terracld[ros2]' (or ./setup.sh)"
 SPIN_S = 0.1  # s, the executor's wait for work; a stop is seen within it
@@ -63,7 +66,7 @@ def write_latency(out_dir: Path, stats: NodeStats, stream: MapStream) -> dict:
     return summary
 
 
-def scan_poses(cfg: Any) -> tuple[ScanPoses, OdometryBuffer | None]:
+def scan_poses(cfg: TerraConfig) -> tuple[ScanPoses, OdometryBuffer | None]:
     """The scans' pose source of ``odometry.poses`` and the odometry buffer the node fills
     (None with KISS-ICP)."""
     t_body_lidar = cfg.vehicle.body_to_lidar()
@@ -114,7 +117,7 @@ def check_remaps(remaps: Sequence[str]) -> None:
 
 
 def run_node(
-    cfg: Any,  # TerraConfig
+    cfg: TerraConfig,
     stream: MapStream,
     out_dir: Path,
     quiet: bool = False,
