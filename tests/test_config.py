@@ -166,8 +166,9 @@ def test_a_retired_key_at_its_value_is_a_warning_and_set_otherwise_an_error(tmp_
     path.write_text("learning:\n  tau: 0.07\n  k: 6\ndata:\n  ros:\n    ros_distro: ros2_humble\n")
     with caplog.at_level("WARNING", logger="terracld.config"):
         assert load_config(path) == load_config(overrides=["learning.k=6"])
-    lines = [record.getMessage() for record in caplog.records]
-    assert len(lines) == 2 and all("not a setting" in line for line in lines)
+    (line,) = [record.getMessage() for record in caplog.records]
+    want = "ignored, fixed at the values given (docs/decisions/settings.md): "
+    assert line.endswith(want + "data.ros.ros_distro, learning.tau")
     with pytest.raises(
         ConfigError, match=r"^--set: learning.m_p: not a setting, fixed at 0.99 "
     ) as err:

@@ -403,8 +403,9 @@ RETIRED: dict[str, tuple[Any, str]] = {
 
 
 def _without_retired(tree: dict[str, Any], source: str) -> dict[str, Any]:
-    """``tree`` less the :data:`RETIRED` keys: a warning for one at its fixed value, a
-    ConfigError for one set to another."""
+    """``tree`` less the :data:`RETIRED` keys: one warning line for those at their fixed values,
+    a ConfigError for one set to another."""
+    ignored = []
     for key, (fixed, where) in RETIRED.items():
         *sections, name = key.split(".")
         path = [tree]
@@ -413,15 +414,22 @@ def _without_retired(tree: dict[str, Any], source: str) -> dict[str, Any]:
             path.append(node if isinstance(node, dict) else {})
         if name not in path[-1]:
             continue
-        value = path[-1][name]
-        said = f"{key}: not a setting, fixed at {fixed!r} ({where}; docs/decisions/settings.md)"
-        if value != fixed:
-            raise ConfigError(f"{source}: {said}")
-        log.warning("%s: %s: ignored", source, said)
+        if path[-1][name] != fixed:
+            raise ConfigError(
+                f"{source}: {key}: not a setting, fixed at {fixed!r} ({where}; "
+                "docs/decisions/settings.md)"
+            )
+        ignored.append(key)
         node = {k: v for k, v in path[-1].items() if k != name}
         for parent, section in zip(reversed(path[:-1]), reversed(sections), strict=True):
             node = {**parent, section: node}
         tree = node
+    if ignored:
+        log.warning(
+            "%s: ignored, fixed at the values given (docs/decisions/settings.md): %s",
+            source,
+            ", ".join(ignored),
+        )
     return tree
 
 
