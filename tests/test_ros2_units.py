@@ -658,6 +658,7 @@ def test_remapping_rules_rename_each_topic_of_the_node() -> None:
         node = TerraNode(TerraConfig(), LatestSlot(), OdometryBuffer(), stats, warnings, context)
         want = "/robot/points and /robot/odom in, /robot/terracld/levels and "
         assert node.topics == want + "/robot/terracld/terrain out"
+        assert "poses from /robot/odom" in stats.status_line()
         node.destroy()
     finally:
         rclpy.shutdown(context=context)

@@ -68,6 +68,7 @@ class TerraNode:
         self.poses = None
         if odometry is not None:
             self.poses = sub(Odometry, ODOM_TOPIC, self.on_odometry, odometry_qos)
+            stats.poses = self.poses.topic_name  # as remapped
 
     @property
     def topics(self) -> str:
