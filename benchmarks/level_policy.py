@@ -13,7 +13,7 @@ without predicting again. Prints:
 3. attribution, per world on the validation and the test route: the class table alone, with
    each per-cell stage, both, the rule-based baseline and the oracle of our partition.
 
-    .venv/bin/python benchmarks/level_policy.py BENCH_DIR [--json OUT.json]
+    .venv/bin/python benchmarks/level_policy.py BENCH_DIR [--real REAL_BENCH_DIR] [--json OUT.json]
 """
 
 from __future__ import annotations
@@ -101,9 +101,12 @@ def _known(values: dict, model: type) -> dict:
     return out
 
 
-def world_record(folder: Path) -> tuple[RecordedModel, dict, dict, dict]:
-    run = folder / "cld" / "runs" / "cld"
-    cfg = run_config(folder / "cld" / "config.yaml")
+def world_record(folder: Path, run: Path | None = None) -> tuple[RecordedModel, dict, dict, dict]:
+    """A world's recorded model, its cld and rule metrics and its scored cells: ``folder`` a
+    benchmark world's (``WORLD/{cld,rule}``) or, with ``run`` (the trained run's folder), a real
+    benchmark's ``experiment/``."""
+    run = run or folder / "cld" / "runs" / "cld"
+    cfg = run_config(run / "config.yaml")
     model = RecordedModel(
         CellTable.load(run / "key_cells.npz"),
         CellTable.load(run / "driven_cells.npz"),
@@ -150,12 +153,22 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("bench", type=Path)
     ap.add_argument("--json", type=Path)
+    ap.add_argument(
+        "--real",
+        type=Path,
+        help="a `terracld benchmark --real` folder: its validation sequences join as world "
+        "'real' (its test sequences are scored only)",
+    )
     args = ap.parse_args()
     worlds = sorted(p.parent.parent.name for p in args.bench.glob("*/cld/cells_validation.npz"))
     if not worlds:
         raise SystemExit(f"{args.bench}: no world with recorded cells (cld/cells_validation.npz)")
     cands = candidates()
     records = {w: world_record(args.bench / w) for w in worlds}
+    if args.real is not None:
+        real = args.real / "experiment"
+        records["real"] = world_record(real, real / "runs" / "cld")
+        worlds.append("real")
     val = {}
     for w, (model, cld, _, cells) in records.items():
         un = unpredicted_of(cld["validation"])
