@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Runs the tests marked `slow`, which the default suite leaves out (pyproject.toml's addopts:
-# -m 'not slow'): the kill-and-rerun fault injection of every resumable command, and the wheel
-# installed with its dependencies into an empty environment. Prints the tests it runs, the
+# -m 'not slow'): the kill-and-rerun fault injection of every resumable command, the demo run
+# from the wheel alone, and the wheel installed with its dependencies into an empty environment. Prints the tests it runs, the
 # pytest command, and a summary of each test's outcome (with the reason of each skip).
 #
 #   benchmarks/slow_tests.sh                 # every slow test

@@ -154,6 +154,25 @@ def tiny_world_3(tmp_path_factory) -> Path:
     return simulate_dataset(config, tmp_path_factory.mktemp("world3"), progress=False)
 
 
+@pytest.fixture(scope="session")
+def quick_model_3(tiny_world_3: Path, tmp_path_factory) -> Path:
+    """``model.pt`` of ``terracld train`` on ``tiny_world_3``'s training route with its world's
+    settings and ``benchmark --quick``'s model, without a student (read only: copy to change)."""
+    import subprocess
+    import sys
+
+    from terracld.experiment.benchmark import QUICK
+
+    run = tmp_path_factory.mktemp("quick_model_3")
+    sets = [a for s in [*QUICK.overrides, "distill.with_training=false"] for a in ("--set", s)]
+    args = ["train", tiny_world_3, "--seq", "00000", "--out", run, "-q"]
+    config = ["--config", tiny_world_3 / "world_config.yaml"]
+    cmd = [sys.executable, "-m", "terracld", *map(str, [*args, *config, *sets])]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    return run / "model.pt"
+
+
 KITTI = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "kitti-odometry-00"
 KITTI_PRESET = Path(__file__).resolve().parents[1] / "configs" / "kitti.yaml"
 

@@ -84,11 +84,13 @@ def test_help_lists_commands():
 
 @pytest.mark.timeout(1500)  # three full-size routes: minutes on a loaded 2-core machine
 def test_demo_runs_end_to_end_on_a_small_world(tmp_path: Path, monkeypatch):
-    """The demo needs no real frames: without them its third step says it is skipped."""
+    """The demo needs no real frames: without them its third and fourth steps say they are
+    skipped (``tests/test_real_check.py`` runs the fourth)."""
     from conftest import REAL_DATA
     from test_experiment import TINY
 
     monkeypatch.setenv("TERRACLD_REAL_DATA", str(tmp_path / "no-real-frames"))
+    monkeypatch.setenv("TERRACLD_REAL_KITTI", str(tmp_path / "no-real-scans"))
     sets = [arg for s in TINY for arg in ("--set", s)]
     args = [
         "demo",
@@ -113,9 +115,11 @@ def test_demo_runs_end_to_end_on_a_small_world(tmp_path: Path, monkeypatch):
         assert metrics["validation"]["frames"] == 3  # every 15th of 40
         assert "oracle" in metrics
     assert "3. skipped: no real RELLIS-3D frames at" in result.stdout
+    assert "4. skipped: no labelled SemanticKITTI scans at" in result.stdout
     assert not list((tmp_path / "demo").rglob("INCOMPLETE"))
     real = ["--real-data", REAL_DATA] if REAL_DATA.is_dir() else []
-    again = terracld(*args, *real, *sets, "-q", timeout=600)  # the simulation is reused
+    rule = [*args[: args.index("--methods")], "--methods", "rule"]
+    again = terracld(*rule, *real, *sets, "-q", timeout=600)  # the simulation is reused
     assert again.returncode == 0 and "reusing the simulated meadow world" in again.stdout
     if real:
         assert "grass" in again.stdout  # the real frames' summary

@@ -4,18 +4,14 @@
 from __future__ import annotations
 
 import json
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
-import torch
 import yaml
 
 import test_experiment
 from terracld.config import config_to_yaml, load_config
-from test_learning_cli import TINY, write_sequence
 
 RUN = [sys.executable, "-m", "terracld"]
 
@@ -71,41 +67,3 @@ def test_ablation_on_a_tiny_world(tiny_world: Path, tmp_path: Path):
     assert not list(out.rglob("INCOMPLETE")) and not list(out.rglob(".~*"))
     bad = terracld(*args, "--out", tmp_path / "b", "--groups", "lossy", *sets, "-q")
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
-
-
-def _wait_for(path: Path, process: subprocess.Popen, timeout: float = 300) -> None:
-    start = time.monotonic()
-    while not path.exists():
-        assert process.poll() is None, process.communicate()
-        assert time.monotonic() - start < timeout, f"{path} never appeared"
-        time.sleep(0.05)
-
-
-def test_train_resume_from_the_command_line_after_a_kill(tmp_path: Path):
-    write_sequence(tmp_path / "data")
-    sets = [a for s in TINY for a in ("--set", s)]
-    args = ["train", tmp_path / "data", "--seq", "00000", "--epochs", "3", *sets, "-q"]
-    full = terracld(*args, "--out", tmp_path / "full")
-    assert full.returncode == 0, full.stderr
-
-    out = tmp_path / "killed"
-    process = subprocess.Popen(
-        [*RUN, *map(str, args), "--out", str(out)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-    )
-    _wait_for(out / "checkpoint.pt", process)  # after the first epoch
-    process.send_signal(signal.SIGKILL)
-    process.wait()
-    if not (out / "model.pt").exists():  # killed in time (the run could have ended first)
-        assert (out / "INCOMPLETE").exists()
-    resumed = terracld(*args, "--out", out, "--resume")
-    assert resumed.returncode == 0, resumed.stderr
-    assert not (out / "INCOMPLETE").exists()
-    a = torch.load(tmp_path / "full" / "model.pt", weights_only=False)
-    b = torch.load(out / "model.pt", weights_only=False)
-    for key, value in a["state_dict"].items():
-        assert torch.equal(value, b["state_dict"][key]), key
-    assert a["levels"] == b["levels"]
-    assert [r["epoch"] for r in b["log"]] == [0, 1, 2]
-    assert [r["loss"] for r in a["log"]] == [r["loss"] for r in b["log"]]

@@ -162,14 +162,13 @@ def test_predict_and_classes_read_the_learn_folder(streamed, tiny_world_3, tmp_p
            "--out", tmp_path / "pred", "--no-png", "-q")  # fmt: skip
     with np.load(tmp_path / "pred" / "P_000008.npz") as z:
         assert list(z["levels"]) == list(record.levels) and (z["class"] != 255).any()
-    invoke("classes", model, "--data", tiny_world_3, "--seq", "00001", "--frames", "0:16:8",
+    invoke("classes", model.parent, "--data", tiny_world_3, "--seq", "00001", "--frames", "0:16:8",
            "--out", tmp_path / "classes", "-q")  # fmt: skip
     assert (tmp_path / "classes" / "levels.yaml").is_file()
 
 
 def test_stream_with_the_learn_folder_uses_its_student(streamed, tiny_world_3, tmp_path):
-    model = streamed / LEARN_DIR / "model.pt"
-    printed = invoke("stream", tiny_world_3, "--model", model, "--seq", "00001",
+    printed = invoke("stream", tiny_world_3, "--model", streamed / LEARN_DIR, "--seq", "00001",
                      "--frames", "0:4", "--out", tmp_path / "s", "--png-every", "0")  # fmt: skip
     assert "student" in printed
     with np.load(tmp_path / "s" / "P_000003.npz") as z:
@@ -198,6 +197,7 @@ def test_sigterm_ends_the_drive_and_leaves_the_model(streamed, tiny_world_3, tmp
         proc.kill()
     assert proc.returncode == 130 and "Traceback" not in stderr, stderr  # as Ctrl-C
     assert not (out / "P_000015.npz").exists()  # the drive was cut short
+    assert json.loads((out / "latency.json").read_text())["frames"] >= 9
     with np.load(out / "P_000001.npz") as z:  # the prior's student, before the first snapshot
         assert str(z["source"]) == "prior model"
         assert same_as_neighbour(z["confidence"], z["class"] != 255) < 0.2

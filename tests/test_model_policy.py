@@ -92,7 +92,9 @@ def test_without_the_cells_beside_it_the_models_policy_applies_with_a_warning(
     assert "vehicle.max_brush_height=0.5" in caplog.text and "key_cells.npz" in caplog.text
 
 
-def test_predict_with_a_policy_setting_refits_the_trained_models_table(tiny_world_3, tmp_path):
+def test_predict_with_a_policy_setting_refits_the_trained_models_table(
+    tiny_world_3, quick_model_3, tmp_path
+):
     """``terracld train`` then ``terracld predict --set levels.rigid_penetration=…``: the maps
     carry the class table fitted with that setting from the cells saved beside the model (every
     class rigid, so none is risky), and without ``--set`` the model's own."""
@@ -108,10 +110,7 @@ def test_predict_with_a_policy_setting_refits_the_trained_models_table(tiny_worl
         cmd = [sys.executable, "-m", "terracld", *map(str, args), *config, *sets]
         return subprocess.run(cmd, capture_output=True, text=True, timeout=300)
 
-    run = tmp_path / "run"
-    trained = terracld("train", tiny_world_3, "--seq", "00000", "--out", run, "-q")
-    assert trained.returncode == 0, trained.stderr
-    model = run / "model.pt"
+    model = quick_model_3
 
     def table(*extra: str) -> tuple[list[int], str]:
         out = tmp_path / f"pred{len(extra)}"

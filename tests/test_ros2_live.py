@@ -32,7 +32,7 @@ from terracld.ros2.transport import LARGE_SHM_PROFILE  # noqa: E402
 from terracld.stream.export import load_export  # noqa: E402
 
 PEERS = Path(__file__).with_name("ros2_live_peers.py")
-TRAIN, DRIVE = "00000", "00002"
+DRIVE = "00002"
 POINTS_TOPIC = "/sim/lidar/points"  # not the node's /points: --remap renames it
 # Skipped scans, each after a good one: ``frame:kind`` (ros2_live_peers.BAD_KINDS). The two
 # unreadable clouds lie farther apart than ros2.status_every_s, the period of a warning kind.
@@ -86,16 +86,9 @@ def world_rate(world: Path) -> float:
 
 
 @pytest.fixture(scope="module")
-def model(tiny_world_3: Path, tmp_path_factory) -> Path:
+def model(quick_model_3: Path) -> Path:
     """The tiny model of ``terracld benchmark --quick``, trained on the training route."""
-    from terracld.experiment.benchmark import QUICK
-
-    run = tmp_path_factory.mktemp("ros2_model")
-    sets = [a for s in [*QUICK.overrides, "distill.with_training=false"] for a in ("--set", s)]
-    config = ["--config", tiny_world_3 / "world_config.yaml"]
-    done = terracld("train", tiny_world_3, "--seq", TRAIN, "--out", run, "-q", *config, *sets)
-    assert done.returncode == 0, done.stderr
-    return run / "model.pt"
+    return quick_model_3
 
 
 @pytest.fixture(scope="module")

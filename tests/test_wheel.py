@@ -1,9 +1,11 @@
 """A wheel that works alone: ``pip wheel .`` builds it, and ``terracld demo`` runs from it.
 
 The wheel is built from a copy of the files a source distribution holds (``pyproject.toml``,
-``README.md``, ``src/``), installed into a fresh virtual environment, and ``terracld demo`` runs
-there from a folder outside the repository, with no ``PYTHONPATH``: nothing of the checkout can
-be imported, so a module or data file left out of the wheel fails the run.
+``README.md``, ``src/``) and installed into a fresh virtual environment. There, from a folder
+outside the repository and with no ``PYTHONPATH`` (nothing of the checkout can be imported), the
+installed package holds every module and data file of ``src/terracld`` and ``terracld config``
+runs; the ``slow`` tests run ``terracld demo`` there too (its numba kernels compile afresh in
+a new environment, most of a minute).
 
 So that this runs in seconds in the default suite, the fresh environment is given the pinned
 third-party packages already installed for the tests (one ``.pth`` line, which puts that
@@ -104,15 +106,41 @@ print("ok")
 """
 
 
-def test_the_wheel_alone_runs_the_demo(tmp_path: Path):
-    wheel = build_wheel(tmp_path)
-    python = fresh_venv(tmp_path, with_pip=False)
+def wheel_beside_the_test_packages(tmp: Path) -> Path:
+    """The python of a fresh environment holding the wheel, its pins met by the packages
+    installed for the tests."""
+    wheel = build_wheel(tmp)
+    python = fresh_venv(tmp, with_pip=False)
     (purelib,) = python.parent.parent.glob("lib/python*/site-packages")
     (purelib / "zz_test_dependencies.pth").write_text("\n".join(site.getsitepackages()) + "\n")
     pip = [sys.executable, "-m", "pip", "--disable-pip-version-check", "-q", "--python", python]
-    run(*pip, "install", "--no-deps", "--no-index", wheel, cwd=tmp_path)
-    assert run(python, "-c", PINS_MET, cwd=tmp_path).strip() == "ok"
-    demo_runs(python, tmp_path)
+    run(*pip, "install", "--no-deps", "--no-index", wheel, cwd=tmp)
+    assert run(python, "-c", PINS_MET, cwd=tmp).strip() == "ok"
+    return python
+
+
+def package_files(root: Path) -> set[str]:
+    junk = ("__pycache__", ".pyc", ".egg-info")
+    return {
+        p.relative_to(root).as_posix()
+        for p in root.rglob("*")
+        if p.is_file() and not any(j in p.as_posix() for j in junk)
+    }
+
+
+def test_the_wheel_holds_every_module_and_data_file(tmp_path: Path):
+    python = wheel_beside_the_test_packages(tmp_path)
+    where = run(python, "-c", "import terracld; print(terracld.__file__)", cwd=tmp_path)
+    installed = Path(where.strip()).parent
+    assert installed.is_relative_to(python.parent.parent), where  # the wheel's copy
+    assert package_files(installed) == package_files(REPO / "src" / "terracld")
+    printed = run(python.parent / "terracld", "config", cwd=tmp_path)
+    assert "learning:" in printed and "vehicle:" in printed
+
+
+@pytest.mark.slow
+def test_the_wheel_alone_runs_the_demo(tmp_path: Path):
+    demo_runs(wheel_beside_the_test_packages(tmp_path), tmp_path)
 
 
 PYPI = "https://pypi.org/simple"

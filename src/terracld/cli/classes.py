@@ -8,14 +8,14 @@ from typing import Annotated
 
 import typer
 
-from terracld.cli.common import OutOption, Shared, shared_options
+from terracld.cli.common import MODEL_HELP, OutOption, Shared, model_file, shared_options
 
 DEFAULT_FRAMES = 10  # frames spread along the sequence without --frames
 
 
 @shared_options()
 def classes(
-    model: Annotated[Path, typer.Argument(help="model.pt of a training run.")],
+    model: Annotated[Path, typer.Argument(callback=model_file, help=MODEL_HELP)],
     data: Annotated[Path, typer.Option("--data", "-d", help="Dataset root (or one sequence).")],
     seq: Annotated[
         str | None,

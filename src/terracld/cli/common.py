@@ -37,7 +37,23 @@ FramesOption = Annotated[
     str, typer.Option("--frames", "-f", help="Frames: all, 0-49, 0:2000:40, 1,5,9.")
 ]
 SeqOption = Annotated[str | None, typer.Option("--seq", "-s", help="Sequence.")]
-ModelOption = Annotated[Path, typer.Option("--model", "-m", help="model.pt of a training run.")]
+
+
+def model_file(path: Path | None) -> Path | None:
+    """``path``, or the ``model.pt`` inside it where ``path`` is a run's folder."""
+    if path is not None and path.is_dir() and (path / "model.pt").is_file():
+        return path / "model.pt"
+    return path
+
+
+MODEL_HELP = "model.pt of a training run (or the run's folder)."
+ModelOption = Annotated[Path, typer.Option("--model", "-m", callback=model_file, help=MODEL_HELP)]
+PriorOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--model", "-m", callback=model_file, help=MODEL_HELP[:-1] + "; with --learn: a prior."
+    ),
+]
 MapsOption = Annotated[
     Path | None, typer.Option("--maps", help="A build-maps folder holding F_t of the frames.")
 ]

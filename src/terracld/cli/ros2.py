@@ -8,7 +8,7 @@ from typing import Annotated, get_args
 
 import typer
 
-from terracld.cli.common import OutOption, Shared, shared_options
+from terracld.cli.common import OutOption, PriorOption, Shared, shared_options
 
 
 @dataclass(frozen=True)
@@ -22,10 +22,7 @@ class LiveDrive:
 
 @shared_options(reader=False, levels=True)
 def ros2(
-    model: Annotated[
-        Path | None,
-        typer.Option("--model", "-m", help="model.pt of a training run (with --learn: a prior)."),
-    ] = None,
+    model: PriorOption = None,
     out: OutOption = Path("ros2"),
     learn: Annotated[
         bool,

@@ -16,6 +16,7 @@ import typer
 from terracld.cli.common import (
     FramesOption,
     OutOption,
+    PriorOption,
     SeqOption,
     Shared,
     shared_options,
@@ -34,10 +35,7 @@ def stream(
     data: Annotated[
         Path, typer.Argument(help="Dataset root, sequence folder, ROS 1/2 bag or MCAP file.")
     ],
-    model: Annotated[
-        Path | None,
-        typer.Option("--model", "-m", help="model.pt of a training run (with --learn: a prior)."),
-    ] = None,
+    model: PriorOption = None,
     out: OutOption = Path("stream"),
     seq: SeqOption = None,
     frames: FramesOption = "all",

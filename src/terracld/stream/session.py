@@ -46,7 +46,9 @@ def run_stream(
     realtime: bool = False,  # pace the chosen frames at their stamps (else at once)
     on_frame: Callable[[StreamResult, LatencyLog], None] | None = None,
 ) -> LatencyLog:
-    """Stream ``chosen`` frames of ``sequence`` into ``outputs``; the latency of each stage."""
+    """Stream ``chosen`` frames of ``sequence`` into ``outputs``; the latency of each stage.
+    An interrupted stream (Ctrl-C, SIGTERM) still writes the global map and ``latency.json`` of
+    the frames it mapped."""
     has_poses = sequence.poses is not None
     feed = frames_to_feed(list(sequence.indices), chosen, predictor.feed.model.history, has_poses)
     wanted = set(chosen)
@@ -54,10 +56,21 @@ def run_stream(
     stamps_ns = frame_stamps_ns(sequence, rate) if sinks or realtime else {}
     log = LatencyLog(rate, paced=realtime)
     start = time.perf_counter()
-    with FileWriter() as writer:
-        run = StreamRun(predictor, outputs, sinks, writer, log, stamps_ns, realtime, on_frame)
-        last = run.loop(iter(sequence.frames(feed)), wanted, start)
-    log.wall_s = time.perf_counter() - start
+    run = None
+    try:
+        with FileWriter() as writer:
+            run = StreamRun(predictor, outputs, sinks, writer, log, stamps_ns, realtime, on_frame)
+            run.loop(iter(sequence.frames(feed)), wanted, start)
+    finally:
+        log.wall_s = time.perf_counter() - start
+        write_summaries(predictor, outputs, log, None if run is None else run.last)
+    return log
+
+
+def write_summaries(
+    predictor: MapStream, outputs: StreamOutputs, log: LatencyLog, last: StreamResult | None
+) -> None:
+    """The global map (where kept) and ``latency.json`` of the frames streamed so far."""
     out_dir, mosaic = outputs.out_dir, outputs.mosaic
     if mosaic is not None:
         body = None if last is None else last.pose @ np.linalg.inv(predictor.t_body_lidar)
@@ -67,7 +80,6 @@ def run_stream(
     if learn is not None:
         summary["learn"] = learn
     atomic_write_text(out_dir / "latency.json", json.dumps(summary, indent=2))
-    return log
 
 
 class FileWriter:
@@ -120,10 +132,10 @@ class StreamRun:
     stamps_ns: dict[int, int]  # frame -> stamp (ns), for the sinks and the pacing
     realtime: bool = False  # pace the chosen frames at their stamps (else at once)
     on_frame: Callable[[StreamResult, LatencyLog], None] | None = None
+    last: StreamResult | None = None  # the latest map
 
-    def loop(self, frames: Iterator[Any], wanted: set[int], start: float) -> StreamResult | None:
-        """Read, fuse and (for each chosen frame) predict and write, in order; the last map."""
-        last = None
+    def loop(self, frames: Iterator[Any], wanted: set[int], start: float) -> None:
+        """Read, fuse and (for each chosen frame) predict and write, in order."""
         paced: tuple[float, int] | None = None  # (wall s, stamp ns) of the first chosen frame
         while True:
             tic = time.perf_counter()
@@ -141,7 +153,7 @@ class StreamRun:
                 wait = paced[0] + (stamp - paced[1]) * 1e-9 - time.perf_counter()
                 if wait > 0:
                     time.sleep(wait)
-            result = last = self.predictor.step(frame)
+            result = self.last = self.predictor.step(frame)
             tic = time.perf_counter()
             self.write(result)
             for sink in self.sinks:
@@ -151,7 +163,6 @@ class StreamRun:
             self.log.wall_s = time.perf_counter() - start
             if self.on_frame is not None:
                 self.on_frame(result, self.log)
-        return last
 
     def write(self, result: StreamResult) -> None:
         """The map's export, its PNGs (every ``png_every``-th map) and the mosaic."""
