@@ -143,6 +143,50 @@ def write_rellis_sequence(
 
 
 @pytest.fixture(scope="session")
+def tiny_world(tmp_path_factory) -> Path:
+    """Two 16-scan routes of a small meadow, scanned at 2 Hz so that the vehicle moves 1 m/scan."""
+    from terracld.sim.config import quick_config
+    from terracld.sim.simulate import simulate_dataset
+
+    config = quick_config(seed=0, frames=16, sequences=2)
+    config.lidar.rate = 2.0
+    return simulate_dataset(config, tmp_path_factory.mktemp("world"), progress=False)
+
+
+STREAM_TINY = [
+    "grid.size=20.0",  # 100 x 100 cells
+    "patch.w=5",
+    "model.dim=8",
+    "model.depth=1",
+    "model.heads=2",
+    "learning.queue=256",
+    "learning.workers=0",
+    "learning.batch_size=4",
+    "learning.windows_per_frame=2",
+    "learning.key_frames=3",
+    "learning.warmup_epochs=0",
+    "labels.past_frames=4",
+    "labels.future_frames=4",
+]
+
+
+@pytest.fixture(scope="session")
+def stream_model(tiny_world: Path, tmp_path_factory) -> Path:
+    """``model.pt`` of one epoch on ``tiny_world``'s route 00000 with ``STREAM_TINY``, no
+    student (read only: copy to change)."""
+    from typer.testing import CliRunner
+
+    from terracld.cli.main import app
+
+    run = tmp_path_factory.mktemp("stream_model")
+    args = ["train", str(tiny_world), "--seq", "00000", "--out", str(run), "--epochs", "1"]
+    sets = [a for s in STREAM_TINY for a in ("--set", s)]
+    res = CliRunner().invoke(app, [*args, "--no-student", "-q", *sets])
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    return run / "model.pt"
+
+
+@pytest.fixture(scope="session")
 def tiny_world_3(tmp_path_factory) -> Path:
     """Training, validation and test routes (16 scans each at 2 Hz, 1 m a scan) of a small
     meadow: the protocol's three routes in a few seconds."""

@@ -10,7 +10,6 @@ from pathlib import Path
 
 import yaml
 
-import test_experiment
 from terracld.config import config_to_yaml, load_config
 
 RUN = [sys.executable, "-m", "terracld"]
@@ -41,10 +40,6 @@ def test_config_refuses_an_unknown_key():
     result = terracld("config", "--set", "learning.kk=6")
     assert result.returncode == 2 and "learning.kk: unknown key" in result.stderr
     assert "Traceback" not in result.stderr
-
-
-# test_experiment's module-scoped world: two 16-scan routes of a small meadow at 2 Hz
-tiny_world = test_experiment.tiny_world
 
 
 def test_ablation_on_a_tiny_world(tiny_world: Path, tmp_path: Path):

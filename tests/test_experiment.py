@@ -24,17 +24,6 @@ from terracld.experiment.split import Split
 TINY = list(QUICK.overrides)
 
 
-@pytest.fixture(scope="module")
-def tiny_world(tmp_path_factory) -> Path:
-    """Two 16-scan routes of a small meadow, scanned at 2 Hz so that the vehicle moves 1 m/scan."""
-    from terracld.sim.config import quick_config
-    from terracld.sim.simulate import simulate_dataset
-
-    config = quick_config(seed=0, frames=16, sequences=2)
-    config.lidar.rate = 2.0
-    return simulate_dataset(config, tmp_path_factory.mktemp("world"), progress=False)
-
-
 def test_experiment_scores_every_method_and_writes_the_outputs(tiny_world: Path, tmp_path: Path):
     config = load_config(overrides=TINY)
     result = run_experiment(

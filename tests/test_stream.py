@@ -13,6 +13,7 @@ import yaml
 from PIL import Image
 from typer.testing import CliRunner
 
+from conftest import STREAM_TINY
 from terracld.cli.main import app
 from terracld.config import load_config
 from terracld.data.ontology import Level
@@ -28,21 +29,7 @@ from terracld.stream.export import (
 )
 from terracld.stream.mosaic import LevelMosaic
 
-TINY = [
-    "grid.size=20.0",  # 100 x 100 cells
-    "patch.w=5",
-    "model.dim=8",
-    "model.depth=1",
-    "model.heads=2",
-    "learning.queue=256",
-    "learning.workers=0",
-    "learning.batch_size=4",
-    "learning.windows_per_frame=2",
-    "learning.key_frames=3",
-    "learning.warmup_epochs=0",
-    "labels.past_frames=4",
-    "labels.future_frames=4",
-]
+TINY = STREAM_TINY
 SETS = [a for s in TINY for a in ("--set", s)]
 FRAMES = "2:16:3"  # 2, 5, 8, 11, 14
 
@@ -54,23 +41,14 @@ def invoke(*args: str) -> str:
 
 
 @pytest.fixture(scope="module")
-def world(tmp_path_factory) -> Path:
+def world(tiny_world: Path) -> Path:
     """A 16-scan meadow route scanned at 2 Hz, so that the vehicle moves about 1 m a scan."""
-    from terracld.sim.config import quick_config
-    from terracld.sim.simulate import simulate_dataset
-
-    config = quick_config(seed=0, frames=16, sequences=2)
-    config.lidar.rate = 2.0
-    return simulate_dataset(config, tmp_path_factory.mktemp("world"), progress=False)
+    return tiny_world
 
 
 @pytest.fixture(scope="module")
-def model(world: Path, tmp_path_factory) -> Path:
-    run = tmp_path_factory.mktemp("run")
-    invoke(
-        "train", str(world), "--seq", "00000", "--out", str(run), "--epochs", "1", "--no-student"
-    )
-    return run / "model.pt"
+def model(stream_model: Path) -> Path:
+    return stream_model
 
 
 @pytest.fixture(scope="module")
