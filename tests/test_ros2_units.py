@@ -257,6 +257,10 @@ def test_take_waits_and_close_wakes_it():
     other: LatestSlot[str] = LatestSlot()
     other.put("waiting")
     assert other.close() is True and other.dropped == 1
+    drained: LatestSlot[str] = LatestSlot()
+    drained.put("last")
+    assert drained.close(drop_waiting=False) is False and drained.put("late") is False
+    assert drained.take(0) == "last" and drained.take(0) is None and drained.dropped == 0
 
 
 # -- counters ----------------------------------------------------------------------------------
@@ -428,6 +432,44 @@ def test_the_worker_thread_runs_until_the_slot_closes_and_keeps_an_error():
     broken.slot.put(xyz_cloud(10.05, [[1, 0, 0]]))
     broken.join(10)
     assert isinstance(broken.error, ZeroDivisionError) and not broken.thread.is_alive()
+
+
+def test_the_next_scans_pose_is_read_while_the_scan_before_is_stepped():
+    odometry = make_worker()[0].poses
+    asked: list[int] = []
+
+    class AskedPoses:
+        name = odometry.name
+
+        def lidar_pose(self, stamp_ns, points):
+            asked.append(stamp_ns)
+            return odometry.lidar_pose(stamp_ns, points)
+
+        def close(self) -> None:
+            pass
+
+    worker, stream, publisher, _ = worker_of(AskedPoses())
+    stepping, release = threading.Event(), threading.Event()
+
+    def step(scan):
+        stepping.set()
+        assert release.wait(10)
+        return FakeStream.step(stream, scan)
+
+    stream.step = step
+    worker.start()
+    worker.slot.put(xyz_cloud(10.05, [[1, 0, 0]]))
+    assert stepping.wait(10)
+    worker.slot.put(xyz_cloud(10.05, [[2, 0, 0]]))
+    deadline = time.monotonic() + 10
+    while len(asked) < 2 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert len(asked) == 2 and not publisher.published  # read ahead, the first still stepping
+    worker.slot.close()  # the scan read ahead is still stepped
+    release.set()
+    worker.join(10)
+    assert [s.index for s in stream.scans] == [0, 1] and len(publisher.published) == 2
+    assert worker.error is None and not worker.reader.is_alive()
 
 
 # -- KISS-ICP's poses, on the real KITTI scans --------------------------------------------------

@@ -41,14 +41,16 @@ class LatestSlot(Generic[Item]):
             item, self._item, self._full = self._item, None, False
             return item
 
-    def close(self) -> bool:
+    def close(self, drop_waiting: bool = True) -> bool:
         """Refuse further items and wake a waiting ``take``; an item already waiting is
-        dropped (counted); whether one was."""
+        dropped (counted) unless ``drop_waiting`` is False, when ``take`` still gives it;
+        whether one was dropped."""
         with self._changed:
             self._closed = True
-            dropped = self._full
+            dropped = self._full and drop_waiting
             self.dropped += dropped
-            self._item, self._full = None, False
+            if dropped:
+                self._item, self._full = None, False
             self._changed.notify_all()
             return dropped
 

@@ -1,6 +1,10 @@
-"""The worker thread: the latest scan, its pose, the stream's step, the publication. Stages as
+"""The worker: the latest scan, its pose, the stream's step, the publication. Stages as
 ``terracld stream``'s: ``read`` (decode, the pose: a wait for odometry or a registration), ``fuse``,
-``features``, ``predict``, ``write`` (build and publish); end to end: stamp to publication."""
+``features``, ``predict``, ``write`` (build and publish); end to end: stamp to publication.
+
+Two threads: the reader decodes each scan and waits for its pose while the stepper steps and
+publishes the scan before, so that a registration (KISS-ICP, in a process of its own) overlaps
+the previous scan's step. Each hands over through a :class:`LatestSlot`: the latest wins."""
 
 from __future__ import annotations
 
@@ -8,7 +12,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -44,7 +48,7 @@ class ScanPoses(Protocol):
 class LiveScan:
     """A scan as ``TerrainFeed.fuse`` and the stream read it."""
 
-    index: int  # scans stepped before this one
+    index: int  # scans stepped before this one (-1 until it is stepped)
     points: np.ndarray  # (N, 4) float32: x, y, z (m, LiDAR frame), intensity
     pose: np.ndarray  # (4, 4) T_WL, LiDAR -> world
     stamp_ns: int  # the PointCloud2's header stamp
@@ -55,8 +59,15 @@ class WorkerSettings:
     topic: str = "/points"
 
 
+@dataclass(frozen=True)
+class ReadScan:
+    scan: LiveScan
+    read_ms: float  # decoding and the pose
+
+
 class ScanWorker:
-    """Processes the latest scan of ``slot``, one at a time, until the slot is closed."""
+    """Processes the latest scan of ``slot``, one at a time, until the slot is closed: read
+    ahead (:meth:`read`) on one thread, stepped (:meth:`step`) on another."""
 
     def __init__(
         self,
@@ -80,27 +91,52 @@ class ScanWorker:
         self.warnings = warnings or Throttle(0.0)
         self.stamps_s = {} if stamps_s is None else stamps_s
         self.index = 0  # the next scan's index
-        self.error: Exception | None = None  # what ended the thread early
-        self.thread = threading.Thread(target=self.run, name="terracld-ros2-worker", daemon=True)
+        self.error: Exception | None = None  # what ended a thread early
+        self.ready: LatestSlot[ReadScan] = LatestSlot()  # read, not yet stepped
+        self.reader = threading.Thread(target=self.read_ahead, name="terracld-ros2-reader")
+        self.thread = threading.Thread(target=self.run, name="terracld-ros2-worker")
+        self.reader.daemon = self.thread.daemon = True
 
     def start(self) -> None:
+        self.reader.start()
         self.thread.start()
 
     def join(self, timeout_s: float | None = None) -> None:
-        self.thread.join(timeout_s)
+        end = None if timeout_s is None else time.monotonic() + timeout_s
+        for thread in (self.reader, self.thread):
+            thread.join(None if end is None else max(0.0, end - time.monotonic()))
 
-    def run(self) -> None:
-        """Process scans until the slot is closed; an exception ends it, kept in ``error``."""
+    def read_ahead(self) -> None:
+        """Read each scan of the slot until it is closed, then let the stepper finish the last
+        one read; an exception ends it, kept in ``error``."""
         try:
-            while True:
+            while self.error is None:
                 msg = self.slot.take(TAKE_WAIT_S)
                 if msg is None:
                     if self.slot.closed:
                         return
                     continue
-                self.process(msg)
+                read = self.read(msg)
+                if read is not None and self.ready.put(read):
+                    self.stats.count("dropped")
         except Exception as error:  # the main thread raises it
             self.error = error
+        finally:
+            self.ready.close(drop_waiting=False)
+
+    def run(self) -> None:
+        """Step each scan read until the reader ends; an exception ends it, kept in ``error``."""
+        try:
+            while self.error is None:
+                read = self.ready.take(TAKE_WAIT_S)
+                if read is None:
+                    if self.ready.closed:
+                        return
+                    continue
+                self.step(read)
+        except Exception as error:  # the main thread raises it
+            self.error = error
+            self.slot.close()
 
     def scan_of(self, msg: Any) -> LiveScan | None:
         """The scan of a PointCloud2 with its LiDAR pose; None (counted, warned) without."""
@@ -122,15 +158,22 @@ class ScanWorker:
                 "no_pose", f"{s.topic}: scan at {t_ns * 1e-9:.3f} s skipped: {error}"
             )
             return None
-        return LiveScan(self.index, cloud.points, pose, t_ns)
+        return LiveScan(-1, cloud.points, pose, t_ns)
 
-    def process(self, msg: Any) -> StreamResult | None:
-        """One PointCloud2 to its published maps; None when skipped."""
+    def read(self, msg: Any) -> ReadScan | None:
+        """The scan of a PointCloud2 with its pose and the time they took; None when skipped."""
         tic = time.perf_counter()
         scan = self.scan_of(msg)
-        if scan is None:
-            return None
-        read_ms = (time.perf_counter() - tic) * 1e3
+        return None if scan is None else ReadScan(scan, (time.perf_counter() - tic) * 1e3)
+
+    def process(self, msg: Any) -> StreamResult | None:
+        """One PointCloud2 to its published maps, on the caller's thread; None when skipped."""
+        read = self.read(msg)
+        return None if read is None else self.step(read)
+
+    def step(self, read: ReadScan) -> StreamResult:
+        """A scan read to its published maps."""
+        scan, read_ms = replace(read.scan, index=self.index), read.read_ms
         self.stamps_s[scan.index] = scan.stamp_ns * 1e-9
         self.stamps_s.pop(scan.index - STAMPS_KEPT, None)
         self.index += 1
