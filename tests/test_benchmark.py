@@ -3,24 +3,18 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 from terracld.experiment.benchmark import QUICK, finished_run, run_key, world_run, world_settings
 
 
-def terracld(*args: object) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "terracld", *map(str, args)], capture_output=True, text=True
-    )
+def test_quick_benchmark_writes_the_table_and_resumes(tmp_path: Path, capsys):
+    from test_faults import cli
 
-
-def test_quick_benchmark_writes_the_table_and_resumes(tmp_path: Path):
     out = tmp_path / "bench"
     args = ["benchmark", "--quick", "--worlds", "hills", "--out", out, "-q"]
-    first = terracld(*args, "--methods", "rule,cld")
-    assert first.returncode == 0, first.stderr
+    code, _, err = cli(capsys, *args, "--methods", "rule,cld")
+    assert code == 0, err
     table = json.loads((out / "benchmark.json").read_text())
     assert list(table["worlds"]) == ["hills"]
     for method in ("rule", "cld"):
@@ -37,10 +31,10 @@ def test_quick_benchmark_writes_the_table_and_resumes(tmp_path: Path):
     assert "per learned class" in text
     # Run again: the world and both finished runs are reused, the table is written again.
     (out / "benchmark.md").unlink()
-    again = terracld(*args, "--methods", "cld,rule")
-    assert again.returncode == 0, again.stderr
-    assert again.stdout.count("reusing the finished run") == 2
-    assert "hills: reused" in again.stdout
+    code, printed, err = cli(capsys, *args, "--methods", "cld,rule")
+    assert code == 0, err
+    assert printed.count("reusing the finished run") == 2
+    assert "hills: reused" in printed
     table = json.loads((out / "benchmark.json").read_text())
     assert list(table["worlds"]["hills"]["methods"]) == ["cld", "rule"]
     assert (out / "benchmark.md").is_file()
@@ -59,11 +53,12 @@ def test_quick_benchmark_writes_the_table_and_resumes(tmp_path: Path):
     )
 
 
-def test_benchmark_rejects_unknown_worlds_and_methods(tmp_path: Path):
+def test_benchmark_rejects_unknown_worlds_and_methods(tmp_path: Path, capsys):
+    from test_faults import cli
+
     for bad in (["--worlds", "desert"], ["--worlds", "checks,moon"], ["--methods", "magic"]):
-        result = terracld("benchmark", "--quick", "--out", tmp_path / "b", *bad)
-        assert result.returncode == 2 and "terracld: error:" in result.stderr
-        assert "Traceback" not in result.stderr
+        code, _, err = cli(capsys, "benchmark", "--quick", "--out", tmp_path / "b", *bad)
+        assert code == 2 and "terracld: error:" in err and "Traceback" not in err
 
 
 def test_check_worlds_carry_their_simulation_vehicle_and_table(tmp_path: Path):
@@ -99,11 +94,13 @@ def test_check_worlds_carry_their_simulation_vehicle_and_table(tmp_path: Path):
     assert world_settings("meadow", settings, None).vehicle.length == 1.52
 
 
-def test_quick_benchmark_on_a_check_world(tmp_path: Path):
+def test_quick_benchmark_on_a_check_world(tmp_path: Path, capsys):
+    from test_faults import cli
+
     out = tmp_path / "bench"
     args = ["benchmark", "--quick", "--worlds", "check8", "--methods", "rule", "--out", out]
-    result = terracld(*args, "-q")
-    assert result.returncode == 0, result.stderr
+    code, _, err = cli(capsys, *args, "-q")
+    assert code == 0, err
     table = json.loads((out / "benchmark.json").read_text())
     sim = table["worlds"]["check8"]["simulation"]
     assert (sim["seed"], sim["beams"], sim["frames"]) == (47, 40, 16)
