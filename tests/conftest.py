@@ -4,6 +4,7 @@ a terminal summary that counts those apart from the behaviour tests."""
 
 from __future__ import annotations
 
+import subprocess
 from collections import Counter
 from pathlib import Path
 
@@ -140,6 +141,30 @@ def write_rellis_sequence(
     elif isinstance(poses, np.ndarray):
         write_poses(seq / "poses.txt", poses)
     return seq
+
+
+def run_terracld(*args: object) -> subprocess.CompletedProcess:
+    """``terracld ARGS`` run in this process as the console script runs it (a fresh interpreter
+    would import torch and compile the numba kernels again): its status and what it printed."""
+    import contextlib
+    import io
+    import logging
+    import sys
+
+    from terracld.cli.main import main
+
+    argv, out, err = sys.argv, io.StringIO(), io.StringIO()
+    sys.argv = ["terracld", *map(str, args)]
+    code = 0
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            main()
+    except SystemExit as exc:  # anything else escaping main() is a traceback: the test fails
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    finally:
+        sys.argv = argv
+        logging.getLogger().handlers.clear()
+    return subprocess.CompletedProcess(sys.argv, code, out.getvalue(), err.getvalue())
 
 
 @pytest.fixture(scope="session")

@@ -10,16 +10,21 @@ from pathlib import Path
 
 import pytest
 
-from conftest import write_rellis_sequence
+from conftest import run_terracld, write_rellis_sequence
 
 
-def terracld(*args: str | Path, timeout: float = 120) -> subprocess.CompletedProcess:
+def terracld_process(*args: str | Path, timeout: float = 120) -> subprocess.CompletedProcess:
+    """``python -m terracld ARGS`` in an interpreter of its own."""
     return subprocess.run(
         [sys.executable, "-m", "terracld", *map(str, args)],
         capture_output=True,
         text=True,
         timeout=timeout,
     )
+
+
+def terracld(*args: str | Path) -> subprocess.CompletedProcess:
+    return run_terracld(*args)
 
 
 def assert_one_line_error(result: subprocess.CompletedProcess, needle: str) -> None:
@@ -78,7 +83,7 @@ def test_missing_dataset(tmp_path: Path):
 
 
 def test_help_lists_commands():
-    result = terracld("--help")
+    result = terracld_process("--help")
     assert result.returncode == 0 and "info" in result.stdout
 
 
@@ -105,7 +110,7 @@ def test_demo_runs_end_to_end_on_a_small_world(tmp_path: Path, monkeypatch):
         "--methods",
         "rule,cld",
     ]
-    result = terracld(*args, *sets, "-q", timeout=900)  # three full-size routes
+    result = terracld(*args, *sets, "-q")  # three full-size routes
     assert result.returncode == 0, result.stderr
     experiment = tmp_path / "demo" / "experiment"
     assert (experiment / "report.md").is_file() and (experiment / "config.yaml").is_file()
@@ -119,7 +124,7 @@ def test_demo_runs_end_to_end_on_a_small_world(tmp_path: Path, monkeypatch):
     assert not list((tmp_path / "demo").rglob("INCOMPLETE"))
     real = ["--real-data", REAL_DATA] if REAL_DATA.is_dir() else []
     rule = [*args[: args.index("--methods")], "--methods", "rule"]
-    again = terracld(*rule, *real, *sets, "-q", timeout=600)  # the simulation is reused
+    again = terracld(*rule, *real, *sets, "-q")  # the simulation is reused
     assert again.returncode == 0 and "reusing the simulated meadow world" in again.stdout
     if real:
         assert "grass" in again.stdout  # the real frames' summary
@@ -216,7 +221,7 @@ def test_the_full_demo_gives_the_readmes_figures(tmp_path: Path):
 
     figures = readme_demo_figures(README.read_text())
     out = tmp_path / "demo"
-    result = terracld("demo", "--out", out, "-q", timeout=3300)
+    result = terracld_process("demo", "--out", out, "-q", timeout=3300)
     assert result.returncode == 0, result.stderr
     kitti = default_real_kitti()
     with_real = kitti is not None and kitti.is_dir()

@@ -1,22 +1,20 @@
-"""Command-line paths run as a user runs them: ``config``, ``ablation`` on a tiny world, and
-``train --resume`` after the process was killed."""
+"""Command-line paths run as the console script runs them: ``config`` and ``ablation`` on a tiny
+world."""
 
 from __future__ import annotations
 
 import json
 import subprocess
-import sys
 from pathlib import Path
 
 import yaml
 
+from conftest import run_terracld
 from terracld.config import config_to_yaml, load_config
 
-RUN = [sys.executable, "-m", "terracld"]
 
-
-def terracld(*args: str | Path, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([*RUN, *map(str, args)], capture_output=True, text=True, timeout=timeout)
+def terracld(*args: str | Path) -> subprocess.CompletedProcess:
+    return run_terracld(*args)
 
 
 def test_config_prints_writes_and_reads_back(tmp_path: Path):

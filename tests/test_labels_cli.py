@@ -1,24 +1,18 @@
-"""``terracld label`` and ``terracld ground-truth`` end to end, in a subprocess."""
+"""``terracld label`` and ``terracld ground-truth`` end to end, as the console script runs them."""
 
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 
-from conftest import straight_poses, write_rellis_sequence
+from conftest import run_terracld, straight_poses, write_rellis_sequence
 from terracld.labels.store import load_grid_map
 
 
 def terracld(*args: str | Path) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "terracld", *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    return run_terracld(*args)
 
 
 def test_label_writes_masks_pictures_and_config(tmp_path: Path):
