@@ -60,14 +60,14 @@ def test_readers_level_a_tilted_sequence_and_say_so(tmp_path: Path, caplog):
 
 def test_commands_say_that_they_level_a_tilted_frame(tmp_path: Path):
     import subprocess
-    import sys
 
     tilted = tilt_poses(straight_poses(4), math.radians(12.0), axis=(0.0, 1.0, 0.0))
     write_rellis_sequence(tmp_path, poses=tilted, n_frames=4)
 
     def info(*extra: str) -> subprocess.CompletedProcess:
-        cmd = [sys.executable, "-m", "terracld", "info", str(tmp_path), *extra]
-        return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        from conftest import run_terracld
+
+        return run_terracld("info", tmp_path, *extra)
 
     said = info()
     assert said.returncode == 0 and "tilted 12.0°" in said.stderr, said.stderr

@@ -239,18 +239,15 @@ def test_scans_outside_the_pose_span_take_the_nearest_pose_up_to_a_limit(tmp_pat
 
 
 def test_convert_and_info_accept_a_bag(tmp_path: Path):
-    import subprocess
-    import sys
 
     bag = write_bag(tmp_path / "drive", "ros2-mcap")
-    run = [sys.executable, "-m", "terracld"]
-    info = subprocess.run([*run, "info", bag, "-q"], capture_output=True, text=True)
+    from conftest import run_terracld
+
+    info = run_terracld("info", bag, "-q")
     assert info.returncode == 0, info.stderr
     assert "drive" in info.stdout and "route" in info.stdout
     out = tmp_path / "as-rellis"
-    conv = subprocess.run(
-        [*run, "convert", bag, "--out", out, "-q"], capture_output=True, text=True
-    )
+    conv = run_terracld("convert", bag, "--out", out, "-q")
     assert conv.returncode == 0, conv.stderr
     converted = open_dataset(out).sequence("00000")
     assert converted.indices == list(range(N_SCANS))

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -107,10 +105,9 @@ def test_methods_table_has_the_papers_columns():
 
 
 def test_cli_experiment_and_its_errors(tiny_world: Path, tmp_path: Path):
+    from conftest import run_terracld
+
     run = [
-        sys.executable,
-        "-m",
-        "terracld",
         "experiment",
         "--data",
         str(tiny_world),
@@ -123,12 +120,7 @@ def test_cli_experiment_and_its_errors(tiny_world: Path, tmp_path: Path):
         "-q",
     ]
     sets = [arg for s in TINY for arg in ("--set", s)]
-    ok = subprocess.run(
-        [*run, "--method", "rule", "--out", str(tmp_path / "a"), *sets],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    ok = run_terracld(*run, "--method", "rule", "--out", tmp_path / "a", *sets)
     assert ok.returncode == 0, ok.stderr
     saved = json.loads((tmp_path / "a" / "metrics.json").read_text())  # one method: OUT/
     assert saved["method"] == "rule" and saved["frames"] == 2
@@ -139,32 +131,19 @@ def test_cli_experiment_and_its_errors(tiny_world: Path, tmp_path: Path):
     abl.mkdir()
     k_rows = {f"k{k}": {"pa": 0.5 + k / 100, "miou": 0.25 + k / 100} for k in (2, 4)}
     (abl / "ablation.json").write_text(json.dumps({"loss": {"cls": k_rows["k2"]}, "k": k_rows}))
-    with_abl = subprocess.run(
-        [*run, "--method", "rule", "--out", str(tmp_path / "c"), "--ablation", str(abl), *sets],
-        capture_output=True,
-        text=True,
-        timeout=300,
+    with_abl = run_terracld(
+        *[*run, "--method", "rule", "--out", str(tmp_path / "c"), "--ablation", str(abl), *sets]
     )
     assert with_abl.returncode == 0, with_abl.stderr
     report = (tmp_path / "c" / "report.md").read_text()
     assert "| 4 | 0.5400 | 0.2900 |" in report and "| F | LW-Transformer | L_cls | 0.5200" in report
     assert (tmp_path / "c" / "k_plot.png").stat().st_size > 0
     (abl / "ablation.json").write_text(json.dumps({"k": {"k2": {"pa": "high"}}}))
-    broken = subprocess.run(
-        [*run, "--out", str(tmp_path / "d"), "--ablation", str(abl)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    broken = run_terracld(*run, "--out", tmp_path / "d", "--ablation", abl)
     assert broken.returncode == 2 and "Traceback" not in broken.stderr
     assert "ablation.json: k/k2: no PA and mIoU figures" in broken.stderr
     assert not (tmp_path / "d").exists()  # refused before anything ran
-    bad = subprocess.run(
-        [*run, "--method", "magic", "--out", str(tmp_path / "b")],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    bad = run_terracld(*run, "--method", "magic", "--out", tmp_path / "b")
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
     assert "unknown method 'magic'" in bad.stderr
 

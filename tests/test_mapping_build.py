@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 import zipfile
 from pathlib import Path
 
@@ -91,10 +90,10 @@ def test_cli_build_maps(tmp_path: Path):
     data = write_drive(tmp_path / "data", n_frames=3)
     out, packed = tmp_path / "maps", tmp_path / "packed"
     sets = [a for s in SMALL_MAP for a in ("--set", s)]
-    cmd = [sys.executable, "-m", "terracld", "build-maps", str(data), "--seq", "00000"]
+    from conftest import run_terracld
 
     def run(*args: str) -> subprocess.CompletedProcess:
-        return subprocess.run([*cmd, *args], capture_output=True, text=True, timeout=120)
+        return run_terracld("build-maps", data, "--seq", "00000", *args)
 
     result = run("--frames", "1-2", "--out", str(out), "--kind", "m_bev", "--no-png", "-q", *sets)
     assert result.returncode == 0, result.stderr

@@ -99,7 +99,6 @@ def test_predict_with_a_policy_setting_refits_the_trained_models_table(
     carry the class table fitted with that setting from the cells saved beside the model (every
     class rigid, so none is risky), and without ``--set`` the model's own."""
     import subprocess
-    import sys
 
     from terracld.experiment.benchmark import QUICK
 
@@ -107,8 +106,9 @@ def test_predict_with_a_policy_setting_refits_the_trained_models_table(
     config = ["--config", str(tiny_world_3 / "world_config.yaml")]
 
     def terracld(*args: object) -> subprocess.CompletedProcess:
-        cmd = [sys.executable, "-m", "terracld", *map(str, args), *config, *sets]
-        return subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        from conftest import run_terracld
+
+        return run_terracld(*args, *config, *sets)
 
     model = quick_model_3
 

@@ -253,7 +253,6 @@ def test_a_recording_without_poses_trains_on_kiss_icps(tmp_path: Path, kitti: Pa
     on KISS-ICP's poses, and the output says they are estimated; without the setting the same
     recording is refused for want of poses."""
     import subprocess
-    import sys
 
     from terracld.experiment.benchmark import QUICK
 
@@ -265,8 +264,9 @@ def test_a_recording_without_poses_trains_on_kiss_icps(tmp_path: Path, kitti: Pa
 
     def train(out: Path, *extra: str) -> subprocess.CompletedProcess:
         args = ["train", tmp_path / "data", "--seq", "00", "--out", out, "-q"]
-        cmd = [sys.executable, "-m", "terracld", *map(str, args), "--config", str(KITTI_PRESET)]
-        return subprocess.run([*cmd, *sets, *extra], capture_output=True, text=True, timeout=300)
+        from conftest import run_terracld
+
+        return run_terracld(*args, "--config", KITTI_PRESET, *sets, *extra)
 
     refused = train(tmp_path / "without")
     assert refused.returncode != 0 and "poses" in refused.stderr
