@@ -16,7 +16,6 @@ import json
 import math
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -113,12 +112,9 @@ def rewrite_route_truth(folder: Path) -> None:
 
 
 def terracld(*args: object) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "terracld", *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    from conftest import run_terracld
+
+    return run_terracld(*args)
 
 
 def run_cld(data: Path, out: Path) -> dict[str, Any]:

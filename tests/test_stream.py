@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +11,7 @@ import yaml
 from PIL import Image
 from typer.testing import CliRunner
 
-from conftest import STREAM_TINY
+from conftest import STREAM_TINY, run_terracld
 from terracld.cli.main import app
 from terracld.config import load_config
 from terracld.data.ontology import Level
@@ -196,10 +194,9 @@ def test_a_bag_streams_like_its_rellis_twin(model: Path, tmp_path: Path):
 
 
 def test_a_bad_model_path_is_one_line(world: Path, tmp_path: Path):
-    res = subprocess.run(
-        [sys.executable, "-m", "terracld", "stream", str(world), "--model",
-         str(tmp_path / "nope.pt"), "--out", str(tmp_path / "o")],
-        capture_output=True, text=True, timeout=120,
+    res = run_terracld(
+        "stream", str(world), "--model",
+        str(tmp_path / "nope.pt"), "--out", str(tmp_path / "o"),
     )  # fmt: skip
     assert res.returncode == 2
     assert res.stderr.strip().count("\n") == 0 and "model file not found" in res.stderr
@@ -219,11 +216,10 @@ def student(world: Path, model: Path, tmp_path_factory) -> Path:
 def test_a_student_no_better_than_one_class_everywhere_is_refused(
     world: Path, model: Path, tmp_path: Path
 ):
-    res = subprocess.run(
-        [sys.executable, "-m", "terracld", "distill", str(world), "--model", str(model),
-         "--seq", "00000", "--val-seq", "00001", "--frames", "0:16:3", "--val-frames", "0:16:5",
-         "--epochs", "1", "--out", str(tmp_path), "-q"],
-        capture_output=True, text=True, timeout=300,
+    res = run_terracld(
+        "distill", str(world), "--model", str(model),
+        "--seq", "00000", "--val-seq", "00001", "--frames", "0:16:3", "--val-frames", "0:16:5",
+        "--epochs", "1", "--out", str(tmp_path), "-q",
     )  # fmt: skip
     assert res.returncode == 2 and res.stderr.strip().count("\n") == 0, res.stderr
     assert "not written" in res.stderr and "most common class" in res.stderr
@@ -272,10 +268,9 @@ def test_the_teacher_stays_available_beside_a_student(
 
 
 def test_asking_for_a_missing_student_is_one_line(world: Path, model: Path, tmp_path: Path):
-    res = subprocess.run(
-        [sys.executable, "-m", "terracld", "stream", str(world), "--model", str(model),
-         "--out", str(tmp_path / "o"), "--set", "stream.predictor=student", "-q"],
-        capture_output=True, text=True, timeout=120,
+    res = run_terracld(
+        "stream", str(world), "--model", str(model),
+        "--out", str(tmp_path / "o"), "--set", "stream.predictor=student", "-q",
     )  # fmt: skip
     assert res.returncode == 2
     assert res.stderr.strip().count("\n") == 0 and "student file not found" in res.stderr
