@@ -379,11 +379,9 @@ def test_a_key_frame_is_labelled_once_the_vehicle_has_left_its_map(tiny_world_3)
 
 
 def test_stream_without_a_model_needs_learn(tiny_world_3, tmp_path):
-    import subprocess
-    import sys
+    from conftest import run_terracld
 
-    args = [sys.executable, "-m", "terracld", "stream", str(tiny_world_3), "--out", str(tmp_path)]
-    res = subprocess.run(args, capture_output=True, text=True, timeout=120)
+    res = run_terracld("stream", tiny_world_3, "--out", tmp_path)
     assert res.returncode == 2 and res.stderr.strip().count("\n") == 0, res.stderr
     assert "--model" in res.stderr and "--learn" in res.stderr
 
