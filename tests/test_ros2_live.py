@@ -67,9 +67,10 @@ def ros_env(domain: int, profile: Path | None = None) -> dict[str, str]:
     return env
 
 
-def terracld(*args: object, timeout: float = 300) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "terracld", *map(str, args)]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+def terracld(*args: object) -> subprocess.CompletedProcess:
+    from conftest import run_terracld
+
+    return run_terracld(*args)
 
 
 def drive_frames(world: Path) -> list[int]:
