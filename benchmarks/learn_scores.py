@@ -146,6 +146,20 @@ def as_the_loop(entry: dict[str, Any], folder: Path, cfg: TerraConfig) -> Scored
     return Scored(p, student, "student" if student is not None else f"teacher /{p.stride}")
 
 
+def end_of_drive(folder: Path, cfg: TerraConfig) -> Scored:
+    """The drive's ``model.pt`` in ``folder`` (``OUT/learn``) as ``terracld stream --model``
+    classifies with it: the student beside it, else its teacher tiled at the loop's stride."""
+    from terracld.learning.predictor import Predictor
+    from terracld.learning.student_model import STUDENT_DTYPE
+    from terracld.stream.learner import loop_stride
+    from terracld.stream.predictor import checked_student
+
+    p = Predictor.load(folder / "model.pt", cfg, loop_stride(cfg))
+    path = folder / "student.pt"
+    student = checked_student(path, p.record, STUDENT_DTYPE) if path.is_file() else None
+    return Scored(p, student, "student" if student is not None else f"teacher /{p.stride}")
+
+
 def score(
     cfg: TerraConfig, data: Path, test_step: int, rule: Any, models: dict[str, Scored]
 ) -> dict[str, dict[str, Any]]:

@@ -27,7 +27,9 @@ snapshot's mIoU over the fully trained offline model's (targets: ≥ 0.90 after 
 after 300 s), over the offline model's at the same epochs, and the oracle mIoU of its classes
 over the offline model's oracle mIoU; then the loop's p95 and maximum over the LiDAR period
 (the learner runs through the whole drive; targets ≤ 1.0 and ≤ 1.5), frames not streamed and
-messages to the learner dropped. Writes DIR/learn.json, DIR/learn.md, DIR/learn_curve.png.
+messages to the learner dropped; per seed, the drive's ``OUT/learn/model.pt`` (as ``stream
+--model`` classifies with it) against its last snapshot (target: within 0.02 mIoU). Writes
+DIR/learn.json, DIR/learn.md, DIR/learn_curve.png.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ from learn_scores import (
     SCORED_SEQ,
     as_the_loop,
     at_mark,
+    end_of_drive,
     offline_inputs,
     ratio,
     score,
@@ -54,6 +57,8 @@ from learn_scores import (
 )
 
 RATE = 10.0  # Hz, the simulated LiDAR's
+END = "end of drive"  # the drive's OUT/learn/model.pt (and student.pt)
+END_GAP = 0.02  # mIoU: the end-of-drive model within this of the last snapshot's (a target)
 TARGETS = {60: 0.90, 300: 0.97}  # mark (s) -> online / offline mIoU to reach
 P95_MAX, PEAK_MAX = 1.0, 1.5  # loop latency over the LiDAR period: p95, maximum
 
@@ -104,6 +109,7 @@ def run_seed(folder: Path, seed: int, seconds: float, test_step: int, sets: list
     del inputs
     models = {f"offline @{r}": teacher(path, cfg) for r, path in sorted(offline.items())}
     models |= {f"snapshot {e['snapshot']}": as_the_loop(e, learn / "learn", cfg) for e in entries}
+    models[END] = end_of_drive(learn / "learn", cfg)
     tic = time.perf_counter()
     scores = score(cfg, data, test_step, rule, models)
     times["score_s"] = time.perf_counter() - tic
@@ -179,9 +185,11 @@ def seed_table(run: dict) -> list[str]:
             f"{f3(r['to_offline'])} | {f3(r['same_rounds']['miou'])} | {f3(r['to_same_rounds'])} "
             f"| {f3(m['oracle_miou'])} | {f3(r['oracle_to_offline'])} | `{m['levels']}` |"
         )
-    for name in [k for k in s if k.startswith("offline")] + ["rule"]:
+    for name in [k for k in s if k.startswith("offline")] + [k for k in s if k == END] + ["rule"]:
         m = s[name]
-        what = f"{name} epochs" if name.startswith("offline") else "rule-based (floor)"
+        what = {END: "end of drive: OUT/learn/model.pt", "rule": "rule-based (floor)"}.get(
+            name, f"{name} epochs"
+        )
         oracle = ("–", "–")
         if "oracle_miou" in m:
             oracle = (f3(m["oracle_miou"]), f3(ratio(m["oracle_miou"], base["oracle_miou"])))
@@ -192,6 +200,13 @@ def seed_table(run: dict) -> list[str]:
             f"`{m.get('levels', '')}` |"
         )
     loop = loop_figures(run)
+    rows = snapshot_rows(run)
+    if END in s and rows:
+        gap = s[END]["miou"] - rows[-1]["score"]["miou"]
+        lines += [
+            "",
+            f"end of drive − last snapshot: mIoU {gap:+.4f} (target within ±{END_GAP})",
+        ]
     lines += [
         "",
         f"loop: p95 {loop['p95']:.2f}, max {loop['max']:.2f} of the period (targets ≤ "
