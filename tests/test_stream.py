@@ -200,6 +200,9 @@ def test_a_bad_model_path_is_one_line(world: Path, tmp_path: Path):
     )  # fmt: skip
     assert res.returncode == 2
     assert res.stderr.strip().count("\n") == 0 and "model file not found" in res.stderr
+    res = run_terracld("stream", world, "--model", tmp_path, "--out", tmp_path / "o")
+    assert res.returncode == 2 and res.stderr.strip().count("\n") == 0
+    assert "a folder without model.pt" in res.stderr
 
 
 @pytest.fixture(scope="module")

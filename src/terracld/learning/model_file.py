@@ -144,6 +144,8 @@ def load_model(path: str | Path) -> tuple[torch.nn.Module, ModelRecord]:
     path = Path(path)
     if not path.exists():
         raise InputError(path, "model file not found")
+    if path.is_dir():
+        raise InputError(path, "a folder without model.pt (a training run's folder holds one)")
     require_complete(path.parent, "training run")
     hint = " (a checkpoint.pt is not a model.pt)"
     blob = read_torch_file(path, MODEL_FORMAT, "model file", hint)
