@@ -46,6 +46,17 @@ def model_file(path: Path | None) -> Path | None:
     return path
 
 
+def require_model_file(path: Path) -> None:
+    """Raise a one-line InputError unless ``path`` is a file (``model_file`` has resolved a
+    run's folder)."""
+    from terracld.errors import InputError
+
+    if path.is_dir():
+        raise InputError(path, "a folder without model.pt (a training run's folder holds one)")
+    if not path.is_file():
+        raise InputError(path, "model file not found")
+
+
 MODEL_HELP = "model.pt of a training run (or the run's folder)."
 ModelOption = Annotated[Path, typer.Option("--model", "-m", callback=model_file, help=MODEL_HELP)]
 PriorOption = Annotated[

@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from terracld.cli.common import ModelOption, Shared, shared_options
+from terracld.cli.common import ModelOption, Shared, require_model_file, shared_options
 
 TRAIN_FRAMES = "0:100000:10"  # every 10th frame of the training drive: 1 s apart at 10 Hz
 
@@ -55,7 +55,6 @@ def distill(
     from terracld.cli.common import open_data, require_folder, setup_logging
     from terracld.cli.experiment import rich_progress
     from terracld.data.selection import parse_selection
-    from terracld.errors import InputError
     from terracld.experiment.distill import (
         DistillRun,
         Route,
@@ -68,8 +67,7 @@ def distill(
 
     setup_logging()
     cfg = shared.resolve()
-    if not model.is_file():
-        raise InputError(model, "model file not found")
+    require_model_file(model)
     cfg = with_model_settings(cfg, model)
     out = out if out is not None else model.parent
     require_folder(out)

@@ -8,7 +8,7 @@ from typing import Annotated, get_args
 
 import typer
 
-from terracld.cli.common import OutOption, PriorOption, Shared, shared_options
+from terracld.cli.common import OutOption, PriorOption, Shared, require_model_file, shared_options
 
 
 @dataclass(frozen=True)
@@ -62,7 +62,7 @@ def ros2(
 
     from terracld.cli.common import require_folder, setup_logging
     from terracld.config import OdometryConfig, write_resolved_config
-    from terracld.errors import ConfigError, InputError
+    from terracld.errors import ConfigError
     from terracld.ros2.node import ODOM_TOPIC, POINTS_TOPIC
     from terracld.ros2.run import check_remaps, require_ros, run_node
 
@@ -73,8 +73,8 @@ def ros2(
     if odometry is not None and odometry not in sources:
         raise ConfigError(f"--odometry: {odometry!r} is not one of {', '.join(sources)}")
     cfg = shared.resolve(*([f"odometry.poses={odometry}"] if odometry else []))
-    if model is not None and not model.is_file():
-        raise InputError(model, "model file not found")
+    if model is not None:
+        require_model_file(model)
     require_folder(out)
     require_ros()
     check_remaps(remap or ())

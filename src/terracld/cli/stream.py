@@ -19,6 +19,7 @@ from terracld.cli.common import (
     PriorOption,
     SeqOption,
     Shared,
+    require_model_file,
     shared_options,
 )
 
@@ -138,12 +139,11 @@ def check_options(
 
 def stream_config(shared: Shared, model: Path | None):
     """The resolved configuration, with the settings ``model`` fixes (its run's config.yaml)."""
-    from terracld.errors import InputError
     from terracld.learning.model_settings import with_model_settings
 
     cfg = shared.resolve()
-    if model is not None and not model.is_file():
-        raise InputError(model, "model file not found")
+    if model is not None:
+        require_model_file(model)
     if model is not None:
         cfg = with_model_settings(cfg, model)
     return cfg
