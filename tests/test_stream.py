@@ -80,6 +80,7 @@ def test_streaming_gives_the_batch_maps(world: Path, model: Path, batch: Path, t
     summary = json.loads((tmp_path / "latency.json").read_text())
     assert summary["frames"] == 5 and summary["lidar_rate_hz"] == 10.0
     assert set(summary["stages"]) == {"read", "fuse", "features", "predict", "write", "total"}
+    assert sorted(f["frame"] for f in summary["slowest"]) == [2, 5, 8, 11, 14]
     assert sorted(p.name for p in (tmp_path / "png").iterdir()) == [
         f"map_{f:06d}{ext}" for f in (2, 8, 14) for ext in (".png", ".yaml", "_cost.png")
     ]
@@ -98,6 +99,9 @@ def test_latency_gives_p99_and_max_and_keeps_up_only_with_p95_within_the_period(
     assert total["p99_ms"] == pytest.approx(112.0) and total["median_ms"] == 40.0
     assert summary["stages"]["read"]["max_ms"] == 0.0
     assert not summary["keeps_up"] and summary["frames_over_period"] == 10
+    slowest = summary["slowest"]
+    assert [f["position"] for f in slowest] == [90, 91, 92, 93, 94]
+    assert slowest[0]["total_ms"] == 112.0 and slowest[0]["stages_ms"]["predict"] == 112.0
     log.paced = True  # paced at the stamps: the same rule
     assert not log.summary()["keeps_up"]
     fast = LatencyLog(10.0)

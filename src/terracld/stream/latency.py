@@ -9,6 +9,8 @@ import numpy as np
 
 from terracld.stream.predictor import STAGES
 
+SLOWEST = 5  # frames listed in the summary, slowest first
+
 
 @dataclass
 class LatencyLog:
@@ -17,14 +19,30 @@ class LatencyLog:
     rate: float  # Hz, the LiDAR rate to keep up with
     stages: tuple[str, ...] = STAGES
     ms: dict[str, list[float]] = field(default_factory=dict)  # stage -> ms of each frame
+    indices: list[int] = field(default_factory=list)  # each frame's index (-1 where not given)
     frames: int = 0  # frames predicted
     wall_s: float = 0.0  # s, first read to last write
     paced: bool = False  # frames paced at their stamps: keeping up is every frame in time
 
-    def add(self, timings: dict[str, float]) -> None:
+    def add(self, timings: dict[str, float], index: int = -1) -> None:
         for stage in self.stages:
             self.ms.setdefault(stage, []).append(float(timings.get(stage, 0.0)))
+        self.indices.append(index)
         self.frames += 1
+
+    def slowest(self, n: int = SLOWEST) -> list[dict]:
+        """The ``n`` slowest frames, slowest first: the frame's index, its position among the
+        frames streamed and its ms per stage and in total."""
+        totals = self.totals() if self.frames else np.zeros(0)
+        return [
+            {
+                "frame": self.indices[i],
+                "position": int(i),
+                "total_ms": float(totals[i]),
+                "stages_ms": {s: self.ms[s][i] for s in self.stages if s in self.ms},
+            }
+            for i in np.argsort(-totals, kind="stable")[:n]
+        ]
 
     def totals(self) -> np.ndarray:
         """``(frames,)`` ms of every frame, all stages together."""
@@ -67,4 +85,5 @@ class LatencyLog:
             "achieved_hz": self.achieved_hz,
             "keeps_up": self.keeps_up(),
             "frames_over_period": int((totals > period_ms).sum()),
+            "slowest": self.slowest(),
         }

@@ -159,7 +159,7 @@ class StreamRun:
             for sink in self.sinks:
                 sink.add(result, frame.points, self.stamps_ns[frame.index])
             result.timings.update(read=read_ms, write=(time.perf_counter() - tic) * 1e3)
-            self.log.add(result.timings)
+            self.log.add(result.timings, frame.index)
             self.log.wall_s = time.perf_counter() - start
             if self.on_frame is not None:
                 self.on_frame(result, self.log)
