@@ -12,6 +12,7 @@ from terracld.errors import InputError
 from terracld.mapping.bev import BEV_CHANNELS, MultiScanBev, SingleScanBev
 from terracld.mapping.bgk import BgkKernel
 from terracld.mapping.features import CHANNELS, Channel
+from terracld.mapping.feed import TerrainFeed
 from terracld.mapping.models import make_terrain_model
 from terracld.mapping.store import load_feature_map, save_feature_map
 from terracld.mapping.terrain import FusedTerrainModel, ground_point
@@ -190,3 +191,50 @@ def test_incremental_bgk_gives_the_maps_of_a_full_recompute():
     np.testing.assert_array_equal(
         fast.feature_map(ground).features, full2.feature_map(ground).features
     )
+
+
+def test_a_rehearsal_leaves_the_model_as_it_is():
+    model = make_terrain_model("full", **SMALL)
+    model.update(cell_points(lambda x, y: 0.1 * x, half=6.0, per_cell=4), plane_pose(0, 0, 1.4))
+    before = model.feature_map(np.zeros(3)).features.copy()
+    feed = TerrainFeed(model, np.eye(4))
+    rehearsal = feed.rehearse()
+    assert rehearsal.features[Channel.OBSERVED].sum() > 100  # the synthetic ground was mapped
+    np.testing.assert_array_equal(model.feature_map(np.zeros(3)).features, before)
+
+
+REHEARSED = """
+import json, numba, numpy as np
+from terracld.mapping import bgk_kernels, features, fusion, terrain
+from terracld.mapping.feed import TerrainFeed
+from terracld.mapping.models import make_terrain_model
+
+def compiled():
+    return {f"{m.__name__}.{name}": [str(s) for s in k.signatures]
+            for m in (bgk_kernels, features, fusion, terrain)
+            for name, k in vars(m).items() if isinstance(k, numba.core.registry.CPUDispatcher)}
+
+feed = TerrainFeed(make_terrain_model("full", **json.loads(SMALL)), np.eye(4))
+feed.rehearse()
+after_rehearsal = compiled()
+rng = np.random.default_rng(0)
+r, a = rng.uniform(2, 20, 20000), rng.uniform(0, 2 * np.pi, 20000)
+scan = np.c_[r * np.cos(a), r * np.sin(a), rng.normal(-1.5, 0.05, 20000), r * 0].astype(np.float32)
+pose = np.eye(4)
+pose[:2, 3] = 3.0, 1.0
+feed.fuse(type("Frame", (), {"points": scan, "pose": pose})())
+feed.feature_map(pose)
+print(json.dumps([after_rehearsal, compiled()]))
+"""
+
+
+def test_a_rehearsal_compiles_every_kernel_a_drives_first_scan_calls():
+    import json
+    import subprocess
+    import sys
+
+    code = f"SMALL = {json.dumps(json.dumps(SMALL))}\n{REHEARSED}"  # a fresh interpreter
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    after_rehearsal, after_scan = json.loads(out.stdout.strip().splitlines()[-1])
+    assert sum(map(len, after_rehearsal.values())) >= 5
+    assert after_scan == after_rehearsal

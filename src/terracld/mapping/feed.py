@@ -9,6 +9,7 @@ frame), and F_t is read around the vehicle's ground point under that pose
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Iterator, Sequence
 from typing import Any
 
@@ -100,6 +101,16 @@ class TerrainFeed:
         """F_t around the vehicle's ground point under the LiDAR pose ``pose: (4, 4)``."""
         return self.model.feature_map(ground_point(pose, self.t_body_lidar))
 
+    def rehearse(self) -> FeatureMap:
+        """F_t of :func:`rehearsal_scan` fused into an emptied copy of the model: each kernel a
+        scan passes runs once (numba loads its compiled code on a process's first call), so
+        that a drive's first scan pays none of it; the model itself is left as it is."""
+        scratch = TerrainFeed(copy.deepcopy(self.model), self.t_body_lidar)
+        scratch.model.reset()
+        pose = np.eye(4)
+        scratch.model.update_sensor(rehearsal_scan(self.t_body_lidar), pose)
+        return scratch.feature_map(pose)
+
     def frames(self, sequence: Any, chosen: Sequence[int]) -> Iterator[tuple[int, FeatureMap]]:
         """``(t, F_t)`` of each chosen frame of ``sequence``, in order, each scan F_t needs
         fused before it."""
@@ -109,3 +120,12 @@ class TerrainFeed:
             pose = self.fuse(frame)
             if frame.index in wanted:
                 yield frame.index, self.feature_map(pose)
+
+
+def rehearsal_scan(t_body_lidar: np.ndarray, half_width: float = 6.0) -> np.ndarray:
+    """``(N, 4)`` float32, as a reader gives a scan: a gently rolling ground square of
+    ``2 · half_width`` m a side under the LiDAR (mounted as ``t_body_lidar``), 0.25 m apart."""
+    axis = np.arange(-half_width, half_width + 1e-9, 0.25)
+    x, y = (a.ravel() for a in np.meshgrid(axis, axis))
+    z = 0.05 * np.sin(x) * np.cos(y) - t_body_lidar[2, 3]
+    return np.stack([x, y, z, np.zeros_like(x)], axis=1).astype(np.float32)

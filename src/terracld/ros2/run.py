@@ -153,6 +153,7 @@ def run_node(
         worker = ScanWorker(
             stream, slot, poses, node, stats, settings, node.now_ns, warnings, stamps_s
         )
+        stream.warm_up()  # before the first scan, so that it pays no loading
         worker.start()
         rmw = get_rmw_implementation_identifier()
         source = f"; poses from {poses.name}" if odometry is None else ""

@@ -301,25 +301,35 @@ class LearningStream:
             self.link.send(LoopMessage(self.poses, key))
             self.poses = []
         tic = time.perf_counter()
-        channels = tuple(fmap.channels)
-        n = features.shape[-1]
-        if self.predictor is not None:
-            known = valid_cells(features, channels)
-            classify = self.predictor.classes if self.student is None else self.student
-            cls, conf = classify(features, known)
-            level = self.predictor.level_map(cls, features)
-        else:
-            cls = np.full((n, n), NO_CLASS, np.uint8)
-            conf = np.zeros((n, n), np.float32)
-            if self.rule is not None:
-                level = self.rule.predict(features, channels)
-            else:
-                level = platform_levels(features, channels, self.vehicle)
+        cls, level, conf = self.classify(features, tuple(fmap.channels))
         predict_ms = (time.perf_counter() - tic) * 1e3
         timings = {"fuse": fuse_ms, "features": features_ms, "predict": predict_ms + poll_ms}
         return StreamResult(
             frame.index, fmap.grid, cls, level, conf, pose, timings, fmap, self.source
         )
+
+    def classify(
+        self, features: np.ndarray, channels: tuple[str, ...]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``features: (C, n, n)`` float32 of F_t -> class, level and confidence, each (n, n):
+        the snapshot's (or prior's) classes, else no class and the rule's levels."""
+        if self.predictor is not None:
+            known = valid_cells(features, channels)
+            classify = self.predictor.classes if self.student is None else self.student
+            cls, conf = classify(features, known)
+            return cls, self.predictor.level_map(cls, features), conf
+        n = features.shape[-1]
+        if self.rule is not None:
+            level = self.rule.predict(features, channels)
+        else:
+            level = platform_levels(features, channels, self.vehicle)
+        return np.full((n, n), NO_CLASS, np.uint8), level, np.zeros((n, n), np.float32)
+
+    def warm_up(self) -> None:
+        """Every stage once on the feed's rehearsal (:meth:`TerrainFeed.rehearse`), so that
+        the drive's first scan pays no loading; the drive's state is left as it is."""
+        fmap = self.feed.rehearse()
+        self.classify(fmap.features.astype(np.float32, copy=False), tuple(fmap.channels))
 
     def finish(self) -> None:
         """The drive has ended: the learner gets the last poses and runs its final round (one

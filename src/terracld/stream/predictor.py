@@ -11,7 +11,7 @@ command (``terracld.cli.stream``) reads, writes and adds the ``read`` and ``writ
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
@@ -74,6 +74,9 @@ class MapStream(Protocol):
 
     def summary(self) -> dict[str, Any] | None: ...
 
+    def warm_up(self) -> None:
+        """Every stage once on a synthetic scan, the drive's state left as it is."""
+
     def finish(self) -> None:
         """The drive has ended (however it ended)."""
 
@@ -121,35 +124,48 @@ class StreamPredictor:
     def finish(self) -> None:
         """Nothing to end: the model stays the same through the drive."""
 
+    def warm_up(self) -> None:
+        """Every stage once on the feed's rehearsal (:meth:`TerrainFeed.rehearse`), so that
+        the drive's first scan pays no loading; the drive's state is left as it is."""
+        fmap = self.feed.rehearse()
+        self.classify(fmap.features.astype(np.float32, copy=False), fmap.channels)
+
     def step(self, frame: Any) -> StreamResult:
         """Fuse ``frame``'s scan, build F_t, predict: the map of this frame."""
-        from terracld.mapping.cost import valid_cells
-
         pose, fuse_ms = self.fuse(frame)
         tic = time.perf_counter()
         fmap = self.feed.feature_map(pose)
         features = fmap.features.astype(np.float32, copy=False)  # (C, n, n)
         features_ms = _ms(tic)
         tic = time.perf_counter()
+        cls, level, conf = self.classify(features, fmap.channels)
+        predict_ms = _ms(tic)
+        return StreamResult(
+            frame=frame.index,
+            grid=fmap.grid,
+            cls=cls,
+            level=level,
+            confidence=conf,
+            pose=pose,
+            timings={"fuse": fuse_ms, "features": features_ms, "predict": predict_ms},
+            fmap=fmap,
+        )
+
+    def classify(
+        self, features: np.ndarray, channels: Sequence[str]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``features: (C, n, n)`` float32 of F_t -> class, level and confidence, each (n, n)."""
+        from terracld.mapping.cost import valid_cells
+
         if self.cells == "elevation":  # every cell with a measured or BGK elevation, as cld
-            known = valid_cells(features, fmap.channels)
+            known = valid_cells(features, channels)
         else:  # the observed cells, as `terracld predict`
             known = observed_mask(features)
         if self.student is not None:
             cls, conf = self.student(features, known)
         else:
             cls, conf = self.predictor.classes(features, known)
-        predict_ms = _ms(tic)
-        return StreamResult(
-            frame=frame.index,
-            grid=fmap.grid,
-            cls=cls,
-            level=self.predictor.level_map(cls, features),
-            confidence=conf,
-            pose=pose,
-            timings={"fuse": fuse_ms, "features": features_ms, "predict": predict_ms},
-            fmap=fmap,
-        )
+        return cls, self.predictor.level_map(cls, features), conf
 
 
 Classifier = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]

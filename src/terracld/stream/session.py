@@ -46,15 +46,17 @@ def run_stream(
     realtime: bool = False,  # pace the chosen frames at their stamps (else at once)
     on_frame: Callable[[StreamResult, LatencyLog], None] | None = None,
 ) -> LatencyLog:
-    """Stream ``chosen`` frames of ``sequence`` into ``outputs``; the latency of each stage.
-    An interrupted stream (Ctrl-C, SIGTERM) still writes the global map and ``latency.json`` of
-    the frames it mapped."""
+    """Stream ``chosen`` frames of ``sequence`` into ``outputs``; the latency of each stage
+    (the predictor warmed up before the first frame: ``MapStream.warm_up``). An interrupted
+    stream (Ctrl-C, SIGTERM) still writes the global map and ``latency.json`` of the frames
+    it mapped."""
     has_poses = sequence.poses is not None
     feed = frames_to_feed(list(sequence.indices), chosen, predictor.feed.model.history, has_poses)
     wanted = set(chosen)
     outputs = replace(outputs, stamps=scan_stamps(sequence))
     stamps_ns = frame_stamps_ns(sequence, rate) if sinks or realtime else {}
     log = LatencyLog(rate, paced=realtime)
+    predictor.warm_up()
     start = time.perf_counter()
     run = None
     try:
