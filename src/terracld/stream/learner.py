@@ -57,7 +57,6 @@ LEARN_DIR = "learn"
 SNAPSHOTS_FILE = "snapshots.json"
 RULE_FILE = "rule.json"
 ERROR_FILE = "error.txt"  # why the learner stopped, when it failed
-NICE = 10  # the learner yields the CPU to the loop
 SNAPSHOTS_KEPT = 20  # files on disk, the newest (12 MB); snapshots.json lists every one
 
 

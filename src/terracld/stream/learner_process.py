@@ -1,10 +1,10 @@
-"""The learner's process of ``terracld stream --learn``, from the inside: a lower priority,
-one thread, death with its parent, Ctrl-C left to the loop; messages in, rounds and snapshots
-out, until the drive has ended, then the final round (``OnlineLearner.finish``)."""
+"""The learner's process of ``terracld stream --learn``, from the inside (its parent lowers
+its priority as it starts it: ``stream/link.py``): one thread, death with its parent, Ctrl-C
+left to the loop; messages in, rounds and snapshots out, until the drive has ended, then the
+final round (``OnlineLearner.finish``)."""
 
 from __future__ import annotations
 
-import os
 import queue
 import signal
 from pathlib import Path
@@ -13,22 +13,18 @@ from typing import Any
 import torch
 
 from terracld.io import atomic_write_text, release_in_child
-from terracld.stream.learner import ERROR_FILE, NICE, OnlineLearner
+from terracld.stream.learner import ERROR_FILE, OnlineLearner
 
 
 def learner_main(
     cfg_json: str, out_dir: str, inbox: Any, prior: str | None, stopping: Any = None
 ) -> None:
-    """The learner process: lower priority, one thread, dies with its parent; Ctrl-C is the
-    loop's to handle, which then ends the drive (``stopping``: an Event it sets then)."""
+    """The learner process: one thread, dies with its parent; Ctrl-C is the loop's to handle,
+    which then ends the drive (``stopping``: an Event it sets then)."""
     from terracld.config import TerraConfig
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     release_in_child()
-    try:
-        os.nice(NICE)
-    except OSError:
-        pass
     torch.set_num_threads(1)
     cfg = TerraConfig.model_validate_json(cfg_json)
     ended = (lambda: False) if stopping is None else stopping.is_set

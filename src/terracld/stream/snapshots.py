@@ -4,8 +4,6 @@ snapshot that cannot be read is reported, not fatal."""
 
 from __future__ import annotations
 
-import os
-import sys
 import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -17,8 +15,8 @@ from typing import TYPE_CHECKING, Any
 from terracld.errors import InputError
 from terracld.learning.predictor import Predictor
 from terracld.learning.student_model import STUDENT_DTYPE
-from terracld.stream.learner import NICE
 from terracld.stream.predictor import Classifier, checked_student
+from terracld.threads import lower_priority
 
 if TYPE_CHECKING:
     from terracld.config import TerraConfig
@@ -60,27 +58,15 @@ class LoadedSnapshot:
     student: Classifier | None = None  # classifies every cell in the teacher's place
 
 
-def lower_this_thread() -> None:
-    """This thread's priority lowered by ``NICE`` (Linux, where a thread has its own): on a
-    busy CPU it yields to the loop's thread."""
-    if sys.platform != "linux":
-        return
-    tid = threading.get_native_id()
-    try:
-        os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + NICE))
-    except OSError:  # not permitted here: the thread keeps the loop's priority
-        pass
-
-
 class SnapshotLoader:
     """Loads one snapshot at a time (``load_model`` and the :class:`Predictor`) on a worker
-    thread of its own, at a lower priority (:func:`lower_this_thread`), so the loop's frames
+    thread of its own, at a lower priority (:func:`~terracld.threads.lower_priority`), so the loop's frames
     never wait on a load."""
 
     def __init__(self, cfg: TerraConfig, stride: int) -> None:
         self.cfg, self.stride = cfg, stride
         self.pool = ThreadPoolExecutor(
-            max_workers=1, thread_name_prefix="terracld-snapshot", initializer=lower_this_thread
+            max_workers=1, thread_name_prefix="terracld-snapshot", initializer=lower_priority
         )
         self.pending: Future[LoadedSnapshot] | None = None
 
