@@ -26,6 +26,7 @@ from terracld.learning.student_model import load_student
 from terracld.stream.learned_model import last_epoch
 from terracld.stream.learner import LEARN_DIR, SNAPSHOTS_FILE, OnlineLearner
 from terracld.stream.messages import LoopMessage
+from terracld.stream.snapshot_student import FINAL, MAPS, StudentBudget, answered_maps
 from test_learn import LEARN, FakeLink, drive, learning_stream, stream_frames
 
 # four epochs over 2 s of drive: the 7.5 s drive ends at the schedule's last epoch, 3
@@ -93,6 +94,16 @@ def test_the_final_round_writes_the_model_folder(learned):
     assert meta["channels"] == list(record.channels) and student.cfg.classes == record.k
     assert list(record.levels) == entry["levels"]
     assert last_epoch(record) == 3 == learner.epoch  # the schedule's last epoch
+    assert entry["student_record"]["settings"]["epochs"] == FINAL.epochs  # as a trained run's
+
+
+def test_the_drives_last_student_may_learn_from_as_many_maps_as_a_trained_runs():
+    maps = [np.zeros((2, 4, 4), np.float32)] * 40
+
+    def answered(most: StudentBudget) -> int:
+        return len(list(answered_maps(maps, ("a", "b"), np.inf, time.perf_counter, most.maps)))
+
+    assert answered(StudentBudget()) == MAPS < answered(FINAL) == FINAL.maps
 
 
 def test_a_cut_final_round_still_writes_the_model_and_says_so(learned, tmp_path):

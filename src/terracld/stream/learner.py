@@ -282,7 +282,7 @@ class OnlineLearner:
         save_model(path, core, record, prediction_only=True)  # no key encoder, no queue
         now = time.perf_counter()
         budget = SHARE * self.cfg.learn.snapshot_every_s if deadline is None else deadline - now
-        student = self.distil(core, record, max(budget, 0.0))
+        student = self.distil(core, record, max(budget, 0.0), final is not None)
         entry = {
             "snapshot": number,
             "file": path.name,
@@ -313,17 +313,23 @@ class OnlineLearner:
         self.publish_s = time.perf_counter() - tic
         return entry
 
-    def distil(self, core: torch.nn.Module, record: Any, budget_s: float) -> Any:
+    def distil(self, core: torch.nn.Module, record: Any, budget_s: float, last: bool) -> Any:
         """The snapshot's :class:`~terracld.stream.snapshot_student.SnapshotStudent`, from
-        the last one's student (none with ``stream.predictor: teacher``)."""
-        from terracld.stream.snapshot_student import SnapshotStudent, distil_snapshot
+        the last one's student (none with ``stream.predictor: teacher``); the drive's ``last``
+        as a trained run's (``snapshot_student.FINAL``)."""
+        from terracld.stream.snapshot_student import (
+            FINAL,
+            SnapshotStudent,
+            StudentBudget,
+            distil_snapshot,
+        )
 
         if self.cfg.stream.predictor == "teacher":
             return SnapshotStudent(None, {"reason": "stream.predictor is teacher"})
         inputs = self.inputs()
         result = distil_snapshot(
             core, record, inputs.features, inputs.channels, self.cfg, budget_s,
-            loop_stride(self.cfg), self.student,
+            loop_stride(self.cfg), self.student, most=FINAL if last else StudentBudget(),
         )  # fmt: skip
         self.student = result.student or self.student
         return result

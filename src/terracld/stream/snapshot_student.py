@@ -5,7 +5,9 @@ The teacher answers at full resolution (dense stride 1) on up to :data:`MAPS` ke
 over the reservoir, while half the budget lasts (one at least); from four maps on every
 :data:`HELD_OUT_EVERY`-th chooses the epoch and is not learnt from (with fewer, all do both).
 The student starts from the previous snapshot's when their shapes agree and trains up to
-:data:`EPOCHS` epochs, as many as the budget holds (one at least). It is kept when its levels
+:data:`EPOCHS` epochs, as many as the budget holds (one at least). The drive's last snapshot,
+the model the drive leaves, is distilled as ``terracld train`` distils its student
+(:data:`FINAL`: its key frames and epochs), in the time the final round leaves. It is kept when its levels
 agree with the full-resolution teacher's on the validation maps at least as well as the loop's
 tiled teacher's do; else the snapshot has none and the loop tiles.
 """
@@ -20,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
-from terracld.experiment.distill import teacher_set
+from terracld.experiment.distill import STUDENT_EPOCHS, STUDENT_KEY_FRAMES, teacher_set
 from terracld.learning.distill import (
     DistillSet,
     DistillSettings,
@@ -45,6 +47,17 @@ SHARE = 0.3  # of learn.snapshot_every_s: each snapshot's student's time
 
 
 @dataclass(frozen=True)
+class StudentBudget:
+    """How much a snapshot's student learns from: key frames answered, epochs, at most."""
+
+    maps: int = MAPS
+    epochs: int = EPOCHS
+
+
+FINAL = StudentBudget(STUDENT_KEY_FRAMES, STUDENT_EPOCHS)  # the drive's last: as a trained run's
+
+
+@dataclass(frozen=True)
 class SnapshotStudent:
     """A snapshot's student, or None, and its record (``student.pt``'s metadata, or why none)."""
 
@@ -53,10 +66,14 @@ class SnapshotStudent:
 
 
 def answered_maps(
-    maps: Sequence[np.ndarray], channels: tuple[str, ...], until: float, clock: Callable[[], float]
+    maps: Sequence[np.ndarray],
+    channels: tuple[str, ...],
+    until: float,
+    clock: Callable[[], float],
+    most: int = MAPS,
 ) -> Iterator[tuple[np.ndarray, tuple[str, ...]]]:
-    """Up to :data:`MAPS` of ``maps`` spread, while ``clock() < until`` (one at least)."""
-    for n, i in enumerate(spread_key_frames(range(len(maps)), MAPS)):
+    """Up to ``most`` of ``maps`` spread, while ``clock() < until`` (one at least)."""
+    for n, i in enumerate(spread_key_frames(range(len(maps)), most)):
         if n and clock() >= until:
             return
         yield maps[i], channels
@@ -84,13 +101,14 @@ def distil_snapshot(
     tiled_stride: int,  # the loop's tiling without a student
     previous: CellStudent | None = None,
     clock: Callable[[], float] = time.perf_counter,
+    most: StudentBudget = StudentBudget(),
 ) -> SnapshotStudent:
     """The student of the teacher ``core`` (module docstring)."""
     start = clock()
     deadline = start + budget_s
     core.eval()
-    answered = answered_maps(maps, channels, start + budget_s / 2, clock)
-    data = teacher_set(cfg, answered, MAPS, core, model)  # the clock read between two maps
+    answered = answered_maps(maps, channels, start + budget_s / 2, clock, most.maps)
+    data = teacher_set(cfg, answered, most.maps, core, model)  # the clock read between two maps
     few = len(data) < HELD_OUT_EVERY  # every map learns and validates
     held = np.arange(len(data)) % HELD_OUT_EVERY == HELD_OUT_EVERY - 1
     held, fit = (held | few, ~held | few)
@@ -105,7 +123,7 @@ def distil_snapshot(
         scale = channel_scale(list(train.features.numpy()), list(train.known.numpy()))
         student.scale.copy_(torch.as_tensor(scale, dtype=torch.float32))
     settings = DistillSettings(
-        epochs=EPOCHS,
+        epochs=most.epochs,
         batch=BATCH,
         seed=cfg.learning.seed,
         dtype=resolve_dtype(STUDENT_DTYPE),
