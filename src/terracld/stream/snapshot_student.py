@@ -7,9 +7,9 @@ over the reservoir, while half the budget lasts (one at least); from four maps o
 The student starts from the previous snapshot's when their shapes agree and trains up to
 :data:`EPOCHS` epochs, as many as the budget holds (one at least). The drive's last snapshot,
 the model the drive leaves, is distilled as ``terracld train`` distils its student
-(:data:`FINAL`: its key frames and epochs), in the time the final round leaves. It is kept when its levels
-agree with the full-resolution teacher's on the validation maps at least as well as the loop's
-tiled teacher's do; else the snapshot has none and the loop tiles.
+(:data:`FINAL`: its key frames and epochs), in the time the final round leaves. A student is
+kept when its levels agree with the full-resolution teacher's on the validation maps at least
+as well as the loop's tiled teacher's do; else the snapshot has none and the loop tiles.
 """
 
 from __future__ import annotations
