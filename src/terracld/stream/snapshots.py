@@ -4,7 +4,6 @@ snapshot that cannot be read is reported, not fatal."""
 
 from __future__ import annotations
 
-import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
@@ -60,8 +59,8 @@ class LoadedSnapshot:
 
 class SnapshotLoader:
     """Loads one snapshot at a time (``load_model`` and the :class:`Predictor`) on a worker
-    thread of its own, at a lower priority (:func:`~terracld.threads.lower_priority`), so the loop's frames
-    never wait on a load."""
+    thread of its own, at a lower priority (:func:`~terracld.threads.lower_priority`), so the
+    loop's frames never wait on a load."""
 
     def __init__(self, cfg: TerraConfig, stride: int) -> None:
         self.cfg, self.stride = cfg, stride
