@@ -86,6 +86,28 @@ def test_streaming_gives_the_batch_maps(world: Path, model: Path, batch: Path, t
     ]
 
 
+def test_before_the_first_frame_the_stream_is_warmed_up_and_the_heap_frozen():
+    import gc
+
+    from terracld.stream.session import ready_for_the_deadline
+
+    class Stream:
+        warmed = 0
+
+        def warm_up(self) -> None:
+            self.warmed += 1
+
+    gc.unfreeze()
+    before = gc.get_freeze_count()
+    stream = Stream()
+    try:
+        ready_for_the_deadline(stream)  # type: ignore[arg-type]
+        assert stream.warmed == 1
+        assert gc.get_freeze_count() > before + 1000  # the imports' objects, out of the GC
+    finally:
+        gc.unfreeze()
+
+
 def test_latency_gives_p99_and_max_and_keeps_up_only_with_p95_within_the_period():
     from terracld.stream.latency import LatencyLog
 

@@ -20,6 +20,7 @@ from terracld.ros2.slot import LatestSlot
 from terracld.ros2.stats import NodeStats, Throttle
 from terracld.ros2.worker import ScanPoses, ScanWorker, WorkerSettings
 from terracld.stream.predictor import MapStream
+from terracld.stream.session import ready_for_the_deadline
 
 if TYPE_CHECKING:
     from terracld.config import TerraConfig
@@ -153,7 +154,7 @@ def run_node(
         worker = ScanWorker(
             stream, slot, poses, node, stats, settings, node.now_ns, warnings, stamps_s
         )
-        stream.warm_up()  # before the first scan, so that it pays no loading
+        ready_for_the_deadline(stream)
         worker.start()
         rmw = get_rmw_implementation_identifier()
         source = f"; poses from {poses.name}" if odometry is None else ""

@@ -8,6 +8,7 @@ writes ``OUT/P_NNNNNN.npz`` for every chosen frame and the map-server PNGs of ev
 
 from __future__ import annotations
 
+import gc
 import json
 import time
 from collections import deque
@@ -47,7 +48,7 @@ def run_stream(
     on_frame: Callable[[StreamResult, LatencyLog], None] | None = None,
 ) -> LatencyLog:
     """Stream ``chosen`` frames of ``sequence`` into ``outputs``; the latency of each stage
-    (the predictor warmed up before the first frame: ``MapStream.warm_up``). An interrupted
+    (:func:`ready_for_the_deadline` before the first frame). An interrupted
     stream (Ctrl-C, SIGTERM) still writes the global map and ``latency.json`` of the frames
     it mapped."""
     has_poses = sequence.poses is not None
@@ -56,7 +57,7 @@ def run_stream(
     outputs = replace(outputs, stamps=scan_stamps(sequence))
     stamps_ns = frame_stamps_ns(sequence, rate) if sinks or realtime else {}
     log = LatencyLog(rate, paced=realtime)
-    predictor.warm_up()
+    ready_for_the_deadline(predictor)
     start = time.perf_counter()
     run = None
     try:
@@ -67,6 +68,16 @@ def run_stream(
         log.wall_s = time.perf_counter() - start
         write_summaries(predictor, outputs, log, None if run is None else run.last)
     return log
+
+
+def ready_for_the_deadline(stream: MapStream) -> None:
+    """Before a drive's first scan: every stage run once (``MapStream.warm_up``), then the
+    objects made so far (the imports, the model) collected once and frozen out of Python's
+    garbage collector, whose full collections would otherwise walk them all in the middle of
+    a frame (``gc.freeze``: 70-260 ms a collection here, growing with the heap)."""
+    stream.warm_up()
+    gc.collect()
+    gc.freeze()
 
 
 def write_summaries(
