@@ -84,6 +84,38 @@ def test_a_snapshot_student_maps_every_cell_where_the_teacher_tiles(
     assert same_as_neighbour(student_map.confidence, known) < 0.2  # 0.2 m cells
 
 
+def test_a_snapshot_without_a_student_does_not_replace_one_with_a_student(
+    learned, tiny_world_3, tmp_path
+):
+    cfg, source, _, entry = learned
+    (tmp_path / LEARN_DIR).mkdir()
+    for name in (entry["file"], entry["student"]):
+        shutil.copy(source / LEARN_DIR / name, tmp_path / LEARN_DIR / name)
+    listing = tmp_path / LEARN_DIR / SNAPSHOTS_FILE
+    listing.write_text(json.dumps([entry]))
+    stream, events = learning_stream(cfg, tmp_path, FakeLink())
+    frames = stream_frames(cfg, tiny_world_3)
+    stream.step(frames[0])
+    stream.wait_for_snapshot(60.0)
+    assert stream.step(frames[1]).source == f"snapshot {entry['snapshot']}"
+    bare = entry | {
+        "snapshot": entry["snapshot"] + 1,
+        "student": None,
+        "student_record": {"reason": "agrees with the teacher on 0.5 of the levels"},
+    }
+    time.sleep(0.01)  # a newer listing, by its time stamp
+    listing.write_text(json.dumps([entry, bare]))
+    stream.step(frames[2])  # the bare snapshot is loaded beside the loop
+    stream.wait_for_snapshot(60.0)
+    kept = stream.step(frames[3])
+    stream.loader.close()
+    assert kept.source == f"snapshot {entry['snapshot']}" and stream.student is not None
+    assert same_as_neighbour(kept.confidence, kept.cls != 255) < 0.2  # still 0.2 m cells
+    passed = stream.summary()["passed_over_snapshots"]
+    assert [p["snapshot"] for p in passed] == [bare["snapshot"]]
+    assert len([e for e in events if "has no student (agrees with" in e]) == 1
+
+
 def test_the_final_round_writes_the_model_folder(learned):
     _, out, learner, entry = learned
     folder = out / LEARN_DIR

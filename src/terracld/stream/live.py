@@ -12,7 +12,8 @@ these made it (``source`` in ``P_NNNNNN.npz``; ``latency.json``'s ``swaps``).
 A snapshot is read and its predictor built on a worker thread of its own at a lower priority
 (:class:`SnapshotLoader`), beside the loop, which classifies with the model it has until the
 snapshot is ready and swaps it in between two frames. A snapshot that cannot be read is skipped
-with one warning line naming its file. A learner that dies, or that publishes no snapshot for
+with one warning line naming its file; one without a student does not replace a map with one
+(passed over, one line). A learner that dies, or that publishes no snapshot for
 :func:`stall_after_s` of drive, is reported once, and the loop goes on with the model it has.
 """
 
@@ -98,6 +99,7 @@ class LearningStream:
         self.loader = SnapshotLoader(cfg, self.stride)
         self.swaps: list[dict[str, Any]] = []
         self.skipped: list[dict[str, Any]] = []  # snapshots that could not be read
+        self.passed_over: list[dict[str, Any]] = []  # snapshots without a student, not used
         self.warned_listing = 0  # mtime of the unreadable snapshots.json warned about
         self.clock = clock
         self.start = clock()
@@ -264,11 +266,26 @@ class LearningStream:
                 self.source,
             )
             return
+        if loaded.student is None and self.student is not None:
+            self._passed_over(entry)
+            return
         self.predictor = loaded.predictor
         self.student = loaded.student
         self.levels = self.predictor.levels
         self.snapshot = entry["snapshot"]
         self._swapped(f"snapshot {self.snapshot}", entry, loaded.load_ms)
+
+    def _passed_over(self, entry: dict[str, Any]) -> None:
+        """A snapshot without a student does not replace a map with one: its teacher, tiled,
+        would give 11 × 11-cell blocks and take most of a period."""
+        why = (entry.get("student_record") or {}).get("reason", "none was kept")
+        self.passed_over.append(
+            {"snapshot": entry["snapshot"], "frame_position": self.position, "reason": why}
+        )
+        self.on_event(
+            f"learner: frame {self.position}: snapshot {entry['snapshot']} has no student "
+            f"({why}); streaming on with {self.source}, which maps every cell"
+        )
 
     def _swapped(self, source: str, entry: dict[str, Any], load_ms: float | None = None) -> None:
         self.source = source
@@ -360,7 +377,8 @@ class LearningStream:
     def summary(self) -> dict[str, Any]:
         """What ``latency.json`` records of the learner: the swaps, the messages dropped, the
         loop's memory, whether the learner is alive (and why not), its last snapshot as the
-        loop saw it, the snapshots skipped, the stalls reported."""
+        loop saw it, the snapshots skipped (unreadable) and passed over (no student), the
+        stalls reported."""
         from terracld.stream.learner import rss_mb
 
         return {
@@ -372,6 +390,7 @@ class LearningStream:
             "last_snapshot": self.last_published,
             "snapshot_in_use": None if self.snapshot < 0 else self.snapshot,
             "skipped_snapshots": self.skipped,
+            "passed_over_snapshots": self.passed_over,
             "stall_after_s": self.stall_after_s,
             "stalls": self.stalls,
         }
