@@ -23,7 +23,8 @@ For each ``--seeds`` value (the simulator's ``--seed``: world, routes, scans) in
         [--seeds 0,1,2] [--marks 30,60,120,300] [--test-step 30] [--set k=v]
 
 Prints a table per seed, then over the seeds (mean [min–max] ±std) at each mark: the
-snapshot's mIoU over the fully trained offline model's (targets: ≥ 0.90 after 60 s, ≥ 0.97
+mIoU of the snapshot the loop used (one passed over for want of a student does not count)
+over the fully trained offline model's (targets: ≥ 0.90 after 60 s, ≥ 0.97
 after 300 s), over the offline model's at the same epochs, and the oracle mIoU of its classes
 over the offline model's oracle mIoU; then the loop's p95 and maximum over the LiDAR period
 (the learner runs through the whole drive; targets ≤ 1.0 and ≤ 1.5), frames not streamed and
@@ -128,8 +129,11 @@ def run_seed(folder: Path, seed: int, seconds: float, test_step: int, sets: list
 
 
 def snapshot_rows(run: dict) -> list[dict]:
-    """Per snapshot: its entry, scores and its ratios to the offline models."""
+    """Per snapshot: its entry, scores, its ratios to the offline models and whether the loop
+    used it (a snapshot without a student is passed over once the loop has one)."""
     s, full = run["scores"], f"offline @{run['epochs']}"
+    learn = run["latency"].get("learn") or {}
+    passed = {p["snapshot"] for p in learn.get("passed_over_snapshots", [])}
     rows = []
     for e in run["entries"]:
         snap = s[f"snapshot {e['snapshot']}"]
@@ -139,6 +143,7 @@ def snapshot_rows(run: dict) -> list[dict]:
             "to_offline": ratio(snap["miou"], s[full]["miou"]),
             "to_same_rounds": ratio(snap["miou"], same["miou"]),
             "oracle_to_offline": ratio(snap["oracle_miou"], s[full]["oracle_miou"]),
+            "used": e["snapshot"] not in passed,
         })  # fmt: skip
     return rows
 
@@ -180,7 +185,8 @@ def seed_table(run: dict) -> list[str]:
         e, m = r["entry"], r["score"]
         lines.append(
             f"| snapshot {e['snapshot']} | {e['drive_s']:.1f} | {e['key_frames_held']} | "
-            f"{e['rounds']} | {m['by']} | {f3(m['traversable'])} / {f3(m['risky'])} / "
+            f"{e['rounds']} | {m['by']}{'' if r['used'] else ', passed over'} | "
+            f"{f3(m['traversable'])} / {f3(m['risky'])} / "
             f"{f3(m['non_traversable'])} | {f3(m['pa'])} | {f3(m['miou'])} | "
             f"{f3(r['to_offline'])} | {f3(r['same_rounds']['miou'])} | {f3(r['to_same_rounds'])} "
             f"| {f3(m['oracle_miou'])} | {f3(r['oracle_to_offline'])} | `{m['levels']}` |"
@@ -232,8 +238,8 @@ def summary(runs: list[dict], marks: list[float], seconds: float) -> tuple[list[
     data: dict = {"marks": {}}
     for mark in marks:
         picked = []
-        for run in runs:
-            rows = snapshot_rows(run)
+        for run in runs:  # the snapshot the loop mapped with at the mark
+            rows = [r for r in snapshot_rows(run) if r["used"]]
             i = at_mark([r["entry"]["drive_s"] for r in rows], mark, seconds)
             if i is not None:
                 picked.append((run["seed"], rows[i]))

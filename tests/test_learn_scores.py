@@ -48,3 +48,35 @@ def test_the_snapshot_at_a_mark() -> None:
 
 def test_table_letters() -> None:
     assert table_letters([0, 0, 1, 2, 255]) == "TTRN?"
+
+
+def test_a_snapshot_the_loop_passed_over_is_not_the_one_at_its_mark() -> None:
+    from learn_while_driving import snapshot_rows, summary
+
+    def scored(miou: float) -> dict:
+        return {"miou": miou, "oracle_miou": miou, "by": "student"}
+
+    entries = [{"snapshot": n, "drive_s": t, "rounds": 10} for n, t in ((0, 30.0), (1, 299.0))]
+    run = {
+        "seed": 0,
+        "epochs": 50,
+        "entries": entries,
+        "frames": 3000,
+        "scores": {
+            "offline @50": scored(0.5),
+            "offline @10": scored(0.4),
+            "snapshot 0": scored(0.45),
+            "snapshot 1": scored(0.3),
+        },
+        "latency": {
+            "lidar_period_ms": 100.0,
+            "frames": 3000,
+            "frames_over_period": 0,
+            "stages": {"total": {"p95_ms": 80.0, "max_ms": 120.0, "median_ms": 50.0}},
+            "learn": {"passed_over_snapshots": [{"snapshot": 1}], "swaps": []},
+        },
+    }
+    assert [r["used"] for r in snapshot_rows(run)] == [True, False]
+    _, data = summary([run], [300.0], 300.0)
+    assert data["marks"]["300.0"]["snapshots"] == {"0": 0}
+    assert data["marks"]["300.0"]["to_offline"]["mean"] == pytest.approx(0.9)
