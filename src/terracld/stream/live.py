@@ -276,8 +276,7 @@ class LearningStream:
         self._swapped(f"snapshot {self.snapshot}", entry, loaded.load_ms)
 
     def _passed_over(self, entry: dict[str, Any]) -> None:
-        """A snapshot without a student does not replace a map with one: its teacher, tiled,
-        would give 11 × 11-cell blocks and take most of a period."""
+        """A snapshot without a student does not replace a map with one (``docs/stream.md``)."""
         why = (entry.get("student_record") or {}).get("reason", "none was kept")
         self.passed_over.append(
             {"snapshot": entry["snapshot"], "frame_position": self.position, "reason": why}
@@ -343,8 +342,7 @@ class LearningStream:
         return np.full((n, n), NO_CLASS, np.uint8), level, np.zeros((n, n), np.float32)
 
     def warm_up(self) -> None:
-        """Every stage once on the feed's rehearsal (:meth:`TerrainFeed.rehearse`), so that
-        the drive's first scan pays no loading; the drive's state is left as it is."""
+        """Every stage once on the feed's rehearsal (``TerrainFeed.rehearse``), state kept."""
         fmap = self.feed.rehearse()
         self.classify(fmap.features.astype(np.float32, copy=False), tuple(fmap.channels))
 

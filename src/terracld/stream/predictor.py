@@ -125,8 +125,7 @@ class StreamPredictor:
         """Nothing to end: the model stays the same through the drive."""
 
     def warm_up(self) -> None:
-        """Every stage once on the feed's rehearsal (:meth:`TerrainFeed.rehearse`), so that
-        the drive's first scan pays no loading; the drive's state is left as it is."""
+        """Every stage once on the feed's rehearsal (``TerrainFeed.rehearse``), state kept."""
         fmap = self.feed.rehearse()
         self.classify(fmap.features.astype(np.float32, copy=False), fmap.channels)
 

@@ -72,9 +72,8 @@ def run_stream(
 
 def ready_for_the_deadline(stream: MapStream) -> None:
     """Before a drive's first scan: every stage run once (``MapStream.warm_up``), then the
-    objects made so far (the imports, the model) collected once and frozen out of Python's
-    garbage collector, whose full collections would otherwise walk them all in the middle of
-    a frame (``gc.freeze``: 70-260 ms a collection here, growing with the heap)."""
+    objects made so far frozen out of Python's garbage collector, whose full collections would
+    walk them all in the middle of a frame (70-260 ms here, growing with the heap)."""
     stream.warm_up()
     gc.collect()
     gc.freeze()
