@@ -135,6 +135,7 @@ def run_node(
 
     from terracld.ros2.node import TerraNode
 
+    ready_for_the_deadline(stream)  # before the subscription: no scan waits on it
     r = cfg.ros2
     stop = stop or threading.Event()
     slot: LatestSlot[Any] = LatestSlot()
@@ -154,7 +155,6 @@ def run_node(
         worker = ScanWorker(
             stream, slot, poses, node, stats, settings, node.now_ns, warnings, stamps_s
         )
-        ready_for_the_deadline(stream)
         worker.start()
         rmw = get_rmw_implementation_identifier()
         source = f"; poses from {poses.name}" if odometry is None else ""
