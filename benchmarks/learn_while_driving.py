@@ -23,8 +23,9 @@ For each ``--seeds`` value (the simulator's ``--seed``: world, routes, scans) in
         [--seeds 0,1,2] [--marks 30,60,120,300] [--test-step 30] [--set k=v]
 
 Prints a table per seed, then over the seeds (mean [min–max] ±std) at each mark: the
-mIoU of the snapshot the loop used (one passed over for want of a student does not count)
-over the fully trained offline model's (targets: ≥ 0.90 after 60 s, ≥ 0.97
+mIoU of the snapshot the loop mapped with once the mark's snapshot was out (where that one
+was passed over for want of a student, the one before it) over the fully trained offline
+model's (targets: ≥ 0.90 after 60 s, ≥ 0.97
 after 300 s), over the offline model's at the same epochs, and the oracle mIoU of its classes
 over the offline model's oracle mIoU; then the loop's p95 and maximum over the LiDAR period
 (the learner runs through the whole drive; targets ≤ 1.0 and ≤ 1.5), frames not streamed and
@@ -238,10 +239,11 @@ def summary(runs: list[dict], marks: list[float], seconds: float) -> tuple[list[
     data: dict = {"marks": {}}
     for mark in marks:
         picked = []
-        for run in runs:  # the snapshot the loop mapped with at the mark
-            rows = [r for r in snapshot_rows(run) if r["used"]]
+        for run in runs:
+            rows = snapshot_rows(run)
             i = at_mark([r["entry"]["drive_s"] for r in rows], mark, seconds)
-            if i is not None:
+            if i is not None:  # what the loop mapped with then: the last it did not pass over
+                i = next((j for j in range(i, -1, -1) if rows[j]["used"]), i)
                 picked.append((run["seed"], rows[i]))
         stats = {key: spread([r[key] for _, r in picked])
                  for key in ("to_offline", "to_same_rounds", "oracle_to_offline")}  # fmt: skip

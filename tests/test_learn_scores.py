@@ -56,7 +56,8 @@ def test_a_snapshot_the_loop_passed_over_is_not_the_one_at_its_mark() -> None:
     def scored(miou: float) -> dict:
         return {"miou": miou, "oracle_miou": miou, "by": "student"}
 
-    entries = [{"snapshot": n, "drive_s": t, "rounds": 10} for n, t in ((0, 30.0), (1, 299.0))]
+    marks = ((0, 30.0), (1, 70.0), (2, 299.0))
+    entries = [{"snapshot": n, "drive_s": t, "rounds": 10} for n, t in marks]
     run = {
         "seed": 0,
         "epochs": 50,
@@ -67,6 +68,7 @@ def test_a_snapshot_the_loop_passed_over_is_not_the_one_at_its_mark() -> None:
             "offline @10": scored(0.4),
             "snapshot 0": scored(0.45),
             "snapshot 1": scored(0.3),
+            "snapshot 2": scored(0.5),
         },
         "latency": {
             "lidar_period_ms": 100.0,
@@ -76,7 +78,8 @@ def test_a_snapshot_the_loop_passed_over_is_not_the_one_at_its_mark() -> None:
             "learn": {"passed_over_snapshots": [{"snapshot": 1}], "swaps": []},
         },
     }
-    assert [r["used"] for r in snapshot_rows(run)] == [True, False]
-    _, data = summary([run], [300.0], 300.0)
-    assert data["marks"]["300.0"]["snapshots"] == {"0": 0}
-    assert data["marks"]["300.0"]["to_offline"]["mean"] == pytest.approx(0.9)
+    assert [r["used"] for r in snapshot_rows(run)] == [True, False, True]
+    _, data = summary([run], [60.0, 300.0], 300.0)
+    assert data["marks"]["60.0"]["snapshots"] == {"0": 0}  # snapshot 1 was passed over
+    assert data["marks"]["60.0"]["to_offline"]["mean"] == pytest.approx(0.9)
+    assert data["marks"]["300.0"]["snapshots"] == {"0": 2}
