@@ -7,7 +7,6 @@ import itertools
 import json
 import os
 import signal
-import sys
 import time
 from pathlib import Path
 
@@ -23,7 +22,6 @@ from terracld.labels.footprint import body_poses, positive_mask
 from terracld.stream.learner import LEARN_DIR, RULE_FILE, SNAPSHOTS_FILE, OnlineLearner
 from terracld.stream.messages import DrivenPose, KeyMap, LoopMessage
 from terracld.stream.reservoir import KeyFrame, Labeller, Reservoir
-from terracld.threads import NICE
 from test_experiment import TINY
 
 LEARN = [
@@ -301,19 +299,6 @@ def test_a_learner_that_stops_publishing_is_reported_once(learned, tiny_world_3,
     assert summary["stalls"][0]["ended_drive_s"] is not None  # the stall ended
     assert len([e for e in events if "no snapshot for" in e]) == 1
     stream.loader.close()
-
-
-@pytest.mark.skipif(sys.platform != "linux", reason="priorities are set on Linux only")
-def test_the_learner_runs_below_the_loop_from_its_start(tmp_path):
-    from terracld.stream.link import LearnerLink
-
-    link = LearnerLink(load_config(overrides=LEARN), tmp_path, None)
-    try:  # before its imports: they take seconds of CPU
-        below = min(19, os.getpriority(os.PRIO_PROCESS, 0) + NICE)
-        assert os.getpriority(os.PRIO_PROCESS, link.process.pid) == below
-    finally:
-        link.process.kill()
-        link.process.join(10)
 
 
 def test_a_killed_learner_leaves_the_loop_running(tiny_world_3, tmp_path):

@@ -24,13 +24,12 @@ def configure_threads() -> None:
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 
-def lower_priority(pid: int = 0) -> None:
-    """Process ``pid`` (0: this thread, as Linux schedules each thread) runs :data:`NICE` steps
-    below this thread; where that is not permitted, or not Linux, it keeps its priority."""
+def lower_priority() -> None:
+    """This thread (Linux schedules each thread) runs :data:`NICE` steps below where it ran;
+    where that is not permitted, or not Linux, it keeps its priority."""
     if sys.platform != "linux":
         return
     try:
-        base = os.getpriority(os.PRIO_PROCESS, 0)
-        os.setpriority(os.PRIO_PROCESS, pid, min(19, base + NICE))
+        os.setpriority(os.PRIO_PROCESS, 0, min(19, os.getpriority(os.PRIO_PROCESS, 0) + NICE))
     except OSError:
         pass

@@ -1,7 +1,6 @@
-"""The learner's process of ``terracld stream --learn``, from the inside (its parent lowers
-its priority as it starts it: ``stream/link.py``): one thread, death with its parent, Ctrl-C
-left to the loop; messages in, rounds and snapshots out, until the drive has ended, then the
-final round (``OnlineLearner.finish``)."""
+"""The learner's process of ``terracld stream --learn``, from the inside: a lower priority,
+one thread, death with its parent, Ctrl-C left to the loop; messages in, rounds and snapshots
+out, until the drive has ended, then the final round (``OnlineLearner.finish``)."""
 
 from __future__ import annotations
 
@@ -14,17 +13,19 @@ import torch
 
 from terracld.io import atomic_write_text, release_in_child
 from terracld.stream.learner import ERROR_FILE, OnlineLearner
+from terracld.threads import lower_priority
 
 
 def learner_main(
     cfg_json: str, out_dir: str, inbox: Any, prior: str | None, stopping: Any = None
 ) -> None:
-    """The learner process: one thread, dies with its parent; Ctrl-C is the loop's to handle,
-    which then ends the drive (``stopping``: an Event it sets then)."""
+    """The learner process: lower priority, one thread, dies with its parent; Ctrl-C is the
+    loop's to handle, which then ends the drive (``stopping``: an Event it sets then)."""
     from terracld.config import TerraConfig
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     release_in_child()
+    lower_priority()
     torch.set_num_threads(1)
     cfg = TerraConfig.model_validate_json(cfg_json)
     ended = (lambda: False) if stopping is None else stopping.is_set

@@ -11,7 +11,6 @@ from typing import TYPE_CHECKING
 from terracld.stream.learner import ERROR_FILE, LEARN_DIR
 from terracld.stream.learner_process import learner_main
 from terracld.stream.messages import DrivenPose, LoopMessage
-from terracld.threads import lower_priority
 
 if TYPE_CHECKING:
     from terracld.config import TerraConfig
@@ -40,7 +39,6 @@ class LearnerLink:
             daemon=True,
         )
         self.process.start()
-        lower_priority(self.process.pid)  # before the child's imports (torch: seconds of CPU)
         self.dropped = 0
         self.death: str | None = None  # why the learner stopped early, once noticed
         self.stopped = False  # told the drive has ended: its end is no death
